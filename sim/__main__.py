@@ -1,0 +1,5 @@
+"""``python -m sim`` is ``khepera-sim``."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,225 @@
+"""A kinematic world of emulated Khepera III robots and circular obstacles.
+
+Robots are unicycles driven by the wheel speeds of their emulated firmware
+(:mod:`sim.firmware`), integrated exactly along arcs in physics steps of at most
+``physics_dt`` seconds. The world is integrated lazily: anything that reads or
+commands a robot first brings the world up to ``clock.now()``. On a
+:class:`~khepera.clock.VirtualClock` the owner advances the clock; on a
+:class:`~khepera.clock.RealClock` the world follows wall time.
+
+Not modelled: collisions (bodies pass through each other and through obstacles;
+contacts are counted by whoever checks clearances), wheel slip, floor friction,
+arena walls. Worlds never share state; a world created with a ``name`` is
+registered so that ``kh3sim://<robot>?world=<name>`` links attach to it.
+
+Units: metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+from dataclasses import dataclass, field
+
+from khepera.clock import Clock
+from khepera.units import DEFAULT_GEOMETRY, Geometry
+
+from .errors import SimError
+from .faults import FaultPlan
+from .firmware import Khepera3Firmware
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A circular obstacle: centre (m), radius (m), marker height above the floor (m)."""
+
+    x: float
+    y: float
+    radius: float
+    height: float = 0.10
+
+    def __post_init__(self) -> None:
+        if not self.radius > 0:
+            raise SimError(f"obstacle radius must be > 0 m, got {self.radius!r}")
+
+
+@dataclass
+class Pose:
+    """Position (m) and heading (rad) on the floor."""
+
+    x: float
+    y: float
+    theta: float
+
+
+@dataclass
+class EmulatedRobot:
+    """One robot in a world: its body pose, geometry, firmware and faults."""
+
+    robot_id: str
+    pose: Pose
+    geometry: Geometry
+    firmware: Khepera3Firmware
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    distance_travelled: float = 0.0
+
+    def faults_active(self, now: float) -> FaultPlan | None:
+        """The robot's fault plan if it is active at ``now``, else ``None``."""
+        return self.faults if self.faults.active(now) else None
+
+
+_REGISTRY: weakref.WeakValueDictionary[str, World] = weakref.WeakValueDictionary()
+_REGISTRY_LOCK = threading.Lock()
+
+
+def get_world(name: str) -> World:
+    """The registered world called ``name``; :class:`SimError` names the known ones."""
+    with _REGISTRY_LOCK:
+        world = _REGISTRY.get(name)
+        if world is None:
+            known = ", ".join(sorted(_REGISTRY)) or "none"
+            raise SimError(f"no emulated world named {name!r} (registered worlds: {known})")
+        return world
+
+
+class World:
+    """Robots and obstacles integrated on one clock.
+
+    Args:
+        clock: the world's time source.
+        name: registers the world for ``kh3sim://…?world=<name>`` links; must be
+            unique among live worlds.
+        physics_dt: longest integration step, seconds.
+    """
+
+    def __init__(self, clock: Clock, *, name: str | None = None, physics_dt: float = 0.005) -> None:
+        if not physics_dt > 0:
+            raise SimError(f"physics_dt must be > 0 s, got {physics_dt!r}")
+        self.clock = clock
+        self.name = name
+        self.physics_dt = physics_dt
+        self.robots: dict[str, EmulatedRobot] = {}
+        self.obstacles: list[Obstacle] = []
+        self.lock = threading.RLock()
+        self._t = clock.now()
+        if name is not None:
+            with _REGISTRY_LOCK:
+                if name in _REGISTRY:
+                    raise SimError(f"an emulated world named {name!r} already exists")
+                _REGISTRY[name] = self
+
+    def close(self) -> None:
+        """Unregister the world's name (its robots stay readable)."""
+        if self.name is not None:
+            with _REGISTRY_LOCK:
+                if _REGISTRY.get(self.name) is self:
+                    del _REGISTRY[self.name]
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    @property
+    def time(self) -> float:
+        """The time up to which the world is integrated, seconds."""
+        return self._t
+
+    def add_robot(
+        self,
+        robot_id: str,
+        x: float = 0.0,
+        y: float = 0.0,
+        theta: float = 0.0,
+        *,
+        firmware_version: tuple[int, int] = (3, 0),
+        geometry: Geometry = DEFAULT_GEOMETRY,
+        battery_voltage: float = 7.9,
+        seed: int = 0,
+    ) -> EmulatedRobot:
+        """Put a robot with a fresh firmware on the floor."""
+        with self.lock:
+            if robot_id in self.robots:
+                raise SimError(f"robot {robot_id!r} is already in this world")
+            for value, label in ((x, "x"), (y, "y"), (theta, "theta")):
+                if not math.isfinite(value):
+                    raise SimError(f"robot {robot_id!r}: {label} must be finite, got {value!r}")
+            self.sync()
+            firmware = Khepera3Firmware(
+                self, robot_id, version=firmware_version, battery_voltage=battery_voltage, seed=seed
+            )
+            robot = EmulatedRobot(robot_id, Pose(float(x), float(y), float(theta)), geometry, firmware)
+            self.robots[robot_id] = robot
+            return robot
+
+    def robot(self, robot_id: str) -> EmulatedRobot:
+        """The robot called ``robot_id``; :class:`SimError` names the known ones."""
+        try:
+            return self.robots[robot_id]
+        except KeyError:
+            known = ", ".join(sorted(self.robots)) or "none"
+            raise SimError(f"no robot {robot_id!r} in this world (robots: {known})") from None
+
+    def add_obstacle(self, x: float, y: float, radius: float, height: float = 0.10) -> Obstacle:
+        """Put a circular obstacle on the floor."""
+        obstacle = Obstacle(float(x), float(y), float(radius), float(height))
+        with self.lock:
+            self.obstacles.append(obstacle)
+        return obstacle
+
+    def sync(self) -> None:
+        """Integrate the world up to ``clock.now()``."""
+        with self.lock:
+            target = self.clock.now()
+            while self._t < target - 1e-12:
+                dt = min(self.physics_dt, target - self._t)
+                self._step(dt)
+                self._t += dt
+
+    def _step(self, dt: float) -> None:
+        for robot in self.robots.values():
+            left, right = robot.firmware.step(dt, self._t)
+            v = (left + right) / 2.0
+            omega = (right - left) / robot.geometry.axle_track
+            pose = robot.pose
+            if abs(omega) < 1e-9:
+                pose.x += v * dt * math.cos(pose.theta)
+                pose.y += v * dt * math.sin(pose.theta)
+            else:
+                radius = v / omega
+                new_theta = pose.theta + omega * dt
+                pose.x += radius * (math.sin(new_theta) - math.sin(pose.theta))
+                pose.y -= radius * (math.cos(new_theta) - math.cos(pose.theta))
+                pose.theta = math.atan2(math.sin(new_theta), math.cos(new_theta))
+            robot.distance_travelled += abs(v) * dt
+
+    def ranges(self, robot_id: str, bearing: float, half_cone: float, mount_radius: float) -> list[float]:
+        """Distances (m) from a body-mounted sensor to the surfaces it sees, nearest first.
+
+        The sensor sits ``mount_radius`` m from the robot's centre at ``bearing``
+        rad from its heading and looks outwards within ±``half_cone`` rad.
+        Obstacles and other robots' bodies (circles) are seen.
+        """
+        me = self.robots[robot_id]
+        direction = me.pose.theta + bearing
+        sx = me.pose.x + mount_radius * math.cos(direction)
+        sy = me.pose.y + mount_radius * math.sin(direction)
+        circles = [(o.x, o.y, o.radius) for o in self.obstacles]
+        circles += [
+            (r.pose.x, r.pose.y, r.geometry.body_radius) for r in self.robots.values() if r.robot_id != robot_id
+        ]
+        found = []
+        for cx, cy, radius in circles:
+            dx, dy = cx - sx, cy - sy
+            centre = math.hypot(dx, dy)
+            if centre <= radius:
+                found.append(0.0)
+                continue
+            off_axis = abs(
+                math.atan2(math.sin(math.atan2(dy, dx) - direction), math.cos(math.atan2(dy, dx) - direction))
+            )
+            if off_axis <= half_cone + math.asin(min(1.0, radius / centre)):
+                found.append(centre - radius)
+        return sorted(found)

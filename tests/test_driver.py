@@ -1,0 +1,169 @@
+"""khepera.Khepera3 against the emulator on a virtual clock: answers, faults, dead-man."""
+
+from __future__ import annotations
+
+import pytest
+import serial
+
+import sim
+from khepera import CommandRejected, Khepera3, LinkClosed, LinkTimeout, ProtocolError
+from tests.conftest import open_robot
+
+
+def advance(world: sim.World, seconds: float) -> None:
+    world.clock.advance(seconds)
+    world.sync()
+
+
+def test_reads_are_typed(robot):
+    assert robot.version() == (3, 0)
+    assert robot.read_speed() == (0, 0)
+    assert robot.read_encoders() == (0, 0)
+    assert len(robot.proximity()) == 12
+    assert robot.ultrasound(3).sensor == 3
+    assert robot.battery().voltage == pytest.approx(7.9, abs=0.01)
+    with pytest.raises(ValueError, match="unknown battery reading 'volts'"):
+        robot.battery_reading("volts")
+
+
+def test_set_velocity_moves_the_robot_as_commanded(world, robot):
+    sent = robot.set_velocity(0.1, 0.0)
+    assert sent.left == sent.right == round(0.1 * 218720)
+    for _ in range(50):  # 1 s, feeding the dead-man every 20 ms
+        advance(world, 0.02)
+        robot.set_velocity(0.1, 0.0)
+    pose = world.robot("1").pose
+    assert pose.x == pytest.approx(0.1 * 1.0 - 0.1 * 0.03, abs=3e-3)  # minus the motor lag
+    v, omega = robot.read_velocity()
+    assert v == pytest.approx(0.1, abs=1e-3) and omega == pytest.approx(0.0, abs=1e-3)
+
+
+def test_old_firmware_changes_the_units(world):
+    with open_robot(world, "old", query="firmware=2.1") as old:
+        assert old.profile.name == "firmware < 3.0"
+        assert old.set_velocity(0.1, 0.0).left == round(0.1 * 144010)
+
+
+def test_a_mute_robot_times_out_within_the_timeout(world, robot):
+    world.robot("1").faults = sim.FaultPlan(mute=True)
+    start = robot.clock.now()
+    with pytest.raises(LinkTimeout, match="no answer to b'E\\\\r' within 1 s \\(3 attempt") as info:
+        robot.read_speed()
+    assert isinstance(info.value, TimeoutError)
+    assert robot.clock.now() - start <= 1.0 + 0.02
+
+
+def test_a_late_answer_is_picked_up_by_the_retry(world, robot):
+    # 0.4 s is later than one attempt (1 s / 3); the retry arrives while the robot is busy,
+    # is discarded, and the retry reads the late answer: the call still ends within 1 s
+    world.robot("1").faults = sim.FaultPlan(delay=0.4)
+    start = robot.clock.now()
+    assert robot.read_speed() == (0, 0)
+    assert 0.4 <= robot.clock.now() - start < 1.0
+
+
+def test_an_answer_later_than_the_timeout_is_a_timeout(world, robot):
+    world.robot("1").faults = sim.FaultPlan(delay=1.5)
+    with pytest.raises(LinkTimeout):
+        robot.read_speed()
+
+
+def test_non_idempotent_write_waits_the_whole_timeout(world, robot):
+    world.robot("1").faults = sim.FaultPlan(delay=0.5)
+    robot.configure(1, 2)  # one attempt, 1 s budget: the 0.5 s late answer arrives in time
+    assert world.robot("1").firmware.config[1] == 2
+
+
+def test_corrupted_answers_are_retried_for_reads(world, robot):
+    world.robot("1").faults = sim.FaultPlan(corrupt=0.05)
+    successes = errors = 0
+    for _ in range(40):
+        try:
+            robot.read_encoders()
+            successes += 1
+        except (ProtocolError, LinkTimeout):
+            errors += 1
+    assert successes > 30  # three attempts make most reads succeed
+    world.robot("1").faults = sim.FaultPlan()
+    assert robot.read_encoders() == (0, 0)
+
+
+def test_garbage_never_escapes_as_a_bare_exception(world, robot):
+    world.robot("1").faults = sim.FaultPlan(corrupt=1.0)
+    for call in (robot.version, robot.read_speed, robot.proximity, lambda: robot.ultrasound(1), robot.stop):
+        with pytest.raises((ProtocolError, LinkTimeout, CommandRejected)):
+            call()
+
+
+def test_dropped_bytes_end_in_named_errors_not_hangs(world, robot):
+    world.robot("1").faults = sim.FaultPlan(drop=1.0)
+    with pytest.raises(LinkTimeout):
+        robot.set_speed(1000, 1000)
+
+
+def test_disconnect_is_link_closed(world, robot):
+    world.robot("1").faults = sim.FaultPlan(disconnect=True)
+    with pytest.raises(LinkClosed, match="robot 1: link lost"):
+        robot.read_speed()
+
+
+def test_dead_man_stops_a_robot_whose_host_went_silent(world, robot):
+    robot.set_velocity(0.1, 0.0)
+    advance(world, 0.25)
+    assert robot.deadman_stops == 0
+    assert world.robot("1").firmware.wheels[0].setpoint > 0
+    advance(world, 0.1)
+    assert robot.deadman_stops == 1
+    assert world.robot("1").firmware.wheels[0].setpoint == 0
+    advance(world, 1.0)
+    assert robot.deadman_stops == 1  # once stopped, it stays quiet
+
+
+def test_dead_man_can_be_switched_off(world):
+    with open_robot(world, deadman=None) as robot:
+        robot.set_velocity(0.1, 0.0)
+        advance(world, 2.0)
+        assert world.robot("1").firmware.wheels[0].setpoint > 0
+
+
+def test_leaving_the_context_stops_the_motors_even_on_exceptions(world):
+    with pytest.raises(RuntimeError), open_robot(world, deadman=None) as robot:
+        robot.set_velocity(0.1, 0.2)
+        raise RuntimeError("controller crashed")
+    assert [w.setpoint for w in world.robot("1").firmware.wheels] == [0, 0]
+    assert robot.closed
+    with pytest.raises(LinkClosed, match="driver is closed"):
+        robot.read_speed()
+    robot.close()  # idempotent
+
+
+def test_driver_takes_an_open_serial_object_and_leaves_it_open(world):
+    port = serial.serial_for_url(f"kh3sim://9?world={world.name}")
+    with Khepera3(port, clock=port.link_clock) as robot:
+        robot.set_speed(1000, 1000)
+    assert port.is_open
+    assert [w.setpoint for w in world.robot("9").firmware.wheels] == [0, 0]
+
+
+def test_unknown_port_is_link_closed_naming_it():
+    with pytest.raises(LinkClosed, match="cannot open port '/dev/does-not-exist'"):
+        Khepera3("/dev/does-not-exist")
+
+
+def test_bad_driver_arguments():
+    with pytest.raises(ValueError, match="timeout must be > 0"):
+        Khepera3("loop://", timeout=0)
+    with pytest.raises(ValueError, match="deadman must be > 0"):
+        Khepera3("loop://", deadman=0)
+
+
+def test_a_loopback_echo_is_a_protocol_error_not_a_hang():
+    # loop:// echoes the command: "D,..." is not an answer starting with "d"
+    with Khepera3("loop://", timeout=0.2, deadman=None) as robot, pytest.raises(ProtocolError, match="'d'"):
+        robot.set_speed(100, 100)
+
+
+def test_rejected_command(world, robot):
+    world.robot("1").firmware._handlers.pop("Z")  # a firmware without Z answers '$'
+    with pytest.raises(CommandRejected, match="rejected command 'Z'"):
+        robot.reset_timestamp()

@@ -1,0 +1,64 @@
+"""khepera-sim: address lines first on stdout, real pyserial paths, clean shutdown."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from hil.conftest import start_khepera_sim, stop_process
+from khepera import Khepera3, LinkTimeout
+
+
+def test_pty_prints_one_line_per_robot_then_serves():
+    process, robots = start_khepera_sim("--pty", "--robots", "3")
+    try:
+        assert [robot_id for robot_id, _ in robots] == ["1", "2", "3"]
+        for _, path in robots:
+            assert os.path.exists(path)
+            with Khepera3(path) as robot:
+                assert robot.version() == (3, 0)
+    finally:
+        stop_process(process)
+    assert process.returncode == 0
+
+
+def test_tcp_prints_socket_urls_and_sigint_stops_it():
+    process, robots = start_khepera_sim("--tcp", "127.0.0.1:0", "--robots", "2")
+    try:
+        addresses = [address for _, address in robots]
+        assert all(a.startswith("socket://127.0.0.1:") for a in addresses)
+        assert len(set(addresses)) == 2
+        with Khepera3(addresses[1]) as robot:
+            assert robot.read_encoders() == (0, 0)
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=5)
+        stop_process(process)
+    assert process.returncode == 0
+
+
+def test_fault_options_reach_the_robots():
+    process, robots = start_khepera_sim("--tcp", "127.0.0.1:0", "--mute")
+    try:
+        with Khepera3(robots[0][1], timeout=0.3, deadman=None) as robot, pytest.raises(LinkTimeout):
+            robot.version()
+    finally:
+        stop_process(process)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--tcp", "nowhere"], "--tcp expects HOST:PORT"),
+        (["--pty", "--robots", "0"], "--robots must be at least 1"),
+        (["--pty", "--drop", "2"], "fault drop is a probability"),
+        (["--pty", "--obstacle", "1,2"], "--obstacle expects X,Y,R"),
+    ],
+)
+def test_bad_arguments_are_named(args, message, capsys):
+    from sim.cli import main
+
+    assert main(args) == 2
+    assert message in capsys.readouterr().err

@@ -1,0 +1,82 @@
+"""sim.world and the kh3sim:// URL handler: kinematics, registry, links, byte times."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import serial
+
+import sim
+from khepera import LinkClock, VirtualClock
+from sim.link import LinkEndpoint
+
+
+def test_unicycle_arc_integration_is_exact():
+    world = sim.World(VirtualClock(), physics_dt=0.01)
+    robot = world.add_robot("1")
+    wheels = robot.firmware.wheels
+    for wheel in wheels:
+        wheel.mode = "open_loop"
+    wheels[0].speed = wheels[0].setpoint = 0.05 * 218720
+    wheels[1].speed = wheels[1].setpoint = 0.10 * 218720
+    world.clock.advance(2.0)
+    world.sync()
+    v, omega = 0.075, 0.05 / 0.0885
+    theta = omega * 2.0
+    assert robot.pose.theta == pytest.approx(theta, abs=1e-6)
+    assert robot.pose.x == pytest.approx(v / omega * math.sin(theta), abs=1e-6)
+    assert robot.pose.y == pytest.approx(v / omega * (1 - math.cos(theta)), abs=1e-6)
+
+
+def test_worlds_never_share_state():
+    with sim.World(VirtualClock(), name="a") as a, sim.World(VirtualClock(), name="b") as b:
+        serial.serial_for_url("kh3sim://1?world=a&x=1.5").write(b"D,l1000,l1000\r")
+        assert "1" in a.robots and "1" not in b.robots
+        assert a.robot("1").pose.x == 1.5
+
+
+def test_named_world_must_exist_and_names_are_unique():
+    with pytest.raises(serial.SerialException, match="no emulated world named 'nowhere'"):
+        serial.serial_for_url("kh3sim://1?world=nowhere")
+    with sim.World(VirtualClock(), name="dup"), pytest.raises(sim.SimError, match="already exists"):
+        sim.World(VirtualClock(), name="dup")
+
+
+def test_url_options_are_checked():
+    with pytest.raises(serial.SerialException, match="unknown option 'speed'"):
+        serial.serial_for_url("kh3sim://1?speed=3")
+    with pytest.raises(serial.SerialException, match="fault option drop='lots' is not a valid float"):
+        serial.serial_for_url("kh3sim://1?drop=lots")
+    with pytest.raises(serial.SerialException, match="names no robot"):
+        serial.serial_for_url("kh3sim://")
+
+
+def test_virtual_reads_charge_byte_times_to_the_link_clock():
+    with sim.World(VirtualClock(), name="bytes") as world:
+        port = serial.serial_for_url("kh3sim://1?world=bytes", baudrate=115200, timeout=0.5)
+        assert isinstance(port.link_clock, LinkClock)
+        port.write(b"D,l20000,l20000\r")  # 16 bytes
+        answer = port.read(3)
+        assert answer == b"d\r\n"
+        assert port.link_clock.overrun() == pytest.approx(19 * 10 / 115200)
+        assert world.clock.now() == 0.0  # the shared clock did not move
+        port.link_clock.wait_until(port.link_clock.now())
+        assert port.read(1) == b""  # nothing pending: the timeout is charged, not waited
+        assert port.link_clock.overrun() == pytest.approx(19 * 10 / 115200 + 0.5)
+
+
+def test_input_during_processing_is_discarded():
+    world = sim.World(VirtualClock())
+    robot = world.add_robot("1")
+    link = LinkEndpoint(world, robot, processing=0.01)
+    link.feed(b"B\r", 0.0)
+    link.feed(b"E\r", 0.0002)  # arrives while the firmware is busy with B
+    assert link.discarded == 2
+    assert link.take(1.0) == b"b,3,0\r\n"
+
+
+def test_standalone_url_runs_in_real_time():
+    port = serial.serial_for_url("kh3sim://alone", timeout=0.1)
+    port.write(b"B\r")
+    assert port.read(7) == b"b,3,0\r\n"
