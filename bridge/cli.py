@@ -1,0 +1,270 @@
+"""``formation-bridge``: run the formation controller on real or emulated Khepera III robots.
+
+formation-bridge --mock                                  # the default scenario on emulated robots
+formation-bridge --mock --scenario hil/scenarios/fig7_obstacles.yaml --plot out/
+formation-bridge --config lab.yaml --port 1=/dev/ttyUSB0 --port 2=/dev/rfcomm0
+formation-bridge plot out/run.csv --out out/
+formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from khepera import Khepera3, KheperaError
+from khepera.clock import RealClock
+
+from .config import Config, ConfigError, load_config
+from .runlog import RunLog, write_summary
+from .runtime import RunInterrupted, Runtime
+
+DEFAULT_SCENARIO = "fig6_triangle_to_diamond.yaml"
+DEFAULT_OUTPUT = Path("out")
+
+log = logging.getLogger("formation-bridge")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="formation-bridge",
+        description="Formation navigation of Khepera III robots (Benzerrouk et al., IROS 2010).",
+        epilog="Sub-commands: 'formation-bridge plot LOG.csv --out DIR', 'formation-bridge stop PORT...'.",
+    )
+    parser.add_argument("--config", metavar="FILE.yaml", help="platform configuration")
+    parser.add_argument("--scenario", metavar="FILE.yaml", help="a configuration plus its simulation section")
+    parser.add_argument(
+        "--port",
+        action="append",
+        default=[],
+        metavar="[ID=]DEVICE",
+        help="robot link (repeatable); a single --port DEVICE runs one robot",
+    )
+    parser.add_argument("--mock", action="store_true", help="run on emulated robots (kh3sim://) on a virtual clock")
+    parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
+    parser.add_argument("--camera-source", metavar="FILE", help="recorded video standing in for the camera")
+    parser.add_argument("--duration", type=float, metavar="SECONDS", help="run time (default: from the file)")
+    parser.add_argument("--log", metavar="FILE.csv", help="run log (mock default: out/run.csv)")
+    parser.add_argument("--summary", metavar="FILE.json", help="run summary (mock default: out/summary.json)")
+    parser.add_argument("--plot", metavar="DIR", help="write the paper's figure panels as PNG (needs matplotlib)")
+    parser.add_argument(
+        "--speed-scale",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="scale every speed and the trajectory by F <= 1 (slow first runs)",
+    )
+    parser.add_argument("--print-config", action="store_true", help="print a commented default configuration")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log more to stderr")
+    return parser
+
+
+def default_scenario() -> Path:
+    import hil
+
+    return Path(hil.__file__).parent / "scenarios" / DEFAULT_SCENARIO
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "plot":
+        return _plot_main(argv[1:])
+    if argv and argv[0] == "stop":
+        return _stop_main(argv[1:])
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        stream=sys.stderr,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if args.print_config:
+        print(default_scenario().read_text(encoding="utf-8"), end="")
+        return 0
+    try:
+        return _run(args)
+    except ConfigError as error:
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 2
+    except KheperaError as error:
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.camera or args.camera_source:
+        print(
+            "formation-bridge: --camera and --camera-source need the tracker, which is not built yet", file=sys.stderr
+        )
+        return 2
+    if not 0 < args.speed_scale <= 1:
+        print(f"formation-bridge: --speed-scale must be in (0, 1], got {args.speed_scale}", file=sys.stderr)
+        return 2
+    if args.mock:
+        path = Path(args.scenario or args.config or default_scenario())
+        config = load_config(path, require_simulation=True)
+        from .mock import build_mock
+
+        platform = build_mock(config)
+        drivers, clock, advance = platform.drivers, platform.clock, platform.advance
+        poses: Any = platform.poses
+        truth: Any = platform.poses.truth
+        output = DEFAULT_OUTPUT
+        log_path = args.log or output / "run.csv"
+        summary_path = args.summary or output / "summary.json"
+        closer = platform.close
+    else:
+        if not args.config:
+            print("formation-bridge: real robots need --config FILE.yaml (or use --mock)", file=sys.stderr)
+            return 2
+        config = load_config(args.config)
+        drivers = _open_real(config, args.port)
+        clock, advance, truth = RealClock(), None, None
+        poses = _real_poses(config, drivers)
+        log_path, summary_path = args.log, args.summary
+
+        def closer() -> None:
+            for driver in drivers.values():
+                driver.close()
+
+    run_log = RunLog(log_path)
+    runtime = Runtime(
+        config, drivers, poses, clock, run_log=run_log, advance=advance, truth=truth, speed_scale=args.speed_scale
+    )
+    _install_signal_handlers()
+    try:
+        summary = runtime.run(args.duration or config.duration)
+    finally:
+        summary = getattr(runtime, "summary_result", None)
+        run_log.close()
+        if summary is not None and summary_path:
+            write_summary(summary_path, summary)
+        closer()
+    if args.plot:
+        from .plot import plot_run
+
+        try:
+            written = plot_run(log_path, args.plot, config)
+        except ImportError:
+            print("formation-bridge: --plot needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
+            return 2
+        print(f"plots: {', '.join(str(p) for p in written)}")
+    print(_describe(summary, log_path, summary_path))
+    return 0
+
+
+def _describe(summary: dict[str, Any], log_path: Any, summary_path: Any) -> str:
+    lines = [
+        f"run ended at t={summary['end_time']:.2f} s: {summary['end_reason']}; "
+        f"collisions: {summary['collisions']['total']}; overruns: {summary['overruns']}"
+    ]
+    for robot_id, stats in summary["robots"].items():
+        settle = stats["settle_time_after_start"]
+        lines.append(
+            f"  robot {robot_id}: settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
+            f"final error {stats['final_error'] if stats['final_error'] is None else round(stats['final_error'], 4)} m, "
+            f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
+            f"switches {stats['switches']}"
+        )
+    if log_path:
+        lines.append(f"log: {log_path}")
+    if summary_path:
+        lines.append(f"summary: {summary_path}")
+    return "\n".join(lines)
+
+
+def _open_real(config: Config, ports: list[str]) -> dict[str, Khepera3]:
+    by_id = {r.robot_id: r.port for r in config.robots}
+    for spec in ports:
+        robot_id, sep, device = spec.partition("=")
+        if not sep:
+            if len(config.robots) != 1:
+                raise ConfigError(config.source, [f"--port {spec}: name the robot (ID=DEVICE), the file has several"])
+            robot_id, device = config.robots[0].robot_id, spec
+        if robot_id not in by_id:
+            raise ConfigError(config.source, [f"--port {spec}: no robot {robot_id!r} in the file"])
+        by_id[robot_id] = device
+    missing = [rid for rid, port in by_id.items() if not port]
+    if missing:
+        raise ConfigError(config.source, [f"robots {missing} have no port (set robots[].port or --port ID=DEVICE)"])
+    drivers: dict[str, Khepera3] = {}
+    try:
+        for robot_id, port in by_id.items():
+            drivers[robot_id] = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=config.geometry)
+            drivers[robot_id].profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
+    except KheperaError:
+        for driver in drivers.values():
+            driver.close()
+        raise
+    return drivers
+
+
+def _real_poses(config: Config, drivers: dict[str, Khepera3]) -> Any:
+    if config.pose_source == "odometry":
+        from .poses import OdometryPoses
+
+        starts = {}
+        for robot in config.robots:
+            if robot.initial_pose is None:
+                raise ConfigError(config.source, [f"robots: robot {robot.robot_id} needs initial_pose for odometry"])
+            starts[robot.robot_id] = robot.initial_pose
+        return OdometryPoses(drivers, starts, config.geometry)
+    raise ConfigError(
+        config.source,
+        [
+            f"pose_source: {config.pose_source!r} is not available on real robots yet; "
+            "use 'odometry' (the camera tracker is a later issue)"
+        ],
+    )
+
+
+def _install_signal_handlers() -> None:
+    def handler(signum: int, frame: object) -> None:
+        raise RunInterrupted(f"interrupted ({signal.Signals(signum).name})")
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _plot_main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="formation-bridge plot", description="Draw the paper's panels from a log.")
+    parser.add_argument("log", help="run log CSV")
+    parser.add_argument("--out", default="out", help="output folder (default out/)")
+    parser.add_argument("--config", help="configuration or scenario, to draw the obstacles")
+    args = parser.parse_args(argv)
+    try:
+        from .plot import plot_run
+
+        config = load_config(args.config) if args.config else None
+        written = plot_run(args.log, args.out, config)
+    except ImportError:
+        print("formation-bridge plot: needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
+        return 2
+    except (ConfigError, OSError, ValueError) as error:
+        print(f"formation-bridge plot: {error}", file=sys.stderr)
+        return 2
+    print(f"plots: {', '.join(str(p) for p in written)}")
+    return 0
+
+
+def _stop_main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="formation-bridge stop", description="Stop robots left moving.")
+    parser.add_argument("ports", nargs="+", help="serial devices or URLs")
+    args = parser.parse_args(argv)
+    status = 0
+    for port in args.ports:
+        try:
+            with Khepera3(port, deadman=None, profile=None) as robot:
+                robot.stop()
+            print(f"{port}: stopped")
+        except KheperaError as error:
+            print(f"{port}: could not stop: {error}", file=sys.stderr)
+            status = 1
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,178 @@
+"""The virtual structure: a main dynamical target on a trajectory, and its nodes. Pure.
+
+The main target moves along a path (straight line, circle, or waypoint polyline)
+at speed ``v_T``, with optional pauses and a final stop. Node ``j`` sits at
+distance ``D_j`` and angle ``Phi_j`` (counter-clockwise from the target's heading)
+from it (control-notes §1):
+
+    x_Tj = x_T + D_j cos(theta_T + Phi_j),   y_Tj = y_T + D_j sin(theta_T + Phi_j)
+
+While the structure translates every node moves like the target (the paper's
+eq. 1). When it turns (circle), node ``j`` moves at
+``v_T u(theta_T) + dtheta_T D_j u(theta_T + Phi_j + pi/2)``; its own speed and
+heading are used for eq. (12) (control-notes §1, PROPOSAL).
+
+Units: metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+
+class TargetState(NamedTuple):
+    """A moving point: position (m), heading (rad), speed (m/s), turn rate (rad/s)."""
+
+    x: float
+    y: float
+    theta: float
+    v: float
+    omega: float
+
+
+@dataclass(frozen=True)
+class Node:
+    """A secondary target: ``distance`` D_j (m) and ``angle`` Phi_j (rad) from the main target.
+
+    ``active_from`` / ``active_until`` (s) let nodes appear and disappear while
+    running (the paper's triangle → diamond).
+    """
+
+    node_id: int
+    distance: float
+    angle: float
+    active_from: float = 0.0
+    active_until: float = math.inf
+
+    def active(self, t: float) -> bool:
+        return self.active_from <= t < self.active_until
+
+
+class Path:
+    """A path parametrised by arc length s (m): pose and curvature at s."""
+
+    length: float = math.inf
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        """(x, y, heading, curvature) at arc length ``s`` (clamped to the path)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class LinePath(Path):
+    """Straight line from (x, y) with heading ``theta``."""
+
+    x: float
+    y: float
+    theta: float
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        return self.x + s * math.cos(self.theta), self.y + s * math.sin(self.theta), self.theta, 0.0
+
+
+@dataclass(frozen=True)
+class CirclePath(Path):
+    """Circle of ``radius`` around (cx, cy), starting at angle ``start_angle``; ``clockwise`` sets the sense."""
+
+    cx: float
+    cy: float
+    radius: float
+    start_angle: float = 0.0
+    clockwise: bool = False
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        sign = -1.0 if self.clockwise else 1.0
+        phi = self.start_angle + sign * s / self.radius
+        x = self.cx + self.radius * math.cos(phi)
+        y = self.cy + self.radius * math.sin(phi)
+        return x, y, phi + sign * math.pi / 2, sign / self.radius
+
+
+class PolylinePath(Path):
+    """Straight legs through waypoints; the target stops at the last one."""
+
+    def __init__(self, points: list[tuple[float, float]]) -> None:
+        if len(points) < 2:
+            raise ValueError("a polyline needs at least two waypoints")
+        self.points = [(float(x), float(y)) for x, y in points]
+        self.cumulative = [0.0]
+        for (x0, y0), (x1, y1) in zip(self.points, self.points[1:], strict=False):
+            leg = math.hypot(x1 - x0, y1 - y0)
+            if leg == 0:
+                raise ValueError(f"two consecutive waypoints are equal: {(x0, y0)}")
+            self.cumulative.append(self.cumulative[-1] + leg)
+        self.length = self.cumulative[-1]
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        s = min(max(s, 0.0), self.length)
+        for i in range(len(self.points) - 1):
+            if s <= self.cumulative[i + 1] or i == len(self.points) - 2:
+                (x0, y0), (x1, y1) = self.points[i], self.points[i + 1]
+                leg = self.cumulative[i + 1] - self.cumulative[i]
+                f = (s - self.cumulative[i]) / leg
+                return x0 + f * (x1 - x0), y0 + f * (y1 - y0), math.atan2(y1 - y0, x1 - x0), 0.0
+        raise AssertionError("unreachable")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """The main target's motion: a path travelled at ``speed`` m/s.
+
+    ``pauses`` are (start, end) time windows (s) in which the target stands
+    still; from ``stop_time`` (s) it stops for good; it also stops at the end of
+    a finite path.
+    """
+
+    path: Path
+    speed: float
+    pauses: tuple[tuple[float, float], ...] = ()
+    stop_time: float = math.inf
+
+    def moving_time(self, t: float) -> float:
+        """Seconds of motion up to time ``t``."""
+        t_end = min(t, self.stop_time)
+        paused = sum(max(0.0, min(end, t_end) - start) for start, end in self.pauses if start < t_end)
+        return max(0.0, t_end - paused)
+
+    def state(self, t: float) -> TargetState:
+        """The main target at time ``t`` (s)."""
+        s = self.speed * self.moving_time(t)
+        moving = t < self.stop_time and not any(start <= t < end for start, end in self.pauses)
+        moving = moving and s < self.path.length
+        x, y, theta, curvature = self.path.at(s)
+        v = self.speed if moving else 0.0
+        return TargetState(x, y, theta, v, v * curvature)
+
+    def scaled(self, factor: float) -> Trajectory:
+        """The same path at ``factor`` times the speed (pauses and stop unchanged)."""
+        return Trajectory(self.path, self.speed * factor, self.pauses, self.stop_time)
+
+
+def node_state(target: TargetState, node: Node) -> TargetState:
+    """Pose and motion of ``node`` for the main target ``target``."""
+    angle = target.theta + node.angle
+    x = target.x + node.distance * math.cos(angle)
+    y = target.y + node.distance * math.sin(angle)
+    vx = target.v * math.cos(target.theta) - target.omega * node.distance * math.sin(angle)
+    vy = target.v * math.sin(target.theta) + target.omega * node.distance * math.cos(angle)
+    speed = math.hypot(vx, vy)
+    heading = math.atan2(vy, vx) if speed > 1e-9 else target.theta
+    return TargetState(x, y, heading, speed, target.omega)
+
+
+@dataclass(frozen=True)
+class Formation:
+    """The nodes of the virtual structure and the trajectory of its main target."""
+
+    trajectory: Trajectory
+    nodes: tuple[Node, ...]
+
+    def target(self, t: float) -> TargetState:
+        return self.trajectory.state(t)
+
+    def active_nodes(self, t: float) -> dict[int, TargetState]:
+        """Node id → node state for every node active at ``t``."""
+        target = self.target(t)
+        return {node.node_id: node_state(target, node) for node in self.nodes if node.active(t)}

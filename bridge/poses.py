@@ -1,0 +1,83 @@
+"""Where robot poses come from: the simulator's ground truth, wheel odometry, (later) the camera.
+
+A pose source answers ``poses(t)`` with robot id → (x m, y m, θ rad) for the
+robots it sees now; a robot it does not see is absent.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from khepera import Khepera3
+from khepera.units import Geometry
+
+
+class PoseSource(Protocol):
+    def poses(self, t: float) -> dict[str, tuple[float, float, float]]: ...
+
+
+class TruthPoses:
+    """Ground truth of an emulated world plus Gaussian noise clipped at 2σ (what a ceiling camera gives).
+
+    Args:
+        world: a :class:`sim.World`.
+        position_noise: m, the largest position error (σ = half of it).
+        heading_noise: rad, the largest heading error (σ = half of it).
+        seed: noise seed.
+    """
+
+    def __init__(self, world: object, position_noise: float, heading_noise: float, seed: int) -> None:
+        self.world = world
+        self.position_noise = position_noise
+        self.heading_noise = heading_noise
+        self._rng = np.random.default_rng(seed)
+
+    def _noise(self, bound: float) -> float:
+        if bound <= 0:
+            return 0.0
+        return float(np.clip(self._rng.normal(0.0, bound / 2), -bound, bound))
+
+    def truth(self) -> dict[str, tuple[float, float, float]]:
+        return {rid: (r.pose.x, r.pose.y, r.pose.theta) for rid, r in self.world.robots.items()}  # type: ignore[attr-defined]
+
+    def poses(self, t: float) -> dict[str, tuple[float, float, float]]:
+        out = {}
+        for robot_id, (x, y, theta) in self.truth().items():
+            angle = theta + self._noise(self.heading_noise)
+            out[robot_id] = (
+                x + self._noise(self.position_noise),
+                y + self._noise(self.position_noise),
+                math.atan2(math.sin(angle), math.cos(angle)),
+            )
+        return out
+
+
+class OdometryPoses:
+    """Dead reckoning from each robot's encoders, starting at its configured pose."""
+
+    def __init__(self, drivers: dict[str, Khepera3], start: dict[str, tuple[float, float, float]], geometry: Geometry):
+        self.drivers = drivers
+        self.geometry = geometry
+        self._pose = {rid: list(pose) for rid, pose in start.items()}
+        self._last: dict[str, tuple[int, int]] = {}
+        for robot_id, driver in drivers.items():
+            driver.reset_encoders()
+            self._last[robot_id] = (0, 0)
+
+    def poses(self, t: float) -> dict[str, tuple[float, float, float]]:
+        for robot_id, driver in self.drivers.items():
+            encoders = driver.read_encoders()
+            last = self._last[robot_id]
+            self._last[robot_id] = (encoders.left, encoders.right)
+            left = driver.profile.pulses_to_m(encoders.left - last[0])
+            right = driver.profile.pulses_to_m(encoders.right - last[1])
+            pose = self._pose[robot_id]
+            distance, turn = (left + right) / 2, (right - left) / self.geometry.axle_track
+            mid = pose[2] + turn / 2
+            pose[0] += distance * math.cos(mid)
+            pose[1] += distance * math.sin(mid)
+            pose[2] = math.atan2(math.sin(pose[2] + turn), math.cos(pose[2] + turn))
+        return {rid: (p[0], p[1], p[2]) for rid, p in self._pose.items()}

@@ -1,0 +1,162 @@
+"""The run log (CSV, flushed every step) and the run summary (JSON)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+COLUMNS = (
+    "t",
+    "robot",
+    "x",
+    "y",
+    "theta",
+    "node",
+    "node_x",
+    "node_y",
+    "mode",
+    "obstacle",
+    "d",
+    "V",
+    "v",
+    "omega",
+    "left",
+    "right",
+    "x_true",
+    "y_true",
+    "theta_true",
+)
+SETTLE_TOLERANCE = 0.02
+"""m: the distance error a robot must stay under to count as settled."""
+
+
+class RunLog:
+    """CSV with its header first, one row per robot per step, flushed after every step."""
+
+    def __init__(self, path: str | Path | None) -> None:
+        self._file: TextIO | None = None
+        self._writer: Any = None
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
+            self._writer = csv.writer(self._file)
+            self._writer.writerow(COLUMNS)
+            self._file.flush()
+
+    def write_step(self, rows: list[dict[str, Any]]) -> None:
+        if self._writer is None:
+            return
+        for row in rows:
+            self._writer.writerow([_format(row.get(column, "")) for column in COLUMNS])
+        self._file.flush()  # type: ignore[union-attr]
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return "" if value is None else str(value)
+
+
+@dataclass
+class RobotStats:
+    """Per-robot figures accumulated during a run."""
+
+    start_time: float
+    last_above: float | None = None
+    first_row: bool = True
+    final_error: float = math.nan
+    min_obstacle_clearance: float = math.inf
+    min_robot_clearance: float = math.inf
+    switches: int = 0
+    in_obstacle_contact: bool = False
+    in_robot_contact: set[str] = field(default_factory=set)
+
+
+class SummaryBuilder:
+    """Accumulates the summary while the run goes."""
+
+    def __init__(self) -> None:
+        self.robots: dict[str, RobotStats] = {}
+        self.collisions = {"robot_robot": 0, "robot_obstacle": 0}
+        self.overruns = {"compute": 0, "link": 0}
+        self.steps = 0
+
+    def robot(self, robot_id: str, start_time: float) -> RobotStats:
+        return self.robots.setdefault(robot_id, RobotStats(start_time))
+
+    def record_error(self, robot_id: str, t: float, d: float) -> None:
+        stats = self.robots[robot_id]
+        if math.isnan(d) or d >= SETTLE_TOLERANCE:
+            stats.last_above = t
+        stats.final_error = d
+
+    def record_clearances(
+        self, positions: dict[str, tuple[float, float]], obstacles: list[tuple[float, float, float]], body: float
+    ) -> None:
+        ids = sorted(positions)
+        for robot_id in ids:
+            stats = self.robots.get(robot_id)
+            if stats is None:
+                continue
+            x, y = positions[robot_id]
+            clearance = min((math.hypot(x - ox, y - oy) - r - body for ox, oy, r in obstacles), default=math.inf)
+            stats.min_obstacle_clearance = min(stats.min_obstacle_clearance, clearance)
+            touching = clearance < 0
+            if touching and not stats.in_obstacle_contact:
+                self.collisions["robot_obstacle"] += 1
+            stats.in_obstacle_contact = touching
+            for other in ids:
+                if other == robot_id:
+                    continue
+                ox, oy = positions[other]
+                gap = math.hypot(x - ox, y - oy) - 2 * body
+                stats.min_robot_clearance = min(stats.min_robot_clearance, gap)
+                if gap < 0 and other not in stats.in_robot_contact:
+                    stats.in_robot_contact.add(other)
+                    if robot_id < other:
+                        self.collisions["robot_robot"] += 1
+                elif gap >= 0:
+                    stats.in_robot_contact.discard(other)
+
+    def build(self, end_time: float, reason: str, extra: dict[str, Any]) -> dict[str, Any]:
+        robots = {}
+        for robot_id, stats in sorted(self.robots.items()):
+            settled = None
+            if not math.isnan(stats.final_error) and stats.final_error < SETTLE_TOLERANCE:
+                settled = stats.start_time if stats.last_above is None else stats.last_above
+            robots[robot_id] = {
+                "start_time": stats.start_time,
+                "settle_time": settled,
+                "settle_time_after_start": None if settled is None else round(settled - stats.start_time, 3),
+                "final_error": _finite(stats.final_error),
+                "min_obstacle_clearance": _finite(stats.min_obstacle_clearance),
+                "min_robot_clearance": _finite(stats.min_robot_clearance),
+                "switches": stats.switches,
+            }
+        return {
+            "end_time": round(end_time, 6),
+            "end_reason": reason,
+            "steps": self.steps,
+            "collisions": {**self.collisions, "total": sum(self.collisions.values())},
+            "overruns": self.overruns,
+            "robots": robots,
+            **extra,
+        }
+
+
+def _finite(value: float) -> float | None:
+    return None if (math.isnan(value) or math.isinf(value)) else round(value, 6)
+
+
+def write_summary(path: str | Path, summary: dict[str, Any]) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
