@@ -21,7 +21,16 @@ from khepera.units import DEFAULT_GEOMETRY, Geometry
 
 from .assignment import Claim, OptimalAssigner, greedy_assignment, sorted_distances
 from .attraction import attraction_setpoint
-from .avoidance import Avoidance, Circle, avoidance_setpoint, select_obstacle
+from .avoidance import (
+    Avoidance,
+    Circle,
+    avoidance_setpoint,
+    find_latched,
+    hard_override,
+    influence_radius,
+    merge_overlapping,
+    select_obstacle,
+)
 from .control_law import control
 from .formation import TargetState
 from .params import ControllerParams
@@ -136,22 +145,45 @@ class RobotAgent:
         node = nodes[node_id]
         d_node = math.hypot(node.x - x, node.y - y)
 
+        # higher-priority robots are avoided like obstacles; lower-priority ones only by the hard
+        # override (bodies about to touch): a newcomer that keeps to its own influence margin never
+        # comes that close, so it cannot push a robot off its node; one that does is yielded to
         circles = list(obstacles)
+        guards: list[Circle] = []
         if params.avoid_robots:
-            circles += [
-                Circle(f"robot {o.robot_id}", o.x, o.y, params.robot_radius)
-                for o in others
-                if o.priority < self.priority
-            ]
-        by_key = {c.key: c for c in circles}
+            for o in others:
+                circle = Circle(f"robot {o.robot_id}", o.x, o.y, params.robot_radius)
+                if o.priority < self.priority:
+                    circles.append(circle)
+                else:
+                    guards.append(circle)
+        bodies = circles + guards  # every single body, for the hard override
+        circles = merge_overlapping(circles, params)
 
         if memory.avoidance is not None:
-            circle = by_key.get(memory.avoidance.key)
+            if memory.avoidance.hard:
+                circle = next((c for c in bodies if c.key == memory.avoidance.key), None)
+            else:
+                circle = find_latched(memory.avoidance.key, circles + guards)
+            if circle is not None and circle.key != memory.avoidance.key:
+                # the latched obstacle joined or left a cluster: follow it, keep the sense and phase,
+                # and never orbit closer than the robot is now
+                here = math.hypot(x - circle.x, y - circle.y)
+                memory.avoidance.key = circle.key
+                memory.avoidance.influence = max(
+                    influence_radius(circle, node.x, node.y, params), min(memory.avoidance.influence, here)
+                )
+                memory.avoidance.rc = max(memory.avoidance.rc, here)
             limit = memory.avoidance.influence + params.exit_margin
             if circle is None or math.hypot(x - circle.x, y - circle.y) > limit:
                 memory.avoidance = None  # escaped (or the obstacle is no longer perceived)
         if memory.avoidance is None:
             memory.avoidance = select_obstacle(x, y, node.x, node.y, circles, self.period, params)
+        latched = memory.avoidance.key if memory.avoidance is not None else None
+        urgent = hard_override(x, y, node.x, node.y, [c for c in bodies if c.key != latched], params)
+        if urgent is not None:
+            memory.avoidance = urgent
+        by_key = {c.key: c for c in circles + guards + bodies}
 
         v_floor = 0.0
         if memory.avoidance is not None:

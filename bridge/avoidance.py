@@ -1,8 +1,9 @@
 """Limit-cycle obstacle avoidance: eqs. (17)-(19) and Algorithm 2, as control-notes §2-§3 settle them. Pure.
 
 Activation (notes §12.1): an obstacle constrains the robot when the robot is
-inside its influence circle R_I = R_O + R_r + Δ, the segment robot → node cuts
-that circle, and the robot has not passed the obstacle yet (x_O ≤ 0); the
+inside its influence circle R_I = R_O + R_r + Δ and has not passed the obstacle
+yet (x_O ≤ 0). (The notes' third test, "the segment robot → node cuts the
+circle", always holds for a robot inside the circle, so it is not coded.) The
 closest by d - R_I wins and is latched with its sense until the robot leaves
 the circle (d > R_I). Inside R_O + R_r + Δ/2 of any obstacle the robot avoids it
 regardless (hard override, starting repulsive). A node inside an influence
@@ -51,6 +52,8 @@ class Avoidance:
     influence: float
     rc: float
     phase: str = "attractive"
+    hard: bool = False
+    """Started by the hard override: latched on one body, not on the cluster it may belong to."""
 
 
 class AvoidanceSetpoint(NamedTuple):
@@ -60,6 +63,59 @@ class AvoidanceSetpoint(NamedTuple):
     omega_s: float
     d_s: float
     phase_changed: bool
+
+
+def merge_overlapping(circles: list[Circle], params: ControllerParams) -> list[Circle]:
+    """Merge circles whose influence circles overlap into one enclosing circle each (notes §8).
+
+    Two obstacles closer than 2 (R_r + Δ) leave no room to orbit between them:
+    the robot would flip between two limit cycles and end up in the gap. A merged
+    circle's key joins its members' keys with ``+`` (sorted), so a latch can
+    follow a cluster whose membership changes.
+    """
+    gap = 2.0 * (params.robot_radius + params.delta)
+    parent = list(range(len(circles)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, a in enumerate(circles):
+        for j in range(i + 1, len(circles)):
+            b = circles[j]
+            if math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
+                parent[root(i)] = root(j)
+    clusters: dict[int, list[Circle]] = {}
+    for i, circle in enumerate(circles):
+        clusters.setdefault(root(i), []).append(circle)
+    merged = []
+    for members in clusters.values():
+        if len(members) == 1:
+            merged.append(members[0])
+            continue
+        members = sorted(members, key=lambda c: -c.radius)
+        cx, cy, r = members[0].x, members[0].y, members[0].radius
+        for m in members[1:]:
+            dist = math.hypot(m.x - cx, m.y - cy)
+            if dist + m.radius <= r:
+                continue
+            new_r = (dist + r + m.radius) / 2.0
+            shift = new_r - r
+            cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+        key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
+        merged.append(Circle(key, cx, cy, r))
+    return merged
+
+
+def find_latched(key: str, circles: list[Circle]) -> Circle | None:
+    """The circle that now holds any member of the latched ``key`` (clusters merge and split)."""
+    members = set(key.split("+"))
+    for circle in circles:
+        if members & set(circle.key.split("+")):
+            return circle
+    return None
 
 
 def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: float) -> tuple[float, float]:
@@ -73,15 +129,6 @@ def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: fl
     return rx * ux + ry * uy, ux * ry - uy * rx
 
 
-def segment_hits_disc(px: float, py: float, tx: float, ty: float, cx: float, cy: float, radius: float) -> bool:
-    """True when the segment (px, py) → (tx, ty) comes within ``radius`` of (cx, cy)."""
-    dx, dy = tx - px, ty - py
-    fx, fy = px - cx, py - cy
-    length2 = dx * dx + dy * dy
-    t = 0.0 if length2 == 0 else max(0.0, min(1.0, -(fx * dx + fy * dy) / length2))
-    return math.hypot(fx + t * dx, fy + t * dy) <= radius
-
-
 def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerParams) -> float:
     """R_I of ``circle``, shrunk when the node (tx, ty) lies inside it (notes §2.5)."""
     full = circle.radius + params.robot_radius + params.delta
@@ -91,20 +138,43 @@ def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerPar
     return full
 
 
+def hard_override(
+    px: float, py: float, tx: float, ty: float, circles: list[Circle], params: ControllerParams
+) -> Avoidance | None:
+    """The closest circle whose body the robot is about to touch (inside R_O + R_r + Δ/2), or None.
+
+    Checked every period, also during another avoidance: the latched obstacle is
+    dropped for one that is about to be hit (notes §2.5). Starts repulsive with
+    R_c = d, the sense from y_O as usual.
+    """
+    best: tuple[float, Avoidance] | None = None
+    for circle in circles:
+        d = math.hypot(px - circle.x, py - circle.y)
+        if d >= circle.radius + params.robot_radius + params.delta / 2:
+            continue
+        _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+        sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
+        r_i = max(influence_radius(circle, tx, ty, params), d + 1e-3)
+        gap = d - circle.radius
+        if best is None or gap < best[0]:
+            best = (gap, Avoidance(circle.key, sense, r_i, max(d, 1e-3), "repulsive", hard=True))
+    return None if best is None else best[1]
+
+
 def select_obstacle(
     px: float, py: float, tx: float, ty: float, obstacles: list[Circle], period: float, params: ControllerParams
 ) -> Avoidance | None:
-    """The obstacle to start avoiding now, latched with its sense and R_c, or None."""
+    """The obstacle to start avoiding now, latched with its sense and R_c, or None (hard override first)."""
+    urgent = hard_override(px, py, tx, ty, obstacles, params)
+    if urgent is not None:
+        return urgent
     best: tuple[float, float, Avoidance] | None = None
     for circle in obstacles:
         r_i = influence_radius(circle, tx, ty, params)
         d = math.hypot(px - circle.x, py - circle.y)
         x_o, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
         sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        hard = d < circle.radius + params.robot_radius + params.delta / 2 and d < r_i
-        if hard:
-            candidate = Avoidance(circle.key, sense, r_i, max(d, 1e-3), "repulsive")
-        elif d <= r_i and x_o <= 0 and segment_hits_disc(px, py, tx, ty, circle.x, circle.y, r_i):
+        if d <= r_i and x_o <= 0:
             candidate = Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
         else:
             continue

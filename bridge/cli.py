@@ -134,10 +134,12 @@ def _run(args: argparse.Namespace) -> int:
     runtime = Runtime(
         config, drivers, poses, clock, run_log=run_log, advance=advance, truth=truth, speed_scale=args.speed_scale
     )
-    _install_signal_handlers()
+    previous_handlers = _install_signal_handlers()
     try:
         summary = runtime.run(args.duration or config.duration)
     finally:
+        for signum, handler in previous_handlers.items():
+            signal.signal(signum, handler)
         summary = getattr(runtime, "summary_result", None)
         run_log.close()
         if summary is not None and summary_path:
@@ -163,9 +165,10 @@ def _describe(summary: dict[str, Any], log_path: Any, summary_path: Any) -> str:
     ]
     for robot_id, stats in summary["robots"].items():
         settle = stats["settle_time_after_start"]
+        error = stats["final_error"]
         lines.append(
             f"  robot {robot_id}: settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
-            f"final error {stats['final_error'] if stats['final_error'] is None else round(stats['final_error'], 4)} m, "
+            f"final error {error if error is None else round(error, 4)} m, "
             f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
             f"switches {stats['switches']}"
         )
@@ -221,12 +224,13 @@ def _real_poses(config: Config, drivers: dict[str, Khepera3]) -> Any:
     )
 
 
-def _install_signal_handlers() -> None:
+def _install_signal_handlers() -> dict[int, Any]:
+    """SIGINT and SIGTERM end the run the same way (robots stopped, log and summary complete)."""
+
     def handler(signum: int, frame: object) -> None:
         raise RunInterrupted(f"interrupted ({signal.Signals(signum).name})")
 
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    return {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)}
 
 
 def _plot_main(argv: list[str]) -> int:
