@@ -132,7 +132,7 @@ class RobotAgent:
         x, y, theta = pose
         params = self.params
         if self.assignment == "greedy":
-            assignment = greedy_assignment(claims, params.hysteresis)
+            assignment = greedy_assignment(claims, params.hysteresis, until=self.robot_id)
         else:
             assignment = self._optimal.assign(claims)
         node_id = assignment.get(self.robot_id)
@@ -148,10 +148,13 @@ class RobotAgent:
         # higher-priority robots are avoided like obstacles; lower-priority ones only by the hard
         # override (bodies about to touch): a newcomer that keeps to its own influence margin never
         # comes that close, so it cannot push a robot off its node; one that does is yielded to
-        circles = list(obstacles)
+        reach = params.perception_range
+        circles = [c for c in obstacles if math.hypot(c.x - x, c.y - y) - c.radius <= reach]
         guards: list[Circle] = []
         if params.avoid_robots:
             for o in others:
+                if math.hypot(o.x - x, o.y - y) - params.robot_radius > reach:
+                    continue
                 circle = Circle(f"robot {o.robot_id}", o.x, o.y, params.robot_radius)
                 if o.priority < self.priority:
                     circles.append(circle)

@@ -41,21 +41,34 @@ def sorted_distances(
     return tuple(sorted(pairs, key=lambda pair: (pair[1], pair[0])))
 
 
-def greedy_assignment(claims: list[Claim], hysteresis: float) -> dict[str, int | None]:
-    """Priority-greedy assignment (Algorithm 1): robot id → node id (None if no node is left)."""
+def greedy_assignment(claims: list[Claim], hysteresis: float, *, until: str | None = None) -> dict[str, int | None]:
+    """Priority-greedy assignment (Algorithm 1): robot id → node id (None if no node is left).
+
+    A robot's choice depends only on the robots above it, so an agent that
+    needs only its own node passes ``until=<its id>`` and the pass stops there.
+    """
     taken: set[int] = set()
     result: dict[str, int | None] = {}
     for claim in sorted(claims, key=lambda c: (c.priority, c.robot_id)):
-        free = [(node, dist) for node, dist in claim.sorted_distances if node not in taken]
-        if not free:
-            result[claim.robot_id] = None
-            continue
-        choice, best = free[0]
-        current = dict(free).get(claim.current_node) if claim.current_node is not None else None
-        if current is not None and current <= best + hysteresis:
-            choice = claim.current_node  # type: ignore[assignment]
-        taken.add(choice)
+        choice: int | None = None
+        best = current = None
+        for node, dist in claim.sorted_distances:
+            if node in taken:
+                continue
+            if choice is None:
+                choice, best = node, dist
+            if node == claim.current_node:
+                current = dist
+                break
+            if best is not None and dist > best + hysteresis:
+                break  # farther nodes cannot win, nor can the current node beyond this
+        if choice is not None and current is not None and best is not None and current <= best + hysteresis:
+            choice = claim.current_node
+        if choice is not None:
+            taken.add(choice)
         result[claim.robot_id] = choice
+        if claim.robot_id == until:
+            break
     return result
 
 

@@ -145,7 +145,9 @@ def hard_override(
 
     Checked every period, also during another avoidance: the latched obstacle is
     dropped for one that is about to be hit (notes §2.5). Starts repulsive with
-    R_c = d, the sense from y_O as usual.
+    R_c = d + Δ (the notes say R_c = d; an orbit at the current distance does
+    not open the gap when the other body is a robot coming closer, so the orbit
+    is set outside it and the field points ~50° outwards), the sense from y_O.
     """
     best: tuple[float, Avoidance] | None = None
     for circle in circles:
@@ -154,10 +156,10 @@ def hard_override(
             continue
         _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
         sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        r_i = max(influence_radius(circle, tx, ty, params), d + 1e-3)
+        r_i = max(influence_radius(circle, tx, ty, params), d + params.delta)
         gap = d - circle.radius
         if best is None or gap < best[0]:
-            best = (gap, Avoidance(circle.key, sense, r_i, max(d, 1e-3), "repulsive", hard=True))
+            best = (gap, Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True))
     return None if best is None else best[1]
 
 

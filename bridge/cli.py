@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     if args.print_config:
-        print(default_scenario().read_text(encoding="utf-8"), end="")
+        print((Path(__file__).parent / "default_config.yaml").read_text(encoding="utf-8"), end="")
         return 0
     try:
         return _run(args)

@@ -24,6 +24,8 @@ class ControllerParams:
         target_margin: m, Δ_min of the shrunken influence circle when a node lies inside one (notes §2.5).
         exit_margin: m, avoidance ends at d > R_I + exit_margin: hysteresis against pose noise, which
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
+        perception_range: m, obstacles and robots whose surface is farther than this are ignored
+            (about five influence radii; keeps a robot's step O(N) in a large flotilla).
     """
 
     v_max: float = 0.15
@@ -38,6 +40,7 @@ class ControllerParams:
     avoid_robots: bool = True
     target_margin: float = 0.01
     exit_margin: float = 0.01
+    perception_range: float = 1.0
 
     def __post_init__(self) -> None:
         for field in fields(self):

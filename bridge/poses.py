@@ -7,9 +7,8 @@ robots it sees now; a robot it does not see is absent.
 from __future__ import annotations
 
 import math
+import random
 from typing import Protocol
-
-import numpy as np
 
 from khepera import Khepera3
 from khepera.units import Geometry
@@ -33,12 +32,12 @@ class TruthPoses:
         self.world = world
         self.position_noise = position_noise
         self.heading_noise = heading_noise
-        self._rng = np.random.default_rng(seed)
+        self._rng = random.Random(seed)
 
     def _noise(self, bound: float) -> float:
         if bound <= 0:
             return 0.0
-        return float(np.clip(self._rng.normal(0.0, bound / 2), -bound, bound))
+        return max(-bound, min(bound, self._rng.gauss(0.0, bound / 2)))
 
     def truth(self) -> dict[str, tuple[float, float, float]]:
         return {rid: (r.pose.x, r.pose.y, r.pose.theta) for rid, r in self.world.robots.items()}  # type: ignore[attr-defined]

@@ -157,7 +157,8 @@ class LinkClock(Clock):
         return True
 
     def now(self) -> float:
-        return max(self.base.now(), self._busy_until)
+        base = self.base._now
+        return base if base > self._busy_until else self._busy_until
 
     def sleep(self, seconds: float) -> None:
         self.wait_until(self.now() + max(0.0, seconds))
@@ -168,7 +169,7 @@ class LinkClock(Clock):
 
     def overrun(self) -> float:
         """Seconds by which this link's traffic runs ahead of the shared clock."""
-        return max(0.0, self._busy_until - self.base.now())
+        return max(0.0, self._busy_until - self.base._now)
 
     def every(self, period: float, callback: Callable[[], None], name: str) -> Timer:
         return self.base.every(period, callback, name)

@@ -104,6 +104,8 @@ class Khepera3Firmware:
         self.version = version
         self.profile: FirmwareProfile = profile_for_version(version[0])
         self.wheels = (_Wheel(), _Wheel())
+        self._pulses_per_unit_second = self.profile.m_to_pulses(self.profile.speed_to_mps(1.0))
+        self._lag: dict[float, float] = {}
         self.speed_profile = DEFAULT_PROFILE
         self.config = [4, 3, 0, 0, 0xFFFF, 12, 1]
         self.pid = {0: (620, 10, 3), 1: (600, 30, 20)}
@@ -358,8 +360,10 @@ class Khepera3Firmware:
         blocked = faults.blocked if faults else ""
         if self.braitenberg:
             self._braitenberg_step()
-        lag = 1.0 - math.exp(-dt / MOTOR_TIME_CONSTANT)
-        pulses_per_unit_second = self.profile.m_to_pulses(self.profile.speed_to_mps(1.0))
+        lag = self._lag.get(dt)
+        if lag is None:
+            lag = self._lag[dt] = 1.0 - math.exp(-dt / MOTOR_TIME_CONSTANT)
+        pulses_per_unit_second = self._pulses_per_unit_second
         surface = []
         for side, wheel in zip(("left", "right"), self.wheels, strict=True):
             if wheel.mode in ("speed", "open_loop"):

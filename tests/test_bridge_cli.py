@@ -1,0 +1,190 @@
+"""formation-bridge: mock runs, outputs, errors, plot and stop sub-commands, signals."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import serial
+import yaml
+
+from bridge.cli import default_scenario, main
+from hil.conftest import start_khepera_sim, stop_process
+
+FIG7 = default_scenario().parent / "fig7_obstacles.yaml"
+
+
+def test_print_config_is_a_valid_commented_configuration(capsys, tmp_path):
+    assert main(["--print-config"]) == 0
+    text = capsys.readouterr().out
+    assert "# formation-bridge configuration" in text
+    path = tmp_path / "default.yaml"
+    path.write_text(text)
+    from bridge.config import load_config
+
+    assert len(load_config(path).robots) == 3
+
+
+def test_mock_run_writes_log_summary_and_plots(tmp_path, capsys):
+    log, summary, plots = tmp_path / "run.csv", tmp_path / "s.json", tmp_path / "plots"
+    code = main(
+        [
+            "--mock",
+            "--scenario",
+            str(FIG7),
+            "--duration",
+            "4",
+            "--log",
+            str(log),
+            "--summary",
+            str(summary),
+            "--plot",
+            str(plots),
+        ]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert f"log: {log}" in out and f"summary: {summary}" in out
+    with log.open(newline="") as handle:
+        header = next(csv.reader(handle))
+    for column in (
+        "t",
+        "robot",
+        "x",
+        "y",
+        "theta",
+        "node",
+        "node_x",
+        "node_y",
+        "mode",
+        "obstacle",
+        "d",
+        "V",
+        "v",
+        "omega",
+        "left",
+        "right",
+    ):
+        assert column in header
+    data = json.loads(summary.read_text())
+    assert data["end_reason"] == "duration reached" and set(data["robots"]) == {"1", "2", "3"}
+    assert sorted(p.name for p in plots.iterdir()) == [
+        "distance.png",
+        "formation.png",
+        "lyapunov.png",
+        "trajectories.png",
+    ]
+    assert main(["plot", str(log), "--out", str(tmp_path / "again"), "--config", str(FIG7)]) == 0
+
+
+def test_speed_scale_slows_everything(tmp_path):
+    log = tmp_path / "run.csv"
+    assert (
+        main(
+            [
+                "--mock",
+                "--scenario",
+                str(FIG7),
+                "--duration",
+                "6",
+                "--speed-scale",
+                "0.5",
+                "--log",
+                str(log),
+                "--summary",
+                str(tmp_path / "s.json"),
+            ]
+        )
+        == 0
+    )
+    with log.open(newline="") as handle:
+        speeds = [float(r["v"]) for r in csv.DictReader(handle) if r["v"]]
+    assert max(speeds) <= 0.075 + 1e-9
+
+
+def test_bad_scenario_is_reported_without_traceback(tmp_path, capsys):
+    data = yaml.safe_load(FIG7.read_text())
+    data["robots"][0]["priority"] = "first"
+    data["controller"]["gain"] = 1
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["--mock", "--scenario", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "2 problem(s)" in err and "robots[0].priority" in err and "controller.gain: unknown key" in err
+    assert "Traceback" not in err
+
+
+def test_real_mode_needs_a_config_and_ports(tmp_path, capsys):
+    assert main([]) == 2
+    assert "real robots need --config" in capsys.readouterr().err
+    assert main(["--mock", "--camera"]) == 2
+    assert "tracker" in capsys.readouterr().err
+    assert main(["--mock", "--speed-scale", "2"]) == 2
+
+
+def test_stop_subcommand_stops_robots_left_moving():
+    process, robots = start_khepera_sim("--tcp", "127.0.0.1:0")
+    try:
+        from khepera import Khepera3
+
+        address = robots[0][1]
+        crashed_host = serial.serial_for_url(address, timeout=0.5)  # a host that dies without stopping
+        crashed_host.write(b"D,l5000,l5000\r")
+        assert crashed_host.read(3) == b"d\r\n"
+        crashed_host.close()
+        with Khepera3(address, deadman=None) as robot:
+            assert robot.read_speed().left > 1000  # still driving
+            robot._closed = True
+            robot._port.close()
+        assert main(["stop", address]) == 0
+        with Khepera3(address, deadman=None) as robot:
+            time.sleep(0.2)
+            speed = robot.read_speed()
+        assert abs(speed.left) < 200 and abs(speed.right) < 200
+    finally:
+        stop_process(process)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_every_robot_and_completes_log_and_summary(tmp_path, signum):
+    log, summary = tmp_path / "run.csv", tmp_path / "s.json"
+    slow = tmp_path / "long.yaml"
+    data = yaml.safe_load(FIG7.read_text())
+    data["duration"] = 100000.0
+    slow.write_text(yaml.safe_dump(data))
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bridge",
+            "--mock",
+            "--scenario",
+            str(slow),
+            "--log",
+            str(log),
+            "--summary",
+            str(summary),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    deadline = time.monotonic() + 30
+    while (not log.exists() or log.stat().st_size < 5000) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signum)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 0, err
+    assert "Traceback" not in err
+    with log.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    last = {r["robot"]: r for r in rows}
+    assert all(r["mode"] == "stopped" and r["left"] == "0" and r["right"] == "0" for r in last.values())
+    assert json.loads(summary.read_text())["end_reason"] == f"interrupted ({signal.Signals(signum).name})"
