@@ -161,7 +161,7 @@ class RobotAgent:
                 else:
                     guards.append(circle)
         bodies = circles + guards  # every single body, for the hard override
-        circles = merge_overlapping(circles, params)
+        circles = merge_overlapping(circles, params, (node.x, node.y))
 
         if memory.avoidance is not None:
             if memory.avoidance.hard:

@@ -30,8 +30,9 @@ from .params import ControllerParams
 
 CLOCKWISE = 1
 COUNTER_CLOCKWISE = -1
-SHRINK_EPSILON = 0.005
-"""m: how far inside the node the shrunken influence circle ends."""
+SHRINK_EPSILON = 0.02
+"""m: how far inside the node a shrunken influence circle ends: the convergence tolerance, so a
+robot tracking its node within it (pose noise, lag) never drops into avoidance of that circle."""
 
 
 class Circle(NamedTuple):
@@ -65,13 +66,17 @@ class AvoidanceSetpoint(NamedTuple):
     phase_changed: bool
 
 
-def merge_overlapping(circles: list[Circle], params: ControllerParams) -> list[Circle]:
+def merge_overlapping(
+    circles: list[Circle], params: ControllerParams, node: tuple[float, float] | None = None
+) -> list[Circle]:
     """Merge circles whose influence circles overlap into one enclosing circle each (notes §8).
 
     Two obstacles closer than 2 (R_r + Δ) leave no room to orbit between them:
     the robot would flip between two limit cycles and end up in the gap. A merged
     circle's key joins its members' keys with ``+`` (sorted), so a latch can
-    follow a cluster whose membership changes.
+    follow a cluster whose membership changes. A cluster whose enclosing circle
+    would cover the robot's own ``node`` stays unmerged: the node is reachable
+    between its members, and a robot cannot avoid its own target.
     """
     gap = 2.0 * (params.robot_radius + params.delta)
     parent = list(range(len(circles)))
@@ -104,6 +109,9 @@ def merge_overlapping(circles: list[Circle], params: ControllerParams) -> list[C
             new_r = (dist + r + m.radius) / 2.0
             shift = new_r - r
             cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+        if node is not None and math.hypot(node[0] - cx, node[1] - cy) < r + params.robot_radius:
+            merged.extend(members)
+            continue
         key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
         merged.append(Circle(key, cx, cy, r))
     return merged

@@ -83,13 +83,15 @@ def test_fig7_obstacles(tmp_path):
 # Distribution (seeded): 3-6 robots with uniform start poses anywhere in the 3.2 m x 2.0 m arena
 # (0.15 m from the walls, at least 0.35 m apart, any heading); 0-4 obstacles of radius 3-8 cm,
 # uniform in the arena; a regular polygon of nodes at D = 0.35 m around a main target moving
-# along +x from (0.8, 1.0) at 3 cm/s for 45 s. A scene is rejected, and counted, only when it
-# is physically impossible: an obstacle within its influence radius (+2 cm) of a start pose or
-# of a node's final position, or two obstacles whose influence circles overlap (no way between).
+# along +x from (0.8, 1.0) at 3 cm/s for 35 s, where it stops (the path end); the run lasts 50 s.
+# A scene is rejected, and counted, only when it is physically impossible: an obstacle within
+# its influence radius (+2 cm) of a start pose or of a node at the path end, or two obstacles
+# whose influence circles overlap (no way between). Nodes may pass through obstacles on the way.
 
 ARENA = (0.0, 3.2, 0.0, 2.0)
 SCENES = 30
-DURATION = 45.0
+MOVING = 35.0
+DURATION = 50.0
 
 
 def random_scene(seed: int) -> dict | None:
@@ -102,7 +104,7 @@ def random_scene(seed: int) -> dict | None:
             starts.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
     d_node, speed = 0.35, 0.03
     angles = [2 * math.pi * k / n_robots for k in range(n_robots)]
-    end = (0.8 + speed * DURATION, 1.0)
+    end = (0.8 + speed * MOVING, 1.0)
     finals = [(end[0] + d_node * math.cos(a), end[1] + d_node * math.sin(a)) for a in angles]
     obstacles = []
     for _ in range(n_obstacles):
@@ -120,7 +122,7 @@ def random_scene(seed: int) -> dict | None:
         "robots": [{"id": str(i + 1), "priority": i + 1} for i in range(n_robots)],
         "obstacles": obstacles,
         "formation": {"nodes": [{"distance": d_node, "angle": a} for a in angles]},
-        "trajectory": {"type": "line", "start": [0.8, 1.0], "heading": 0.0, "speed": speed},
+        "trajectory": {"type": "line", "start": [0.8, 1.0], "heading": 0.0, "speed": speed, "stop_time": MOVING},
         "simulation": {
             "seed": seed,
             "pose_noise": {"position": 0.002, "heading": 0.0087},
