@@ -50,8 +50,8 @@ class RunLog:
     def write_step(self, rows: list[dict[str, Any]]) -> None:
         if self._writer is None:
             return
-        for row in rows:
-            self._writer.writerow([_format(row.get(column, "")) for column in COLUMNS])
+        get = dict.get
+        self._writer.writerows([[_format(get(row, column, "")) for column in COLUMNS] for row in rows])
         self._file.flush()  # type: ignore[union-attr]
 
     def close(self) -> None:
@@ -60,10 +60,10 @@ class RunLog:
             self._file = None
 
 
-def _format(value: Any) -> str:
-    if isinstance(value, float):
-        return "" if math.isnan(value) else f"{value:.6g}"
-    return "" if value is None else str(value)
+def _format(value: Any) -> Any:
+    if value.__class__ is float:
+        return "" if value != value else f"{value:.6g}"  # NaN → empty
+    return "" if value is None else value
 
 
 @dataclass

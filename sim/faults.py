@@ -50,15 +50,12 @@ class FaultPlan:
             raise SimError(f"fault blocked must be one of {BLOCKED_CHOICES}, got {self.blocked!r}")
         if not self.stop > self.start:
             raise SimError(f"fault stop ({self.stop!r} s) must be after start ({self.start!r} s)")
+        injects = bool(self.drop or self.corrupt or self.delay or self.mute or self.disconnect or self.blocked)
+        object.__setattr__(self, "_injects", injects)
 
     def active(self, now: float) -> bool:
-        """True when the plan applies at world time ``now``."""
-        return self.start <= now < self.stop
-
-    @property
-    def any(self) -> bool:
-        """True when the plan injects anything at all."""
-        return bool(self.drop or self.corrupt or self.delay or self.mute or self.disconnect or self.blocked)
+        """True when the plan injects anything at world time ``now``."""
+        return self._injects and self.start <= now < self.stop  # type: ignore[attr-defined]
 
     @classmethod
     def from_options(cls, options: dict[str, str], where: str) -> FaultPlan:

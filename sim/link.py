@@ -43,6 +43,7 @@ class LinkEndpoint:
         self.processing = processing
         self._rng = random.Random(seed)
         self._line = bytearray()
+        self._overlong = False
         self._rx_free = -1.0
         self._busy_until = -1.0
         self._out: deque[tuple[float, int]] = deque()
@@ -56,22 +57,36 @@ class LinkEndpoint:
 
     def feed(self, data: bytes, t: float) -> None:
         """Host bytes written at time ``t`` (they then take their byte times to arrive)."""
-        for byte in data:
-            arrival = max(t, self._rx_free) + self.byte_time
-            self._rx_free = arrival
-            if arrival <= self._busy_until:
-                self.discarded += 1
+        byte_time = self.byte_time
+        first = max(t, self._rx_free)  # the first byte starts arriving here
+        self._rx_free = first + len(data) * byte_time
+        i, n = 0, len(data)
+        while i < n:
+            # bytes that arrive while the firmware is busy are discarded (kh3server flushes its input)
+            if first + (i + 1) * byte_time <= self._busy_until:
+                busy = min(n, int((self._busy_until - first) / byte_time + 1e-9))
+                busy = max(busy, i + 1)
+                self.discarded += busy - i
+                i = busy
                 continue
-            if byte in (0x0D, 0x0A):
-                if self._line:
+            ends = [k for k in (data.find(b"\r", i), data.find(b"\n", i)) if k >= 0]
+            j = min(ends) if ends else n
+            chunk = data[i:j]
+            if len(self._line) + len(chunk) <= MAX_LINE:
+                self._line += chunk
+            else:
+                self._line.clear()
+                self._overlong = True
+            if j < n:  # a line end arrived
+                arrival = first + (j + 1) * byte_time
+                if self._overlong:
+                    self._overlong = False
+                    self._execute(b"\x00" * (MAX_LINE + 1), arrival)
+                elif self._line:
                     line = bytes(self._line)
                     self._line.clear()
                     self._execute(line, arrival)
-            elif len(self._line) <= MAX_LINE:
-                self._line.append(byte)
-            else:
-                self._line.clear()
-                self._execute(b"\x00" * (MAX_LINE + 1), arrival)
+            i = j + 1
 
     def _execute(self, line: bytes, t: float) -> None:
         faults = self.robot.faults_active(t)

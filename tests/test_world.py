@@ -6,6 +6,8 @@ import math
 
 import pytest
 import serial
+from hypothesis import given
+from hypothesis import strategies as st
 
 import sim
 from khepera import LinkClock, VirtualClock
@@ -80,3 +82,21 @@ def test_standalone_url_runs_in_real_time():
     port = serial.serial_for_url("kh3sim://alone", timeout=0.1)
     port.write(b"B\r")
     assert port.read(7) == b"b,3,0\r\n"
+
+
+@given(
+    st.lists(st.sampled_from([b"B", b"E", b"R", b"N", b"D,l10,l10", b"Q", b"", b"I,l5,l5"]), max_size=8),
+    st.sampled_from([b"\r", b"\n", b"\r\n"]),
+)
+def test_feeding_in_one_write_or_byte_by_byte_is_the_same(commands, end):
+    data = end.join(commands) + end
+    answers = []
+    for chunks in ([data], [bytes([b]) for b in data]):
+        world = sim.World(VirtualClock())
+        link = LinkEndpoint(world, world.add_robot("1"), processing=0.0)
+        t = 0.0
+        for chunk in chunks:
+            link.feed(chunk, t)
+            t += link.byte_time * len(chunk)  # a host writing back to back
+        answers.append(link.take(float("inf")))
+    assert answers[0] == answers[1]
