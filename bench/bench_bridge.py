@@ -6,7 +6,8 @@
    20 ms control period every robot's step must fit in.
 2. Real-time factor of ``formation-bridge --mock`` on the fig6 scenario (4
    robots, 70 s) through the driver and the emulated firmware: simulated
-   seconds per wall-clock second. Baseline: real time (1x).
+   seconds per wall-clock second, and per second of process CPU time (steadier
+   on a shared VM). Baseline: real time (1x).
 
 Usage: python bench/bench_bridge.py [--repeat 3]
 """
@@ -61,7 +62,8 @@ def controller_cost(n: int, steps: int) -> float:
     return elapsed / (steps * n)
 
 
-def mock_real_time_factor(scenario: Path) -> float:
+def mock_real_time_factor(scenario: Path) -> tuple[float, float]:
+    """(wall-clock, process-CPU) real-time factors of one mock run of ``scenario``."""
     config = load_config(scenario, require_simulation=True)
     platform_ = build_mock(config)
     runtime = Runtime(
@@ -73,11 +75,11 @@ def mock_real_time_factor(scenario: Path) -> float:
         advance=platform_.advance,
         truth=platform_.poses.truth,
     )
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     runtime.run(config.duration)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     platform_.close()
-    return config.duration / wall
+    return config.duration / wall, config.duration / cpu
 
 
 def main() -> int:
@@ -96,8 +98,13 @@ def main() -> int:
             f"  {n:4d} robots: {cost * 1e6:8.1f} us per robot per step; all robots {cost * n * 1e3:7.2f} ms "
             f"per step = {cost * n / 0.02:6.1%} of the period"
         )
-    factor = statistics.median(mock_real_time_factor(default_scenario()) for _ in range(args.repeat))
-    print(f"mock-mode real-time factor, fig6 (4 robots, 70 s) through driver + emulated firmware: {factor:.1f}x")
+    runs = [mock_real_time_factor(default_scenario()) for _ in range(args.repeat)]
+    walls, cpus = [w for w, _ in runs], [c for _, c in runs]
+    print(
+        f"mock-mode real-time factor, fig6 (4 robots, 70 s) through driver + emulated firmware: "
+        f"wall clock median {statistics.median(walls):.1f}x (range {min(walls):.1f}-{max(walls):.1f}x), "
+        f"process CPU median {statistics.median(cpus):.1f}x"
+    )
     return 0
 
 

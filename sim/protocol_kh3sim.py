@@ -160,14 +160,14 @@ class Serial(SerialBase):
         link = self._live_link()
         clock = self.link_clock
         assert clock is not None
+        with link.world.lock:
+            out = link.take(clock.now(), size)
+        if len(out) >= size or (out and self._timeout == 0):
+            return out
         deadline = None if self._timeout is None else clock.now() + self._timeout
-        out = bytearray()
         while len(out) < size:
             with link.world.lock:
-                out += link.take(clock.now(), size - len(out))
                 pending = link.next_ready()
-            if len(out) >= size or (out and self._timeout == 0):
-                break
             if deadline is not None and clock.now() >= deadline:
                 break
             wake = pending if pending is not None else deadline
@@ -179,7 +179,11 @@ class Serial(SerialBase):
                 clock.wait_until(wake)
             else:
                 clock.sleep(wake - clock.now())
-            self._live_link()
+            link = self._live_link()
+            with link.world.lock:
+                out += link.take(clock.now(), size - len(out))
+            if out and self._timeout == 0:
+                break
         return bytes(out)
 
     def reset_input_buffer(self) -> None:
