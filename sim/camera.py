@@ -1,0 +1,163 @@
+"""A synthetic ceiling camera: renders the world's markers as the real camera would see them.
+
+Floor (a seeded low-contrast texture), obstacles and robots (discs) with their
+markers at their heights and poses, through a pinhole camera with lens
+distortion, then optical blur, sensor noise and exposure; each frame carries
+the simulation time as its capture stamp. Markers are rendered supersampled
+(4×) so their edges are anti-aliased like a real sensor's.
+
+Simplified for speed (the tracker's input stays realistic): no motion blur,
+no rolling shutter, no vignetting, flat uniform light, bodies drawn as flat
+discs at their top height (their sides are not drawn).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from tracker.camera import CameraModel, marker_corners
+from tracker.markers import MarkerSpec, get_dictionary, marker_image
+
+SUPERSAMPLE = 4
+CELL_PIXELS = 16
+
+
+@dataclass
+class Exposure:
+    """Image formation: optical blur σ (px), noise σ (grey levels), gain and offset."""
+
+    blur: float = 0.6
+    noise: float = 2.0
+    gain: float = 1.0
+    offset: float = 0.0
+
+
+class SyntheticCamera:
+    """Renders frames of a :class:`sim.World` for a camera model and a marker table.
+
+    Args:
+        world: the world to look at.
+        camera: intrinsics and pose of the camera.
+        markers: marker id → spec; a robot marker's ``name`` is the robot id in the world, an
+            obstacle marker's ``name`` is ``obstacle <index>`` in ``world.obstacles``.
+        dictionary: the markers' dictionary name.
+        exposure: blur, noise, exposure.
+        seed: seed of the floor texture and the noise.
+    """
+
+    def __init__(
+        self,
+        world: object,
+        camera: CameraModel,
+        markers: dict[int, MarkerSpec],
+        dictionary: str,
+        exposure: Exposure | None = None,
+        seed: int = 0,
+        floor_extent: tuple[float, float, float, float] = (-0.5, 3.7, -0.5, 2.5),
+    ) -> None:
+        self.world = world
+        self.camera = camera
+        self.markers = markers
+        self.exposure = exposure or Exposure()
+        self._rng = np.random.default_rng(seed)
+        intr = camera.intrinsics
+        self.size = (intr.width, intr.height)
+        dictionary_obj = get_dictionary(dictionary)
+        self._marker_images = {
+            mid: marker_image(dictionary_obj, mid, CELL_PIXELS).astype(np.float32) for mid in markers
+        }
+        self._cells = dictionary_obj.markerSize + 2
+        self._floor = self._render_floor(floor_extent)
+        self._map_x, self._map_y = self._distortion_maps()
+
+    def _ideal_homography(self, height: float) -> np.ndarray:
+        """World (x, y) on plane z = height → ideal (undistorted) pixel."""
+        k = self.camera.intrinsics.camera_matrix
+        r, t = self.camera.rotation, self.camera.translation
+        return k @ np.column_stack([r[:, 0], r[:, 1], r[:, 2] * height + t])
+
+    def _render_floor(self, extent: tuple[float, float, float, float]) -> np.ndarray:
+        x0, x1, y0, y1 = extent
+        resolution = 0.004  # m per texture pixel
+        w, h = int((x1 - x0) / resolution), int((y1 - y0) / resolution)
+        texture = self._rng.normal(0.0, 1.0, (h, w)).astype(np.float32)
+        texture = cv2.GaussianBlur(texture, (0, 0), 6.0)
+        texture = 150.0 + 25.0 * texture / max(1e-6, float(texture.std()))
+        # texture pixel centre (u, v) → world (x0 + (u + ½)·res, y1 − (v + ½)·res)
+        to_world = np.array([[resolution, 0, x0 + resolution / 2], [0, -resolution, y1 - resolution / 2], [0, 0, 1]])
+        homography = self._ideal_homography(0.0) @ to_world
+        return cv2.warpPerspective(texture, homography, self.size, flags=cv2.INTER_LINEAR, borderValue=90.0)
+
+    def _distortion_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        w, h = self.size
+        grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), axis=-1)
+        intr = self.camera.intrinsics
+        ideal = cv2.undistortImagePoints(grid.reshape(-1, 1, 2), intr.camera_matrix, intr.distortion)
+        ideal = ideal.reshape(h, w, 2).astype(np.float32)
+        return ideal[..., 0].copy(), ideal[..., 1].copy()
+
+    def _disc(self, image: np.ndarray, x: float, y: float, radius: float, height: float, value: float) -> None:
+        angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+        points = np.column_stack([x + radius * np.cos(angles), y + radius * np.sin(angles), np.ones(48)])
+        pixels = (self._ideal_homography(height) @ points.T).T
+        pixels = pixels[:, :2] / pixels[:, 2:3]
+        cv2.fillPoly(image, [np.round(pixels * 16).astype(np.int32)], value, lineType=cv2.LINE_AA, shift=4)
+
+    def _marker(self, image: np.ndarray, spec: MarkerSpec, x: float, y: float, theta: float) -> None:
+        source = self._marker_images[spec.marker_id]
+        outer = spec.size * (self._cells + 2) / self._cells  # with the quiet zone
+        world = marker_corners(x, y, theta, outer)
+        pixels = (self._ideal_homography(spec.height) @ np.column_stack([world, np.ones(4)]).T).T
+        pixels = pixels[:, :2] / pixels[:, 2:3]
+        x_min, y_min = np.floor(pixels.min(axis=0)).astype(int) - 2
+        x_max, y_max = np.ceil(pixels.max(axis=0)).astype(int) + 2
+        w, h = self.size
+        x_min, y_min, x_max, y_max = max(x_min, 0), max(y_min, 0), min(x_max, w), min(y_max, h)
+        if x_max <= x_min or y_max <= y_min:
+            return
+        # pixel centres sit at integer coordinates: an image of n pixels spans [-0.5, n - 0.5]
+        side = source.shape[0]
+        edge = side - 0.5
+        src = np.array([[-0.5, -0.5], [edge, -0.5], [edge, edge], [-0.5, edge]], dtype=np.float32)
+        dst = ((pixels - [x_min, y_min] + 0.5) * SUPERSAMPLE - 0.5).astype(np.float32)
+        homography = cv2.getPerspectiveTransform(src, dst)
+        roi_size = ((x_max - x_min) * SUPERSAMPLE, (y_max - y_min) * SUPERSAMPLE)
+        patch = cv2.warpPerspective(source, homography, roi_size, flags=cv2.INTER_LINEAR)
+        mask = cv2.warpPerspective(np.ones_like(source), homography, roi_size, flags=cv2.INTER_LINEAR)
+        patch = cv2.resize(patch, (x_max - x_min, y_max - y_min), interpolation=cv2.INTER_AREA)
+        mask = cv2.resize(mask, (x_max - x_min, y_max - y_min), interpolation=cv2.INTER_AREA)
+        roi = image[y_min:y_max, x_min:x_max]
+        roi[:] = roi * (1.0 - mask) + patch * mask
+
+    def render(self) -> tuple[np.ndarray, float]:
+        """A grey uint8 frame of the world now, and its capture time (the world's clock, s)."""
+        world = self.world
+        stamp = world.clock.now()  # type: ignore[attr-defined]
+        image = self._floor.copy()
+        obstacles = list(world.obstacles)  # type: ignore[attr-defined]
+        for spec in self.markers.values():
+            if spec.kind == "obstacle" and spec.name.startswith("obstacle "):
+                index = int(spec.name.split()[1])
+                if index < len(obstacles):
+                    o = obstacles[index]
+                    self._disc(image, o.x, o.y, o.radius, spec.height, 60.0)
+                    self._marker(image, spec, o.x, o.y, 0.0)
+        for spec in self.markers.values():
+            robot = world.robots.get(spec.name) if spec.kind == "robot" else None  # type: ignore[attr-defined]
+            if robot is not None:
+                self._disc(image, robot.pose.x, robot.pose.y, robot.geometry.body_radius, spec.height, 110.0)
+                self._marker(image, spec, robot.pose.x, robot.pose.y, robot.pose.theta)
+        for spec in self.markers.values():
+            if spec.kind == "reference" and spec.position is not None:
+                self._marker(image, spec, spec.position[0], spec.position[1], 0.0)
+        frame = cv2.remap(image, self._map_x, self._map_y, cv2.INTER_LINEAR, borderValue=0.0)
+        e = self.exposure
+        if e.blur > 0:
+            frame = cv2.GaussianBlur(frame, (0, 0), e.blur)
+        if e.noise > 0:
+            frame = frame + self._rng.normal(0.0, e.noise, frame.shape).astype(np.float32)
+        frame = frame * e.gain + e.offset
+        return np.clip(frame, 0, 255).astype(np.uint8), stamp
