@@ -73,7 +73,7 @@ def mock_real_time_factor(scenario: Path) -> tuple[float, float]:
         platform_.clock,
         run_log=RunLog(os.devnull),
         advance=platform_.advance,
-        truth=platform_.poses.truth,
+        truth=platform_.truth.truth,
     )
     start, cpu = time.perf_counter(), time.process_time()
     runtime.run(config.duration)

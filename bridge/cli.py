@@ -95,10 +95,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    if args.camera or args.camera_source:
-        print(
-            "formation-bridge: --camera and --camera-source need the tracker, which is not built yet", file=sys.stderr
-        )
+    if args.camera and not args.mock:
+        print("formation-bridge: --camera is for --mock; on real robots set pose_source: camera", file=sys.stderr)
         return 2
     if not 0 < args.speed_scale <= 1:
         print(f"formation-bridge: --speed-scale must be in (0, 1], got {args.speed_scale}", file=sys.stderr)
@@ -108,10 +106,10 @@ def _run(args: argparse.Namespace) -> int:
         config = load_config(path, require_simulation=True)
         from .mock import build_mock
 
-        platform = build_mock(config)
+        platform = build_mock(config, camera=args.camera)
         drivers, clock, advance = platform.drivers, platform.clock, platform.advance
         poses: Any = platform.poses
-        truth: Any = platform.poses.truth
+        truth: Any = platform.truth.truth
         output = DEFAULT_OUTPUT
         log_path = args.log or output / "run.csv"
         summary_path = args.summary or output / "summary.json"

@@ -71,6 +71,28 @@ class SimulationConfig:
 
 
 @dataclass(frozen=True)
+class CameraConfig:
+    """The ceiling camera and its markers; lengths m, times s, rate Hz."""
+
+    calibration: str | None = None
+    source: str | None = None
+    latency: float = 0.03
+    rate: float = 25.0
+    dictionary: str = "DICT_4X4_50"
+    marker_size: float = 0.07
+    robot_marker_height: float = 0.07
+    obstacle_marker_height: float = 0.10
+    obstacle_markers: dict[int, int] = field(default_factory=dict)
+    """obstacle index → marker id."""
+    synthetic_width: int = 1280
+    synthetic_height: int = 960
+    synthetic_mount_height: float = 2.5
+    synthetic_distortion: tuple[float, ...] = (-0.25, 0.08, 0.0, 0.0, 0.0)
+    synthetic_blur: float = 0.6
+    synthetic_noise: float = 2.0
+
+
+@dataclass(frozen=True)
 class Config:
     source: str
     control_period: float
@@ -84,6 +106,7 @@ class Config:
     geometry: Geometry
     pose_source: str
     simulation: SimulationConfig | None
+    camera: CameraConfig | None = None
 
 
 class _Checker:
@@ -205,12 +228,15 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         )
 
     obstacles: list[ObstacleConfig] = []
+    obstacle_markers: dict[int, int] = {}
     obstacle_list = top.get("obstacles", []) or []
     if not isinstance(obstacle_list, list):
         c.fail("obstacles", "a list of {x, y, radius} mappings", obstacle_list)
         obstacle_list = []
     for i, item in enumerate(obstacle_list):
-        o = c.mapping(item, f"obstacles[{i}]", {"x", "y", "radius"}, {"x", "y", "radius"})
+        o = c.mapping(item, f"obstacles[{i}]", {"x", "y", "radius", "marker"}, {"x", "y", "radius"})
+        if "marker" in o:
+            obstacle_markers[i] = c.integer(o["marker"], f"obstacles[{i}].marker", 0)
         obstacles.append(
             ObstacleConfig(
                 c.number(o.get("x", math.nan), f"obstacles[{i}].x"),
@@ -277,6 +303,17 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         geometry = Geometry()
 
     pose_source = c.choice(top.get("pose_source", "sim"), "pose_source", ("sim", "odometry", "camera"))
+
+    camera = _camera(c, top["camera"], obstacle_markers) if "camera" in top else None
+    if pose_source == "camera" and camera is None:
+        c.problems.append("camera: missing; pose_source 'camera' needs a camera section")
+    if camera is not None:
+        for i, robot in enumerate(robots):
+            if robot.marker is None:
+                c.problems.append(f"robots[{i}].marker: missing; the camera identifies robots by their marker")
+        ids = [r.marker for r in robots if r.marker is not None] + list(camera.obstacle_markers.values())
+        if len(ids) != len(set(ids)):
+            c.problems.append("camera: two robots or obstacles share a marker id")
 
     simulation = None
     if "simulation" in top:
@@ -356,6 +393,55 @@ def _trajectory(c: _Checker, data: Any) -> Trajectory:
         pauses.append((start, end))
     stop_time = c.number(t["stop_time"], "trajectory.stop_time", minimum=0.0) if "stop_time" in t else math.inf
     return Trajectory(path, speed, tuple(pauses), stop_time)
+
+
+CAMERA_KEYS = {
+    "calibration",
+    "source",
+    "latency",
+    "rate",
+    "dictionary",
+    "marker_size",
+    "robot_marker_height",
+    "obstacle_marker_height",
+    "synthetic",
+}
+SYNTHETIC_KEYS = {"width", "height", "mount_height", "distortion", "blur", "noise"}
+
+
+def _camera(c: _Checker, data: Any, obstacle_markers: dict[int, int]) -> CameraConfig:
+    from tracker.markers import DICTIONARY_NAMES
+
+    m = c.mapping(data, "camera", CAMERA_KEYS)
+    for key in ("calibration", "source"):
+        if key in m and not isinstance(m[key], (str, int)):
+            c.fail(f"camera.{key}", "a path, URL or device index", m[key])
+    synthetic = c.mapping(m.get("synthetic", {}) or {}, "camera.synthetic", SYNTHETIC_KEYS)
+    distortion = synthetic.get("distortion", [-0.25, 0.08, 0.0, 0.0, 0.0])
+    if not isinstance(distortion, list) or len(distortion) not in (4, 5, 8):
+        c.fail("camera.synthetic.distortion", "a list of 4, 5 or 8 coefficients (k1 k2 p1 p2 [k3 …])", distortion)
+        distortion = [0.0] * 5
+    return CameraConfig(
+        calibration=str(m["calibration"]) if "calibration" in m else None,
+        source=str(m["source"]) if "source" in m else None,
+        latency=c.number(m.get("latency", 0.03), "camera.latency", minimum=0.0),
+        rate=c.number(m.get("rate", 25.0), "camera.rate", positive=True),
+        dictionary=c.choice(m.get("dictionary", "DICT_4X4_50"), "camera.dictionary", DICTIONARY_NAMES),
+        marker_size=c.number(m.get("marker_size", 0.07), "camera.marker_size", positive=True),
+        robot_marker_height=c.number(m.get("robot_marker_height", 0.07), "camera.robot_marker_height", minimum=0.0),
+        obstacle_marker_height=c.number(
+            m.get("obstacle_marker_height", 0.10), "camera.obstacle_marker_height", minimum=0.0
+        ),
+        obstacle_markers=dict(obstacle_markers),
+        synthetic_width=c.integer(synthetic.get("width", 1280), "camera.synthetic.width", 64),
+        synthetic_height=c.integer(synthetic.get("height", 960), "camera.synthetic.height", 64),
+        synthetic_mount_height=c.number(
+            synthetic.get("mount_height", 2.5), "camera.synthetic.mount_height", positive=True
+        ),
+        synthetic_distortion=tuple(c.number(v, f"camera.synthetic.distortion[{i}]") for i, v in enumerate(distortion)),
+        synthetic_blur=c.number(synthetic.get("blur", 0.6), "camera.synthetic.blur", minimum=0.0),
+        synthetic_noise=c.number(synthetic.get("noise", 2.0), "camera.synthetic.noise", minimum=0.0),
+    )
 
 
 def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfig:

@@ -14,8 +14,8 @@ import serial
 import sim
 from khepera import Khepera3, VirtualClock
 
-from .config import Config, ConfigError
-from .poses import TruthPoses
+from .config import CameraConfig, Config, ConfigError
+from .poses import CameraPoses, TruthPoses
 
 _worlds = itertools.count()
 
@@ -25,7 +25,8 @@ class MockPlatform:
     world: sim.World
     clock: VirtualClock
     drivers: dict[str, Khepera3]
-    poses: TruthPoses
+    truth: TruthPoses
+    poses: TruthPoses | CameraPoses
 
     def advance(self, t: float) -> None:
         """Move virtual time to ``t`` s and integrate the world."""
@@ -38,8 +39,11 @@ class MockPlatform:
         self.world.close()
 
 
-def build_mock(config: Config) -> MockPlatform:
-    """Create the world of ``config.simulation`` and open one driver per robot into it."""
+def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
+    """Create the world of ``config.simulation`` and open one driver per robot into it.
+
+    With ``camera`` the poses come only from the synthetic camera through the tracker.
+    """
     simulation = config.simulation
     if simulation is None:
         raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
@@ -72,5 +76,65 @@ def build_mock(config: Config) -> MockPlatform:
         drivers[robot.robot_id] = Khepera3(
             port, clock=port.link_clock, name=f"robot {robot.robot_id}", geometry=config.geometry
         )
-    poses = TruthPoses(world, simulation.position_noise, simulation.heading_noise, simulation.seed)
-    return MockPlatform(world, clock, drivers, poses)
+    truth = TruthPoses(world, simulation.position_noise, simulation.heading_noise, simulation.seed)
+    poses: TruthPoses | CameraPoses = truth
+    if camera:
+        poses = _camera_poses(config, world, clock, config.camera or CameraConfig())
+    return MockPlatform(world, clock, drivers, truth, poses)
+
+
+def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: CameraConfig) -> CameraPoses:
+    """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
+    import numpy as np
+
+    from sim.camera import Exposure, SyntheticCamera
+    from tracker.camera import CameraModel, Intrinsics, look_down_pose
+    from tracker.detect import MarkerDetector
+    from tracker.markers import MarkerSpec
+    from tracker.pipeline import MarkerTracker, expected_marker_pixels
+    from tracker.tracks import Tracker
+
+    arena = config.arena
+    width, height = cam.synthetic_width, cam.synthetic_height
+    span_x, span_y = (arena.x_max - arena.x_min) * 1.08, (arena.y_max - arena.y_min) * 1.08
+    depth = cam.synthetic_mount_height - cam.robot_marker_height
+    focal = min(width / span_x, height / span_y) * depth
+    k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
+    pose = look_down_pose((arena.x_min + arena.x_max) / 2, (arena.y_min + arena.y_max) / 2, cam.synthetic_mount_height)
+    model = CameraModel(Intrinsics(k, np.array(cam.synthetic_distortion), width, height), *pose)
+    specs: dict[int, MarkerSpec] = {}
+    for robot in config.robots:
+        assert robot.marker is not None  # validated with the camera section
+        specs[robot.marker] = MarkerSpec(
+            robot.marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id
+        )
+    for index, marker in cam.obstacle_markers.items():
+        specs[marker] = MarkerSpec(
+            marker,
+            "obstacle",
+            cam.marker_size,
+            cam.obstacle_marker_height,
+            name=f"obstacle {index}",
+            radius=config.obstacles[index].radius,
+        )
+    exposure = Exposure(blur=cam.synthetic_blur, noise=cam.synthetic_noise)
+    seed = config.simulation.seed if config.simulation else 0
+    synthetic = SyntheticCamera(
+        world,
+        model,
+        specs,
+        cam.dictionary,
+        exposure,
+        seed=seed,
+        floor_extent=(arena.x_min - 0.5, arena.x_max + 0.5, arena.y_min - 0.5, arena.y_max + 0.5),
+    )
+    detector = MarkerDetector(cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(model, specs))
+    tracker = Tracker(max_speed=2.0 * config.controller.v_max + 0.1, lost_after=0.5)
+    pipeline = MarkerTracker(model, specs, detector, tracker)
+
+    def grab() -> tuple[object, float]:
+        world.sync()
+        return synthetic.render()
+
+    robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
+    return CameraPoses(grab, pipeline, robots, cam.rate, clock)

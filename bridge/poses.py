@@ -80,3 +80,38 @@ class OdometryPoses:
             pose[1] += distance * math.sin(mid)
             pose[2] = math.atan2(math.sin(pose[2] + turn), math.cos(pose[2] + turn))
         return {rid: (p[0], p[1], p[2]) for rid, p in self._pose.items()}
+
+
+class CameraPoses:
+    """Poses only through the ceiling camera and the tracker.
+
+    A frame is taken every 1/``rate`` s; between frames, and to make up for the
+    camera's latency, every robot's track is predicted to the command time. A
+    robot whose marker has not been seen for the tracker's ``lost_after`` is
+    absent, and the runtime stops it.
+
+    Args:
+        grab: returns the next (frame, capture time on ``clock``) or None.
+        pipeline: a :class:`tracker.pipeline.MarkerTracker`.
+        robot_markers: marker id → robot id.
+        rate: frames per second.
+        clock: the clock capture times are on.
+    """
+
+    def __init__(self, grab, pipeline, robot_markers: dict[int, str], rate: float, clock) -> None:
+        self.grab = grab
+        self.pipeline = pipeline
+        self.robot_markers = robot_markers
+        self.period = 1.0 / rate
+        self.clock = clock
+        self._next = -float("inf")
+
+    def poses(self, t: float) -> dict[str, tuple[float, float, float]]:
+        now = self.clock.now()
+        if now + 1e-9 >= self._next:
+            frame = self.grab()
+            if frame is not None:
+                self.pipeline.process(*frame)
+            self._next = max(self._next + self.period, now)
+        predicted = self.pipeline.tracker.predicted(now)
+        return {robot: predicted[mid] for mid, robot in self.robot_markers.items() if mid in predicted}

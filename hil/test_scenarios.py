@@ -142,7 +142,7 @@ def run_scene(scene: dict, seed: int) -> dict:
             platform.clock,
             run_log=RunLog(None),
             advance=platform.advance,
-            truth=platform.poses.truth,
+            truth=platform.truth.truth,
         )
         return runtime.run(config.duration)
     finally:
@@ -182,3 +182,37 @@ def test_many_more_randomised_scenes():
         ):
             failures.append(seed)
     assert not failures, f"failing seeds: {failures}"
+
+
+# --------------------------------------------------------------------------- camera in the loop
+# The same scenarios with poses only from the synthetic ceiling camera (1280x960, 2.5 m up, lens
+# distortion, blur and noise, seeing the whole 3.2 m x 2.0 m arena) through the tracker.
+
+
+def test_fig6_through_the_camera(tmp_path):
+    rows, summary = run_scenario(tmp_path, "fig6_triangle_to_diamond.yaml", "--camera")
+    assert summary["collisions"]["total"] == 0
+    for robot, start in (("1", 0.0), ("2", 0.0), ("3", 0.0), ("4", 40.0)):
+        assert summary["robots"][robot]["settle_time_after_start"] <= 20.0, robot
+        assert max(errors_after(rows, robot, start + 20.0)) < TOLERANCE, robot
+    for robot in ("1", "2", "3"):
+        assert max(errors_after(rows, robot, 38.0)) < TOLERANCE
+
+
+def test_fig7_through_the_camera(tmp_path):
+    rows, summary = run_scenario(tmp_path, "fig7_obstacles.yaml", "--camera")
+    assert summary["collisions"]["total"] == 0
+    for robot in ("2", "3"):
+        modes = [r["mode"] for r in rows if r["robot"] == robot]
+        assert any(m.startswith("avoid") for m in modes) and modes[-2] == "attract"
+        assert summary["robots"][robot]["min_obstacle_clearance"] >= 0.01
+    for robot in ("1", "2", "3"):
+        assert summary["robots"][robot]["settle_time_after_start"] <= 20.0
+        assert max(errors_after(rows, robot, 20.0)) < TOLERANCE
+    # the controller saw the camera's poses, not the truth: they differ by tracker error, not by noise injected
+    errors = [
+        math.hypot(float(r["x"]) - float(r["x_true"]), float(r["y"]) - float(r["y_true"]))
+        for r in rows
+        if r["x"] and r["x_true"]
+    ]
+    assert 0 < max(errors) < 0.01

@@ -23,6 +23,9 @@ from tracker.markers import MarkerSpec, get_dictionary, marker_image
 
 SUPERSAMPLE = 4
 CELL_PIXELS = 16
+NOISE_BANK = 8
+"""Sensor-noise images generated once (seeded) and drawn one per frame: drawing 1.2 M normal
+samples per frame cost 18 ms of a 41 ms render."""
 
 
 @dataclass
@@ -72,6 +75,12 @@ class SyntheticCamera:
         self._cells = dictionary_obj.markerSize + 2
         self._floor = self._render_floor(floor_extent)
         self._map_x, self._map_y = self._distortion_maps()
+        shape = (intr.height, intr.width)
+        self._noise = (
+            [self._rng.normal(0.0, self.exposure.noise, shape).astype(np.float32) for _ in range(NOISE_BANK)]
+            if self.exposure.noise > 0
+            else []
+        )
 
     def _ideal_homography(self, height: float) -> np.ndarray:
         """World (x, y) on plane z = height → ideal (undistorted) pixel."""
@@ -157,7 +166,8 @@ class SyntheticCamera:
         e = self.exposure
         if e.blur > 0:
             frame = cv2.GaussianBlur(frame, (0, 0), e.blur)
-        if e.noise > 0:
-            frame = frame + self._rng.normal(0.0, e.noise, frame.shape).astype(np.float32)
-        frame = frame * e.gain + e.offset
+        if self._noise:
+            frame += self._noise[int(self._rng.integers(len(self._noise)))]
+        if e.gain != 1.0 or e.offset != 0.0:
+            frame = frame * e.gain + e.offset
         return np.clip(frame, 0, 255).astype(np.uint8), stamp

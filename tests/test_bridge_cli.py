@@ -123,8 +123,8 @@ def test_bad_scenario_is_reported_without_traceback(tmp_path, capsys):
 def test_real_mode_needs_a_config_and_ports(tmp_path, capsys):
     assert main([]) == 2
     assert "real robots need --config" in capsys.readouterr().err
-    assert main(["--mock", "--camera"]) == 2
-    assert "tracker" in capsys.readouterr().err
+    assert main(["--camera"]) == 2
+    assert "--camera is for --mock" in capsys.readouterr().err
     assert main(["--mock", "--speed-scale", "2"]) == 2
 
 

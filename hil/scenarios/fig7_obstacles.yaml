@@ -8,8 +8,8 @@ robots:
   - {id: "2", priority: 2, marker: 2}
   - {id: "3", priority: 3, marker: 3}
 obstacles:                    # m
-  - {x: 1.05, y: 0.55, radius: 0.05}
-  - {x: 0.65, y: 1.02, radius: 0.05}
+  - {x: 1.05, y: 0.55, radius: 0.05, marker: 20}
+  - {x: 0.65, y: 1.02, radius: 0.05, marker: 21}
 formation:
   assignment: greedy
   nodes:                      # distance m, angle rad from the main target's heading
