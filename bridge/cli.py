@@ -121,7 +121,7 @@ def _run(args: argparse.Namespace) -> int:
         config = load_config(args.config)
         drivers = _open_real(config, args.port)
         clock, advance, truth = RealClock(), None, None
-        poses = _real_poses(config, drivers)
+        poses = _real_poses(config, drivers, args.camera_source, clock)
         log_path, summary_path = args.log, args.summary
 
         def closer() -> None:
@@ -203,7 +203,7 @@ def _open_real(config: Config, ports: list[str]) -> dict[str, Khepera3]:
     return drivers
 
 
-def _real_poses(config: Config, drivers: dict[str, Khepera3]) -> Any:
+def _real_poses(config: Config, drivers: dict[str, Khepera3], camera_source: str | None, clock: Any) -> Any:
     if config.pose_source == "odometry":
         from .poses import OdometryPoses
 
@@ -213,13 +213,63 @@ def _real_poses(config: Config, drivers: dict[str, Khepera3]) -> Any:
                 raise ConfigError(config.source, [f"robots: robot {robot.robot_id} needs initial_pose for odometry"])
             starts[robot.robot_id] = robot.initial_pose
         return OdometryPoses(drivers, starts, config.geometry)
-    raise ConfigError(
-        config.source,
-        [
-            f"pose_source: {config.pose_source!r} is not available on real robots yet; "
-            "use 'odometry' (the camera tracker is a later issue)"
-        ],
-    )
+    if config.pose_source == "camera":
+        return _camera_poses(config, camera_source, clock)
+    raise ConfigError(config.source, ["pose_source: 'sim' is for --mock; on real robots use 'camera' or 'odometry'"])
+
+
+def _camera_poses(config: Config, camera_source: str | None, clock: Any) -> Any:
+    """Poses from the live ceiling camera (or a recorded video) through the tracker."""
+    from tracker.calibration import Calibration
+    from tracker.detect import MarkerDetector
+    from tracker.errors import TrackerError
+    from tracker.markers import MarkerSpec
+    from tracker.pipeline import MarkerTracker, expected_marker_pixels
+    from tracker.sources import LatestFrameGrabber, VideoReplay
+    from tracker.tracks import Tracker
+
+    from .poses import CameraPoses
+
+    cam = config.camera
+    assert cam is not None  # validated: pose_source camera needs the section
+    if not cam.calibration:
+        raise ConfigError(config.source, ["camera.calibration: missing; make one with 'tracker-calibrate floor'"])
+    try:
+        calibration = Calibration.load(Path(config.source).parent / cam.calibration)
+        specs = {
+            r.marker: MarkerSpec(r.marker, "robot", cam.marker_size, cam.robot_marker_height, name=r.robot_id)
+            for r in config.robots
+            if r.marker is not None
+        }
+        for index, marker in cam.obstacle_markers.items():
+            specs[marker] = MarkerSpec(
+                marker,
+                "obstacle",
+                cam.marker_size,
+                cam.obstacle_marker_height,
+                name=f"obstacle {index}",
+                radius=config.obstacles[index].radius,
+            )
+        detector = MarkerDetector(
+            cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(calibration.camera, specs)
+        )
+        tracker = Tracker(max_speed=2 * config.controller.v_max + 0.1)
+        pipeline = MarkerTracker(calibration.camera, specs, detector, tracker)
+        if camera_source:
+            replay, start = VideoReplay(camera_source), clock.now()
+
+            def grab() -> Any:
+                frame = replay.read()
+                return None if frame is None else (frame[0], start + frame[1])
+
+        else:
+            if cam.source is None:
+                raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
+            grab = LatestFrameGrabber(int(cam.source) if cam.source.isdigit() else cam.source, cam.latency).read
+    except TrackerError as error:
+        raise ConfigError(config.source, [f"camera: {error}"]) from error
+    robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
+    return CameraPoses(grab, pipeline, robots, cam.rate, clock)
 
 
 def _install_signal_handlers() -> dict[int, Any]:

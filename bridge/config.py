@@ -174,6 +174,7 @@ TOP_KEYS = {
     "robot_geometry",
     "pose_source",
     "simulation",
+    "camera",
 }
 
 
@@ -304,7 +305,10 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
 
     pose_source = c.choice(top.get("pose_source", "sim"), "pose_source", ("sim", "odometry", "camera"))
 
-    camera = _camera(c, top["camera"], obstacle_markers) if "camera" in top else None
+    if "camera" in top:
+        camera: CameraConfig | None = _camera(c, top["camera"], obstacle_markers)
+    else:
+        camera = CameraConfig(obstacle_markers=obstacle_markers) if obstacle_markers else None
     if pose_source == "camera" and camera is None:
         c.problems.append("camera: missing; pose_source 'camera' needs a camera section")
     if camera is not None:
@@ -336,6 +340,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         geometry,
         pose_source,
         simulation,
+        camera,
     )
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from tracker.camera import CameraModel, marker_corners
+from tracker.camera import CameraModel, Intrinsics, marker_corners
 from tracker.markers import MarkerSpec, get_dictionary, marker_image
 
 SUPERSAMPLE = 4
@@ -36,6 +36,47 @@ class Exposure:
     noise: float = 2.0
     gain: float = 1.0
     offset: float = 0.0
+
+
+def distortion_maps(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """For every pixel of the distorted image, where it comes from in the ideal pinhole image."""
+    w, h = intrinsics.width, intrinsics.height
+    grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), axis=-1)
+    ideal = cv2.undistortImagePoints(grid.reshape(-1, 1, 2), intrinsics.camera_matrix, intrinsics.distortion)
+    ideal = ideal.reshape(h, w, 2).astype(np.float32)
+    return ideal[..., 0].copy(), ideal[..., 1].copy()
+
+
+def render_target(
+    target: np.ndarray,
+    size: tuple[float, float],
+    rotation: np.ndarray,
+    translation: np.ndarray,
+    intrinsics: Intrinsics,
+    *,
+    background: float = 128.0,
+    noise: float = 1.0,
+    seed: int = 0,
+) -> np.ndarray:
+    """A distorted grey view of a flat printed ``target`` (e.g. a ChArUco board) of ``size`` m.
+
+    The target's top-left corner is its origin, x to the right, y down the page, in the plane
+    z = 0 of its own frame; (rotation, translation) take that frame into the camera's.
+    """
+    h_px, w_px = target.shape[:2]
+    to_metres = np.array([[size[0] / w_px, 0, size[0] / w_px / 2], [0, size[1] / h_px, size[1] / h_px / 2], [0, 0, 1]])
+    homography = intrinsics.camera_matrix @ np.column_stack([rotation[:, 0], rotation[:, 1], translation]) @ to_metres
+    ideal = cv2.warpPerspective(
+        target.astype(np.float32),
+        homography,
+        (intrinsics.width, intrinsics.height),
+        flags=cv2.INTER_AREA,
+        borderValue=background,
+    )
+    map_x, map_y = distortion_maps(intrinsics)
+    frame = cv2.remap(ideal, map_x, map_y, cv2.INTER_LINEAR, borderValue=background)
+    frame = cv2.GaussianBlur(frame, (0, 0), 0.6) + np.random.default_rng(seed).normal(0, noise, frame.shape)
+    return np.clip(frame, 0, 255).astype(np.uint8)
 
 
 class SyntheticCamera:
@@ -101,12 +142,7 @@ class SyntheticCamera:
         return cv2.warpPerspective(texture, homography, self.size, flags=cv2.INTER_LINEAR, borderValue=90.0)
 
     def _distortion_maps(self) -> tuple[np.ndarray, np.ndarray]:
-        w, h = self.size
-        grid = np.stack(np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)), axis=-1)
-        intr = self.camera.intrinsics
-        ideal = cv2.undistortImagePoints(grid.reshape(-1, 1, 2), intr.camera_matrix, intr.distortion)
-        ideal = ideal.reshape(h, w, 2).astype(np.float32)
-        return ideal[..., 0].copy(), ideal[..., 1].copy()
+        return distortion_maps(self.camera.intrinsics)
 
     def _disc(self, image: np.ndarray, x: float, y: float, radius: float, height: float, value: float) -> None:
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)

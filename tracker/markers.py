@@ -23,7 +23,8 @@ DICTIONARY_NAMES = (
     "DICT_APRILTAG_36h11",
 )
 DEFAULT_DICTIONARY = "DICT_4X4_50"
-KINDS = ("robot", "obstacle", "reference")
+KINDS = ("robot", "obstacle", "reference", "marker")
+"""What a marker id is; ``marker`` is one the configuration does not name (check --height)."""
 
 
 def get_dictionary(name: str) -> cv2.aruco.Dictionary:
@@ -70,3 +71,73 @@ def marker_image(
     inner = cv2.aruco.generateImageMarker(dictionary, int(marker_id), cells * cell_pixels)
     pad = quiet_cells * cell_pixels
     return cv2.copyMakeBorder(inner, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
+
+
+A4 = (0.210, 0.297)
+"""m: page size of printed sheets."""
+MM_PER_INCH = 25.4
+
+
+def marker_sheet(dictionary_name: str, ids: list[int], size: float, label: str, dpi: int = 300) -> np.ndarray:
+    """An A4 page (uint8, ``dpi``) of markers of ``size`` m (black square), each with its id and size under it.
+
+    A 100 mm scale bar at the bottom lets a person check the printer did not scale the page.
+    """
+    dictionary = get_dictionary(dictionary_name)
+    per_metre = dpi / (MM_PER_INCH / 1000)
+    width, height = round(A4[0] * per_metre), round(A4[1] * per_metre)
+    page = np.full((height, width), 255, np.uint8)
+    cells = dictionary.markerSize + 2
+    side = round(size * per_metre)
+    cell = max(1, round(side / cells))
+    pitch_x, pitch_y = side + 2 * cell + round(0.003 * per_metre), side + 2 * cell + round(0.010 * per_metre)
+    margin = round(0.006 * per_metre)
+    columns = max(1, (width - 2 * margin) // pitch_x)
+    rows = max(1, (height - 2 * margin - round(0.02 * per_metre)) // pitch_y)
+    if len(ids) > columns * rows:
+        raise TrackerError(
+            f"{len(ids)} markers of {size * 1000:.0f} mm do not fit on one A4 page ({columns * rows} do)"
+        )
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    scale = 0.0035 * per_metre / 30
+    for index, marker_id in enumerate(ids):
+        row, column = divmod(index, columns)
+        x, y = margin + column * pitch_x + cell, margin + row * pitch_y + cell
+        image = cv2.aruco.generateImageMarker(dictionary, int(marker_id), side)
+        page[y : y + side, x : x + side] = image
+        cv2.rectangle(page, (x - cell, y - cell), (x + side + cell, y + side + cell), 200, 1)  # cut line
+        cv2.putText(
+            page,
+            f"{label} id {marker_id}  {size * 1000:.0f} mm",
+            (x, y + side + cell + round(0.006 * per_metre)),
+            font,
+            scale,
+            0,
+            max(1, round(scale * 2)),
+            cv2.LINE_AA,
+        )
+    bar_y, bar_x = height - margin - round(0.008 * per_metre), margin
+    bar = round(0.100 * per_metre)
+    cv2.rectangle(page, (bar_x, bar_y), (bar_x + bar, bar_y + round(0.003 * per_metre)), 0, -1)
+    cv2.putText(
+        page,
+        f"100 mm scale bar - {dictionary_name} - print at 100 %",
+        (bar_x, bar_y - round(0.003 * per_metre)),
+        font,
+        scale,
+        0,
+        max(1, round(scale * 2)),
+        cv2.LINE_AA,
+    )
+    return page
+
+
+def save_page(page: np.ndarray, path_stem: str, dpi: int) -> list[str]:
+    """Write ``page`` as PNG and PDF at true size (``dpi`` recorded in both); return the paths."""
+    from PIL import Image
+
+    image = Image.fromarray(page)
+    png, pdf = f"{path_stem}.png", f"{path_stem}.pdf"
+    image.save(png, dpi=(dpi, dpi))
+    image.save(pdf, resolution=float(dpi))
+    return [png, pdf]
