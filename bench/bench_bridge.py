@@ -7,7 +7,8 @@
 2. Real-time factor of ``formation-bridge --mock`` on the fig6 scenario (4
    robots, 70 s) through the driver and the emulated firmware: simulated
    seconds per wall-clock second, and per second of process CPU time (steadier
-   on a shared VM). Baseline: real time (1x).
+   on a shared VM), without and with the synthetic camera and the tracker in
+   the loop. Baseline: real time (1x).
 
 Usage: python bench/bench_bridge.py [--repeat 3]
 """
@@ -62,10 +63,10 @@ def controller_cost(n: int, steps: int) -> float:
     return elapsed / (steps * n)
 
 
-def mock_real_time_factor(scenario: Path) -> tuple[float, float]:
+def mock_real_time_factor(scenario: Path, camera: bool = False) -> tuple[float, float]:
     """(wall-clock, process-CPU) real-time factors of one mock run of ``scenario``."""
     config = load_config(scenario, require_simulation=True)
-    platform_ = build_mock(config)
+    platform_ = build_mock(config, camera=camera)
     runtime = Runtime(
         config,
         platform_.drivers,
@@ -104,6 +105,11 @@ def main() -> int:
         f"mock-mode real-time factor, fig6 (4 robots, 70 s) through driver + emulated firmware: "
         f"wall clock median {statistics.median(walls):.1f}x (range {min(walls):.1f}-{max(walls):.1f}x), "
         f"process CPU median {statistics.median(cpus):.1f}x"
+    )
+    runs = [mock_real_time_factor(default_scenario(), camera=True) for _ in range(max(1, args.repeat // 2))]
+    print(
+        "with --camera (1280x960 frames rendered at 25 Hz, tracker in the loop): wall clock median "
+        f"{statistics.median(w for w, _ in runs):.1f}x, process CPU median {statistics.median(c for _, c in runs):.1f}x"
     )
     return 0
 
