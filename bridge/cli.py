@@ -114,6 +114,7 @@ def _run(args: argparse.Namespace) -> int:
         log_path = args.log or output / "run.csv"
         summary_path = args.summary or output / "summary.json"
         closer = platform.close
+        reconnect = platform.reconnect
     else:
         if not args.config:
             print("formation-bridge: real robots need --config FILE.yaml (or use --mock)", file=sys.stderr)
@@ -128,9 +129,29 @@ def _run(args: argparse.Namespace) -> int:
             for driver in drivers.values():
                 driver.close()
 
+        ports = {r.robot_id: r.port for r in config.robots}
+        ports.update(dict(spec.partition("=")[::2] for spec in args.port if "=" in spec))
+
+        def reconnect(robot_id: str) -> Khepera3:
+            driver = Khepera3(ports[robot_id] or "", name=f"robot {robot_id}", geometry=config.geometry)
+            try:
+                driver.version()
+            except KheperaError:
+                driver.close(stop=False)
+                raise
+            return driver
+
     run_log = RunLog(log_path)
     runtime = Runtime(
-        config, drivers, poses, clock, run_log=run_log, advance=advance, truth=truth, speed_scale=args.speed_scale
+        config,
+        drivers,
+        poses,
+        clock,
+        run_log=run_log,
+        advance=advance,
+        truth=truth,
+        speed_scale=args.speed_scale,
+        reconnect=reconnect,
     )
     previous_handlers = _install_signal_handlers()
     try:

@@ -20,6 +20,7 @@ from khepera.units import Geometry
 
 from .formation import CirclePath, Formation, LinePath, Node, PolylinePath, Trajectory
 from .params import ControllerParams
+from .safety import SafetyLimits
 
 
 class ConfigError(Exception):
@@ -68,6 +69,7 @@ class SimulationConfig:
     initial_poses: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     firmware: tuple[int, int] = (3, 0)
     faults: dict[str, dict[str, Any]] = field(default_factory=dict)
+    camera_faults: tuple[dict[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,7 @@ class Config:
     pose_source: str
     simulation: SimulationConfig | None
     camera: CameraConfig | None = None
+    safety: SafetyLimits = field(default_factory=lambda: SafetyLimits())
 
 
 class _Checker:
@@ -175,6 +178,7 @@ TOP_KEYS = {
     "pose_source",
     "simulation",
     "camera",
+    "safety",
 }
 
 
@@ -319,6 +323,13 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         if len(ids) != len(set(ids)):
             c.problems.append("camera: two robots or obstacles share a marker id")
 
+    safety_data = c.mapping(top.get("safety", {}) or {}, "safety", {f.name for f in fields(SafetyLimits)})
+    safety_values = {}
+    for key, value in safety_data.items():
+        if key in {f.name for f in fields(SafetyLimits)}:
+            safety_values[key] = c.number(value, f"safety.{key}", positive=True)
+    safety = SafetyLimits(**safety_values)
+
     simulation = None
     if "simulation" in top:
         simulation = _simulation(c, top["simulation"], [r.robot_id for r in robots])
@@ -341,6 +352,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         pose_source,
         simulation,
         camera,
+        safety,
     )
 
 
@@ -451,7 +463,9 @@ def _camera(c: _Checker, data: Any, obstacle_markers: dict[int, int]) -> CameraC
 
 def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfig:
     s = c.mapping(
-        data, "simulation", {"seed", "pose_noise", "initial_poses", "random_initial_poses", "firmware", "faults"}
+        data,
+        "simulation",
+        {"seed", "pose_noise", "initial_poses", "random_initial_poses", "firmware", "faults", "camera_faults"},
     )
     seed = c.integer(s.get("seed", 0), "simulation.seed", 0)
     noise = c.mapping(s.get("pose_noise", {}) or {}, "simulation.pose_noise", {"position", "heading"})
@@ -479,6 +493,18 @@ def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfi
         c.fail("simulation.firmware", "a version such as 3.0", s.get("firmware"))
         version, revision = "3", "0"
     faults = c.mapping(s.get("faults", {}) or {}, "simulation.faults", set(robot_ids))
+    camera_faults = s.get("camera_faults", []) or []
+    if not isinstance(camera_faults, list):
+        c.fail("simulation.camera_faults", "a list of {kind, start, stop, ...}", camera_faults)
+        camera_faults = []
+    for i, fault in enumerate(camera_faults):
+        f = c.mapping(
+            fault,
+            f"simulation.camera_faults[{i}]",
+            {"kind", "start", "stop", "marker", "x", "y"},
+            {"kind", "start", "stop"},
+        )
+        c.choice(f.get("kind"), f"simulation.camera_faults[{i}].kind", ("drop", "occlude", "duplicate"))
     return SimulationConfig(
         seed,
         position_noise,
@@ -486,6 +512,7 @@ def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfi
         poses,
         (int(version), int(revision or 0)),
         {str(k): v for k, v in faults.items()},
+        tuple(dict(f) for f in camera_faults if isinstance(f, dict)),
     )
 
 

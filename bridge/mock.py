@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import serial
 
 import sim
-from khepera import Khepera3, VirtualClock
+from khepera import Khepera3, KheperaError, LinkClosed, VirtualClock
+from khepera.units import Geometry
 
 from .config import CameraConfig, Config, ConfigError
 from .poses import CameraPoses, TruthPoses
@@ -33,10 +34,29 @@ class MockPlatform:
         self.clock.advance_to(t)
         self.world.sync()
 
+    def reconnect(self, robot_id: str) -> Khepera3:
+        """Reopen a robot's link (raises :class:`khepera.KheperaError` while it cannot answer)."""
+        driver = open_driver(self.world, robot_id, self.drivers[robot_id].geometry)
+        try:
+            driver.version()
+        except KheperaError:
+            driver.close(stop=False)
+            raise
+        return driver
+
     def close(self) -> None:
         for driver in self.drivers.values():
             driver.close()
         self.world.close()
+
+
+def open_driver(world: sim.World, robot_id: str, geometry: Geometry) -> Khepera3:
+    """A driver on a fresh ``kh3sim://`` link to ``robot_id`` of ``world``, on the link's own clock."""
+    try:
+        port = serial.serial_for_url(f"kh3sim://{robot_id}?world={world.name}", baudrate=115200)
+    except serial.SerialException as error:
+        raise LinkClosed(f"robot {robot_id}: cannot open its link: {error}") from error
+    return Khepera3(port, clock=port.link_clock, name=f"robot {robot_id}", geometry=geometry)
 
 
 def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
@@ -72,10 +92,7 @@ def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
             except sim.SimError as error:
                 world.close()
                 raise ConfigError(config.source, [str(error)]) from error
-        port = serial.serial_for_url(f"kh3sim://{robot.robot_id}?world={world.name}", baudrate=115200)
-        drivers[robot.robot_id] = Khepera3(
-            port, clock=port.link_clock, name=f"robot {robot.robot_id}", geometry=config.geometry
-        )
+        drivers[robot.robot_id] = open_driver(world, robot.robot_id, config.geometry)
     truth = TruthPoses(world, simulation.position_noise, simulation.heading_noise, simulation.seed)
     poses: TruthPoses | CameraPoses = truth
     if camera:

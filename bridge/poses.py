@@ -17,6 +17,10 @@ from khepera.units import Geometry
 class PoseSource(Protocol):
     def poses(self, t: float) -> dict[str, tuple[float, float, float]]: ...
 
+    def capture_times(self) -> dict[str, float]:
+        """Capture time (s, on the run's clock) of each pose the last :meth:`poses` returned."""
+        ...
+
 
 class TruthPoses:
     """Ground truth of an emulated world plus Gaussian noise clipped at 2σ (what a ceiling camera gives).
@@ -38,6 +42,10 @@ class TruthPoses:
         if bound <= 0:
             return 0.0
         return max(-bound, min(bound, self._rng.gauss(0.0, bound / 2)))
+
+    def capture_times(self) -> dict[str, float]:
+        now = self.world.clock.now()  # type: ignore[attr-defined]
+        return {robot_id: now for robot_id in self.world.robots}  # type: ignore[attr-defined]
 
     def truth(self) -> dict[str, tuple[float, float, float]]:
         return {rid: (r.pose.x, r.pose.y, r.pose.theta) for rid, r in self.world.robots.items()}  # type: ignore[attr-defined]
@@ -79,7 +87,11 @@ class OdometryPoses:
             pose[0] += distance * math.cos(mid)
             pose[1] += distance * math.sin(mid)
             pose[2] = math.atan2(math.sin(pose[2] + turn), math.cos(pose[2] + turn))
+        self._stamp = next(iter(self.drivers.values())).clock.now() if self.drivers else 0.0
         return {rid: (p[0], p[1], p[2]) for rid, p in self._pose.items()}
+
+    def capture_times(self) -> dict[str, float]:
+        return {rid: self._stamp for rid in self._pose}
 
 
 class CameraPoses:
@@ -115,3 +127,7 @@ class CameraPoses:
             self._next = max(self._next + self.period, now)
         predicted = self.pipeline.tracker.predicted(now)
         return {robot: predicted[mid] for mid, robot in self.robot_markers.items() if mid in predicted}
+
+    def capture_times(self) -> dict[str, float]:
+        tracks = self.pipeline.tracker.tracks
+        return {robot: tracks[mid].stamp for mid, robot in self.robot_markers.items() if mid in tracks}

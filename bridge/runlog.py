@@ -26,6 +26,7 @@ COLUMNS = (
     "omega",
     "left",
     "right",
+    "safety",
     "x_true",
     "y_true",
     "theta_true",

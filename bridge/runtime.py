@@ -7,10 +7,15 @@ link has its own byte-time budget in a period (links run in parallel); a period
 whose computation or whose traffic on any link overruns T_e is counted and
 reported, never silently stretched.
 
-A robot the pose source does not see is stopped; a robot whose link fails is
-stopped (best effort) and leaves the formation, its node released for the
-others. On any exit (end of run, Ctrl-C, SIGTERM, error) every reachable robot
-gets a stop command and a last log row with mode ``stopped`` and zero wheels.
+The safety supervisor (:mod:`bridge.safety`) overrides the controller: stale
+poses, leaving the arena, bodies about to touch, a low battery or a blocked
+motor stop that robot, with the reason in the log's ``safety`` column. A robot
+whose link fails (timeouts, garbage, disconnect) leaves the formation, its node
+released for the others; its link is reopened with exponential backoff and,
+when it answers again, it rejoins with the lowest priority, like the paper's
+fourth robot. On any exit (end of run, Ctrl-C, SIGTERM, error) every reachable
+robot gets a stop command and a last log row with mode ``stopped`` and zero
+wheels.
 """
 
 from __future__ import annotations
@@ -30,12 +35,17 @@ from .formation import Formation
 from .params import ControllerParams
 from .poses import PoseSource
 from .runlog import RunLog, SummaryBuilder
+from .safety import SafetySupervisor
 
 log = logging.getLogger(__name__)
 
 
 class RunInterrupted(Exception):
     """Raised inside the loop by a signal handler (SIGINT, SIGTERM); carries the reason."""
+
+
+RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
+"""Seconds between attempts to reopen a failed link (the last one repeats)."""
 
 
 class Runtime:
@@ -46,10 +56,11 @@ class Runtime:
         drivers: robot id → open driver.
         poses: where poses come from.
         clock: the clock periods are timed on (virtual in mock mode).
+        run_log: where the rows go.
         advance: in mock mode, moves the world to a given time (s); None on hardware.
         truth: in mock mode, the ground-truth poses for clearances; None on hardware.
-        run_log: where the rows go.
         speed_scale: F ≤ 1 scales v_max and the trajectory's speed (slow first runs).
+        reconnect: opens a fresh driver for a robot id (raises KheperaError while it cannot).
     """
 
     def __init__(
@@ -63,6 +74,7 @@ class Runtime:
         advance: Callable[[float], None] | None = None,
         truth: Callable[[], dict[str, tuple[float, float, float]]] | None = None,
         speed_scale: float = 1.0,
+        reconnect: Callable[[str], Khepera3] | None = None,
     ) -> None:
         if not 0 < speed_scale <= 1:
             raise ValueError(f"speed scale must be in (0, 1], got {speed_scale!r}")
@@ -73,31 +85,41 @@ class Runtime:
         self.run_log = run_log
         self.advance = advance
         self.truth = truth
+        self.reconnect = reconnect
         self.formation = Formation(config.formation.trajectory.scaled(speed_scale), config.formation.nodes)
         params = config.controller
         self.params = ControllerParams(**{**params.__dict__, "v_max": params.v_max * speed_scale})
-        self.agents = {
-            r.robot_id: RobotAgent(
-                r.robot_id,
-                r.priority,
-                self.params,
-                wheel_max=drivers[r.robot_id].profile.max_wheel_speed,
-                period=config.control_period,
-                assignment=config.assignment,
-                geometry=config.geometry,
-            )
-            for r in config.robots
-        }
         self.robots = {r.robot_id: r for r in config.robots}
+        self.priorities = {r.robot_id: r.priority for r in config.robots}
+        self.agents = {r.robot_id: self._agent(r.robot_id, r.priority) for r in config.robots}
         self.failed: dict[str, str] = {}
+        self._retry: dict[str, tuple[float, int]] = {}
+        self.events: list[dict[str, Any]] = []
         self.summary = SummaryBuilder()
         self.obstacles = [Circle(f"obstacle {i}", o.x, o.y, o.radius) for i, o in enumerate(config.obstacles)]
+        self.safety = SafetySupervisor(
+            config.safety, config.arena, self.params.robot_radius, [(o.x, o.y, o.radius) for o in config.obstacles]
+        )
+        self._next_battery: dict[str, float] = {}
+        self._next_speed: dict[str, float] = {}
         self.t = 0.0
+        self._start = 0.0
+
+    def _agent(self, robot_id: str, priority: int) -> RobotAgent:
+        return RobotAgent(
+            robot_id,
+            priority,
+            self.params,
+            wheel_max=self.drivers[robot_id].profile.max_wheel_speed,
+            period=self.config.control_period,
+            assignment=self.config.assignment,
+            geometry=self.config.geometry,
+        )
 
     def run(self, duration: float) -> dict[str, Any]:
         """Run for ``duration`` seconds (or until interrupted); return the summary."""
         period = self.config.control_period
-        start = self.clock.now()
+        self._start = start = self.clock.now()
         reason = "duration reached"
         step = 0
         try:
@@ -120,41 +142,33 @@ class Runtime:
             raise
         finally:
             self._stop_all()
-            self.summary_result = self.summary.build(self.t, reason, {"failed_robots": self.failed})
+            self.summary_result = self.summary.build(
+                self.t, reason, {"failed_robots": self.failed, "events": self.events}
+            )
         return self.summary_result
 
+    def _event(self, t: float, robot: str, what: str) -> None:
+        log.warning("t=%.2f s robot %s: %s", t, robot, what)
+        self.events.append({"t": round(t, 3), "robot": robot, "event": what})
+
     def _step(self, t: float) -> None:
+        self._retry_failed(t)
         poses = self.pose_source.poses(t)
+        stamps = self.pose_source.capture_times()
+        now = self.clock.now() if self.advance is None else self._start + t
         nodes = self.formation.active_nodes(t)
-        active = [rid for rid, robot in self.robots.items() if t >= robot.start_time and rid not in self.failed]
-        seen = [rid for rid in active if rid in poses]
+        active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]
+        working = [rid for rid in active if rid not in self.failed]
+        seen = [rid for rid in working if rid in poses]
         claims = [self.agents[rid].claim(poses[rid][0], poses[rid][1], nodes) for rid in seen]
         truth = self.truth() if self.truth is not None else None
         rows = []
         for rid in active:
-            stats = self.summary.robot(rid, self.robots[rid].start_time)
-            agent = self.agents[rid]
-            if rid not in poses:
-                rows.append(self._send(rid, t, None, 0.0, 0.0, {"mode": "stopped"}, truth))
+            self.summary.robot(rid, self.robots[rid].start_time)
+            if rid in self.failed:
+                rows.append({"t": t, "robot": rid, "mode": "stopped", "safety": f"link failed: {self.failed[rid]}"})
                 continue
-            others = [
-                PerceivedRobot(o, poses[o][0], poses[o][1], self.robots[o].priority)
-                for o in poses
-                if o != rid and o in self.robots
-            ]
-            out = agent.step(poses[rid], nodes, self.obstacles, others, claims)
-            stats.switches = agent.switches
-            fields = {
-                "mode": out.mode,
-                "node": out.node,
-                "node_x": out.node_x,
-                "node_y": out.node_y,
-                "obstacle": out.obstacle,
-                "d": out.d,
-                "V": out.lyapunov,
-            }
-            rows.append(self._send(rid, t, poses[rid], out.v, out.omega, fields, truth))
-            self.summary.record_error(rid, t, out.d)
+            rows.append(self._control(rid, t, now, poses, stamps, nodes, claims, truth))
         for driver in self.drivers.values():
             if isinstance(driver.clock, LinkClock) and driver.clock.overrun() > self.config.control_period:
                 self.summary.overruns["link"] += 1
@@ -166,6 +180,52 @@ class Runtime:
         )
         self.summary.steps += 1
         self.run_log.write_step(rows)
+
+    def _control(self, rid, t, now, poses, stamps, nodes, claims, truth) -> dict[str, Any]:
+        pose = poses.get(rid)
+        agent = self.agents[rid]
+        out = None
+        if pose is not None:
+            others = [
+                PerceivedRobot(o, poses[o][0], poses[o][1], self.priorities[o])
+                for o in poses
+                if o != rid and o in self.robots and o not in self.failed
+            ]
+            out = agent.step(pose, nodes, self.obstacles, others, claims)
+            self.summary.robots[rid].switches = agent.switches
+            self.summary.record_error(rid, t, out.d)
+        age = now - stamps[rid] if rid in stamps else float("inf")
+        others_xy = [poses[o][:2] for o in poses if o != rid and o in self.robots]
+        reason = self.safety.check(rid, pose, age, out.v if out else 0.0, others_xy, self.config.control_period)
+        fields: dict[str, Any] = {"mode": "stopped", "safety": reason}
+        v = omega = 0.0
+        if out is not None:
+            fields.update(node=out.node, node_x=out.node_x, node_y=out.node_y, d=out.d, V=out.lyapunov)
+            if not reason:
+                fields.update(mode=out.mode, obstacle=out.obstacle)
+                v, omega = out.v, out.omega
+        row = self._send(rid, t, pose, v, omega, fields, truth)
+        if rid not in self.failed:
+            self._monitor(rid, t)
+        return row
+
+    def _monitor(self, rid: str, t: float) -> None:
+        """Battery and blocked-motor checks, at their own periods, on the robot's own link."""
+        limits = self.config.safety
+        driver = self.drivers[rid]
+        try:
+            if t >= self._next_battery.get(rid, 0.0):
+                self._next_battery[rid] = t + limits.battery_period
+                before = self.safety.latched(rid)
+                if self.safety.record_battery(rid, driver.battery_reading("voltage")) and not before:
+                    self._event(t, rid, self.safety.latched(rid))
+            if t >= self._next_speed.get(rid, 0.0):
+                self._next_speed[rid] = t + limits.speed_check_period
+                before = self.safety.latched(rid)
+                if self.safety.record_speed(rid, t, driver.setpoint, driver.read_speed()) and not before:
+                    self._event(t, rid, self.safety.latched(rid))
+        except KheperaError as error:
+            self._fail(rid, t, error)
 
     def _send(
         self,
@@ -181,10 +241,9 @@ class Runtime:
         try:
             raw = driver.set_velocity(v, omega)
         except KheperaError as error:
-            log.error("robot %s: link failed, leaving the formation: %s", rid, error)
-            self.failed[rid] = str(error)
-            self._try_stop(rid)
-            raw, fields, v, omega = None, {"mode": "stopped"}, 0.0, 0.0
+            self._fail(rid, t, error)
+            raw, v, omega = None, 0.0, 0.0
+            fields = {**fields, "mode": "stopped", "safety": f"link failed: {error}"}
         row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
         if pose is not None:
             row.update(x=pose[0], y=pose[1], theta=pose[2])
@@ -193,6 +252,37 @@ class Runtime:
         if truth is not None and rid in truth:
             row.update(x_true=truth[rid][0], y_true=truth[rid][1], theta_true=truth[rid][2])
         return row
+
+    def _fail(self, rid: str, t: float, error: Exception) -> None:
+        """A robot's link failed: it leaves the formation and its link is retried with backoff."""
+        if rid in self.failed:
+            return
+        self.failed[rid] = str(error)
+        self._event(t, rid, f"link failed, leaving the formation: {error}")
+        self._try_stop(rid)
+        self.drivers[rid].close(stop=False)
+        self._retry[rid] = (t + RECONNECT_BACKOFF[0], 0)
+
+    def _retry_failed(self, t: float) -> None:
+        if self.reconnect is None:
+            return
+        for rid, (due, attempt) in list(self._retry.items()):
+            if t < due:
+                continue
+            try:
+                driver = self.reconnect(rid)
+                driver.stop()
+            except KheperaError as error:
+                backoff = RECONNECT_BACKOFF[min(attempt + 1, len(RECONNECT_BACKOFF) - 1)]
+                self._retry[rid] = (t + backoff, attempt + 1)
+                log.info("robot %s: reconnect attempt %d failed (%s); next in %.1f s", rid, attempt + 1, error, backoff)
+                continue
+            del self._retry[rid], self.failed[rid]
+            self.drivers[rid] = driver
+            priority = max(self.priorities.values()) + 1  # rejoins like a newcomer
+            self.priorities[rid] = priority
+            self.agents[rid] = self._agent(rid, priority)
+            self._event(t, rid, f"link back after {attempt + 1} attempt(s); rejoining with priority {priority}")
 
     def _try_stop(self, rid: str) -> bool:
         try:
@@ -206,7 +296,7 @@ class Runtime:
         rows = []
         truth = self.truth() if self.truth is not None else None
         for rid, robot in self.robots.items():
-            stopped = self._try_stop(rid)
+            stopped = rid not in self.failed and self._try_stop(rid)
             if self.t < robot.start_time:
                 continue
             row: dict[str, Any] = {"t": self.t, "robot": rid, "mode": "stopped", "v": 0.0, "omega": 0.0, "d": math.nan}

@@ -156,14 +156,19 @@ class Khepera3:
         """The clock the driver's deadlines and dead-man run on."""
         return self._clock
 
-    def close(self) -> None:
-        """Stop the motors (best effort) and release the port. Safe to call twice."""
+    def close(self, *, stop: bool = True) -> None:
+        """Stop the motors (best effort) and release the port. Safe to call twice.
+
+        ``stop=False`` skips the stop, for a link already known dead (it would only
+        wait for its timeout).
+        """
         if self._closed:
             return
         if self._deadman_timer is not None:
             self._deadman_timer.cancel()
         try:
-            self.stop()
+            if stop:
+                self.stop()
         except KheperaError as error:
             log.warning("%s: could not stop the motors while closing: %s", self.name, error)
         finally:

@@ -1,0 +1,123 @@
+"""The safety supervisor: what a robot may do whatever its controller wants. Pure.
+
+Checked for every robot every control period, after its agent and before its
+driver:
+
+* **stale pose**: a pose older than ``max_pose_age`` (from the frame's capture
+  time) stops the robot; losing the camera makes every pose stale;
+* **arena**: a robot whose body leaves the arena may only move back in;
+* **contact**: a robot whose body is within ``min_gap`` of another robot's or an
+  obstacle's may only move away from it (below the controller's own margins);
+* **battery**: a voltage under ``min_battery`` stops the robot for good;
+* **blocked motor**: a wheel measured far below its set-point for
+  ``blocked_time`` stops the robot for good.
+
+Stale pose, arena and contact release the robot as soon as the situation
+clears; battery and blocked motor need a person.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .config import Arena
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Thresholds of the supervisor; lengths m, times s, volts, ratio 1."""
+
+    max_pose_age: float = 0.2
+    min_gap: float = 0.005
+    min_battery: float = 6.8
+    blocked_ratio: float = 0.3
+    blocked_time: float = 1.0
+    blocked_min_setpoint: int = 3000
+    battery_period: float = 5.0
+    speed_check_period: float = 0.1
+
+
+@dataclass
+class _RobotSafety:
+    latched: str = ""
+    blocked_since: float | None = None
+
+
+@dataclass
+class SafetySupervisor:
+    """Per-robot safety decisions for one run."""
+
+    limits: SafetyLimits
+    arena: Arena
+    body_radius: float
+    obstacles: list[tuple[float, float, float]]
+    _robots: dict[str, _RobotSafety] = field(default_factory=dict)
+
+    def _state(self, robot_id: str) -> _RobotSafety:
+        return self._robots.setdefault(robot_id, _RobotSafety())
+
+    def latched(self, robot_id: str) -> str:
+        """Why a robot is stopped for good ('' if it is not)."""
+        return self._state(robot_id).latched
+
+    def record_battery(self, robot_id: str, volts: float) -> str:
+        """Note a battery reading; returns the stop reason it causes, if any."""
+        state = self._state(robot_id)
+        if volts < self.limits.min_battery and not state.latched:
+            state.latched = f"battery low: {volts:.2f} V < {self.limits.min_battery:.2f} V"
+        return state.latched
+
+    def record_speed(self, robot_id: str, t: float, setpoint: tuple[int, int], measured: tuple[int, int]) -> str:
+        """Note measured wheel speeds against the set-point; returns the stop reason it causes, if any."""
+        state = self._state(robot_id)
+        stuck = []
+        for side, wanted, got in zip(("left", "right"), setpoint, measured, strict=True):
+            if abs(wanted) >= self.limits.blocked_min_setpoint and abs(got) < self.limits.blocked_ratio * abs(wanted):
+                stuck.append(side)
+        if not stuck:
+            state.blocked_since = None
+        elif state.blocked_since is None:
+            state.blocked_since = t
+        elif t - state.blocked_since >= self.limits.blocked_time and not state.latched:
+            state.latched = (
+                f"{' and '.join(stuck)} motor blocked: measured speed under "
+                f"{self.limits.blocked_ratio:.0%} of the set-point for {t - state.blocked_since:.1f} s"
+            )
+        return state.latched
+
+    def check(
+        self,
+        robot_id: str,
+        pose: tuple[float, float, float] | None,
+        age: float,
+        v: float,
+        others: list[tuple[float, float]],
+        dt: float,
+    ) -> str:
+        """Why the robot must stop now ('' if the command ``v`` m/s may go)."""
+        state = self._state(robot_id)
+        if state.latched:
+            return state.latched
+        if pose is None:
+            return "no pose: robot not seen"
+        if age > self.limits.max_pose_age:
+            return f"pose {age * 1000:.0f} ms old (limit {self.limits.max_pose_age * 1000:.0f} ms)"
+        x, y, theta = pose
+        nx, ny = x + v * dt * math.cos(theta), y + v * dt * math.sin(theta)
+        r = self.body_radius
+        a = self.arena
+        outside = max(a.x_min + r - x, x - (a.x_max - r), a.y_min + r - y, y - (a.y_max - r))
+        if outside > 0:
+            after = max(a.x_min + r - nx, nx - (a.x_max - r), a.y_min + r - ny, ny - (a.y_max - r))
+            if after >= outside:
+                return f"outside the arena by {outside * 100:.1f} cm"
+        for kind, cx, cy, radius in [("robot", ox, oy, r) for ox, oy in others] + [
+            ("obstacle", ox, oy, orad) for ox, oy, orad in self.obstacles
+        ]:
+            gap = math.hypot(x - cx, y - cy) - r - radius
+            if gap < self.limits.min_gap and math.hypot(nx - cx, ny - cy) - r - radius <= gap:
+                return f"{gap * 100:.1f} cm from a {kind} body (limit {self.limits.min_gap * 100:.1f} cm)"
+        return ""
