@@ -483,6 +483,11 @@ def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfi
         separation = c.number(
             spec.get("min_separation", 0.3), "simulation.random_initial_poses.min_separation", minimum=0.0
         )
+        if not (region[0] < region[1] and region[2] < region[3]):
+            c.problems.append(
+                f"simulation.random_initial_poses.region: expected [x_min, x_max, y_min, y_max] with "
+                f"x_min < x_max and y_min < y_max, got {list(region)}"
+            )
         if not c.problems:
             poses = {**_random_poses(seed, region, separation, [r for r in robot_ids if r not in poses]), **poses}
     missing = [r for r in robot_ids if r not in poses]

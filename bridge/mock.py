@@ -104,7 +104,7 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     import numpy as np
 
-    from sim.camera import Exposure, SyntheticCamera
+    from sim.camera import CameraFault, Exposure, SyntheticCamera
     from tracker.camera import CameraModel, Intrinsics, look_down_pose
     from tracker.detect import MarkerDetector
     from tracker.markers import MarkerSpec
@@ -136,6 +136,17 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
         )
     exposure = Exposure(blur=cam.synthetic_blur, noise=cam.synthetic_noise)
     seed = config.simulation.seed if config.simulation else 0
+    faults = tuple(
+        CameraFault(
+            str(f["kind"]),
+            float(f["start"]),
+            float(f["stop"]),
+            f.get("marker"),
+            float(f.get("x", 0.0)),
+            float(f.get("y", 0.0)),
+        )
+        for f in (config.simulation.camera_faults if config.simulation else ())
+    )
     synthetic = SyntheticCamera(
         world,
         model,
@@ -144,6 +155,7 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
         exposure,
         seed=seed,
         floor_extent=(arena.x_min - 0.5, arena.x_max + 0.5, arena.y_min - 0.5, arena.y_max + 0.5),
+        faults=faults,
     )
     detector = MarkerDetector(cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(model, specs))
     tracker = Tracker(max_speed=2.0 * config.controller.v_max + 0.1, lost_after=0.5)

@@ -124,7 +124,7 @@ class CameraPoses:
             frame = self.grab()
             if frame is not None:
                 self.pipeline.process(*frame)
-            self._next = max(self._next + self.period, now)
+            self._next = now + self.period - 1e-6  # a frame every period, whatever the loop's rounding
         predicted = self.pipeline.tracker.predicted(now)
         return {robot: predicted[mid] for mid, robot in self.robot_markers.items() if mid in predicted}
 

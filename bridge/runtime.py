@@ -25,7 +25,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from khepera import Khepera3, KheperaError
+from khepera import Khepera3, KheperaError, LinkTimeout
 from khepera.clock import Clock, LinkClock
 
 from .agent import PerceivedRobot, RobotAgent
@@ -166,7 +166,10 @@ class Runtime:
         for rid in active:
             self.summary.robot(rid, self.robots[rid].start_time)
             if rid in self.failed:
-                rows.append({"t": t, "robot": rid, "mode": "stopped", "safety": f"link failed: {self.failed[rid]}"})
+                row = {"t": t, "robot": rid, "mode": "stopped", "safety": f"link failed: {self.failed[rid]}"}
+                if truth is not None and rid in truth:
+                    row.update(x_true=truth[rid][0], y_true=truth[rid][1], theta_true=truth[rid][2])
+                rows.append(row)
                 continue
             rows.append(self._control(rid, t, now, poses, stamps, nodes, claims, truth))
         for driver in self.drivers.values():
@@ -204,9 +207,15 @@ class Runtime:
             if not reason:
                 fields.update(mode=out.mode, obstacle=out.obstacle)
                 v, omega = out.v, out.omega
+        started = self.clock.now()
         row = self._send(rid, t, pose, v, omega, fields, truth)
         if rid not in self.failed:
             self._monitor(rid, t)
+        if rid not in self.failed:
+            driver_clock = self.drivers[rid].clock
+            lag = driver_clock.overrun() if isinstance(driver_clock, LinkClock) else self.clock.now() - started
+            if lag > self.config.safety.max_link_lag:
+                self._fail(rid, t, LinkTimeout(f"robot {rid}: link lags {lag * 1000:.0f} ms behind the control loop"))
         return row
 
     def _monitor(self, rid: str, t: float) -> None:
@@ -271,7 +280,12 @@ class Runtime:
                 continue
             try:
                 driver = self.reconnect(rid)
+                started = driver.clock.now()
                 driver.stop()
+                lag = driver.clock.now() - started
+                if lag > self.config.safety.max_link_lag:
+                    driver.close(stop=False)
+                    raise LinkTimeout(f"robot {rid}: link answers but lags {lag * 1000:.0f} ms")
             except KheperaError as error:
                 backoff = RECONNECT_BACKOFF[min(attempt + 1, len(RECONNECT_BACKOFF) - 1)]
                 self._retry[rid] = (t + backoff, attempt + 1)

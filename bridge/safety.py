@@ -10,7 +10,9 @@ driver:
   obstacle's may only move away from it (below the controller's own margins);
 * **battery**: a voltage under ``min_battery`` stops the robot for good;
 * **blocked motor**: a wheel measured far below its set-point for
-  ``blocked_time`` stops the robot for good.
+  ``blocked_time`` stops the robot for good;
+* **slow link**: a link whose commands lag more than ``max_link_lag`` is a
+  failed link (handled by the runtime: the robot leaves and rejoins).
 
 Stale pose, arena and contact release the robot as soon as the situation
 clears; battery and blocked motor need a person.
@@ -38,6 +40,8 @@ class SafetyLimits:
     blocked_min_setpoint: int = 3000
     battery_period: float = 5.0
     speed_check_period: float = 0.1
+    max_link_lag: float = 0.1
+    """s: a link whose commands take longer than this has failed (late set-points steer blind)."""
 
 
 @dataclass

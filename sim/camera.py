@@ -28,6 +28,22 @@ NOISE_BANK = 8
 samples per frame cost 18 ms of a 41 ms render."""
 
 
+@dataclass(frozen=True)
+class CameraFault:
+    """A camera fault between ``start`` and ``stop`` (s): ``drop`` (no frames), ``occlude`` (one
+    marker hidden), ``duplicate`` (a second copy of a marker at (x, y))."""
+
+    kind: str
+    start: float
+    stop: float
+    marker: int | None = None
+    x: float = 0.0
+    y: float = 0.0
+
+    def active(self, t: float) -> bool:
+        return self.start <= t < self.stop
+
+
 @dataclass
 class Exposure:
     """Image formation: optical blur σ (px), noise σ (grey levels), gain and offset."""
@@ -101,8 +117,10 @@ class SyntheticCamera:
         exposure: Exposure | None = None,
         seed: int = 0,
         floor_extent: tuple[float, float, float, float] = (-0.5, 3.7, -0.5, 2.5),
+        faults: tuple[CameraFault, ...] = (),
     ) -> None:
         self.world = world
+        self.faults = faults
         self.camera = camera
         self.markers = markers
         self.exposure = exposure or Exposure()
@@ -177,10 +195,14 @@ class SyntheticCamera:
         roi = image[y_min:y_max, x_min:x_max]
         roi[:] = roi * (1.0 - mask) + patch * mask
 
-    def render(self) -> tuple[np.ndarray, float]:
-        """A grey uint8 frame of the world now, and its capture time (the world's clock, s)."""
+    def render(self) -> tuple[np.ndarray, float] | None:
+        """A grey uint8 frame of the world now and its capture time (world clock, s); None if dropped."""
         world = self.world
         stamp = world.clock.now()  # type: ignore[attr-defined]
+        active = [f for f in self.faults if f.active(stamp)]
+        if any(f.kind == "drop" for f in active):
+            return None
+        hidden = {f.marker for f in active if f.kind == "occlude"}
         image = self._floor.copy()
         obstacles = list(world.obstacles)  # type: ignore[attr-defined]
         for spec in self.markers.values():
@@ -192,9 +214,12 @@ class SyntheticCamera:
                     self._marker(image, spec, o.x, o.y, 0.0)
         for spec in self.markers.values():
             robot = world.robots.get(spec.name) if spec.kind == "robot" else None  # type: ignore[attr-defined]
-            if robot is not None:
+            if robot is not None and spec.marker_id not in hidden:
                 self._disc(image, robot.pose.x, robot.pose.y, robot.geometry.body_radius, spec.height, 110.0)
                 self._marker(image, spec, robot.pose.x, robot.pose.y, robot.pose.theta)
+        for fault in active:
+            if fault.kind == "duplicate" and fault.marker in self.markers:
+                self._marker(image, self.markers[fault.marker], fault.x, fault.y, 0.0)
         for spec in self.markers.values():
             if spec.kind == "reference" and spec.position is not None:
                 self._marker(image, spec, spec.position[0], spec.position[1], 0.0)

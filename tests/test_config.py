@@ -66,3 +66,9 @@ def test_scenario_needs_its_simulation_section(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="cannot read the file"):
         load_config(tmp_path / "nowhere.yaml")
+
+
+def test_a_reversed_random_region_is_a_clear_error(tmp_path):
+    text = default_scenario().read_text().replace("region: [0.9, 2.3, 0.15, 0.9]", "region: [2.3, 0.9, 0.15, 0.9]")
+    with pytest.raises(ConfigError, match=r"random_initial_poses\.region: expected \[x_min, x_max, y_min, y_max\]"):
+        load_config(write(tmp_path, text), require_simulation=True)

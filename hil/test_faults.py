@@ -1,0 +1,108 @@
+"""Fault injection: each fault mid-run, the safety behaviour it must trigger, in mock mode.
+
+Every test here fails if the safety behaviour it names is removed.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.faults import (
+    DURATION,
+    FAULT_START,
+    FAULTS,
+    VICTIM,
+    max_error,
+    resumed,
+    run_with_fault,
+    time_to_standstill,
+    time_to_stop,
+)
+
+BY_NAME = {f.name.split(" (")[0]: f for f in FAULTS}
+OTHERS = ("2", "3")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = run_with_fault(BY_NAME[name])
+        return cache[name]
+
+    return get
+
+
+def assert_others_go_on(rows, summary):
+    """No collision; the other robots keep being controlled and end on their nodes."""
+    assert summary["collisions"]["total"] == 0
+    for robot in OTHERS:
+        assert time_to_stop(rows, robot) is None, robot
+        assert max_error(rows, robot, DURATION - 3, DURATION) < 0.02, robot
+
+
+@pytest.mark.parametrize(
+    "name", ["dropped bytes", "corrupted bytes", "delayed answers", "robot stops answering", "disconnect and reconnect"]
+)
+def test_link_faults_stop_only_that_robot_and_it_rejoins(runs, name):
+    rows, summary = runs(name)
+    assert_others_go_on(rows, summary)
+    events = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
+    if name in ("delayed answers", "robot stops answering", "disconnect and reconnect"):
+        assert any("link failed" in e for e in events), events
+        assert time_to_stop(rows, VICTIM) is not None and time_to_stop(rows, VICTIM) <= 1.1
+    if any("link failed" in e for e in events):
+        assert any("rejoining with priority" in e for e in events), events
+        if name in ("dropped bytes", "corrupted bytes", "delayed answers"):
+            # commands still reach the firmware: the stop sent when the link is given up takes effect
+            assert time_to_standstill(rows, VICTIM) is not None and time_to_standstill(rows, VICTIM) < 0.5
+        assert resumed(rows, VICTIM, FAULT_START + 3.0)
+    # whatever happened, the victim is controlled again at the end and converges
+    assert max_error(rows, VICTIM, DURATION - 2, DURATION) < 0.02
+
+
+def test_disconnect_releases_the_node_while_the_robot_is_away(runs):
+    rows, _ = runs("disconnect and reconnect")
+    away = [r for r in rows if r["robot"] == VICTIM and FAULT_START + 0.1 < r["t"] < FAULT_START + 1.9]
+    assert away and all(r["mode"] == "stopped" and "link failed" in r.get("safety", "") for r in away)
+
+
+def test_blocked_motor_stops_the_robot_for_good_with_a_message(runs):
+    rows, summary = runs("blocked motor")
+    assert_others_go_on(rows, summary)
+    delay = time_to_stop(rows, VICTIM)
+    assert delay is not None and 0.9 <= delay <= 1.3
+    messages = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
+    assert any("left motor blocked" in m for m in messages), messages
+    assert not resumed(rows, VICTIM, FAULT_START + 1.3)
+
+
+def test_dropped_camera_frames_stop_every_robot_within_one_period(runs):
+    rows, summary = runs("camera frames dropped")
+    assert summary["collisions"]["total"] == 0
+    for robot in ("1", "2", "3"):
+        delay = time_to_stop(rows, robot)
+        # the last frame came up to one frame (40 ms) before the drop; stop when it is 200 ms old, at a period
+        assert delay is not None and 0.2 - 0.04 <= delay <= 0.2 + 0.021, (robot, delay)
+        assert resumed(rows, robot, FAULT_START + 0.5)
+
+
+def test_an_occluded_marker_stops_only_that_robot(runs):
+    rows, summary = runs("one marker occluded")
+    assert summary["collisions"]["total"] == 0
+    delay = time_to_stop(rows, VICTIM)
+    assert delay is not None and 0.2 - 0.04 <= delay <= 0.2 + 0.021
+    assert resumed(rows, VICTIM, FAULT_START + 1.0)
+    for robot in OTHERS:
+        assert time_to_stop(rows, robot) is None
+        assert max_error(rows, robot, FAULT_START, FAULT_START + 2) < 0.02
+
+
+def test_a_duplicated_marker_id_does_not_move_the_robot(runs):
+    rows, summary = runs("a marker id seen twice")
+    assert summary["collisions"]["total"] == 0
+    assert time_to_stop(rows, VICTIM) is None
+    during = [r for r in rows if r["robot"] == VICTIM and FAULT_START <= r["t"] < FAULT_START + 2 and "x" in r]
+    assert during and max(abs(r["x"] - r["x_true"]) + abs(r["y"] - r["y_true"]) for r in during) < 0.01
