@@ -39,12 +39,14 @@ MODES = ("attract", "avoid-attractive", "avoid-repulsive", "stopped")
 
 
 class PerceivedRobot(NamedTuple):
-    """Another robot as this robot perceives it: id, position (m), priority."""
+    """Another robot as this robot perceives it: id, position (m), priority, and the radius (m) to
+    keep clear of (None: the robot radius; larger for a robot that is out of control)."""
 
     robot_id: str
     x: float
     y: float
     priority: int
+    radius: float | None = None
 
 
 class AgentOutput(NamedTuple):
@@ -155,7 +157,7 @@ class RobotAgent:
             for o in others:
                 if math.hypot(o.x - x, o.y - y) - params.robot_radius > reach:
                     continue
-                circle = Circle(f"robot {o.robot_id}", o.x, o.y, params.robot_radius)
+                circle = Circle(f"robot {o.robot_id}", o.x, o.y, o.radius or params.robot_radius)
                 if o.priority < self.priority:
                     circles.append(circle)
                 else:

@@ -59,6 +59,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="scale every speed and the trajectory by F <= 1 (slow first runs)",
     )
     parser.add_argument("--print-config", action="store_true", help="print a commented default configuration")
+    parser.add_argument(
+        "--pairing-check",
+        action="store_true",
+        help="mock: check robot-port-marker pairing first (always done on real robots with a camera)",
+    )
+    parser.add_argument(
+        "--skip-pairing-check",
+        action="store_true",
+        help="real robots: skip turning each robot to check its marker (not recommended)",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log more to stderr")
     return parser
 
@@ -141,6 +151,30 @@ def _run(args: argparse.Namespace) -> int:
                 raise
             return driver
 
+    if not args.mock and config.pose_source == "camera" and args.camera_source and not args.skip_pairing_check:
+        log.warning(
+            "replaying %s: the pairing check is skipped (a recorded marker cannot turn on command)", args.camera_source
+        )
+    elif (args.mock and args.camera and args.pairing_check) or (
+        not args.mock and config.pose_source == "camera" and not args.skip_pairing_check
+    ):
+        from .pairing import check_pairing
+
+        if args.mock:
+
+            def wait(seconds: float) -> None:
+                advance(clock.now() + seconds)
+        else:
+            wait = clock.sleep
+        ports = {r.robot_id: r.port or r.robot_id for r in config.robots}
+        problems = check_pairing(drivers, poses.poses, wait, config.control_period, ports)
+        if problems:
+            closer()
+            print("formation-bridge: the pairing check failed, no run started:", file=sys.stderr)
+            for problem in problems:
+                print(f"  {problem}", file=sys.stderr)
+            return 2
+        print(f"pairing check: every robot turned its own marker ({len(drivers)} robots)")
     run_log = RunLog(log_path)
     runtime = Runtime(
         config,

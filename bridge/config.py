@@ -70,6 +70,10 @@ class SimulationConfig:
     firmware: tuple[int, int] = (3, 0)
     faults: dict[str, dict[str, Any]] = field(default_factory=dict)
     camera_faults: tuple[dict[str, Any], ...] = ()
+    markers: dict[str, int] = field(default_factory=dict)
+    """robot id → the marker it physically wears, when it differs from the configuration (tests)."""
+    battery: dict[str, float] = field(default_factory=dict)
+    """robot id → initial battery voltage of the emulated robot, volts."""
 
 
 @dataclass(frozen=True)
@@ -465,7 +469,17 @@ def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfi
     s = c.mapping(
         data,
         "simulation",
-        {"seed", "pose_noise", "initial_poses", "random_initial_poses", "firmware", "faults", "camera_faults"},
+        {
+            "seed",
+            "pose_noise",
+            "initial_poses",
+            "random_initial_poses",
+            "firmware",
+            "faults",
+            "camera_faults",
+            "markers",
+            "battery",
+        },
     )
     seed = c.integer(s.get("seed", 0), "simulation.seed", 0)
     noise = c.mapping(s.get("pose_noise", {}) or {}, "simulation.pose_noise", {"position", "heading"})
@@ -518,6 +532,14 @@ def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfi
         (int(version), int(revision or 0)),
         {str(k): v for k, v in faults.items()},
         tuple(dict(f) for f in camera_faults if isinstance(f, dict)),
+        {
+            str(k): c.integer(v, f"simulation.markers.{k}", 0)
+            for k, v in c.mapping(s.get("markers", {}) or {}, "simulation.markers", set(robot_ids)).items()
+        },
+        {
+            str(k): c.number(v, f"simulation.battery.{k}", positive=True)
+            for k, v in c.mapping(s.get("battery", {}) or {}, "simulation.battery", set(robot_ids)).items()
+        },
     )
 
 

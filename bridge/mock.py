@@ -81,6 +81,7 @@ def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
             theta,
             firmware_version=simulation.firmware,
             geometry=config.geometry,
+            battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
             seed=simulation.seed + index,
         )
         faults = simulation.faults.get(robot.robot_id)
@@ -119,9 +120,15 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
     k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
     pose = look_down_pose((arena.x_min + arena.x_max) / 2, (arena.y_min + arena.y_max) / 2, cam.synthetic_mount_height)
     model = CameraModel(Intrinsics(k, np.array(cam.synthetic_distortion), width, height), *pose)
+    # what the camera renders: the marker each robot physically wears (simulation.markers may differ
+    # from the configuration, to test the pairing check); what the tracker expects: the configuration
+    worn = config.simulation.markers if config.simulation else {}
+    rendered: dict[int, MarkerSpec] = {}
     specs: dict[int, MarkerSpec] = {}
     for robot in config.robots:
         assert robot.marker is not None  # validated with the camera section
+        marker = worn.get(robot.robot_id, robot.marker)
+        rendered[marker] = MarkerSpec(marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id)
         specs[robot.marker] = MarkerSpec(
             robot.marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id
         )
@@ -134,6 +141,7 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
             name=f"obstacle {index}",
             radius=config.obstacles[index].radius,
         )
+        rendered[marker] = specs[marker]
     exposure = Exposure(blur=cam.synthetic_blur, noise=cam.synthetic_noise)
     seed = config.simulation.seed if config.simulation else 0
     faults = tuple(
@@ -150,7 +158,7 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
     synthetic = SyntheticCamera(
         world,
         model,
-        specs,
+        rendered,
         cam.dictionary,
         exposure,
         seed=seed,

@@ -190,15 +190,21 @@ class Runtime:
         out = None
         if pose is not None:
             others = [
-                PerceivedRobot(o, poses[o][0], poses[o][1], self.priorities[o])
+                # a robot whose link failed is still there, maybe still moving at its last speed:
+                # everyone yields to it, and keeps 2 delta more room from it
+                PerceivedRobot(o, poses[o][0], poses[o][1], 0, self.params.robot_radius + 2 * self.params.delta)
+                if o in self.failed
+                else PerceivedRobot(o, poses[o][0], poses[o][1], self.priorities[o])
                 for o in poses
-                if o != rid and o in self.robots and o not in self.failed
+                if o != rid and o in self.robots
             ]
             out = agent.step(pose, nodes, self.obstacles, others, claims)
             self.summary.robots[rid].switches = agent.switches
             self.summary.record_error(rid, t, out.d)
         age = now - stamps[rid] if rid in stamps else float("inf")
-        others_xy = [poses[o][:2] for o in poses if o != rid and o in self.robots]
+        # a robot whose link failed is not a body to freeze next to: it may be moving, so freezing
+        # in its way cannot help; the controller flees it instead (everyone yields to it)
+        others_xy = [poses[o][:2] for o in poses if o != rid and o in self.robots and o not in self.failed]
         reason = self.safety.check(rid, pose, age, out.v if out else 0.0, others_xy, self.config.control_period)
         fields: dict[str, Any] = {"mode": "stopped", "safety": reason}
         v = omega = 0.0
@@ -224,10 +230,11 @@ class Runtime:
         driver = self.drivers[rid]
         try:
             if t >= self._next_battery.get(rid, 0.0):
-                self._next_battery[rid] = t + limits.battery_period
                 before = self.safety.latched(rid)
                 if self.safety.record_battery(rid, driver.battery_reading("voltage")) and not before:
                     self._event(t, rid, self.safety.latched(rid))
+                suspect = self.safety.battery_suspect(rid)
+                self._next_battery[rid] = t + (self.config.control_period if suspect else limits.battery_period)
             if t >= self._next_speed.get(rid, 0.0):
                 self._next_speed[rid] = t + limits.speed_check_period
                 before = self.safety.latched(rid)

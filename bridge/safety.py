@@ -28,6 +28,10 @@ if TYPE_CHECKING:
     from .config import Arena
 
 
+BATTERY_CONFIRMATIONS = 3
+"""Consecutive low battery readings (one per control period once a low one came) before stopping."""
+
+
 @dataclass(frozen=True)
 class SafetyLimits:
     """Thresholds of the supervisor; lengths m, times s, volts, ratio 1."""
@@ -48,6 +52,8 @@ class SafetyLimits:
 class _RobotSafety:
     latched: str = ""
     blocked_since: float | None = None
+    last_speed_check: float = -1e9
+    low_battery_readings: int = 0
 
 
 @dataclass
@@ -68,15 +74,30 @@ class SafetySupervisor:
         return self._state(robot_id).latched
 
     def record_battery(self, robot_id: str, volts: float) -> str:
-        """Note a battery reading; returns the stop reason it causes, if any."""
+        """Note a battery reading; returns the stop reason it causes, if any.
+
+        A low reading must be confirmed by :data:`BATTERY_CONFIRMATIONS` consecutive ones (a
+        corrupted answer can parse as a low voltage); :meth:`battery_suspect` asks for a re-read.
+        """
         state = self._state(robot_id)
-        if volts < self.limits.min_battery and not state.latched:
+        if volts >= self.limits.min_battery:
+            state.low_battery_readings = 0
+            return state.latched
+        state.low_battery_readings += 1
+        if state.low_battery_readings >= BATTERY_CONFIRMATIONS and not state.latched:
             state.latched = f"battery low: {volts:.2f} V < {self.limits.min_battery:.2f} V"
         return state.latched
+
+    def battery_suspect(self, robot_id: str) -> bool:
+        """True while a low reading waits for confirmation."""
+        return self._state(robot_id).low_battery_readings > 0
 
     def record_speed(self, robot_id: str, t: float, setpoint: tuple[int, int], measured: tuple[int, int]) -> str:
         """Note measured wheel speeds against the set-point; returns the stop reason it causes, if any."""
         state = self._state(robot_id)
+        if t - state.last_speed_check > 3 * self.limits.speed_check_period:
+            state.blocked_since = None  # a gap in readings (a link failure, a rejoin): start afresh
+        state.last_speed_check = t
         stuck = []
         for side, wanted, got in zip(("left", "right"), setpoint, measured, strict=True):
             if abs(wanted) >= self.limits.blocked_min_setpoint and abs(got) < self.limits.blocked_ratio * abs(wanted):

@@ -32,6 +32,7 @@ class Fault:
     name: str
     link: dict[str, Any] | None = None
     camera: list[dict[str, Any]] | None = None
+    battery: float | None = None
     camera_mode: bool = False
     expect: str = ""
     """What the system should do, for the table."""
@@ -69,6 +70,11 @@ FAULTS = (
         expect="measured speed far below set-point for 1 s: robot stopped for good, with a message",
     ),
     Fault(
+        "low battery (6.5 V)",
+        battery=6.5,
+        expect="voltage under 6.8 V at the first reading: robot stopped for good, with a message",
+    ),
+    Fault(
         "camera frames dropped (0.5 s)",
         camera=[{"kind": "drop", "start": FAULT_START, "stop": FAULT_START + 0.5}],
         camera_mode=True,
@@ -98,6 +104,8 @@ def run_with_fault(fault: Fault) -> tuple[list[dict[str, Any]], dict[str, Any]]:
         data["simulation"]["faults"] = {VICTIM: fault.link}
     if fault.camera:
         data["simulation"]["camera_faults"] = fault.camera
+    if fault.battery is not None:
+        data["simulation"]["battery"] = {VICTIM: fault.battery}
     config = parse_config(data, f"{SCENARIO.name} + {fault.name}", require_simulation=True)
     platform = build_mock(config, camera=fault.camera_mode)
     rows: list[dict[str, Any]] = []

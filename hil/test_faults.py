@@ -106,3 +106,13 @@ def test_a_duplicated_marker_id_does_not_move_the_robot(runs):
     assert time_to_stop(rows, VICTIM) is None
     during = [r for r in rows if r["robot"] == VICTIM and FAULT_START <= r["t"] < FAULT_START + 2 and "x" in r]
     assert during and max(abs(r["x"] - r["x_true"]) + abs(r["y"] - r["y_true"]) for r in during) < 0.01
+
+
+def test_low_battery_stops_the_robot_within_three_periods_with_a_message(runs):
+    rows, summary = runs("low battery")
+    messages = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
+    assert any(m.startswith("battery low: 6.50 V < 6.80 V") for m in messages), messages
+    # the first reading is at the first period, confirmed by two more, one per period
+    assert time_to_stop(rows, VICTIM, start=0.0) <= 0.061
+    assert not resumed(rows, VICTIM, 0.1)
+    assert_others_go_on(rows, summary)

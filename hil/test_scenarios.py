@@ -216,3 +216,46 @@ def test_fig7_through_the_camera(tmp_path):
         if r["x"] and r["x_true"]
     ]
     assert 0 < max(errors) < 0.01
+
+
+LINK_FAULTS = (
+    {"drop": 0.3},
+    {"corrupt": 0.2},
+    {"delay": 0.5},
+    {"mute": True},
+    {"disconnect": True},
+)
+
+
+def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge():
+    """The same scenes, each with a link fault on robot 1 from 10 to 12 s (cycling through the kinds)."""
+    accepted, failures, seed = 0, [], 0
+    while accepted < SCENES:
+        scene = random_scene(seed)
+        if scene is not None:
+            fault = {**LINK_FAULTS[accepted % len(LINK_FAULTS)], "start": 10.0, "stop": 12.0}
+            scene["simulation"]["faults"] = {"1": fault}
+            config = parse_config(scene, f"random scene seed {seed} + {fault}", require_simulation=True)
+            platform = build_mock(config)
+            try:
+                runtime = Runtime(
+                    config,
+                    platform.drivers,
+                    platform.poses,
+                    platform.clock,
+                    run_log=RunLog(None),
+                    advance=platform.advance,
+                    truth=platform.truth.truth,
+                    reconnect=platform.reconnect,
+                )
+                summary = runtime.run(config.duration)
+            finally:
+                platform.close()
+            accepted += 1
+            if summary["collisions"]["total"]:
+                failures.append(f"seed {seed} {fault}: collisions {summary['collisions']}")
+            for robot, stats in summary["robots"].items():
+                if stats["final_error"] is None or stats["final_error"] >= TOLERANCE:
+                    failures.append(f"seed {seed} {fault}: robot {robot} final error {stats['final_error']}")
+        seed += 1
+    assert not failures, "\n".join(failures)

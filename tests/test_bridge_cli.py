@@ -188,3 +188,53 @@ def test_signal_stops_every_robot_and_completes_log_and_summary(tmp_path, signum
     last = {r["robot"]: r for r in rows}
     assert all(r["mode"] == "stopped" and r["left"] == "0" and r["right"] == "0" for r in last.values())
     assert json.loads(summary.read_text())["end_reason"] == f"interrupted ({signal.Signals(signum).name})"
+
+
+def _fig7_with(tmp_path, **simulation):
+    data = yaml.safe_load(FIG7.read_text())
+    data["simulation"].update(simulation)
+    path = tmp_path / "fig7.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_pairing_check_passes_when_every_robot_wears_its_marker(tmp_path, capsys):
+    path = _fig7_with(tmp_path)
+    args = [
+        "--mock",
+        "--camera",
+        "--pairing-check",
+        "--scenario",
+        str(path),
+        "--duration",
+        "0.5",
+        "--log",
+        str(tmp_path / "r.csv"),
+        "--summary",
+        str(tmp_path / "s.json"),
+    ]
+    assert main(args) == 0
+    assert "pairing check: every robot turned its own marker (3 robots)" in capsys.readouterr().out
+
+
+def test_pairing_check_refuses_swapped_markers_and_names_them(tmp_path, capsys):
+    path = _fig7_with(tmp_path, markers={"1": 2, "2": 1})  # robots 1 and 2 wear each other's markers
+    args = [
+        "--mock",
+        "--camera",
+        "--pairing-check",
+        "--scenario",
+        str(path),
+        "--duration",
+        "0.5",
+        "--log",
+        str(tmp_path / "r.csv"),
+        "--summary",
+        str(tmp_path / "s.json"),
+    ]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "the pairing check failed, no run started" in err
+    assert "(robot 1) turned the marker of robot 2: ports or markers are swapped" in err
+    assert "(robot 2) turned the marker of robot 1" in err
+    assert not (tmp_path / "r.csv").exists()
