@@ -20,14 +20,14 @@ def main() -> int:
     print("|---|---|---|---|---|---|")
     for fault in FAULTS:
         rows, summary = run_with_fault(fault)
-        delay = time_to_stop(rows, VICTIM)
-        others = [time_to_stop(rows, robot) for robot in ("2", "3")]
+        delay = time_to_stop(rows, VICTIM, fault.starts_at)
+        others = [time_to_stop(rows, robot, fault.starts_at) for robot in ("2", "3")]
         events = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
         did = fault.expect
         if events:
             did += "; log: " + events[0].split(":")[0]
         stop = "not stopped" if delay is None else f"{delay * 1000:.0f} ms"
-        standstill = time_to_standstill(rows, VICTIM)
+        standstill = time_to_standstill(rows, VICTIM, fault.starts_at)
         still = "kept moving" if standstill is None or standstill > 5 else f"{standstill * 1000:.0f} ms"
         other = (
             "kept going"

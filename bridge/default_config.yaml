@@ -69,4 +69,22 @@ robot_geometry:               # m; measure your robots, the axle track is not co
   axle_track: 0.0885
   body_radius: 0.065
 
-pose_source: odometry         # odometry (encoders from initial_pose); sim in --mock; camera: later
+pose_source: odometry         # odometry (encoders from initial_pose), camera (the tracker); sim in --mock
+
+# camera:                     # needed for pose_source: camera
+#   calibration: calib.yaml   # from 'tracker-calibrate floor'
+#   source: 0                 # device index, video file or stream URL
+#   latency: 0.03             # s, capture to receipt
+#   rate: 25                  # Hz
+#   dictionary: DICT_4X4_50
+#   marker_size: 0.07         # m, black square
+#   robot_marker_height: 0.07 # m above the floor
+#   obstacle_marker_height: 0.10
+
+safety:                       # the supervisor's limits
+  max_pose_age: 0.2           # s, from frame capture time
+  min_gap: 0.005              # m between bodies
+  min_battery: 6.8            # V
+  blocked_ratio: 0.3          # measured / set-point under which a wheel counts as blocked
+  blocked_time: 1.0           # s
+  max_link_lag: 0.1           # s

@@ -33,6 +33,8 @@ class Fault:
     link: dict[str, Any] | None = None
     camera: list[dict[str, Any]] | None = None
     battery: float | None = None
+    starts_at: float = FAULT_START
+    """When the fault begins, s (the battery is low from the start)."""
     camera_mode: bool = False
     expect: str = ""
     """What the system should do, for the table."""
@@ -72,7 +74,8 @@ FAULTS = (
     Fault(
         "low battery (6.5 V)",
         battery=6.5,
-        expect="voltage under 6.8 V at the first reading: robot stopped for good, with a message",
+        starts_at=0.0,
+        expect="three consecutive readings under 6.8 V (from t = 0): robot stopped for good, with a message",
     ),
     Fault(
         "camera frames dropped (0.5 s)",

@@ -1,5 +1,5 @@
-"""Ceiling-camera marker tracking (not built yet: see the tracker issue).
+"""Ceiling-camera marker tracking: detection, pixel → floor at each marker's height, tracks, calibration.
 
-Will own: marker dictionaries and printable sheets, detection, the camera model
-(pixel → floor at each marker's height), calibration, tracks and frame sources.
+>>> from tracker.calibration import Calibration                       # doctest: +SKIP
+>>> from tracker.pipeline import MarkerTracker
 """
