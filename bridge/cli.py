@@ -276,14 +276,10 @@ def _real_poses(config: Config, drivers: dict[str, Khepera3], camera_source: str
 def _camera_poses(config: Config, camera_source: str | None, clock: Any) -> Any:
     """Poses from the live ceiling camera (or a recorded video) through the tracker."""
     from tracker.calibration import Calibration
-    from tracker.detect import MarkerDetector
     from tracker.errors import TrackerError
-    from tracker.markers import MarkerSpec
-    from tracker.pipeline import MarkerTracker, expected_marker_pixels
     from tracker.sources import LatestFrameGrabber, VideoReplay
-    from tracker.tracks import Tracker
 
-    from .poses import CameraPoses
+    from .poses import camera_poses
 
     cam = config.camera
     assert cam is not None  # validated: pose_source camera needs the section
@@ -291,25 +287,6 @@ def _camera_poses(config: Config, camera_source: str | None, clock: Any) -> Any:
         raise ConfigError(config.source, ["camera.calibration: missing; make one with 'tracker-calibrate floor'"])
     try:
         calibration = Calibration.load(Path(config.source).parent / cam.calibration)
-        specs = {
-            r.marker: MarkerSpec(r.marker, "robot", cam.marker_size, cam.robot_marker_height, name=r.robot_id)
-            for r in config.robots
-            if r.marker is not None
-        }
-        for index, marker in cam.obstacle_markers.items():
-            specs[marker] = MarkerSpec(
-                marker,
-                "obstacle",
-                cam.marker_size,
-                cam.obstacle_marker_height,
-                name=f"obstacle {index}",
-                radius=config.obstacles[index].radius,
-            )
-        detector = MarkerDetector(
-            cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(calibration.camera, specs)
-        )
-        tracker = Tracker(max_speed=2 * config.controller.v_max + 0.1)
-        pipeline = MarkerTracker(calibration.camera, specs, detector, tracker)
         if camera_source:
             replay, start = VideoReplay(camera_source), clock.now()
 
@@ -321,10 +298,9 @@ def _camera_poses(config: Config, camera_source: str | None, clock: Any) -> Any:
             if cam.source is None:
                 raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
             grab = LatestFrameGrabber(int(cam.source) if cam.source.isdigit() else cam.source, cam.latency).read
+        return camera_poses(config, calibration.camera, grab, clock)
     except TrackerError as error:
         raise ConfigError(config.source, [f"camera: {error}"]) from error
-    robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
-    return CameraPoses(grab, pipeline, robots, cam.rate, clock)
 
 
 def _install_signal_handlers() -> dict[int, Any]:

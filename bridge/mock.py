@@ -6,8 +6,10 @@ through the real driver and is parsed by the emulated firmware (``kh3sim://``).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from dataclasses import dataclass
+from typing import Any
 
 import serial
 
@@ -16,7 +18,9 @@ from khepera import Khepera3, KheperaError, LinkClosed, VirtualClock
 from khepera.units import Geometry
 
 from .config import CameraConfig, Config, ConfigError
-from .poses import CameraPoses, TruthPoses
+from .poses import CameraPoses, TruthPoses, camera_poses, marker_table
+from .runlog import RunLog
+from .runtime import Runtime
 
 _worlds = itertools.count()
 
@@ -59,6 +63,25 @@ def open_driver(world: sim.World, robot_id: str, geometry: Geometry) -> Khepera3
     return Khepera3(port, clock=port.link_clock, name=f"robot {robot_id}", geometry=geometry)
 
 
+def run_mock(config: Config, run_log: RunLog, *, camera: bool = False) -> dict[str, Any]:
+    """Run ``config`` in mock mode to its duration (reconnects enabled); return the summary."""
+    platform = build_mock(config, camera=camera)
+    try:
+        runtime = Runtime(
+            config,
+            platform.drivers,
+            platform.poses,
+            platform.clock,
+            run_log=run_log,
+            advance=platform.advance,
+            truth=platform.truth.truth,
+            reconnect=platform.reconnect,
+        )
+        return runtime.run(config.duration)
+    finally:
+        platform.close()
+
+
 def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
     """Create the world of ``config.simulation`` and open one driver per robot into it.
 
@@ -97,7 +120,9 @@ def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
     truth = TruthPoses(world, simulation.position_noise, simulation.heading_noise, simulation.seed)
     poses: TruthPoses | CameraPoses = truth
     if camera:
-        poses = _camera_poses(config, world, clock, config.camera or CameraConfig())
+        if config.camera is None:
+            config = dataclasses.replace(config, camera=CameraConfig())
+        poses = _camera_poses(config, world, clock, config.camera)
     return MockPlatform(world, clock, drivers, truth, poses)
 
 
@@ -107,10 +132,6 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
 
     from sim.camera import CameraFault, Exposure, SyntheticCamera
     from tracker.camera import CameraModel, Intrinsics, look_down_pose
-    from tracker.detect import MarkerDetector
-    from tracker.markers import MarkerSpec
-    from tracker.pipeline import MarkerTracker, expected_marker_pixels
-    from tracker.tracks import Tracker
 
     arena = config.arena
     width, height = cam.synthetic_width, cam.synthetic_height
@@ -120,28 +141,9 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
     k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
     pose = look_down_pose((arena.x_min + arena.x_max) / 2, (arena.y_min + arena.y_max) / 2, cam.synthetic_mount_height)
     model = CameraModel(Intrinsics(k, np.array(cam.synthetic_distortion), width, height), *pose)
-    # what the camera renders: the marker each robot physically wears (simulation.markers may differ
-    # from the configuration, to test the pairing check); what the tracker expects: the configuration
-    worn = config.simulation.markers if config.simulation else {}
-    rendered: dict[int, MarkerSpec] = {}
-    specs: dict[int, MarkerSpec] = {}
-    for robot in config.robots:
-        assert robot.marker is not None  # validated with the camera section
-        marker = worn.get(robot.robot_id, robot.marker)
-        rendered[marker] = MarkerSpec(marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id)
-        specs[robot.marker] = MarkerSpec(
-            robot.marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id
-        )
-    for index, marker in cam.obstacle_markers.items():
-        specs[marker] = MarkerSpec(
-            marker,
-            "obstacle",
-            cam.marker_size,
-            cam.obstacle_marker_height,
-            name=f"obstacle {index}",
-            radius=config.obstacles[index].radius,
-        )
-        rendered[marker] = specs[marker]
+    # the camera renders the marker each robot physically wears (simulation.markers may stage a swap
+    # for the pairing check); the tracker expects the configuration's
+    rendered = marker_table(config, config.simulation.markers if config.simulation else None)
     exposure = Exposure(blur=cam.synthetic_blur, noise=cam.synthetic_noise)
     seed = config.simulation.seed if config.simulation else 0
     faults = tuple(
@@ -165,13 +167,9 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
         floor_extent=(arena.x_min - 0.5, arena.x_max + 0.5, arena.y_min - 0.5, arena.y_max + 0.5),
         faults=faults,
     )
-    detector = MarkerDetector(cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(model, specs))
-    tracker = Tracker(max_speed=2.0 * config.controller.v_max + 0.1, lost_after=0.5)
-    pipeline = MarkerTracker(model, specs, detector, tracker)
 
-    def grab() -> tuple[object, float]:
+    def grab() -> tuple[object, float] | None:
         world.sync()
         return synthetic.render()
 
-    robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
-    return CameraPoses(grab, pipeline, robots, cam.rate, clock)
+    return camera_poses(config, model, grab, clock)

@@ -131,3 +131,47 @@ class CameraPoses:
     def capture_times(self) -> dict[str, float]:
         tracks = self.pipeline.tracker.tracks
         return {robot: tracks[mid].stamp for mid, robot in self.robot_markers.items() if mid in tracks}
+
+
+def marker_table(config, worn: dict[str, int] | None = None) -> dict:
+    """Marker id → :class:`tracker.markers.MarkerSpec` for the configuration's robots and obstacles.
+
+    ``worn`` overrides the marker a robot wears (what the synthetic camera renders when a test
+    stages a swap); without it, the table is what the tracker expects.
+    """
+    from tracker.markers import MarkerSpec
+
+    cam = config.camera
+    specs = {}
+    for robot in config.robots:
+        if robot.marker is None:
+            continue
+        marker = (worn or {}).get(robot.robot_id, robot.marker)
+        specs[marker] = MarkerSpec(marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id)
+    for index, marker in cam.obstacle_markers.items():
+        specs[marker] = MarkerSpec(
+            marker,
+            "obstacle",
+            cam.marker_size,
+            cam.obstacle_marker_height,
+            name=f"obstacle {index}",
+            radius=config.obstacles[index].radius,
+        )
+    return specs
+
+
+def camera_poses(config, camera_model, grab, clock) -> CameraPoses:
+    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``grab``."""
+    from tracker.detect import MarkerDetector
+    from tracker.pipeline import MarkerTracker, expected_marker_pixels
+    from tracker.tracks import Tracker
+
+    cam = config.camera
+    specs = marker_table(config)
+    detector = MarkerDetector(
+        cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(camera_model, specs)
+    )
+    tracker = Tracker(max_speed=2.0 * config.controller.v_max + 0.1, lost_after=0.5)
+    pipeline = MarkerTracker(camera_model, specs, detector, tracker)
+    robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
+    return CameraPoses(grab, pipeline, robots, cam.rate, clock)

@@ -17,9 +17,8 @@ from typing import Any
 import yaml
 
 from bridge.config import parse_config
-from bridge.mock import build_mock
+from bridge.mock import run_mock
 from bridge.runlog import RunLog
-from bridge.runtime import Runtime
 
 SCENARIO = Path(__file__).parent / "scenarios" / "fig7_obstacles.yaml"
 FAULT_START = 18.0
@@ -110,27 +109,13 @@ def run_with_fault(fault: Fault) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     if fault.battery is not None:
         data["simulation"]["battery"] = {VICTIM: fault.battery}
     config = parse_config(data, f"{SCENARIO.name} + {fault.name}", require_simulation=True)
-    platform = build_mock(config, camera=fault.camera_mode)
     rows: list[dict[str, Any]] = []
 
     class Recorder(RunLog):
         def write_step(self, step_rows: list[dict[str, Any]]) -> None:
             rows.extend(step_rows)
 
-    try:
-        runtime = Runtime(
-            config,
-            platform.drivers,
-            platform.poses,
-            platform.clock,
-            run_log=Recorder(None),
-            advance=platform.advance,
-            truth=platform.truth.truth,
-            reconnect=platform.reconnect,
-        )
-        summary = runtime.run(config.duration)
-    finally:
-        platform.close()
+    summary = run_mock(config, Recorder(None), camera=fault.camera_mode)
     return rows, summary
 
 

@@ -17,9 +17,8 @@ import pytest
 
 from bridge.cli import main as bridge_main
 from bridge.config import parse_config
-from bridge.mock import build_mock
+from bridge.mock import run_mock
 from bridge.runlog import RunLog
-from bridge.runtime import Runtime
 
 SCENARIOS = Path(__file__).parent / "scenarios"
 TOLERANCE = 0.02
@@ -133,20 +132,7 @@ def random_scene(seed: int) -> dict | None:
 
 def run_scene(scene: dict, seed: int) -> dict:
     config = parse_config(scene, f"random scene seed {seed}", require_simulation=True)
-    platform = build_mock(config)
-    try:
-        runtime = Runtime(
-            config,
-            platform.drivers,
-            platform.poses,
-            platform.clock,
-            run_log=RunLog(None),
-            advance=platform.advance,
-            truth=platform.truth.truth,
-        )
-        return runtime.run(config.duration)
-    finally:
-        platform.close()
+    return run_mock(config, RunLog(None))
 
 
 def test_randomised_scenes_never_collide_and_converge():
@@ -235,22 +221,7 @@ def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge(
         if scene is not None:
             fault = {**LINK_FAULTS[accepted % len(LINK_FAULTS)], "start": 10.0, "stop": 12.0}
             scene["simulation"]["faults"] = {"1": fault}
-            config = parse_config(scene, f"random scene seed {seed} + {fault}", require_simulation=True)
-            platform = build_mock(config)
-            try:
-                runtime = Runtime(
-                    config,
-                    platform.drivers,
-                    platform.poses,
-                    platform.clock,
-                    run_log=RunLog(None),
-                    advance=platform.advance,
-                    truth=platform.truth.truth,
-                    reconnect=platform.reconnect,
-                )
-                summary = runtime.run(config.duration)
-            finally:
-                platform.close()
+            summary = run_scene(scene, seed)
             accepted += 1
             if summary["collisions"]["total"]:
                 failures.append(f"seed {seed} {fault}: collisions {summary['collisions']}")

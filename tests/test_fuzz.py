@@ -14,17 +14,9 @@ import sim
 from bridge.cli import default_scenario
 from bridge.config import ConfigError, parse_config
 from khepera import VirtualClock
-from khepera import protocol as p
 from khepera.errors import CommandRejected, ProtocolError
+from tests.test_protocol import PARSERS
 
-PARSERS = [
-    lambda b: p.parse_ack(b, "D"),
-    p.parse_version,
-    lambda b: p.parse_wheel_pair(b, "E"),
-    lambda b: p.parse_infrared(b, "N"),
-    lambda b: p.parse_ultrasound(b, 1),
-    lambda b: p.parse_battery(b, 0),
-]
 SCENARIO = yaml.safe_load(default_scenario().read_text())
 
 VALUES = st.recursive(
