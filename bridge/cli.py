@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
@@ -96,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return _run(args)
+    except BrokenPipeError:  # the reader of our output went away (| head): not an error of the run
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
+        return 0
     except ConfigError as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2

@@ -54,7 +54,10 @@ def _squares(text: str) -> tuple[int, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tracker-calibrate", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="tracker-calibrate",
+        description="Print markers, calibrate the ceiling camera's intrinsics and its floor, check a calibration.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     m = sub.add_parser("markers", help="printable marker sheets (PNG + PDF at true size) or a ChArUco board")
