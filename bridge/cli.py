@@ -147,13 +147,7 @@ def _run(args: argparse.Namespace) -> int:
         ports.update(dict(spec.partition("=")[::2] for spec in args.port if "=" in spec))
 
         def reconnect(robot_id: str) -> Khepera3:
-            driver = Khepera3(ports[robot_id] or "", name=f"robot {robot_id}", geometry=config.geometry)
-            try:
-                driver.version()
-            except KheperaError:
-                driver.close(stop=False)
-                raise
-            return driver
+            return Khepera3(ports[robot_id] or "", name=f"robot {robot_id}", geometry=config.geometry)
 
     if not args.mock and config.pose_source == "camera" and args.camera_source and not args.skip_pairing_check:
         log.warning(

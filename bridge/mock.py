@@ -14,7 +14,7 @@ from typing import Any
 import serial
 
 import sim
-from khepera import Khepera3, KheperaError, LinkClosed, VirtualClock
+from khepera import Khepera3, LinkClosed, VirtualClock
 from khepera.units import Geometry
 
 from .config import CameraConfig, Config, ConfigError
@@ -39,14 +39,8 @@ class MockPlatform:
         self.world.sync()
 
     def reconnect(self, robot_id: str) -> Khepera3:
-        """Reopen a robot's link (raises :class:`khepera.KheperaError` while it cannot answer)."""
-        driver = open_driver(self.world, robot_id, self.drivers[robot_id].geometry)
-        try:
-            driver.version()
-        except KheperaError:
-            driver.close(stop=False)
-            raise
-        return driver
+        """Reopen a robot's link (raises :class:`khepera.LinkClosed` while it is disconnected)."""
+        return open_driver(self.world, robot_id, self.drivers[robot_id].geometry)
 
     def close(self) -> None:
         for driver in self.drivers.values():

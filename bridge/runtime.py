@@ -60,7 +60,8 @@ class Runtime:
         advance: in mock mode, moves the world to a given time (s); None on hardware.
         truth: in mock mode, the ground-truth poses for clearances; None on hardware.
         speed_scale: F ≤ 1 scales v_max and the trajectory's speed (slow first runs).
-        reconnect: opens a fresh driver for a robot id (raises KheperaError while it cannot).
+        reconnect: opens a fresh driver for a robot id (raises KheperaError while it cannot); the
+            runtime checks that it answers promptly before the robot rejoins.
     """
 
     def __init__(
@@ -287,12 +288,16 @@ class Runtime:
                 continue
             try:
                 driver = self.reconnect(rid)
-                started = driver.clock.now()
-                driver.stop()
-                lag = driver.clock.now() - started
-                if lag > self.config.safety.max_link_lag:
+                try:  # prompt answers to B (the firmware profile the agent needs) and a stop: the link is back
+                    started = driver.clock.now()
+                    driver.profile  # noqa: B018
+                    driver.stop()
+                    lag = driver.clock.now() - started
+                    if lag > self.config.safety.max_link_lag:
+                        raise LinkTimeout(f"robot {rid}: link answers but lags {lag * 1000:.0f} ms")
+                except KheperaError:
                     driver.close(stop=False)
-                    raise LinkTimeout(f"robot {rid}: link answers but lags {lag * 1000:.0f} ms")
+                    raise
             except KheperaError as error:
                 backoff = RECONNECT_BACKOFF[min(attempt + 1, len(RECONNECT_BACKOFF) - 1)]
                 self._retry[rid] = (t + backoff, attempt + 1)

@@ -198,14 +198,14 @@ def _fig7_with(tmp_path, **simulation):
     return path
 
 
-def test_pairing_check_passes_when_every_robot_wears_its_marker(tmp_path, capsys):
-    path = _fig7_with(tmp_path)
-    args = [
+def _pairing_run(tmp_path, scenario):
+    """Arguments of a short mock camera run that starts with the pairing check."""
+    return [
         "--mock",
         "--camera",
         "--pairing-check",
         "--scenario",
-        str(path),
+        str(scenario),
         "--duration",
         "0.5",
         "--log",
@@ -213,25 +213,18 @@ def test_pairing_check_passes_when_every_robot_wears_its_marker(tmp_path, capsys
         "--summary",
         str(tmp_path / "s.json"),
     ]
+
+
+def test_pairing_check_passes_when_every_robot_wears_its_marker(tmp_path, capsys):
+    path = _fig7_with(tmp_path)
+    args = _pairing_run(tmp_path, path)
     assert main(args) == 0
     assert "pairing check: every robot turned its own marker (3 robots)" in capsys.readouterr().out
 
 
 def test_pairing_check_refuses_swapped_markers_and_names_them(tmp_path, capsys):
     path = _fig7_with(tmp_path, markers={"1": 2, "2": 1})  # robots 1 and 2 wear each other's markers
-    args = [
-        "--mock",
-        "--camera",
-        "--pairing-check",
-        "--scenario",
-        str(path),
-        "--duration",
-        "0.5",
-        "--log",
-        str(tmp_path / "r.csv"),
-        "--summary",
-        str(tmp_path / "s.json"),
-    ]
+    args = _pairing_run(tmp_path, path)
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "the pairing check failed, no run started" in err

@@ -96,9 +96,9 @@ def floor_scene(tmp_path, shift_reference=(0.0, 0.0)):
     return world
 
 
-def test_floor_calibration_then_check_gives_the_robot_pose(tmp_path, capsys):
-    world = floor_scene(tmp_path)
-    args = [
+def floor_command(tmp_path):
+    """``tracker-calibrate floor`` on the files :func:`floor_scene` wrote."""
+    return [
         "floor",
         "--image",
         str(tmp_path / "frame.png"),
@@ -109,6 +109,11 @@ def test_floor_calibration_then_check_gives_the_robot_pose(tmp_path, capsys):
         "--output",
         str(tmp_path / "calib.yaml"),
     ]
+
+
+def test_floor_calibration_then_check_gives_the_robot_pose(tmp_path, capsys):
+    world = floor_scene(tmp_path)
+    args = floor_command(tmp_path)
     assert main(args) == 0
     out = capsys.readouterr().out
     assert out.count("residual") == 4
@@ -137,17 +142,7 @@ def test_floor_calibration_then_check_gives_the_robot_pose(tmp_path, capsys):
 
 def test_floor_calibration_refuses_a_badly_surveyed_reference(tmp_path, capsys):
     floor_scene(tmp_path, shift_reference=(0.05, 0.0))
-    args = [
-        "floor",
-        "--image",
-        str(tmp_path / "frame.png"),
-        "--intrinsics",
-        str(tmp_path / "camera.yaml"),
-        "--reference",
-        str(tmp_path / "refs.yaml"),
-        "--output",
-        str(tmp_path / "calib.yaml"),
-    ]
+    args = floor_command(tmp_path)
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "mm from its surveyed position" in err and "re-measure it" in err
