@@ -503,7 +503,12 @@ def _simulation(c: _Checker, data: Any, robot_ids: list[str]) -> SimulationConfi
                 f"x_min < x_max and y_min < y_max, got {list(region)}"
             )
         if not c.problems:
-            poses = {**_random_poses(seed, region, separation, [r for r in robot_ids if r not in poses]), **poses}
+            try:
+                poses = {**_random_poses(seed, region, separation, [r for r in robot_ids if r not in poses]), **poses}
+            except ValueError as error:
+                c.problems.append(
+                    f"simulation.random_initial_poses: {error}; enlarge the region or lower min_separation"
+                )
     missing = [r for r in robot_ids if r not in poses]
     if missing:
         c.problems.append(f"simulation.initial_poses: missing for robot(s) {missing}")
@@ -559,7 +564,7 @@ def _random_poses(
                 poses[robot_id] = (float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
                 break
         else:
-            raise ConfigError("random_initial_poses", [f"cannot place robot {robot_id} {separation} m from the others"])
+            raise ValueError(f"cannot place robot {robot_id} {separation} m from the others in region {list(region)}")
     return poses
 
 

@@ -72,3 +72,9 @@ def test_a_reversed_random_region_is_a_clear_error(tmp_path):
     text = default_scenario().read_text().replace("region: [0.9, 2.3, 0.15, 0.9]", "region: [2.3, 0.9, 0.15, 0.9]")
     with pytest.raises(ConfigError, match=r"random_initial_poses\.region: expected \[x_min, x_max, y_min, y_max\]"):
         load_config(write(tmp_path, text), require_simulation=True)
+
+
+def test_an_impossible_random_placement_names_the_file_and_key(tmp_path):
+    text = default_scenario().read_text().replace("min_separation: 0.35", "min_separation: 5.0")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: simulation\.random_initial_poses: cannot place robot"):
+        load_config(write(tmp_path, text), require_simulation=True)
