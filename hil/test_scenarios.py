@@ -135,6 +135,15 @@ def run_scene(scene: dict, seed: int) -> dict:
     return run_mock(config, RunLog(None))
 
 
+def scene_failures(summary: dict, label: str) -> list[str]:
+    """What went wrong in one scene: any collision, any robot not within 2 cm of its node at the end."""
+    failures = [f"{label}: collisions {summary['collisions']}"] if summary["collisions"]["total"] else []
+    for robot, stats in summary["robots"].items():
+        if stats["final_error"] is None or stats["final_error"] >= TOLERANCE:
+            failures.append(f"{label}: robot {robot} did not converge (final error {stats['final_error']})")
+    return failures
+
+
 def test_randomised_scenes_never_collide_and_converge():
     accepted, rejected, failures = 0, 0, []
     seed = 0
@@ -144,12 +153,7 @@ def test_randomised_scenes_never_collide_and_converge():
             rejected += 1
         else:
             accepted += 1
-            summary = run_scene(scene, seed)
-            if summary["collisions"]["total"]:
-                failures.append(f"seed {seed}: collisions {summary['collisions']}")
-            for robot, stats in summary["robots"].items():
-                if stats["final_error"] is None or stats["final_error"] >= TOLERANCE:
-                    failures.append(f"seed {seed}: robot {robot} did not converge (final error {stats['final_error']})")
+            failures += scene_failures(run_scene(scene, seed), f"seed {seed}")
         seed += 1
     print(f"randomised scenes: {accepted} run, {rejected} rejected as physically impossible")
     assert not failures, "\n".join(failures)
@@ -162,12 +166,8 @@ def test_many_more_randomised_scenes():
         scene = random_scene(seed)
         if scene is None:
             continue
-        summary = run_scene(scene, seed)
-        if summary["collisions"]["total"] or any(
-            s["final_error"] is None or s["final_error"] >= TOLERANCE for s in summary["robots"].values()
-        ):
-            failures.append(seed)
-    assert not failures, f"failing seeds: {failures}"
+        failures += scene_failures(run_scene(scene, seed), f"seed {seed}")
+    assert not failures, "\n".join(failures)
 
 
 # --------------------------------------------------------------------------- camera in the loop
@@ -221,12 +221,7 @@ def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge(
         if scene is not None:
             fault = {**LINK_FAULTS[accepted % len(LINK_FAULTS)], "start": 10.0, "stop": 12.0}
             scene["simulation"]["faults"] = {"1": fault}
-            summary = run_scene(scene, seed)
+            failures += scene_failures(run_scene(scene, seed), f"seed {seed} {fault}")
             accepted += 1
-            if summary["collisions"]["total"]:
-                failures.append(f"seed {seed} {fault}: collisions {summary['collisions']}")
-            for robot, stats in summary["robots"].items():
-                if stats["final_error"] is None or stats["final_error"] >= TOLERANCE:
-                    failures.append(f"seed {seed} {fault}: robot {robot} final error {stats['final_error']}")
         seed += 1
     assert not failures, "\n".join(failures)
