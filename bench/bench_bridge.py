@@ -23,12 +23,12 @@ import statistics
 import time
 from pathlib import Path
 
-from bridge.agent import PerceivedRobot, RobotAgent
 from bridge.cli import default_scenario
 from bridge.config import load_config
-from bridge.formation import Formation, LinePath, Node, Trajectory
+from bridge.control.agent import PerceivedRobot, RobotAgent
+from bridge.control.formation import Formation, LinePath, Node, Trajectory
+from bridge.control.params import ControllerParams
 from bridge.mock import build_mock
-from bridge.params import ControllerParams
 from bridge.runlog import RunLog
 from bridge.runtime import Runtime
 

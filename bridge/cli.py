@@ -1,7 +1,7 @@
 """``formation-bridge``: run the formation controller on real or emulated Khepera III robots.
 
 formation-bridge --mock                                  # the default scenario on emulated robots
-formation-bridge --mock --scenario hil/scenarios/fig7_obstacles.yaml --plot out/
+formation-bridge --mock --scenario bridge/scenarios/fig7_obstacles.yaml --plot out/
 formation-bridge --config lab.yaml --port 1=/dev/ttyUSB0 --port 2=/dev/rfcomm0
 formation-bridge plot out/run.csv --out out/
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
@@ -23,8 +23,8 @@ from khepera.clock import RealClock
 from .config import Config, ConfigError, load_config
 from .runlog import RunLog, write_summary
 from .runtime import RunInterrupted, Runtime
+from .scenarios import scenario_path
 
-DEFAULT_SCENARIO = "fig6_triangle_to_diamond.yaml"
 DEFAULT_OUTPUT = Path("out")
 
 log = logging.getLogger("formation-bridge")
@@ -75,9 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def default_scenario() -> Path:
-    import hil
-
-    return Path(hil.__file__).parent / "scenarios" / DEFAULT_SCENARIO
+    return scenario_path()
 
 
 def main(argv: list[str] | None = None) -> int:

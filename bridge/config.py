@@ -18,8 +18,8 @@ import yaml
 
 from khepera.units import Geometry
 
-from .formation import CirclePath, Formation, LinePath, Node, PolylinePath, Trajectory
-from .params import ControllerParams
+from .control.formation import CirclePath, Formation, LinePath, Node, PolylinePath, Trajectory
+from .control.params import ControllerParams
 from .safety import SafetyLimits
 
 

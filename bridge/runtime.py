@@ -28,11 +28,11 @@ from typing import Any
 from khepera import Khepera3, KheperaError, LinkTimeout
 from khepera.clock import Clock, LinkClock
 
-from .agent import PerceivedRobot, RobotAgent
-from .avoidance import Circle
 from .config import Config
-from .formation import Formation
-from .params import ControllerParams
+from .control.agent import PerceivedRobot, RobotAgent
+from .control.avoidance import Circle
+from .control.formation import Formation
+from .control.params import ControllerParams
 from .poses import PoseSource
 from .runlog import RunLog, SummaryBuilder
 from .safety import SafetySupervisor

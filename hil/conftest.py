@@ -10,11 +10,11 @@ tests that move it need ``--allow-motion`` too.
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from collections.abc import Iterator
 
 import pytest
+
+from tests.helpers import start_khepera_sim, stop_process
 
 EXPOSURES = ("url", "pty", "tcp")
 
@@ -34,40 +34,6 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if "link_port" in metafunc.fixturenames:
         real = metafunc.config.getoption("--khepera-port")
         metafunc.parametrize("link_port", ["real"] if real else list(EXPOSURES), indirect=True)
-
-
-def start_khepera_sim(*args: str) -> tuple[subprocess.Popen[str], list[tuple[str, str]]]:
-    """Start ``khepera-sim`` with ``args``; return the process and its (id, address) lines."""
-    process = subprocess.Popen(
-        [sys.executable, "-m", "sim", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    robots = int(args[args.index("--robots") + 1]) if "--robots" in args else 1
-    lines = []
-    assert process.stdout is not None
-    for _ in range(robots):
-        line = process.stdout.readline()
-        if not line:
-            process.kill()
-            raise RuntimeError(f"khepera-sim {' '.join(args)} printed no address: {process.stderr.read()}")
-        robot_id, address = line.split()
-        lines.append((robot_id, address))
-    return process, lines
-
-
-def stop_process(process: subprocess.Popen[str]) -> None:
-    """SIGTERM the process and wait for it (killed after 5 s)."""
-    process.terminate()
-    try:
-        process.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
-    for stream in (process.stdout, process.stderr):
-        if stream is not None:
-            stream.close()
 
 
 @pytest.fixture

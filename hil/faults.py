@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import yaml
@@ -19,8 +18,9 @@ import yaml
 from bridge.config import parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
+from bridge.scenarios import scenario_path
 
-SCENARIO = Path(__file__).parent / "scenarios" / "fig7_obstacles.yaml"
+SCENARIO = scenario_path("fig7_obstacles")
 FAULT_START = 18.0
 VICTIM = "1"
 DURATION = 30.0

@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,8 +18,9 @@ from bridge.cli import main as bridge_main
 from bridge.config import parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
+from bridge.scenarios import FOLDER
 
-SCENARIOS = Path(__file__).parent / "scenarios"
+SCENARIOS = FOLDER
 TOLERANCE = 0.02
 
 

@@ -15,7 +15,7 @@ from bridge.cli import default_scenario
 from bridge.config import ConfigError, parse_config
 from khepera import VirtualClock
 from khepera.errors import CommandRejected, ProtocolError
-from tests.test_protocol import PARSERS
+from tests.khepera.test_protocol import PARSERS
 
 SCENARIO = yaml.safe_load(default_scenario().read_text())
 

@@ -7,8 +7,8 @@ import signal
 
 import pytest
 
-from hil.conftest import start_khepera_sim, stop_process
 from khepera import Khepera3, LinkTimeout
+from tests.helpers import start_khepera_sim, stop_process
 
 
 def test_pty_prints_one_line_per_robot_then_serves():

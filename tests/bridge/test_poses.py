@@ -7,7 +7,7 @@ import math
 import pytest
 
 from bridge.poses import OdometryPoses, TruthPoses
-from tests.conftest import open_robot
+from tests.helpers import open_robot
 
 
 def test_odometry_follows_the_true_pose(world):

@@ -7,7 +7,7 @@ import serial
 
 import sim
 from khepera import CommandRejected, Khepera3, LinkClosed, LinkTimeout, ProtocolError
-from tests.conftest import open_robot
+from tests.helpers import open_robot
 
 
 def advance(world: sim.World, seconds: float) -> None:

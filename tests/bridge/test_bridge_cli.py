@@ -15,7 +15,7 @@ import serial
 import yaml
 
 from bridge.cli import default_scenario, main
-from hil.conftest import start_khepera_sim, stop_process
+from tests.helpers import start_khepera_sim, stop_process
 
 FIG7 = default_scenario().parent / "fig7_obstacles.yaml"
 
