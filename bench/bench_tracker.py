@@ -27,6 +27,7 @@ import numpy as np
 
 import sim
 from khepera import VirtualClock
+from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera
 from tracker.camera import CameraModel, Intrinsics, look_down_pose, marker_pose
 from tracker.detect import REFINEMENTS, MarkerDetector
@@ -77,7 +78,7 @@ def accuracy(refinement: str, scenes: int, sized: bool) -> tuple[float, float, f
             x, y, theta = marker_pose(cam.pixels_to_plane(d.corners, PLATE))
             truth = world.robot(str(d.marker_id)).pose
             position.append(math.hypot(x - truth.x, y - truth.y))
-            heading.append(math.degrees(math.atan2(math.sin(theta - truth.theta), math.cos(theta - truth.theta))))
+            heading.append(math.degrees(wrap_angle(theta - truth.theta)))
             seen += 1
     rms = lambda values: math.sqrt(statistics.fmean(v * v for v in values))  # noqa: E731
     return seen / total, rms(position) * 1000, rms(heading), statistics.median(times) * 1000

@@ -18,9 +18,10 @@ import yaml
 
 from khepera.units import Geometry
 
+from .control.avoidance import Circle
 from .control.formation import CirclePath, Formation, LinePath, Node, PolylinePath, Trajectory
 from .control.params import ControllerParams
-from .safety import SafetyLimits
+from .safety import Arena, SafetyLimits
 
 
 class ConfigError(Exception):
@@ -41,24 +42,6 @@ class RobotConfig:
     marker: int | None = None
     start_time: float = 0.0
     initial_pose: tuple[float, float, float] | None = None
-
-
-@dataclass(frozen=True)
-class Arena:
-    x_min: float
-    x_max: float
-    y_min: float
-    y_max: float
-
-    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
-        return self.x_min + margin <= x <= self.x_max - margin and self.y_min + margin <= y <= self.y_max - margin
-
-
-@dataclass(frozen=True)
-class ObstacleConfig:
-    x: float
-    y: float
-    radius: float
 
 
 @dataclass(frozen=True)
@@ -105,7 +88,8 @@ class Config:
     duration: float
     arena: Arena
     robots: tuple[RobotConfig, ...]
-    obstacles: tuple[ObstacleConfig, ...]
+    obstacles: tuple[Circle, ...]
+    """The obstacles, one type from configuration to controller to log (key ``obstacle <index>``)."""
     formation: Formation
     assignment: str
     controller: ControllerParams
@@ -236,7 +220,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
             )
         )
 
-    obstacles: list[ObstacleConfig] = []
+    obstacles: list[Circle] = []
     obstacle_markers: dict[int, int] = {}
     obstacle_list = top.get("obstacles", []) or []
     if not isinstance(obstacle_list, list):
@@ -247,7 +231,8 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         if "marker" in o:
             obstacle_markers[i] = c.integer(o["marker"], f"obstacles[{i}].marker", 0)
         obstacles.append(
-            ObstacleConfig(
+            Circle(
+                f"obstacle {i}",
                 c.number(o.get("x", math.nan), f"obstacles[{i}].x"),
                 c.number(o.get("y", math.nan), f"obstacles[{i}].y"),
                 c.number(o.get("radius", math.nan), f"obstacles[{i}].radius", positive=True),

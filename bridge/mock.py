@@ -87,7 +87,7 @@ def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
     clock = VirtualClock()
     world = sim.World(clock, name=f"bridge-mock-{next(_worlds)}")
     for obstacle in config.obstacles:
-        world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius)
+        world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
     drivers: dict[str, Khepera3] = {}
     for index, robot in enumerate(config.robots):
         x, y, theta = simulation.initial_poses[robot.robot_id]

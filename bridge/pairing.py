@@ -8,10 +8,10 @@ between robots, would otherwise send one robot's commands to another.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 from khepera import Khepera3, KheperaError
+from khepera.units import wrap_angle
 
 TURN_RATE = 0.8
 """rad/s of the test turn."""
@@ -48,7 +48,7 @@ def check_pairing(
                 now = poses(t)
                 for rid, pose in now.items():
                     if rid in last:
-                        turned[rid] = turned.get(rid, 0.0) + abs(math.remainder(pose[2] - last[rid][2], math.tau))
+                        turned[rid] = turned.get(rid, 0.0) + abs(wrap_angle(pose[2] - last[rid][2]))
                 last.update(now)
             driver.stop()
             for _ in range(int(0.3 / period)):

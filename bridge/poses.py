@@ -11,7 +11,7 @@ import random
 from typing import Protocol
 
 from khepera import Khepera3
-from khepera.units import Geometry
+from khepera.units import Geometry, wrap_angle
 
 
 class PoseSource(Protocol):
@@ -57,7 +57,7 @@ class TruthPoses:
             out[robot_id] = (
                 x + self._noise(self.position_noise),
                 y + self._noise(self.position_noise),
-                math.atan2(math.sin(angle), math.cos(angle)),
+                wrap_angle(angle),
             )
         return out
 
@@ -86,7 +86,7 @@ class OdometryPoses:
             mid = pose[2] + turn / 2
             pose[0] += distance * math.cos(mid)
             pose[1] += distance * math.sin(mid)
-            pose[2] = math.atan2(math.sin(pose[2] + turn), math.cos(pose[2] + turn))
+            pose[2] = wrap_angle(pose[2] + turn)
         self._stamp = next(iter(self.drivers.values())).clock.now() if self.drivers else 0.0
         return {rid: (p[0], p[1], p[2]) for rid, p in self._pose.items()}
 
@@ -154,7 +154,7 @@ def marker_table(config, worn: dict[str, int] | None = None) -> dict:
             "obstacle",
             cam.marker_size,
             cam.obstacle_marker_height,
-            name=f"obstacle {index}",
+            name=config.obstacles[index].key,
             radius=config.obstacles[index].radius,
         )
     return specs

@@ -5,9 +5,12 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
+
+from .control.avoidance import Circle
 
 COLUMNS = (
     "t",
@@ -101,7 +104,7 @@ class SummaryBuilder:
         stats.final_error = d
 
     def record_clearances(
-        self, positions: dict[str, tuple[float, float]], obstacles: list[tuple[float, float, float]], body: float
+        self, positions: dict[str, tuple[float, float]], obstacles: Sequence[Circle], body: float
     ) -> None:
         ids = sorted(positions)
         for robot_id in ids:
@@ -109,7 +112,7 @@ class SummaryBuilder:
             if stats is None:
                 continue
             x, y = positions[robot_id]
-            clearance = min((math.hypot(x - ox, y - oy) - r - body for ox, oy, r in obstacles), default=math.inf)
+            clearance = min((math.hypot(x - o.x, y - o.y) - o.radius - body for o in obstacles), default=math.inf)
             stats.min_obstacle_clearance = min(stats.min_obstacle_clearance, clearance)
             touching = clearance < 0
             if touching and not stats.in_obstacle_contact:

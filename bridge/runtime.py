@@ -30,7 +30,6 @@ from khepera.clock import Clock, LinkClock
 
 from .config import Config
 from .control.agent import PerceivedRobot, RobotAgent
-from .control.avoidance import Circle
 from .control.formation import Formation
 from .control.params import ControllerParams
 from .poses import PoseSource
@@ -97,10 +96,8 @@ class Runtime:
         self._retry: dict[str, tuple[float, int]] = {}
         self.events: list[dict[str, Any]] = []
         self.summary = SummaryBuilder()
-        self.obstacles = [Circle(f"obstacle {i}", o.x, o.y, o.radius) for i, o in enumerate(config.obstacles)]
-        self.safety = SafetySupervisor(
-            config.safety, config.arena, self.params.robot_radius, [(o.x, o.y, o.radius) for o in config.obstacles]
-        )
+        self.obstacles = list(config.obstacles)
+        self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, self.obstacles)
         self._next_battery: dict[str, float] = {}
         self._next_speed: dict[str, float] = {}
         self.t = 0.0
@@ -179,7 +176,7 @@ class Runtime:
         positions = truth if truth is not None else poses
         self.summary.record_clearances(
             {rid: positions[rid][:2] for rid in active if rid in positions},
-            [(o.x, o.y, o.radius) for o in self.obstacles],
+            self.obstacles,
             self.params.robot_radius,
         )
         self.summary.steps += 1

@@ -22,14 +22,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from .config import Arena
-
+from .control.avoidance import Circle
 
 BATTERY_CONFIRMATIONS = 3
 """Consecutive low battery readings (one per control period once a low one came) before stopping."""
+
+
+@dataclass(frozen=True)
+class Arena:
+    """The floor the robots may use, metres in the world frame."""
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """Whether (x, y) m lies at least ``margin`` m inside the arena."""
+        return self.x_min + margin <= x <= self.x_max - margin and self.y_min + margin <= y <= self.y_max - margin
 
 
 @dataclass(frozen=True)
@@ -63,7 +74,7 @@ class SafetySupervisor:
     limits: SafetyLimits
     arena: Arena
     body_radius: float
-    obstacles: list[tuple[float, float, float]]
+    obstacles: list[Circle]
     _robots: dict[str, _RobotSafety] = field(default_factory=dict)
 
     def _state(self, robot_id: str) -> _RobotSafety:
@@ -140,7 +151,7 @@ class SafetySupervisor:
             if after >= outside:
                 return f"outside the arena by {outside * 100:.1f} cm"
         for kind, cx, cy, radius in [("robot", ox, oy, r) for ox, oy in others] + [
-            ("obstacle", ox, oy, orad) for ox, oy, orad in self.obstacles
+            ("obstacle", o.x, o.y, o.radius) for o in self.obstacles
         ]:
             gap = math.hypot(x - cx, y - cy) - r - radius
             if gap < self.limits.min_gap and math.hypot(nx - cx, ny - cy) - r - radius <= gap:

@@ -68,6 +68,12 @@ FIRMWARE_BEFORE_3 = FirmwareProfile("firmware < 3.0", 0.047e-3, 144.01 * 1000.0)
 FIRMWARE_FROM_3 = FirmwareProfile("firmware >= 3.0", 0.03068e-3, 218.72 * 1000.0)
 
 
+def wrap_angle(angle: float) -> float:
+    """``angle`` (rad) wrapped into (-π, π]: the one angle wrap of the project."""
+    wrapped = math.atan2(math.sin(angle), math.cos(angle))
+    return math.pi if wrapped == -math.pi else wrapped
+
+
 def profile_for_version(version: int) -> FirmwareProfile:
     """The unit profile of a robot whose ``B`` answer says ``version``."""
     return FIRMWARE_BEFORE_3 if version < 3 else FIRMWARE_FROM_3

@@ -102,7 +102,7 @@ class SyntheticCamera:
         world: the world to look at.
         camera: intrinsics and pose of the camera.
         markers: marker id → spec; a robot marker's ``name`` is the robot id in the world, an
-            obstacle marker's ``name`` is ``obstacle <index>`` in ``world.obstacles``.
+            obstacle marker's ``name`` is the ``name`` of one of ``world.obstacles``.
         dictionary: the markers' dictionary name.
         exposure: blur, noise, exposure.
         seed: seed of the floor texture and the noise.
@@ -204,14 +204,12 @@ class SyntheticCamera:
             return None
         hidden = {f.marker for f in active if f.kind == "occlude"}
         image = self._floor.copy()
-        obstacles = list(world.obstacles)  # type: ignore[attr-defined]
+        obstacles = {o.name: o for o in world.obstacles}  # type: ignore[attr-defined]
         for spec in self.markers.values():
-            if spec.kind == "obstacle" and spec.name.startswith("obstacle "):
-                index = int(spec.name.split()[1])
-                if index < len(obstacles):
-                    o = obstacles[index]
-                    self._disc(image, o.x, o.y, o.radius, spec.height, 60.0)
-                    self._marker(image, spec, o.x, o.y, 0.0)
+            if spec.kind == "obstacle" and spec.name in obstacles:
+                o = obstacles[spec.name]
+                self._disc(image, o.x, o.y, o.radius, spec.height, 60.0)
+                self._marker(image, spec, o.x, o.y, 0.0)
         for spec in self.markers.values():
             robot = world.robots.get(spec.name) if spec.kind == "robot" else None  # type: ignore[attr-defined]
             if robot is not None and spec.marker_id not in hidden:

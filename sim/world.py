@@ -23,7 +23,7 @@ import weakref
 from dataclasses import dataclass, field
 
 from khepera.clock import Clock
-from khepera.units import DEFAULT_GEOMETRY, Geometry
+from khepera.units import DEFAULT_GEOMETRY, Geometry, wrap_angle
 
 from .errors import SimError
 from .faults import FaultPlan
@@ -38,6 +38,8 @@ class Obstacle:
     y: float
     radius: float
     height: float = 0.10
+    name: str = ""
+    """What the configuration calls it (a marker's ``name`` in the synthetic camera's table)."""
 
     def __post_init__(self) -> None:
         if not self.radius > 0:
@@ -162,9 +164,9 @@ class World:
             known = ", ".join(sorted(self.robots)) or "none"
             raise SimError(f"no robot {robot_id!r} in this world (robots: {known})") from None
 
-    def add_obstacle(self, x: float, y: float, radius: float, height: float = 0.10) -> Obstacle:
-        """Put a circular obstacle on the floor."""
-        obstacle = Obstacle(float(x), float(y), float(radius), float(height))
+    def add_obstacle(self, x: float, y: float, radius: float, height: float = 0.10, name: str = "") -> Obstacle:
+        """Put a circular obstacle on the floor (centre and radius m, marker height m)."""
+        obstacle = Obstacle(float(x), float(y), float(radius), float(height), name or f"obstacle {len(self.obstacles)}")
         with self.lock:
             self.obstacles.append(obstacle)
         return obstacle
@@ -192,7 +194,7 @@ class World:
                 new_theta = pose.theta + omega * dt
                 pose.x += radius * (math.sin(new_theta) - math.sin(pose.theta))
                 pose.y -= radius * (math.cos(new_theta) - math.cos(pose.theta))
-                pose.theta = math.atan2(math.sin(new_theta), math.cos(new_theta))
+                pose.theta = wrap_angle(new_theta)
             robot.distance_travelled += abs(v) * dt
 
     def ranges(self, robot_id: str, bearing: float, half_cone: float, mount_radius: float) -> list[float]:
@@ -217,9 +219,7 @@ class World:
             if centre <= radius:
                 found.append(0.0)
                 continue
-            off_axis = abs(
-                math.atan2(math.sin(math.atan2(dy, dx) - direction), math.cos(math.atan2(dy, dx) - direction))
-            )
+            off_axis = abs(wrap_angle(math.atan2(dy, dx) - direction))
             if off_axis <= half_cone + math.asin(min(1.0, radius / centre)):
                 found.append(centre - radius)
         return sorted(found)

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from khepera.units import wrap_angle
+
 
 @dataclass
 class Track:
@@ -37,7 +39,7 @@ class Track:
         """The pose extrapolated to time ``t``, at most ``horizon`` s ahead of the measurement."""
         dt = max(0.0, min(t - self.stamp, horizon))
         theta = self.theta + self.omega * dt
-        return self.x + self.vx * dt, self.y + self.vy * dt, math.atan2(math.sin(theta), math.cos(theta))
+        return self.x + self.vx * dt, self.y + self.vy * dt, wrap_angle(theta)
 
 
 class Tracker:
@@ -93,7 +95,7 @@ class Tracker:
                 self.outliers += 1
                 continue
             a = self.smoothing if track.updates > 1 else 1.0
-            turn = math.atan2(math.sin(theta - track.theta), math.cos(theta - track.theta))
+            turn = wrap_angle(theta - track.theta)
             track.vx += a * ((x - track.x) / dt - track.vx)
             track.vy += a * ((y - track.y) / dt - track.vy)
             track.omega += a * (turn / dt - track.omega)

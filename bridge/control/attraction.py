@@ -20,7 +20,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .control_law import linear_speed, wrap_angle
+from khepera.units import wrap_angle
+
+from .control_law import linear_speed
 from .formation import TargetState
 
 ALONG_TRACK_GAIN = 1.0

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from khepera.units import DEFAULT_GEOMETRY, Geometry, saturate
+from khepera.units import DEFAULT_GEOMETRY, Geometry, saturate, wrap_angle
 
 
 class Command(NamedTuple):
@@ -24,12 +24,6 @@ class Command(NamedTuple):
     omega: float
     heading_error: float
     lyapunov: float
-
-
-def wrap_angle(angle: float) -> float:
-    """``angle`` wrapped into (-π, π]."""
-    wrapped = math.atan2(math.sin(angle), math.cos(angle))
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def linear_speed(d: float, v_max: float, v_target: float, sigma: float) -> float:

@@ -13,9 +13,10 @@ from bridge.control.agent import RobotAgent
 from bridge.control.assignment import Claim, greedy_assignment, optimal_assignment, sorted_distances
 from bridge.control.attraction import attraction_setpoint
 from bridge.control.avoidance import CLOCKWISE, COUNTER_CLOCKWISE, Circle, select_obstacle
-from bridge.control.control_law import control, linear_speed, wrap_angle
+from bridge.control.control_law import control, linear_speed
 from bridge.control.formation import CirclePath, Formation, LinePath, Node, TargetState, Trajectory, node_state
 from bridge.control.params import ControllerParams
+from khepera.units import wrap_angle
 
 P = ControllerParams()
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 import sim
 from khepera import VirtualClock
+from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera
 from tracker.camera import CameraModel, Intrinsics, look_down_pose, marker_corners, marker_pose
 from tracker.detect import MarkerDetector, threshold_window
@@ -93,7 +94,7 @@ def test_pipeline_locates_every_marker_within_a_millimetre(dictionary):
         if specs[marker_id].kind == "robot":
             truth = world.robot(str(marker_id)).pose
             assert math.hypot(x - truth.x, y - truth.y) < 0.001
-            assert abs(math.atan2(math.sin(theta - truth.theta), math.cos(theta - truth.theta))) < math.radians(1)
+            assert abs(wrap_angle(theta - truth.theta)) < math.radians(1)
         else:
             assert math.hypot(x - 1.2, y - 1.2) < 0.001
 
