@@ -28,7 +28,7 @@ from bridge.config import load_config
 from bridge.control.agent import PerceivedRobot, RobotAgent
 from bridge.control.formation import Formation, LinePath, Node, Trajectory
 from bridge.control.params import ControllerParams
-from bridge.mock import build_mock
+from bridge.mock import MockPlatform
 from bridge.runlog import RunLog
 from bridge.runtime import Runtime
 
@@ -66,20 +66,11 @@ def controller_cost(n: int, steps: int) -> float:
 def mock_real_time_factor(scenario: Path, camera: bool = False) -> tuple[float, float]:
     """(wall-clock, process-CPU) real-time factors of one mock run of ``scenario``."""
     config = load_config(scenario, require_simulation=True)
-    platform_ = build_mock(config, camera=camera)
-    runtime = Runtime(
-        config,
-        platform_.drivers,
-        platform_.poses,
-        platform_.clock,
-        run_log=RunLog(os.devnull),
-        advance=platform_.advance,
-        truth=platform_.truth.truth,
-    )
-    start, cpu = time.perf_counter(), time.process_time()
-    runtime.run(config.duration)
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    platform_.close()
+    with MockPlatform(config, camera=camera) as mock:
+        runtime = Runtime(config, mock, RunLog(os.devnull))
+        start, cpu = time.perf_counter(), time.process_time()
+        runtime.run(config.duration)
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     return config.duration / wall, config.duration / cpu
 
 

@@ -18,11 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from khepera import Khepera3, KheperaError
-from khepera.clock import RealClock
 
 from .config import Config, ConfigError, load_config
+from .pairing import check_pairing
+from .platform import Platform, RealPlatform, resolve_ports
 from .runlog import RunLog, write_summary
-from .runtime import RunInterrupted, Runtime
+from .runtime import RunInterrupted, Runtime, scale_speeds
 from .scenarios import scenario_path
 
 DEFAULT_OUTPUT = Path("out")
@@ -113,87 +114,37 @@ def _run(args: argparse.Namespace) -> int:
     if not 0 < args.speed_scale <= 1:
         print(f"formation-bridge: --speed-scale must be in (0, 1], got {args.speed_scale}", file=sys.stderr)
         return 2
+    if not args.mock and not args.config:
+        print("formation-bridge: real robots need --config FILE.yaml (or use --mock)", file=sys.stderr)
+        return 2
     if args.mock:
-        path = Path(args.scenario or args.config or default_scenario())
-        config = load_config(path, require_simulation=True)
-        from .mock import build_mock
-
-        platform = build_mock(config, camera=args.camera)
-        drivers, clock, advance = platform.drivers, platform.clock, platform.advance
-        poses: Any = platform.poses
-        truth: Any = platform.truth.truth
-        output = DEFAULT_OUTPUT
-        log_path = args.log or output / "run.csv"
-        summary_path = args.summary or output / "summary.json"
-        closer = platform.close
-        reconnect = platform.reconnect
+        config = load_config(Path(args.scenario or args.config or default_scenario()), require_simulation=True)
+        log_path, summary_path = args.log or DEFAULT_OUTPUT / "run.csv", args.summary or DEFAULT_OUTPUT / "summary.json"
     else:
-        if not args.config:
-            print("formation-bridge: real robots need --config FILE.yaml (or use --mock)", file=sys.stderr)
-            return 2
         config = load_config(args.config)
-        drivers = _open_real(config, args.port)
-        clock, advance, truth = RealClock(), None, None
-        poses = _real_poses(config, drivers, args.camera_source, clock)
         log_path, summary_path = args.log, args.summary
-
-        def closer() -> None:
-            for driver in drivers.values():
-                driver.close()
-
-        ports = {r.robot_id: r.port for r in config.robots}
-        ports.update(dict(spec.partition("=")[::2] for spec in args.port if "=" in spec))
-
-        def reconnect(robot_id: str) -> Khepera3:
-            return Khepera3(ports[robot_id] or "", name=f"robot {robot_id}", geometry=config.geometry)
-
-    if not args.mock and config.pose_source == "camera" and args.camera_source and not args.skip_pairing_check:
-        log.warning(
-            "replaying %s: the pairing check is skipped (a recorded marker cannot turn on command)", args.camera_source
-        )
-    elif (args.mock and args.camera and args.pairing_check) or (
-        not args.mock and config.pose_source == "camera" and not args.skip_pairing_check
-    ):
-        from .pairing import check_pairing
-
-        if args.mock:
-
-            def wait(seconds: float) -> None:
-                advance(clock.now() + seconds)
-        else:
-            wait = clock.sleep
-        ports = {r.robot_id: r.port or r.robot_id for r in config.robots}
-        problems = check_pairing(drivers, poses.poses, wait, config.control_period, ports)
-        if problems:
-            closer()
-            print("formation-bridge: the pairing check failed, no run started:", file=sys.stderr)
-            for problem in problems:
-                print(f"  {problem}", file=sys.stderr)
-            return 2
-        print(f"pairing check: every robot turned its own marker ({len(drivers)} robots)")
-    run_log = RunLog(log_path)
-    runtime = Runtime(
-        config,
-        drivers,
-        poses,
-        clock,
-        run_log=run_log,
-        advance=advance,
-        truth=truth,
-        speed_scale=args.speed_scale,
-        reconnect=reconnect,
-    )
-    previous_handlers = _install_signal_handlers()
-    try:
-        summary = runtime.run(args.duration or config.duration)
-    finally:
-        for signum, handler in previous_handlers.items():
-            signal.signal(signum, handler)
-        summary = getattr(runtime, "summary_result", None)
-        run_log.close()
-        if summary is not None and summary_path:
-            write_summary(summary_path, summary)
-        closer()
+    with _open_platform(args, config) as platform:
+        if _wants_pairing_check(args, config):
+            problems = check_pairing(platform, config.control_period)
+            if problems:
+                print("formation-bridge: the pairing check failed, no run started:", file=sys.stderr)
+                for problem in problems:
+                    print(f"  {problem}", file=sys.stderr)
+                return 2
+            print(f"pairing check: every robot turned its own marker ({len(platform.robot_ids)} robots)")
+        run_log = RunLog(log_path)
+        runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
+        previous_handlers = _install_signal_handlers()
+        try:
+            runtime.run(args.duration or config.duration)
+        finally:
+            for signum, handler in previous_handlers.items():
+                signal.signal(signum, handler)
+            run_log.close()
+            if runtime.summary_result is not None and summary_path:
+                write_summary(summary_path, runtime.summary_result)
+    summary = runtime.summary_result
+    assert summary is not None
     if args.plot:
         from .plot import plot_run
 
@@ -205,6 +156,29 @@ def _run(args: argparse.Namespace) -> int:
         print(f"plots: {', '.join(str(p) for p in written)}")
     print(_describe(summary, log_path, summary_path))
     return 0
+
+
+def _open_platform(args: argparse.Namespace, config: Config) -> Platform:
+    """The emulated platform of a scenario (``--mock``) or the real robots on their ports."""
+    if args.mock:
+        from .mock import MockPlatform
+
+        return MockPlatform(config, camera=args.camera)
+    return RealPlatform(config, resolve_ports(config, args.port), camera_source=args.camera_source)
+
+
+def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
+    """Mock: on request with the camera; real robots with a live camera: unless skipped."""
+    if args.mock:
+        return bool(args.camera and args.pairing_check)
+    if config.pose_source != "camera" or args.skip_pairing_check:
+        return False
+    if args.camera_source:
+        log.warning(
+            "replaying %s: the pairing check is skipped (a recorded marker cannot turn on command)", args.camera_source
+        )
+        return False
+    return True
 
 
 def _describe(summary: dict[str, Any], log_path: Any, summary_path: Any) -> str:
@@ -226,77 +200,6 @@ def _describe(summary: dict[str, Any], log_path: Any, summary_path: Any) -> str:
     if summary_path:
         lines.append(f"summary: {summary_path}")
     return "\n".join(lines)
-
-
-def _open_real(config: Config, ports: list[str]) -> dict[str, Khepera3]:
-    by_id = {r.robot_id: r.port for r in config.robots}
-    for spec in ports:
-        robot_id, sep, device = spec.partition("=")
-        if not sep:
-            if len(config.robots) != 1:
-                raise ConfigError(config.source, [f"--port {spec}: name the robot (ID=DEVICE), the file has several"])
-            robot_id, device = config.robots[0].robot_id, spec
-        if robot_id not in by_id:
-            raise ConfigError(config.source, [f"--port {spec}: no robot {robot_id!r} in the file"])
-        by_id[robot_id] = device
-    missing = [rid for rid, port in by_id.items() if not port]
-    if missing:
-        raise ConfigError(config.source, [f"robots {missing} have no port (set robots[].port or --port ID=DEVICE)"])
-    drivers: dict[str, Khepera3] = {}
-    try:
-        for robot_id, port in by_id.items():
-            drivers[robot_id] = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=config.geometry)
-            drivers[robot_id].profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
-    except KheperaError:
-        for driver in drivers.values():
-            driver.close()
-        raise
-    return drivers
-
-
-def _real_poses(config: Config, drivers: dict[str, Khepera3], camera_source: str | None, clock: Any) -> Any:
-    if config.pose_source == "odometry":
-        from .poses import OdometryPoses
-
-        starts = {}
-        for robot in config.robots:
-            if robot.initial_pose is None:
-                raise ConfigError(config.source, [f"robots: robot {robot.robot_id} needs initial_pose for odometry"])
-            starts[robot.robot_id] = robot.initial_pose
-        return OdometryPoses(drivers, starts, config.geometry)
-    if config.pose_source == "camera":
-        return _camera_poses(config, camera_source, clock)
-    raise ConfigError(config.source, ["pose_source: 'sim' is for --mock; on real robots use 'camera' or 'odometry'"])
-
-
-def _camera_poses(config: Config, camera_source: str | None, clock: Any) -> Any:
-    """Poses from the live ceiling camera (or a recorded video) through the tracker."""
-    from tracker.calibration import Calibration
-    from tracker.errors import TrackerError
-    from tracker.sources import LatestFrameGrabber, VideoReplay
-
-    from .poses import camera_poses
-
-    cam = config.camera
-    assert cam is not None  # validated: pose_source camera needs the section
-    if not cam.calibration:
-        raise ConfigError(config.source, ["camera.calibration: missing; make one with 'tracker-calibrate floor'"])
-    try:
-        calibration = Calibration.load(Path(config.source).parent / cam.calibration)
-        if camera_source:
-            replay, start = VideoReplay(camera_source), clock.now()
-
-            def grab() -> Any:
-                frame = replay.read()
-                return None if frame is None else (frame[0], start + frame[1])
-
-        else:
-            if cam.source is None:
-                raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
-            grab = LatestFrameGrabber(int(cam.source) if cam.source.isdigit() else cam.source, cam.latency).read
-        return camera_poses(config, calibration.camera, grab, clock)
-    except TrackerError as error:
-        raise ConfigError(config.source, [f"camera: {error}"]) from error
 
 
 def _install_signal_handlers() -> dict[int, Any]:

@@ -8,126 +8,137 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import serial
 
 import sim
 from khepera import Khepera3, LinkClosed, VirtualClock
-from khepera.units import Geometry
 
 from .config import CameraConfig, Config, ConfigError
-from .poses import CameraPoses, TruthPoses, camera_poses, marker_table
+from .platform import Platform, Pose, PoseSource
+from .poses import TruthPoses, camera_poses, marker_table
 from .runlog import RunLog
-from .runtime import Runtime
+
+if TYPE_CHECKING:
+    from sim.camera import SyntheticCamera
 
 _worlds = itertools.count()
 
 
-@dataclass
-class MockPlatform:
-    world: sim.World
-    clock: VirtualClock
-    drivers: dict[str, Khepera3]
-    truth: TruthPoses
-    poses: TruthPoses | CameraPoses
+class MockPlatform(Platform):
+    """The robots of ``config.simulation`` in one :class:`sim.World`, each behind its own ``kh3sim://`` link.
 
-    def advance(self, t: float) -> None:
-        """Move virtual time to ``t`` s and integrate the world."""
-        self.clock.advance_to(t)
+    Time is virtual: :meth:`wait_until` advances it and integrates the world. Each link charges its
+    byte time to its own :class:`khepera.clock.LinkClock`. Ground truth is offered for clearances.
+
+    Args:
+        config: a scenario (configuration plus ``simulation`` section).
+        camera: poses only through the synthetic ceiling camera and the tracker (else truth + noise).
+    """
+
+    def __init__(self, config: Config, *, camera: bool = False) -> None:
+        super().__init__()
+        simulation = config.simulation
+        if simulation is None:
+            raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
+        if camera and config.camera is None:
+            config = dataclasses.replace(config, camera=CameraConfig())
+        self.config = config
+        self.clock = self.virtual_clock = VirtualClock()
+        self.world = sim.World(self.clock, name=f"bridge-mock-{next(_worlds)}")
+        self.ports = {r.robot_id: f"kh3sim://{r.robot_id}?world={self.world.name}" for r in config.robots}
+        self._truth = TruthPoses(self.world, simulation.position_noise, simulation.heading_noise, simulation.seed)
+        self._source: PoseSource = self._truth
+        try:
+            self._populate()
+            self._open_all()
+            if camera:
+                self._source = _synthetic_camera_poses(config, self.world)
+        except BaseException:
+            self.close()
+            raise
+
+    def _populate(self) -> None:
+        config, simulation = self.config, self.config.simulation
+        assert simulation is not None
+        for obstacle in config.obstacles:
+            self.world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
+        for index, robot in enumerate(config.robots):
+            x, y, theta = simulation.initial_poses[robot.robot_id]
+            self.world.add_robot(
+                robot.robot_id,
+                x,
+                y,
+                theta,
+                firmware_version=simulation.firmware,
+                geometry=config.geometry,
+                battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
+                seed=simulation.seed + index,
+            )
+            faults = simulation.faults.get(robot.robot_id)
+            if faults:
+                try:
+                    self.world.robot(robot.robot_id).faults = sim.FaultPlan.from_options(
+                        {k: str(v) for k, v in faults.items()}, f"{config.source}: simulation.faults.{robot.robot_id}"
+                    )
+                except sim.SimError as error:
+                    raise ConfigError(config.source, [str(error)]) from error
+
+    def _open(self, robot_id: str) -> Khepera3:
+        try:
+            port = serial.serial_for_url(self.ports[robot_id], baudrate=115200)
+        except serial.SerialException as error:
+            raise LinkClosed(f"robot {robot_id}: cannot open its link: {error}") from error
+        return Khepera3(port, clock=port.link_clock, name=f"robot {robot_id}", geometry=self.config.geometry)
+
+    def poses(self) -> dict[str, Pose]:
+        return self._source.poses(self.clock.now())
+
+    def truth(self) -> dict[str, Pose]:
+        return self._truth.truth()
+
+    def wait_until(self, t: float) -> float:
+        """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""
+        lateness = self.clock.now() - t
+        self.virtual_clock.advance_to(t)
         self.world.sync()
+        return max(0.0, lateness)
 
-    def reconnect(self, robot_id: str) -> Khepera3:
-        """Reopen a robot's link (raises :class:`khepera.LinkClosed` while it is disconnected)."""
-        return open_driver(self.world, robot_id, self.drivers[robot_id].geometry)
+    def _release(self) -> None:
+        try:
+            self._source.close()
+        finally:
+            self.world.close()
+
+
+class _Rendered:
+    """The synthetic camera as a frame source: renders the world as it is now (temporary adapter)."""
+
+    def __init__(self, world: sim.World, camera: SyntheticCamera) -> None:
+        self.world = world
+        self.camera = camera
+
+    def read(self) -> Any:
+        from types import SimpleNamespace
+
+        self.world.sync()
+        frame = self.camera.render()
+        return None if frame is None else SimpleNamespace(image=frame[0], stamp=frame[1])
 
     def close(self) -> None:
-        for driver in self.drivers.values():
-            driver.close()
-        self.world.close()
+        """Nothing to release."""
 
 
-def open_driver(world: sim.World, robot_id: str, geometry: Geometry) -> Khepera3:
-    """A driver on a fresh ``kh3sim://`` link to ``robot_id`` of ``world``, on the link's own clock."""
-    try:
-        port = serial.serial_for_url(f"kh3sim://{robot_id}?world={world.name}", baudrate=115200)
-    except serial.SerialException as error:
-        raise LinkClosed(f"robot {robot_id}: cannot open its link: {error}") from error
-    return Khepera3(port, clock=port.link_clock, name=f"robot {robot_id}", geometry=geometry)
-
-
-def run_mock(config: Config, run_log: RunLog, *, camera: bool = False) -> dict[str, Any]:
-    """Run ``config`` in mock mode to its duration (reconnects enabled); return the summary."""
-    platform = build_mock(config, camera=camera)
-    try:
-        runtime = Runtime(
-            config,
-            platform.drivers,
-            platform.poses,
-            platform.clock,
-            run_log=run_log,
-            advance=platform.advance,
-            truth=platform.truth.truth,
-            reconnect=platform.reconnect,
-        )
-        return runtime.run(config.duration)
-    finally:
-        platform.close()
-
-
-def build_mock(config: Config, *, camera: bool = False) -> MockPlatform:
-    """Create the world of ``config.simulation`` and open one driver per robot into it.
-
-    With ``camera`` the poses come only from the synthetic camera through the tracker.
-    """
-    simulation = config.simulation
-    if simulation is None:
-        raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
-    clock = VirtualClock()
-    world = sim.World(clock, name=f"bridge-mock-{next(_worlds)}")
-    for obstacle in config.obstacles:
-        world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
-    drivers: dict[str, Khepera3] = {}
-    for index, robot in enumerate(config.robots):
-        x, y, theta = simulation.initial_poses[robot.robot_id]
-        world.add_robot(
-            robot.robot_id,
-            x,
-            y,
-            theta,
-            firmware_version=simulation.firmware,
-            geometry=config.geometry,
-            battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
-            seed=simulation.seed + index,
-        )
-        faults = simulation.faults.get(robot.robot_id)
-        if faults:
-            try:
-                world.robot(robot.robot_id).faults = sim.FaultPlan.from_options(
-                    {k: str(v) for k, v in faults.items()}, f"{config.source}: simulation.faults.{robot.robot_id}"
-                )
-            except sim.SimError as error:
-                world.close()
-                raise ConfigError(config.source, [str(error)]) from error
-        drivers[robot.robot_id] = open_driver(world, robot.robot_id, config.geometry)
-    truth = TruthPoses(world, simulation.position_noise, simulation.heading_noise, simulation.seed)
-    poses: TruthPoses | CameraPoses = truth
-    if camera:
-        if config.camera is None:
-            config = dataclasses.replace(config, camera=CameraConfig())
-        poses = _camera_poses(config, world, clock, config.camera)
-    return MockPlatform(world, clock, drivers, truth, poses)
-
-
-def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: CameraConfig) -> CameraPoses:
+def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     import numpy as np
 
     from sim.camera import CameraFault, Exposure, SyntheticCamera
     from tracker.camera import CameraModel, Intrinsics, look_down_pose
 
-    arena = config.arena
+    cam, arena = config.camera, config.arena
+    assert cam is not None
     width, height = cam.synthetic_width, cam.synthetic_height
     span_x, span_y = (arena.x_max - arena.x_min) * 1.08, (arena.y_max - arena.y_min) * 1.08
     depth = cam.synthetic_mount_height - cam.robot_marker_height
@@ -135,11 +146,11 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
     k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
     pose = look_down_pose((arena.x_min + arena.x_max) / 2, (arena.y_min + arena.y_max) / 2, cam.synthetic_mount_height)
     model = CameraModel(Intrinsics(k, np.array(cam.synthetic_distortion), width, height), *pose)
+    simulation = config.simulation
+    assert simulation is not None
     # the camera renders the marker each robot physically wears (simulation.markers may stage a swap
     # for the pairing check); the tracker expects the configuration's
-    rendered = marker_table(config, config.simulation.markers if config.simulation else None)
-    exposure = Exposure(blur=cam.synthetic_blur, noise=cam.synthetic_noise)
-    seed = config.simulation.seed if config.simulation else 0
+    rendered = marker_table(config, simulation.markers)
     faults = tuple(
         CameraFault(
             str(f["kind"]),
@@ -149,21 +160,24 @@ def _camera_poses(config: Config, world: sim.World, clock: VirtualClock, cam: Ca
             float(f.get("x", 0.0)),
             float(f.get("y", 0.0)),
         )
-        for f in (config.simulation.camera_faults if config.simulation else ())
+        for f in simulation.camera_faults
     )
     synthetic = SyntheticCamera(
         world,
         model,
         rendered,
         cam.dictionary,
-        exposure,
-        seed=seed,
+        Exposure(blur=cam.synthetic_blur, noise=cam.synthetic_noise),
+        seed=simulation.seed,
         floor_extent=(arena.x_min - 0.5, arena.x_max + 0.5, arena.y_min - 0.5, arena.y_max + 0.5),
         faults=faults,
     )
+    return camera_poses(config, model, _Rendered(world, synthetic))  # type: ignore[arg-type]
 
-    def grab() -> tuple[object, float] | None:
-        world.sync()
-        return synthetic.render()
 
-    return camera_poses(config, model, grab, clock)
+def run_mock(config: Config, run_log: RunLog, *, camera: bool = False) -> dict[str, Any]:
+    """Run ``config`` in mock mode to its duration (reconnects enabled); return the summary."""
+    from .runtime import Runtime
+
+    with MockPlatform(config, camera=camera) as platform:
+        return Runtime(config, platform, run_log).run(config.duration)

@@ -1,25 +1,33 @@
-"""Where robot poses come from: the simulator's ground truth, wheel odometry, (later) the camera.
+"""Where robot poses come from: an emulated world's ground truth, wheel odometry, or the ceiling camera.
 
-A pose source answers ``poses(t)`` with robot id → (x m, y m, θ rad) for the
-robots it sees now; a robot it does not see is absent.
+Each source answers ``poses(now)`` with robot id → :class:`bridge.platform.Pose`
+for the robots it sees now, each stamped with its capture time; a robot it does
+not see is absent (and the runtime stops it once its last pose is too old).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import random
-from typing import Protocol
+from typing import TYPE_CHECKING
 
-from khepera import Khepera3
-from khepera.units import Geometry, wrap_angle
+from khepera import KheperaError
+from khepera.units import wrap_angle
 
+from .config import Config
+from .platform import Pose
 
-class PoseSource(Protocol):
-    def poses(self, t: float) -> dict[str, tuple[float, float, float]]: ...
+if TYPE_CHECKING:
+    import sim
+    from tracker.camera import CameraModel
+    from tracker.markers import MarkerSpec
+    from tracker.pipeline import MarkerTracker
+    from tracker.sources import FrameSource
 
-    def capture_times(self) -> dict[str, float]:
-        """Capture time (s, on the run's clock) of each pose the last :meth:`poses` returned."""
-        ...
+    from .platform import Platform
+
+log = logging.getLogger(__name__)
 
 
 class TruthPoses:
@@ -32,7 +40,7 @@ class TruthPoses:
         seed: noise seed.
     """
 
-    def __init__(self, world: object, position_noise: float, heading_noise: float, seed: int) -> None:
+    def __init__(self, world: sim.World, position_noise: float, heading_noise: float, seed: int) -> None:
         self.world = world
         self.position_noise = position_noise
         self.heading_noise = heading_noise
@@ -43,55 +51,86 @@ class TruthPoses:
             return 0.0
         return max(-bound, min(bound, self._rng.gauss(0.0, bound / 2)))
 
-    def capture_times(self) -> dict[str, float]:
-        now = self.world.clock.now()  # type: ignore[attr-defined]
-        return {robot_id: now for robot_id in self.world.robots}  # type: ignore[attr-defined]
+    def truth(self) -> dict[str, Pose]:
+        """The world's poses now, exact."""
+        now = self.world.clock.now()
+        return {rid: Pose(r.pose.x, r.pose.y, r.pose.theta, now) for rid, r in self.world.robots.items()}
 
-    def truth(self) -> dict[str, tuple[float, float, float]]:
-        return {rid: (r.pose.x, r.pose.y, r.pose.theta) for rid, r in self.world.robots.items()}  # type: ignore[attr-defined]
-
-    def poses(self, t: float) -> dict[str, tuple[float, float, float]]:
+    def poses(self, now: float) -> dict[str, Pose]:
         out = {}
-        for robot_id, (x, y, theta) in self.truth().items():
-            angle = theta + self._noise(self.heading_noise)
-            out[robot_id] = (
-                x + self._noise(self.position_noise),
-                y + self._noise(self.position_noise),
-                wrap_angle(angle),
+        for robot_id, pose in self.truth().items():
+            theta = wrap_angle(
+                pose.theta + self._noise(self.heading_noise)
+            )  # drawn first: seeded runs stay as they were
+            out[robot_id] = Pose(
+                pose.x + self._noise(self.position_noise),
+                pose.y + self._noise(self.position_noise),
+                theta,
+                pose.stamp,
             )
         return out
 
+    def close(self) -> None:
+        """Nothing to release (the world belongs to the platform)."""
+
 
 class OdometryPoses:
-    """Dead reckoning from each robot's encoders, starting at its configured pose."""
+    """Dead reckoning from each robot's encoders, starting at its configured ``initial_pose``.
 
-    def __init__(self, drivers: dict[str, Khepera3], start: dict[str, tuple[float, float, float]], geometry: Geometry):
-        self.drivers = drivers
-        self.geometry = geometry
-        self._pose = {rid: list(pose) for rid, pose in start.items()}
+    A robot whose link is down is absent until it is back; its encoders kept counting on the
+    robot, so the first reading after a reconnect integrates the whole gap as one step.
+
+    Args:
+        platform: where the robots' drivers are (read through :meth:`Platform.driver` every time,
+            so a reopened link is used and a dropped one is not).
+        config: robots with ``initial_pose`` and the wheel geometry.
+    """
+
+    def __init__(self, platform: Platform, config: Config) -> None:
+        from .config import ConfigError
+
+        self.platform = platform
+        self.geometry = config.geometry
+        self._pose: dict[str, Pose] = {}
+        for robot in config.robots:
+            if robot.initial_pose is None:
+                raise ConfigError(config.source, [f"robots: robot {robot.robot_id} needs initial_pose for odometry"])
+            self._pose[robot.robot_id] = Pose(*robot.initial_pose, stamp=platform.now())
         self._last: dict[str, tuple[int, int]] = {}
-        for robot_id, driver in drivers.items():
-            driver.reset_encoders()
+        for robot_id in self._pose:
+            platform.driver(robot_id).reset_encoders()
             self._last[robot_id] = (0, 0)
 
-    def poses(self, t: float) -> dict[str, tuple[float, float, float]]:
-        for robot_id, driver in self.drivers.items():
-            encoders = driver.read_encoders()
+    def poses(self, now: float) -> dict[str, Pose]:
+        out = {}
+        for robot_id in self._pose:
+            try:
+                driver = self.platform.driver(robot_id)
+                encoders = driver.read_encoders()
+                stamp = driver.clock.now()
+            except KheperaError as error:
+                log.debug("robot %s: no odometry this period: %s", robot_id, error)
+                continue
             last = self._last[robot_id]
             self._last[robot_id] = (encoders.left, encoders.right)
             left = driver.profile.pulses_to_m(encoders.left - last[0])
             right = driver.profile.pulses_to_m(encoders.right - last[1])
-            pose = self._pose[robot_id]
-            distance, turn = (left + right) / 2, (right - left) / self.geometry.axle_track
-            mid = pose[2] + turn / 2
-            pose[0] += distance * math.cos(mid)
-            pose[1] += distance * math.sin(mid)
-            pose[2] = wrap_angle(pose[2] + turn)
-        self._stamp = next(iter(self.drivers.values())).clock.now() if self.drivers else 0.0
-        return {rid: (p[0], p[1], p[2]) for rid, p in self._pose.items()}
+            out[robot_id] = self._pose[robot_id] = _dead_reckon(
+                self._pose[robot_id], left, right, self.geometry.axle_track, stamp
+            )
+        return out
 
-    def capture_times(self) -> dict[str, float]:
-        return {rid: self._stamp for rid in self._pose}
+    def close(self) -> None:
+        """Nothing to release (the drivers belong to the platform)."""
+
+
+def _dead_reckon(pose: Pose, left: float, right: float, axle_track: float, stamp: float) -> Pose:
+    """``pose`` moved by wheel travels ``left``/``right`` (m) on an axle of ``axle_track`` m (mid-point rule)."""
+    distance, turn = (left + right) / 2, (right - left) / axle_track
+    mid = pose.theta + turn / 2
+    return Pose(
+        pose.x + distance * math.cos(mid), pose.y + distance * math.sin(mid), wrap_angle(pose.theta + turn), stamp
+    )
 
 
 class CameraPoses:
@@ -103,37 +142,40 @@ class CameraPoses:
     absent, and the runtime stops it.
 
     Args:
-        grab: returns the next (frame, capture time on ``clock``) or None.
+        frames: the camera (any :class:`tracker.sources.FrameSource`); closed with this source.
         pipeline: a :class:`tracker.pipeline.MarkerTracker`.
         robot_markers: marker id → robot id.
         rate: frames per second.
-        clock: the clock capture times are on.
     """
 
-    def __init__(self, grab, pipeline, robot_markers: dict[int, str], rate: float, clock) -> None:
-        self.grab = grab
+    def __init__(
+        self, frames: FrameSource, pipeline: MarkerTracker, robot_markers: dict[int, str], rate: float
+    ) -> None:
+        self.frames = frames
         self.pipeline = pipeline
         self.robot_markers = robot_markers
         self.period = 1.0 / rate
-        self.clock = clock
         self._next = -float("inf")
 
-    def poses(self, t: float) -> dict[str, tuple[float, float, float]]:
-        now = self.clock.now()
+    def poses(self, now: float) -> dict[str, Pose]:
         if now + 1e-9 >= self._next:
-            frame = self.grab()
+            frame = self.frames.read()
             if frame is not None:
-                self.pipeline.process(*frame)
+                self.pipeline.process(frame.image, frame.stamp)
             self._next = now + self.period - 1e-6  # a frame every period, whatever the loop's rounding
-        predicted = self.pipeline.tracker.predicted(now)
-        return {robot: predicted[mid] for mid, robot in self.robot_markers.items() if mid in predicted}
+        tracker = self.pipeline.tracker
+        predicted = tracker.predicted(now)
+        return {
+            robot: Pose(*predicted[mid], stamp=tracker.tracks[mid].stamp)
+            for mid, robot in self.robot_markers.items()
+            if mid in predicted
+        }
 
-    def capture_times(self) -> dict[str, float]:
-        tracks = self.pipeline.tracker.tracks
-        return {robot: tracks[mid].stamp for mid, robot in self.robot_markers.items() if mid in tracks}
+    def close(self) -> None:
+        self.frames.close()
 
 
-def marker_table(config, worn: dict[str, int] | None = None) -> dict:
+def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int, MarkerSpec]:
     """Marker id → :class:`tracker.markers.MarkerSpec` for the configuration's robots and obstacles.
 
     ``worn`` overrides the marker a robot wears (what the synthetic camera renders when a test
@@ -142,6 +184,7 @@ def marker_table(config, worn: dict[str, int] | None = None) -> dict:
     from tracker.markers import MarkerSpec
 
     cam = config.camera
+    assert cam is not None
     specs = {}
     for robot in config.robots:
         if robot.marker is None:
@@ -160,13 +203,14 @@ def marker_table(config, worn: dict[str, int] | None = None) -> dict:
     return specs
 
 
-def camera_poses(config, camera_model, grab, clock) -> CameraPoses:
-    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``grab``."""
+def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource) -> CameraPoses:
+    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``frames``."""
     from tracker.detect import MarkerDetector
     from tracker.pipeline import MarkerTracker, expected_marker_pixels
     from tracker.tracks import Tracker
 
     cam = config.camera
+    assert cam is not None
     specs = marker_table(config)
     detector = MarkerDetector(
         cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(camera_model, specs)
@@ -174,4 +218,4 @@ def camera_poses(config, camera_model, grab, clock) -> CameraPoses:
     tracker = Tracker(max_speed=2.0 * config.controller.v_max + 0.1, lost_after=0.5)
     pipeline = MarkerTracker(camera_model, specs, detector, tracker)
     robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
-    return CameraPoses(grab, pipeline, robots, cam.rate, clock)
+    return CameraPoses(frames, pipeline, robots, cam.rate)

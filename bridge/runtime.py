@@ -1,144 +1,131 @@
 """The control loop: poses in, one agent per robot, (v, ω) out through each robot's driver.
 
-Every period T_e: get the poses, let every agent broadcast its claim, run every
-agent on the same claims (a synchronous radio round), send each robot's
-(v, ω) through its own :class:`khepera.Khepera3`, log one row per robot. Each
-link has its own byte-time budget in a period (links run in parallel); a period
-whose computation or whose traffic on any link overruns T_e is counted and
-reported, never silently stretched.
+Every period T_e: get the stamped poses from the platform, let every agent
+broadcast its claim, run every agent on the same claims (a synchronous radio
+round), send each robot's (v, ω) through its own :class:`khepera.Khepera3`, log
+one row per robot. Each link has its own byte-time budget in a period (links run
+in parallel); a period whose computation or whose traffic on any link overruns
+T_e is counted and reported, never silently stretched.
 
 The safety supervisor (:mod:`bridge.safety`) overrides the controller: stale
 poses, leaving the arena, bodies about to touch, a low battery or a blocked
 motor stop that robot, with the reason in the log's ``safety`` column. A robot
-whose link fails (timeouts, garbage, disconnect) leaves the formation, its node
-released for the others; its link is reopened with exponential backoff and,
-when it answers again, it rejoins with the lowest priority, like the paper's
-fourth robot. On any exit (end of run, Ctrl-C, SIGTERM, error) every reachable
-robot gets a stop command and a last log row with mode ``stopped`` and zero
-wheels.
+whose link fails leaves the formation alone (:mod:`bridge.links`). On any exit
+(end of run, Ctrl-C, SIGTERM, error) every reachable robot gets a stop command
+and a last log row with mode ``stopped`` and zero wheels.
+
+The runtime talks only to a :class:`bridge.platform.Platform`; it never asks
+whether the robots are real.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
-from collections.abc import Callable
 from typing import Any
 
-from khepera import Khepera3, KheperaError, LinkTimeout
-from khepera.clock import Clock, LinkClock
+from khepera import KheperaError, LinkTimeout
 
 from .config import Config
-from .control.agent import PerceivedRobot, RobotAgent
-from .control.formation import Formation
+from .control.agent import AgentOutput, PerceivedRobot, RobotAgent
+from .control.formation import Formation, TargetState
 from .control.params import ControllerParams
-from .poses import PoseSource
+from .control.pose import Pose
+from .links import LinkSupervisor
+from .platform import Platform
 from .runlog import RunLog, SummaryBuilder
 from .safety import SafetySupervisor
+from .signals import RunInterrupted, shielded
+
+__all__ = ["RunInterrupted", "Runtime", "scale_speeds"]
 
 log = logging.getLogger(__name__)
 
 
-class RunInterrupted(Exception):
-    """Raised inside the loop by a signal handler (SIGINT, SIGTERM); carries the reason."""
-
-
-RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
-"""Seconds between attempts to reopen a failed link (the last one repeats)."""
+def scale_speeds(config: Config, factor: float) -> Config:
+    """``config`` with v_max and the trajectory's speed scaled by ``factor`` in (0, 1] (slow first runs)."""
+    if not 0 < factor <= 1:
+        raise ValueError(f"speed scale must be in (0, 1], got {factor!r}")
+    if factor == 1:
+        return config
+    formation = Formation(config.formation.trajectory.scaled(factor), config.formation.nodes)
+    controller = dataclasses.replace(config.controller, v_max=config.controller.v_max * factor)
+    return dataclasses.replace(config, formation=formation, controller=controller)
 
 
 class Runtime:
-    """Runs the formation on a set of robots.
+    """Runs the formation on the robots of a platform.
 
     Args:
         config: the validated configuration.
-        drivers: robot id → open driver.
-        poses: where poses come from.
-        clock: the clock periods are timed on (virtual in mock mode).
+        platform: robots, poses, clock and link health (real or emulated: the runtime does not ask).
         run_log: where the rows go.
-        advance: in mock mode, moves the world to a given time (s); None on hardware.
-        truth: in mock mode, the ground-truth poses for clearances; None on hardware.
-        speed_scale: F ≤ 1 scales v_max and the trajectory's speed (slow first runs).
-        reconnect: opens a fresh driver for a robot id (raises KheperaError while it cannot); the
-            runtime checks that it answers promptly before the robot rejoins.
     """
 
-    def __init__(
-        self,
-        config: Config,
-        drivers: dict[str, Khepera3],
-        poses: PoseSource,
-        clock: Clock,
-        *,
-        run_log: RunLog,
-        advance: Callable[[float], None] | None = None,
-        truth: Callable[[], dict[str, tuple[float, float, float]]] | None = None,
-        speed_scale: float = 1.0,
-        reconnect: Callable[[str], Khepera3] | None = None,
-    ) -> None:
-        if not 0 < speed_scale <= 1:
-            raise ValueError(f"speed scale must be in (0, 1], got {speed_scale!r}")
+    def __init__(self, config: Config, platform: Platform, run_log: RunLog) -> None:
         self.config = config
-        self.drivers = drivers
-        self.pose_source = poses
-        self.clock = clock
+        self.platform = platform
         self.run_log = run_log
-        self.advance = advance
-        self.truth = truth
-        self.reconnect = reconnect
-        self.formation = Formation(config.formation.trajectory.scaled(speed_scale), config.formation.nodes)
-        params = config.controller
-        self.params = ControllerParams(**{**params.__dict__, "v_max": params.v_max * speed_scale})
+        self.formation = Formation(config.formation.trajectory, config.formation.nodes)
+        self.params: ControllerParams = config.controller
         self.robots = {r.robot_id: r for r in config.robots}
         self.priorities = {r.robot_id: r.priority for r in config.robots}
         self.agents = {r.robot_id: self._agent(r.robot_id, r.priority) for r in config.robots}
-        self.failed: dict[str, str] = {}
-        self._retry: dict[str, tuple[float, int]] = {}
         self.events: list[dict[str, Any]] = []
+        self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._event)
         self.summary = SummaryBuilder()
-        self.obstacles = list(config.obstacles)
-        self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, self.obstacles)
+        self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, platform.obstacles())
+        self.summary_result: dict[str, Any] | None = None
+        self.error: Exception | None = None
+        """The error that ended the run, if one did (its reason is in the summary's ``end_reason``)."""
         self._next_battery: dict[str, float] = {}
         self._next_speed: dict[str, float] = {}
         self.t = 0.0
-        self._start = 0.0
+
+    @property
+    def failed(self) -> dict[str, str]:
+        """Robot id → why its link failed, for the robots whose link is down."""
+        return self.links.failed
 
     def _agent(self, robot_id: str, priority: int) -> RobotAgent:
         return RobotAgent(
             robot_id,
             priority,
             self.params,
-            wheel_max=self.drivers[robot_id].profile.max_wheel_speed,
+            wheel_max=self.platform.driver(robot_id).profile.max_wheel_speed,
             period=self.config.control_period,
             assignment=self.config.assignment,
             geometry=self.config.geometry,
         )
 
     def run(self, duration: float) -> dict[str, Any]:
-        """Run for ``duration`` seconds (or until interrupted); return the summary."""
+        """Run for ``duration`` seconds (or until interrupted, or an error); return the summary.
+
+        Every way out is an orderly stop: every robot the platform reaches is sent a stop and gets a
+        last ``stopped`` row, and the summary's ``end_reason`` says why the run ended (an error is
+        kept in :attr:`error`, not raised).
+        """
         period = self.config.control_period
-        self._start = start = self.clock.now()
+        start = self.platform.now()
         reason = "duration reached"
         step = 0
         try:
             while step * period <= duration + 1e-9:
                 self.t = step * period
-                if self.advance is not None:
-                    self.advance(start + self.t)
-                else:
-                    lateness = self.clock.now() - (start + self.t)
-                    if lateness > period:
-                        self.summary.overruns["compute"] += 1
-                    elif lateness < 0:
-                        self.clock.sleep(-lateness)
+                if self.platform.wait_until(start + self.t) > period:
+                    self.summary.overruns["compute"] += 1
                 self._step(self.t)
                 step += 1
-        except (KeyboardInterrupt, RunInterrupted) as interruption:
-            reason = str(interruption) or "interrupted (SIGINT)"
+        except RunInterrupted as interruption:
+            reason = str(interruption)
+        except KeyboardInterrupt:
+            reason = "interrupted (SIGINT)"
         except Exception as error:
+            self.error = error
             reason = f"error: {type(error).__name__}: {error}"
-            raise
-        finally:
+            log.debug("the run ended on an error", exc_info=True)
+        with shielded():
             self._stop_all()
             self.summary_result = self.summary.build(
                 self.t, reason, {"failed_robots": self.failed, "events": self.events}
@@ -149,61 +136,77 @@ class Runtime:
         log.warning("t=%.2f s robot %s: %s", t, robot, what)
         self.events.append({"t": round(t, 3), "robot": robot, "event": what})
 
+    def _rejoin(self, t: float) -> None:
+        for rid, attempts in self.links.retry_due(t):
+            priority = max(self.priorities.values()) + 1  # rejoins like a newcomer
+            self.priorities[rid] = priority
+            self.agents[rid] = self._agent(rid, priority)
+            self._event(t, rid, f"link back after {attempts} attempt(s); rejoining with priority {priority}")
+
     def _step(self, t: float) -> None:
-        self._retry_failed(t)
-        poses = self.pose_source.poses(t)
-        stamps = self.pose_source.capture_times()
-        now = self.clock.now() if self.advance is None else self._start + t
+        self._rejoin(t)
+        poses = self.platform.poses()
+        now = self.platform.now()
         nodes = self.formation.active_nodes(t)
         active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]
-        working = [rid for rid in active if rid not in self.failed]
-        seen = [rid for rid in working if rid in poses]
-        claims = [self.agents[rid].claim(poses[rid][0], poses[rid][1], nodes) for rid in seen]
-        truth = self.truth() if self.truth is not None else None
+        seen = [rid for rid in active if rid not in self.failed and rid in poses]
+        claims = [self.agents[rid].claim(poses[rid].x, poses[rid].y, nodes) for rid in seen]
+        truth = self.platform.truth()
         rows = []
         for rid in active:
             self.summary.robot(rid, self.robots[rid].start_time)
             if rid in self.failed:
                 row = {"t": t, "robot": rid, "mode": "stopped", "safety": f"link failed: {self.failed[rid]}"}
-                if truth is not None and rid in truth:
-                    row.update(x_true=truth[rid][0], y_true=truth[rid][1], theta_true=truth[rid][2])
-                rows.append(row)
+                rows.append(_with_truth(row, truth, rid))
                 continue
-            rows.append(self._control(rid, t, now, poses, stamps, nodes, claims, truth))
-        for driver in self.drivers.values():
-            if isinstance(driver.clock, LinkClock) and driver.clock.overrun() > self.config.control_period:
-                self.summary.overruns["link"] += 1
+            rows.append(self._control(rid, t, now, poses, nodes, claims, truth))
         positions = truth if truth is not None else poses
         self.summary.record_clearances(
-            {rid: positions[rid][:2] for rid in active if rid in positions},
-            self.obstacles,
+            {rid: (positions[rid].x, positions[rid].y) for rid in active if rid in positions},
+            self.platform.obstacles(),
             self.params.robot_radius,
         )
         self.summary.steps += 1
         self.run_log.write_step(rows)
 
-    def _control(self, rid, t, now, poses, stamps, nodes, claims, truth) -> dict[str, Any]:
+    def _decide(
+        self, rid: str, t: float, poses: dict[str, Pose], nodes: dict[int, TargetState], claims: list[Any]
+    ) -> AgentOutput | None:
+        """The agent's output for a robot that is seen (None when it is not)."""
         pose = poses.get(rid)
+        if pose is None:
+            return None
+        others = [
+            # a robot whose link failed is still there, maybe still moving at its last speed:
+            # everyone yields to it, and keeps 2 delta more room from it
+            PerceivedRobot(o, p.x, p.y, 0, self.params.robot_radius + 2 * self.params.delta)
+            if o in self.failed
+            else PerceivedRobot(o, p.x, p.y, self.priorities[o])
+            for o, p in poses.items()
+            if o != rid and o in self.robots
+        ]
         agent = self.agents[rid]
-        out = None
-        if pose is not None:
-            others = [
-                # a robot whose link failed is still there, maybe still moving at its last speed:
-                # everyone yields to it, and keeps 2 delta more room from it
-                PerceivedRobot(o, poses[o][0], poses[o][1], 0, self.params.robot_radius + 2 * self.params.delta)
-                if o in self.failed
-                else PerceivedRobot(o, poses[o][0], poses[o][1], self.priorities[o])
-                for o in poses
-                if o != rid and o in self.robots
-            ]
-            out = agent.step(pose, nodes, self.obstacles, others, claims)
-            self.summary.robots[rid].switches = agent.switches
-            self.summary.record_error(rid, t, out.d)
-        age = now - stamps[rid] if rid in stamps else float("inf")
+        out = agent.step((pose.x, pose.y, pose.theta), nodes, self.platform.obstacles(), others, claims)
+        self.summary.robots[rid].switches = agent.switches
+        self.summary.record_error(rid, t, out.d)
+        return out
+
+    def _control(
+        self,
+        rid: str,
+        t: float,
+        now: float,
+        poses: dict[str, Pose],
+        nodes: dict[int, TargetState],
+        claims: list[Any],
+        truth: dict[str, Pose] | None,
+    ) -> dict[str, Any]:
+        out = self._decide(rid, t, poses, nodes, claims)
         # a robot whose link failed is not a body to freeze next to: it may be moving, so freezing
         # in its way cannot help; the controller flees it instead (everyone yields to it)
-        others_xy = [poses[o][:2] for o in poses if o != rid and o in self.robots and o not in self.failed]
-        reason = self.safety.check(rid, pose, age, out.v if out else 0.0, others_xy, self.config.control_period)
+        others_xy = [(p.x, p.y) for o, p in poses.items() if o != rid and o in self.robots and o not in self.failed]
+        period = self.config.control_period
+        reason = self.safety.check(rid, poses.get(rid), now, out.v if out else 0.0, others_xy, period)
         fields: dict[str, Any] = {"mode": "stopped", "safety": reason}
         v = omega = 0.0
         if out is not None:
@@ -211,22 +214,25 @@ class Runtime:
             if not reason:
                 fields.update(mode=out.mode, obstacle=out.obstacle)
                 v, omega = out.v, out.omega
-        started = self.clock.now()
-        row = self._send(rid, t, pose, v, omega, fields, truth)
+        started = self.platform.now()
+        row = self._send(rid, t, poses.get(rid), v, omega, fields, truth)
         if rid not in self.failed:
             self._monitor(rid, t)
         if rid not in self.failed:
-            driver_clock = self.drivers[rid].clock
-            lag = driver_clock.overrun() if isinstance(driver_clock, LinkClock) else self.clock.now() - started
+            lag = self.platform.link_lag(rid, started)
+            if lag > period:
+                self.summary.overruns["link"] += 1
             if lag > self.config.safety.max_link_lag:
-                self._fail(rid, t, LinkTimeout(f"robot {rid}: link lags {lag * 1000:.0f} ms behind the control loop"))
+                self.links.fail(
+                    rid, t, LinkTimeout(f"robot {rid}: link lags {lag * 1000:.0f} ms behind the control loop")
+                )
         return row
 
     def _monitor(self, rid: str, t: float) -> None:
         """Battery and blocked-motor checks, at their own periods, on the robot's own link."""
         limits = self.config.safety
-        driver = self.drivers[rid]
         try:
+            driver = self.platform.driver(rid)
             if t >= self._next_battery.get(rid, 0.0):
                 before = self.safety.latched(rid)
                 if self.safety.record_battery(rid, driver.battery_reading("voltage")) and not before:
@@ -239,93 +245,51 @@ class Runtime:
                 if self.safety.record_speed(rid, t, driver.setpoint, driver.read_speed()) and not before:
                     self._event(t, rid, self.safety.latched(rid))
         except KheperaError as error:
-            self._fail(rid, t, error)
+            self.links.fail(rid, t, error)
 
     def _send(
         self,
         rid: str,
         t: float,
-        pose: tuple[float, float, float] | None,
+        pose: Pose | None,
         v: float,
         omega: float,
         fields: dict[str, Any],
-        truth: dict[str, tuple[float, float, float]] | None,
+        truth: dict[str, Pose] | None,
     ) -> dict[str, Any]:
-        driver = self.drivers[rid]
         try:
-            raw = driver.set_velocity(v, omega)
+            raw = self.platform.driver(rid).set_velocity(v, omega)
         except KheperaError as error:
-            self._fail(rid, t, error)
+            self.links.fail(rid, t, error)
             raw, v, omega = None, 0.0, 0.0
             fields = {**fields, "mode": "stopped", "safety": f"link failed: {error}"}
         row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
         if pose is not None:
-            row.update(x=pose[0], y=pose[1], theta=pose[2])
+            row.update(x=pose.x, y=pose.y, theta=pose.theta)
         if raw is not None:
             row.update(left=raw.left, right=raw.right)
-        if truth is not None and rid in truth:
-            row.update(x_true=truth[rid][0], y_true=truth[rid][1], theta_true=truth[rid][2])
-        return row
-
-    def _fail(self, rid: str, t: float, error: Exception) -> None:
-        """A robot's link failed: it leaves the formation and its link is retried with backoff."""
-        if rid in self.failed:
-            return
-        self.failed[rid] = str(error)
-        self._event(t, rid, f"link failed, leaving the formation: {error}")
-        self._try_stop(rid)
-        self.drivers[rid].close(stop=False)
-        self._retry[rid] = (t + RECONNECT_BACKOFF[0], 0)
-
-    def _retry_failed(self, t: float) -> None:
-        if self.reconnect is None:
-            return
-        for rid, (due, attempt) in list(self._retry.items()):
-            if t < due:
-                continue
-            try:
-                driver = self.reconnect(rid)
-                try:  # prompt answers to B (the firmware profile the agent needs) and a stop: the link is back
-                    started = driver.clock.now()
-                    driver.profile  # noqa: B018
-                    driver.stop()
-                    lag = driver.clock.now() - started
-                    if lag > self.config.safety.max_link_lag:
-                        raise LinkTimeout(f"robot {rid}: link answers but lags {lag * 1000:.0f} ms")
-                except KheperaError:
-                    driver.close(stop=False)
-                    raise
-            except KheperaError as error:
-                backoff = RECONNECT_BACKOFF[min(attempt + 1, len(RECONNECT_BACKOFF) - 1)]
-                self._retry[rid] = (t + backoff, attempt + 1)
-                log.info("robot %s: reconnect attempt %d failed (%s); next in %.1f s", rid, attempt + 1, error, backoff)
-                continue
-            del self._retry[rid], self.failed[rid]
-            self.drivers[rid] = driver
-            priority = max(self.priorities.values()) + 1  # rejoins like a newcomer
-            self.priorities[rid] = priority
-            self.agents[rid] = self._agent(rid, priority)
-            self._event(t, rid, f"link back after {attempt + 1} attempt(s); rejoining with priority {priority}")
-
-    def _try_stop(self, rid: str) -> bool:
-        try:
-            self.drivers[rid].stop()
-            return True
-        except KheperaError as error:
-            log.error("robot %s: could not send stop: %s", rid, error)
-            return False
+        return _with_truth(row, truth, rid)
 
     def _stop_all(self) -> None:
+        stopped = self.platform.stop_all()
+        truth = self.platform.truth()
         rows = []
-        truth = self.truth() if self.truth is not None else None
         for rid, robot in self.robots.items():
-            stopped = rid not in self.failed and self._try_stop(rid)
             if self.t < robot.start_time:
                 continue
             row: dict[str, Any] = {"t": self.t, "robot": rid, "mode": "stopped", "v": 0.0, "omega": 0.0, "d": math.nan}
-            if stopped:
+            if stopped.get(rid):
                 row.update(left=0, right=0)
-            if truth is not None and rid in truth:
-                row.update(x_true=truth[rid][0], y_true=truth[rid][1], theta_true=truth[rid][2])
-            rows.append(row)
-        self.run_log.write_step(rows)
+            rows.append(_with_truth(row, truth, rid))
+        try:
+            self.run_log.write_step(rows)
+        except OSError as error:  # a full disk: the robots are stopped all the same
+            log.error("the last rows (robots stopped) could not be written: %s", error)
+
+
+def _with_truth(row: dict[str, Any], truth: dict[str, Pose] | None, rid: str) -> dict[str, Any]:
+    """``row`` with the robot's ground-truth pose, where the platform knows it."""
+    if truth is not None and rid in truth:
+        pose = truth[rid]
+        row.update(x_true=pose.x, y_true=pose.y, theta_true=pose.theta)
+    return row

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, field
 
 from .control.avoidance import Circle
+from .control.pose import Pose
 
 BATTERY_CONFIRMATIONS = 3
 """Consecutive low battery readings (one per control period once a low one came) before stopping."""
@@ -127,21 +128,26 @@ class SafetySupervisor:
     def check(
         self,
         robot_id: str,
-        pose: tuple[float, float, float] | None,
-        age: float,
+        pose: Pose | None,
+        now: float,
         v: float,
         others: list[tuple[float, float]],
         dt: float,
     ) -> str:
-        """Why the robot must stop now ('' if the command ``v`` m/s may go)."""
+        """Why the robot must stop now ('' if the command ``v`` m/s may go).
+
+        ``now`` (s) is the command time the pose's age is measured at; ``others`` the (x, y) m of
+        the other robots; ``dt`` (s) how long the command ``v`` (m/s) would act.
+        """
         state = self._state(robot_id)
         if state.latched:
             return state.latched
         if pose is None:
             return "no pose: robot not seen"
+        age = pose.age(now)
         if age > self.limits.max_pose_age:
             return f"pose {age * 1000:.0f} ms old (limit {self.limits.max_pose_age * 1000:.0f} ms)"
-        x, y, theta = pose
+        x, y, theta = pose.x, pose.y, pose.theta
         nx, ny = x + v * dt * math.cos(theta), y + v * dt * math.sin(theta)
         r = self.body_radius
         a = self.arena

@@ -1,0 +1,86 @@
+"""Link failure, backoff and rejoin: a robot whose link fails leaves the formation alone.
+
+A failed link (timeouts, garbage, disconnect, or commands lagging more than
+``safety.max_link_lag``) is that robot's failure only: it is sent a last stop,
+its port is released, its node is freed for the others, and its link is reopened
+with exponential backoff. A reopened link must answer ``B`` (the firmware
+profile the agent needs) and a stop promptly before the robot rejoins, with the
+lowest priority, like the paper's fourth robot.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+from khepera import KheperaError, LinkTimeout
+
+from .platform import Platform
+
+log = logging.getLogger(__name__)
+
+RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
+"""Seconds between attempts to reopen a failed link (the last one repeats)."""
+
+
+class LinkSupervisor:
+    """Which robots' links are down, and when to try each again.
+
+    Args:
+        platform: owns the links.
+        max_lag: s, a reopened link answering slower than this is still failed.
+        event: called with (t, robot id, what happened) for the run's event list.
+    """
+
+    def __init__(self, platform: Platform, max_lag: float, event: Callable[[float, str, str], None]) -> None:
+        self.platform = platform
+        self.max_lag = max_lag
+        self.event = event
+        self.failed: dict[str, str] = {}
+        """Robot id → why its link failed, while it is down."""
+        self._retry: dict[str, tuple[float, int]] = {}
+
+    def fail(self, robot_id: str, t: float, error: Exception) -> None:
+        """The robot's link failed at ``t`` (s): a last stop, release the port, retry from ``t`` + backoff."""
+        if robot_id in self.failed:
+            return
+        self.failed[robot_id] = str(error)
+        self.event(t, robot_id, f"link failed, leaving the formation: {error}")
+        try:
+            self.platform.driver(robot_id).stop()
+        except KheperaError as stop_error:
+            log.error("robot %s: could not send stop: %s", robot_id, stop_error)
+        self.platform.drop(robot_id)
+        self._retry[robot_id] = (t + RECONNECT_BACKOFF[0], 0)
+
+    def retry_due(self, t: float) -> list[tuple[str, int]]:
+        """Reopen every link whose retry is due at ``t``; the (robot id, attempts) that are back."""
+        back = []
+        for robot_id, (due, attempt) in list(self._retry.items()):
+            if t < due:
+                continue
+            try:
+                self._reopen(robot_id)
+            except KheperaError as error:
+                backoff = RECONNECT_BACKOFF[min(attempt + 1, len(RECONNECT_BACKOFF) - 1)]
+                self._retry[robot_id] = (t + backoff, attempt + 1)
+                log.info(
+                    "robot %s: reconnect attempt %d failed (%s); next in %.1f s", robot_id, attempt + 1, error, backoff
+                )
+                continue
+            del self._retry[robot_id], self.failed[robot_id]
+            back.append((robot_id, attempt + 1))
+        return back
+
+    def _reopen(self, robot_id: str) -> None:
+        driver = self.platform.reopen(robot_id)
+        try:  # prompt answers to B (the firmware profile the agent needs) and a stop: the link is back
+            started = driver.clock.now()
+            driver.profile  # noqa: B018
+            driver.stop()
+            lag = driver.clock.now() - started
+            if lag > self.max_lag:
+                raise LinkTimeout(f"robot {robot_id}: link answers but lags {lag * 1000:.0f} ms")
+        except KheperaError:
+            self.platform.drop(robot_id)
+            raise

@@ -1,0 +1,299 @@
+"""The platform seam: everything the runtime needs from the world, and nothing else.
+
+A :class:`Platform` owns the robots' lifetime: it opens every link, gives the
+runtime each robot's driver by id, stamped poses of robots (a :class:`Pose`
+carries its capture time) and obstacles, the run's clock (now, wait for the next
+period), each link's health, and :meth:`Platform.close`, which stops every robot
+it can reach and releases every port and frame source. Two implementations pass
+one contract suite (``hil/test_platforms.py``): :class:`RealPlatform` (serial,
+Bluetooth or TCP ports; poses from the ceiling camera or wheel odometry) and
+:class:`bridge.mock.MockPlatform` (a ``sim.World`` on a virtual clock, emulated
+links, ground truth, the synthetic camera). The runtime never asks which one it
+has.
+"""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Protocol
+
+from khepera import Khepera3, KheperaError, LinkClosed
+from khepera.clock import Clock, RealClock
+
+from .config import Config, ConfigError
+from .control.avoidance import Circle
+from .control.pose import Pose
+from .signals import shielded
+
+__all__ = ["Platform", "Pose", "PoseSource", "RealPlatform", "resolve_ports"]
+
+log = logging.getLogger(__name__)
+
+
+class PoseSource(Protocol):
+    """Where robot poses come from: ground truth, the camera through the tracker, or odometry."""
+
+    def poses(self, now: float) -> dict[str, Pose]:
+        """Robot id → its pose, for the robots seen at ``now`` (s); an unseen robot is absent."""
+        ...
+
+    def close(self) -> None:
+        """Release what the source holds (a camera, a thread); safe to call twice."""
+        ...
+
+
+class Platform(ABC):
+    """Robots, poses and time for one run; :meth:`close` stops every robot it can reach.
+
+    Subclasses open their links in their constructor (closing what they opened if one
+    fails) and set :attr:`clock`, :attr:`config` and :attr:`ports`.
+    """
+
+    config: Config
+    clock: Clock
+    ports: dict[str, str]
+    """Robot id → what its link is called (device path or URL) in messages."""
+
+    def __init__(self) -> None:
+        self._drivers: dict[str, Khepera3] = {}
+        self._closed = False
+
+    # ------------------------------------------------------------------ robots and links
+
+    @property
+    def robot_ids(self) -> tuple[str, ...]:
+        """Every configured robot, in configuration order."""
+        return tuple(r.robot_id for r in self.config.robots)
+
+    def driver(self, robot_id: str) -> Khepera3:
+        """The open driver of ``robot_id``; raises :class:`khepera.LinkClosed` while its link is down."""
+        driver = self._drivers.get(robot_id)
+        if driver is None or driver.closed:
+            raise LinkClosed(f"robot {robot_id}: its link is closed")
+        return driver
+
+    def drop(self, robot_id: str) -> None:
+        """Give up a failed link: release its port without waiting on a dead robot (no stop sent)."""
+        driver = self._drivers.pop(robot_id, None)
+        if driver is not None:
+            driver.close(stop=False)
+
+    def reopen(self, robot_id: str) -> Khepera3:
+        """Open a fresh link to ``robot_id`` and make it the robot's driver; raises KheperaError while it cannot."""
+        self.drop(robot_id)
+        driver = self._open(robot_id)
+        self._drivers[robot_id] = driver
+        return driver
+
+    def link_lag(self, robot_id: str, since: float) -> float:
+        """Seconds by which the robot's link is behind the loop, for commands begun at ``since`` (s).
+
+        On real links this is the time the commands took; on emulated links, the byte time charged
+        to the link beyond the shared clock. Both are what a late set-point costs.
+        """
+        return self.driver(robot_id).clock.now() - since
+
+    @abstractmethod
+    def _open(self, robot_id: str) -> Khepera3:
+        """A new driver on the robot's link (raises KheperaError when the link cannot be opened)."""
+
+    def _open_all(self, on_open: Callable[[str, Khepera3], None] | None = None) -> None:
+        """Open every robot's link in turn; on a failure stop and close those already open, then raise."""
+        try:
+            for robot_id in self.robot_ids:
+                driver = self._open(robot_id)
+                self._drivers[robot_id] = driver
+                if on_open is not None:
+                    on_open(robot_id, driver)
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ world
+
+    @abstractmethod
+    def poses(self) -> dict[str, Pose]:
+        """Robot id → stamped pose, for the robots seen now."""
+
+    def obstacles(self) -> list[Circle]:
+        """The obstacles the robots must avoid, where they are now (from the configuration today)."""
+        return list(self.config.obstacles)
+
+    def truth(self) -> dict[str, Pose] | None:
+        """Ground-truth poses where the platform knows them (emulated worlds); None on real robots."""
+        return None
+
+    def now(self) -> float:
+        """The run's clock, s."""
+        return self.clock.now()
+
+    @abstractmethod
+    def wait_until(self, t: float) -> float:
+        """Let time reach ``t`` (s, on :attr:`clock`); return how late the call already was (s, >= 0)."""
+
+    # ------------------------------------------------------------------ lifetime
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def stop_all(self) -> dict[str, bool]:
+        """Send a stop to every robot whose link is open; robot id → whether it was acknowledged."""
+        stopped = {}
+        for robot_id in self.robot_ids:
+            driver = self._drivers.get(robot_id)
+            if driver is None or driver.closed:
+                stopped[robot_id] = False
+                continue
+            try:
+                driver.stop()
+                stopped[robot_id] = True
+            except KheperaError as error:
+                log.error("robot %s (%s): could not send stop: %s", robot_id, self.ports.get(robot_id), error)
+                stopped[robot_id] = False
+        return stopped
+
+    def close(self) -> None:
+        """Stop every robot it can reach, close every link and source; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        with shielded():
+            try:
+                self.stop_all()
+            finally:
+                for robot_id in list(self._drivers):
+                    self._drivers.pop(robot_id).close(stop=False)
+                self._release()
+
+    @abstractmethod
+    def _release(self) -> None:
+        """Release what the subclass holds beyond the drivers (pose source, world)."""
+
+    def __enter__(self) -> Platform:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def resolve_ports(config: Config, overrides: list[str]) -> dict[str, str]:
+    """Robot id → device, from ``robots[].port`` and ``--port [ID=]DEVICE`` overrides (which win)."""
+    ports = {r.robot_id: r.port for r in config.robots}
+    for spec in overrides:
+        robot_id, sep, device = spec.partition("=")
+        if not sep:
+            if len(config.robots) != 1:
+                raise ConfigError(config.source, [f"--port {spec}: name the robot (ID=DEVICE), the file has several"])
+            robot_id, device = config.robots[0].robot_id, spec
+        if robot_id not in ports:
+            known = ", ".join(repr(r) for r in ports)
+            raise ConfigError(config.source, [f"--port {spec}: no robot {robot_id!r} in the file (robots: {known})"])
+        if not device:
+            raise ConfigError(config.source, [f"--port {spec}: no device after '='"])
+        ports[robot_id] = device
+    missing = [rid for rid, port in ports.items() if not port]
+    if missing:
+        raise ConfigError(config.source, [f"robots {missing} have no port (set robots[].port or --port ID=DEVICE)"])
+    return {rid: str(port) for rid, port in ports.items()}
+
+
+class RealPlatform(Platform):
+    """Real robots on their ports, on the real clock; poses from the ceiling camera or odometry.
+
+    Args:
+        config: the validated configuration (``pose_source`` camera or odometry).
+        ports: robot id → device path or URL (see :func:`resolve_ports`).
+        camera_source: a recorded video to stand in for ``camera.source`` (replayed at its own rate).
+        on_open: called with (robot id, driver) after each link opens and answers (start-up lines).
+        clock: the run's clock (real time; injectable for tests).
+    """
+
+    def __init__(
+        self,
+        config: Config,
+        ports: Mapping[str, str],
+        *,
+        camera_source: str | None = None,
+        on_open: Callable[[str, Khepera3], None] | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        super().__init__()
+        if config.pose_source not in ("camera", "odometry"):
+            raise ConfigError(
+                config.source, ["pose_source: 'sim' is for --mock; on real robots use 'camera' or 'odometry'"]
+            )
+        self.config = config
+        self.clock = clock or RealClock()
+        self.ports = dict(ports)
+        self._source: PoseSource | None = None
+        self._open_all(on_open)
+        try:
+            self._source = self._pose_source(camera_source)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, robot_id: str) -> Khepera3:
+        port = self.ports[robot_id]
+        driver = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=self.config.geometry, clock=self.clock)
+        try:
+            driver.profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
+        except BaseException:
+            driver.close(stop=False)
+            raise
+        return driver
+
+    def _pose_source(self, camera_source: str | None) -> PoseSource:
+        from .poses import OdometryPoses
+
+        if self.config.pose_source == "odometry":
+            return OdometryPoses(self, self.config)
+        return _camera_source(self.config, camera_source, self.clock)
+
+    def poses(self) -> dict[str, Pose]:
+        assert self._source is not None
+        return self._source.poses(self.clock.now())
+
+    def wait_until(self, t: float) -> float:
+        lateness = self.clock.now() - t
+        if lateness < 0:
+            self.clock.sleep(-lateness)
+        return max(0.0, lateness)
+
+    def _release(self) -> None:
+        if self._source is not None:
+            self._source.close()
+
+
+def _camera_source(config: Config, camera_source: str | None, clock: Clock) -> PoseSource:
+    """Poses from the live ceiling camera (or a recorded video) through the tracker."""
+    from tracker.calibration import Calibration
+    from tracker.errors import TrackerError
+    from tracker.sources import LatestFrameGrabber, VideoReplay
+
+    from .poses import camera_poses
+
+    cam = config.camera
+    if cam is None:
+        raise ConfigError(config.source, ["camera: missing; pose_source 'camera' needs a camera section"])
+    if not cam.calibration:
+        raise ConfigError(config.source, ["camera.calibration: missing; make one with 'tracker-calibrate floor'"])
+    try:
+        calibration = Calibration.load(Path(config.source).parent / cam.calibration)
+        if camera_source:
+            frames = VideoReplay(camera_source, clock=clock)
+        else:
+            if cam.source is None:
+                raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
+            device = int(cam.source) if cam.source.isdigit() else cam.source
+            frames = LatestFrameGrabber(device, cam.latency, clock=clock)
+    except TrackerError as error:
+        raise ConfigError(config.source, [f"camera: {error}"]) from error
+    return camera_poses(config, calibration.camera, frames)

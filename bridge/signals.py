@@ -1,0 +1,86 @@
+"""Signals that end a run in order: SIGINT, SIGTERM, SIGHUP and SIGQUIT.
+
+Installed before the first port is opened and kept until the last byte is
+written. The first signal raises :class:`RunInterrupted` wherever the bridge is
+(opening links, the pairing check, the loop, plotting); everything that stops
+robots runs under :func:`shielded`, where a signal is only noted, so a person
+hammering Ctrl-C or a second SIGTERM cannot cut the stop sequence short. Later
+signals never raise: stopping has begun.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+from collections.abc import Iterator
+from types import FrameType, TracebackType
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+"""A closed terminal or a dropped SSH session (SIGHUP) must stop the robots as surely as Ctrl-C."""
+
+
+class RunInterrupted(Exception):
+    """A signal ended the run; ``signum`` says which (the exit status is 128 + signum)."""
+
+    def __init__(self, message: str, signum: int = signal.SIGINT) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+_shield_depth = 0
+_received: list[int] = []
+
+
+@contextlib.contextmanager
+def shielded() -> Iterator[None]:
+    """While inside, a signal is noted but raises nothing (stop sequences run to their end)."""
+    global _shield_depth
+    _shield_depth += 1
+    try:
+        yield
+    finally:
+        _shield_depth -= 1
+
+
+def received() -> int | None:
+    """The first handled signal this process received while a :class:`StopSignals` was installed."""
+    return _received[0] if _received else None
+
+
+def exit_status(signum: int) -> int:
+    """The shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT)."""
+    return 128 + signum
+
+
+def _handle(signum: int, frame: FrameType | None) -> None:
+    name = signal.Signals(signum).name
+    first = not _received
+    _received.append(signum)
+    if not first or _shield_depth:
+        log.warning("%s received: robots are being stopped, please wait", name)
+        return
+    raise RunInterrupted(f"interrupted ({name})", signum)
+
+
+class StopSignals:
+    """Context manager: the handled signals raise :class:`RunInterrupted` once, then only wait."""
+
+    def __init__(self) -> None:
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> StopSignals:
+        _received.clear()
+        for signum in HANDLED:
+            self._previous[signum] = signal.signal(signum, _handle)
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
+    ) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()

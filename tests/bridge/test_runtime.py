@@ -1,0 +1,234 @@
+"""The runtime against a fake platform: only the seam, no emulator, no ports, virtual time."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable
+
+import pytest
+import yaml
+
+from bridge.config import Config, parse_config
+from bridge.control.pose import Pose
+from bridge.platform import Platform
+from bridge.runlog import RunLog
+from bridge.runtime import RunInterrupted, Runtime, scale_speeds
+from khepera import KheperaError, LinkTimeout, VirtualClock
+from khepera.protocol import WheelPair
+from khepera.units import profile_for_version, wheel_speeds
+
+SCENE = """
+control_period: 0.02
+arena: {x_min: 0.0, x_max: 3.0, y_min: 0.0, y_max: 2.0}
+robots:
+  - {id: "1", priority: 1}
+  - {id: "2", priority: 2}
+formation: {nodes: [{distance: 0.3, angle: 3.14159}, {distance: 0.3, angle: 1.5708}]}
+trajectory: {type: line, start: [1.0, 1.0], heading: 0.0, speed: 0.02}
+"""
+
+
+class FakeDriver:
+    """What the runtime asks of a robot's driver, on the fake platform's clock; fails on request."""
+
+    def __init__(self, clock: VirtualClock, fail: Callable[[float], bool] = lambda t: False) -> None:
+        self.clock = clock
+        self.profile = profile_for_version(3)
+        self.fail = fail
+        self.closed = False
+        self.setpoint = WheelPair(0, 0)
+        self.velocity = (0.0, 0.0)
+        self.stops = 0
+
+    def _check(self) -> None:
+        if self.closed:
+            raise KheperaError("closed")
+        if self.fail(self.clock.now()):
+            raise LinkTimeout("no answer")
+
+    def set_velocity(self, v: float, omega: float) -> WheelPair:
+        self._check()
+        self.velocity = (v, omega)
+        left, right = wheel_speeds(v, omega)
+        self.setpoint = WheelPair(round(self.profile.mps_to_speed(left)), round(self.profile.mps_to_speed(right)))
+        return self.setpoint
+
+    def stop(self) -> None:
+        self._check()
+        self.velocity = (0.0, 0.0)
+        self.setpoint = WheelPair(0, 0)
+        self.stops += 1
+
+    def battery_reading(self, what: str) -> float:
+        self._check()
+        return 7.9
+
+    def read_speed(self) -> WheelPair:
+        self._check()
+        return self.setpoint
+
+    def close(self, *, stop: bool = True) -> None:
+        self.closed = True
+
+
+class FakePlatform(Platform):
+    """Unicycles integrated from each driver's last (v, ω); poses stamped now unless a test says otherwise."""
+
+    def __init__(self, config: Config, *, fail: dict[str, Callable[[float], bool]] | None = None) -> None:
+        super().__init__()
+        self.config = config
+        self.clock = VirtualClock()
+        self.ports = {r.robot_id: f"fake:{r.robot_id}" for r in config.robots}
+        self.state = {"1": [0.5, 0.8, 0.0], "2": [0.6, 1.3, 0.0]}
+        self.fail = fail or {}
+        self.opened: dict[str, int] = {}
+        self.pose_age: Callable[[str, float], float] = lambda rid, t: 0.0
+        self.before_wait: Callable[[float], None] = lambda t: None
+        self.released = False
+        self._open_all()
+
+    def _open(self, robot_id: str) -> FakeDriver:  # type: ignore[override]
+        self.opened[robot_id] = self.opened.get(robot_id, 0) + 1
+        return FakeDriver(self.clock, self.fail.get(robot_id, lambda t: False))
+
+    def poses(self) -> dict[str, Pose]:
+        now = self.clock.now()
+        return {rid: Pose(x, y, th, now - self.pose_age(rid, now)) for rid, (x, y, th) in self.state.items()}
+
+    def wait_until(self, t: float) -> float:
+        self.before_wait(t)
+        dt = t - self.clock.now()
+        for rid, pose in self.state.items():
+            driver = self._drivers.get(rid)
+            v, omega = driver.velocity if driver is not None else (0.0, 0.0)
+            pose[0] += v * dt * math.cos(pose[2])
+            pose[1] += v * dt * math.sin(pose[2])
+            pose[2] += omega * dt
+        self.clock.advance_to(t)
+        return 0.0
+
+    def _release(self) -> None:
+        self.released = True
+
+
+def _config() -> Config:
+    return parse_config(yaml.safe_load(SCENE), "scene.yaml")
+
+
+def _rows(path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as file:
+        return list(csv.DictReader(file))
+
+
+def test_a_run_reaches_its_duration_and_ends_with_a_stop_row_per_robot(tmp_path):
+    platform = FakePlatform(_config())
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(_config(), platform, log).run(1.0)
+    log.close()
+    rows = _rows(tmp_path / "run.csv")
+    assert summary["end_reason"] == "duration reached"
+    assert summary["steps"] == 51
+    assert len(rows) == 51 * 2 + 2
+    assert [(r["robot"], r["mode"], r["left"], r["right"]) for r in rows[-2:]] == [
+        ("1", "stopped", "0", "0"),
+        ("2", "stopped", "0", "0"),
+    ]
+    assert all(r["mode"] == "attract" for r in rows[:-2])
+    assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))
+
+
+def test_a_stale_pose_stops_that_robot_alone_until_poses_are_fresh(tmp_path):
+    platform = FakePlatform(_config())
+    platform.pose_age = lambda rid, t: 0.5 if rid == "1" and 0.2 <= t < 0.4 else 0.0
+    log = RunLog(tmp_path / "run.csv")
+    Runtime(_config(), platform, log).run(0.6)
+    log.close()
+    rows = [r for r in _rows(tmp_path / "run.csv")[:-2]]
+    for row in rows:
+        stale = row["robot"] == "1" and 0.2 <= float(row["t"]) < 0.4 - 1e-9
+        assert (row["mode"] == "stopped") == stale, row
+        if stale:
+            assert "500 ms old" in row["safety"] and float(row["v"]) == 0.0
+
+
+def test_a_failed_link_leaves_alone_and_rejoins_with_the_lowest_priority(tmp_path):
+    platform = FakePlatform(_config(), fail={"1": lambda t: 0.2 <= t < 0.5})
+    log = RunLog(tmp_path / "run.csv")
+    runtime = Runtime(_config(), platform, log)
+    summary = runtime.run(1.2)
+    log.close()
+    events = [(e["t"], e["robot"], e["event"].split(":")[0]) for e in summary["events"]]
+    assert events[0] == (0.2, "1", "link failed, leaving the formation")
+    assert events[1][:2] == (0.7, "1") and "rejoining with priority 3" in summary["events"][1]["event"]
+    assert platform.opened == {"1": 2, "2": 1}
+    assert runtime.priorities["1"] == 3
+    rows = _rows(tmp_path / "run.csv")[:-2]
+    gap = [r for r in rows if r["robot"] == "1" and 0.2 <= float(r["t"]) < 0.7 - 1e-9]
+    assert gap and all(r["mode"] == "stopped" and r["safety"].startswith("link failed") for r in gap)
+    assert all(r["mode"] == "attract" for r in rows if r["robot"] == "2")
+    assert summary["failed_robots"] == {}
+
+
+def test_a_link_that_lags_counts_as_failed(tmp_path):
+    class Slow(FakePlatform):
+        def link_lag(self, robot_id: str, since: float) -> float:
+            return 0.15 if robot_id == "2" else 0.0
+
+    log = RunLog(None)
+    summary = Runtime(_config(), Slow(_config()), log).run(0.1)
+    assert summary["events"][0]["robot"] == "2"
+    assert "lags 150 ms" in summary["events"][0]["event"]
+    assert summary["overruns"]["link"] == 1
+
+
+def test_an_interruption_stops_every_robot_and_completes_the_summary(tmp_path):
+    platform = FakePlatform(_config())
+
+    def interrupt(t: float) -> None:
+        if t >= 0.5:
+            raise RunInterrupted("interrupted (SIGTERM)")
+
+    platform.before_wait = interrupt
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(_config(), platform, log).run(5.0)
+    log.close()
+    assert summary["end_reason"] == "interrupted (SIGTERM)"
+    assert summary["end_time"] == pytest.approx(0.5)
+    assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))
+    assert [r["mode"] for r in _rows(tmp_path / "run.csv")[-2:]] == ["stopped", "stopped"]
+
+
+def test_an_error_mid_run_still_stops_every_robot_and_says_why(tmp_path):
+    platform = FakePlatform(_config())
+
+    def broken(t: float) -> None:
+        if t >= 0.3:
+            raise RuntimeError("camera thread died")
+
+    platform.before_wait = broken
+    runtime = Runtime(_config(), platform, RunLog(None))
+    summary = runtime.run(5.0)
+    assert summary["end_reason"] == "error: RuntimeError: camera thread died"
+    assert isinstance(runtime.error, RuntimeError)
+    assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))
+
+
+def test_clearances_come_from_ground_truth_when_the_platform_offers_it():
+    class Truthful(FakePlatform):
+        def truth(self) -> dict[str, Pose]:
+            now = self.clock.now()
+            return {"1": Pose(1.0, 1.0, 0.0, now), "2": Pose(1.05, 1.0, 0.0, now)}  # bodies overlap
+
+    assert Runtime(_config(), Truthful(_config()), RunLog(None)).run(0.1)["collisions"]["robot_robot"] == 1
+    assert Runtime(_config(), FakePlatform(_config()), RunLog(None)).run(0.1)["collisions"]["robot_robot"] == 0
+
+
+def test_speed_scale_slows_the_controller_and_the_trajectory():
+    config = _config()
+    slow = scale_speeds(config, 0.5)
+    assert slow.controller.v_max == pytest.approx(config.controller.v_max / 2)
+    assert slow.formation.trajectory.speed == pytest.approx(config.formation.trajectory.speed / 2)
+    assert scale_speeds(config, 1.0) is config
+    with pytest.raises(ValueError, match=r"\(0, 1\]"):
+        scale_speeds(config, 1.5)
