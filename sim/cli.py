@@ -50,8 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--mute", action="store_true", help="robots answer nothing")
     faults.add_argument("--disconnect", action="store_true", help="links are down")
     faults.add_argument("--blocked", default="", choices=("", "left", "right", "both"), help="blocked wheel(s)")
-    faults.add_argument("--start", type=float, default=0.0, metavar="S", help="faults start after S seconds")
-    faults.add_argument("--stop", type=float, default=float("inf"), metavar="S", help="faults end after S seconds")
+    faults.add_argument(
+        "--start", type=float, default=0.0, metavar="S", help="faults start S seconds after khepera-sim started"
+    )
+    faults.add_argument(
+        "--stop", type=float, default=float("inf"), metavar="S", help="faults end S seconds after khepera-sim started"
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every connection to stderr")
     return parser
 
@@ -92,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             stop=args.stop,
         )
         world = World(RealClock())
+        plan = plan.counted_from(world.clock.now())  # --start/--stop count from khepera-sim's start
         for text in args.obstacle:
             world.add_obstacle(*_parse_obstacle(text))
         servers: list[RobotServer] = []

@@ -8,7 +8,7 @@ or scheduled with ``start``/``stop`` in world seconds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 from .errors import SimError
 
@@ -56,6 +56,11 @@ class FaultPlan:
     def active(self, now: float) -> bool:
         """True when the plan injects anything at world time ``now``."""
         return self._injects and self.start <= now < self.stop  # type: ignore[attr-defined]
+
+    def counted_from(self, origin: float) -> FaultPlan:
+        """The same plan with ``start`` and ``stop`` counted from world time ``origin`` (s), e.g. the
+        time the emulator started on a real clock, whose zero is arbitrary (boot)."""
+        return replace(self, start=origin + self.start, stop=origin + self.stop)
 
     @classmethod
     def from_options(cls, options: dict[str, str], where: str) -> FaultPlan:

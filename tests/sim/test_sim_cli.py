@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import pytest
 
@@ -44,6 +45,26 @@ def test_fault_options_reach_the_robots():
     try:
         with Khepera3(robots[0][1], timeout=0.3, deadman=None) as robot, pytest.raises(LinkTimeout):
             robot.version()
+    finally:
+        stop_process(process)
+
+
+def test_fault_window_counts_from_the_emulators_start():
+    """--start/--stop are seconds since khepera-sim started, not since the machine booted."""
+    launched = time.monotonic()
+    process, robots = start_khepera_sim("--pty", "--mute", "--start", "0.8", "--stop", "1.6")
+    ready = time.monotonic()  # the emulator started between launched and ready
+    port = robots[0][1]
+    try:
+        assert ready - launched < 0.7, "khepera-sim started too slowly for this test's windows"
+        with Khepera3(port, timeout=0.3, deadman=None) as robot:
+            assert robot.version() == (3, 0)  # before --start
+            time.sleep(max(0.0, ready + 0.85 - time.monotonic()))
+            with pytest.raises(LinkTimeout):
+                robot.version()  # muted: between --start and --stop
+        time.sleep(max(0.0, launched + 1.7 - time.monotonic()))
+        with Khepera3(port, timeout=0.3, deadman=None) as robot:
+            assert robot.version() == (3, 0)  # after --stop
     finally:
         stop_process(process)
 
