@@ -20,7 +20,7 @@ import yaml
 from .camera import CameraModel, Intrinsics, _read_yaml, marker_corners
 from .detect import MarkerDetector
 from .errors import CalibrationError, TrackerError
-from .markers import DICTIONARY_NAMES, MarkerSpec, get_dictionary
+from .markers import DICTIONARY_NAMES, MarkerSpec, get_dictionary, marker_table
 
 MIN_VIEWS = 10
 """ChArUco views needed for intrinsics (OpenCV's own advice is 10-20, spread over the image)."""
@@ -214,30 +214,50 @@ def calibrate_floor(
     return Calibration(camera, references.dictionary, references.marker_size, dict(references.markers), residuals)
 
 
+def _yaml_number(value: Any, where: str, expected: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TrackerError(f"{where}: expected {expected}, got {value!r}")
+    return float(value)
+
+
+def _yaml_marker_id(entry: dict[str, Any], where: str) -> int:
+    marker = entry["marker"]
+    if isinstance(marker, bool) or not isinstance(marker, int) or marker < 0:
+        raise TrackerError(f"{where}.marker: expected a marker id (an integer >= 0), got {marker!r}")
+    return marker
+
+
 def platform_markers(data: Any, source: str) -> tuple[dict[int, MarkerSpec], str, float]:
-    """Marker table from a formation-bridge configuration (robots[].marker, obstacles[].marker, camera)."""
+    """Marker table, dictionary and marker size (m) from a formation-bridge configuration's raw YAML
+    (robots[].marker, obstacles[].marker and .radius, camera); ``source`` names the file in errors."""
     if not isinstance(data, dict):
         raise TrackerError(f"{source}: expected a formation-bridge configuration mapping")
     camera = data.get("camera") or {}
-    size = float(camera.get("marker_size", 0.07))
-    specs: dict[int, MarkerSpec] = {}
+    if not isinstance(camera, dict):
+        raise TrackerError(f"{source}: camera: expected a mapping, got {camera!r}")
+
+    def number(key: str, default: float) -> float:
+        return _yaml_number(camera.get(key, default), f"{source}: camera.{key}", "metres")
+
+    robots: dict[str, int] = {}
     for i, robot in enumerate(data.get("robots") or []):
         if isinstance(robot, dict) and "marker" in robot:
-            specs[int(robot["marker"])] = MarkerSpec(
-                int(robot["marker"]),
-                "robot",
-                size,
-                float(camera.get("robot_marker_height", 0.07)),
-                name=str(robot.get("id", i)),
-            )
+            robots[str(robot.get("id", i))] = _yaml_marker_id(robot, f"{source}: robots[{i}]")
+    obstacles: dict[str, tuple[int, float]] = {}
     for i, obstacle in enumerate(data.get("obstacles") or []):
         if isinstance(obstacle, dict) and "marker" in obstacle:
-            specs[int(obstacle["marker"])] = MarkerSpec(
-                int(obstacle["marker"]),
-                "obstacle",
-                size,
-                float(camera.get("obstacle_marker_height", 0.10)),
-                name=f"obstacle {i}",
-                radius=float(obstacle.get("radius", 0)),
-            )
+            where = f"{source}: obstacles[{i}]"
+            radius = _yaml_number(obstacle.get("radius", 0), f"{where}.radius", "the radius in metres")
+            obstacles[f"obstacle {i}"] = (_yaml_marker_id(obstacle, where), radius)
+    size = number("marker_size", 0.07)
+    try:
+        specs = marker_table(
+            robots,
+            obstacles,
+            size=size,
+            robot_height=number("robot_marker_height", 0.07),
+            obstacle_height=number("obstacle_marker_height", 0.10),
+        )
+    except TrackerError as error:
+        raise TrackerError(f"{source}: {error}") from error
     return specs, str(camera.get("dictionary", "DICT_4X4_50")), size

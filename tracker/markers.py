@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import cv2
@@ -61,6 +62,44 @@ class MarkerSpec:
             raise TrackerError(f"marker {self.marker_id}: kind must be one of {KINDS}, got {self.kind!r}")
         if not self.size > 0:
             raise TrackerError(f"marker {self.marker_id}: size must be > 0 m, got {self.size!r}")
+
+
+def marker_table(
+    robots: Mapping[str, int],
+    obstacles: Mapping[str, tuple[int, float]],
+    *,
+    size: float,
+    robot_height: float,
+    obstacle_height: float,
+) -> dict[int, MarkerSpec]:
+    """Marker id → :class:`MarkerSpec` for the robots and obstacles of a configuration.
+
+    Args:
+        robots: robot name → the id of the marker it wears (the spec's ``name`` is the robot's).
+        obstacles: obstacle name → (marker id, radius m).
+        size: m, side of every marker's black square.
+        robot_height: m, height of the robot markers above the floor.
+        obstacle_height: m, height of the obstacle markers above the floor.
+
+    Raises:
+        TrackerError: one marker id is given to two things, or a size or height is not usable.
+    """
+    for label, value in (("robot_height", robot_height), ("obstacle_height", obstacle_height)):
+        if not value >= 0:
+            raise TrackerError(f"marker table: {label} must be >= 0 m above the floor, got {value!r}")
+    entries = [(mid, "robot", name, 0.0) for name, mid in robots.items()]
+    entries += [(mid, "obstacle", name, radius) for name, (mid, radius) in obstacles.items()]
+    specs: dict[int, MarkerSpec] = {}
+    for marker_id, kind, name, radius in entries:
+        if marker_id in specs:
+            first = specs[marker_id]
+            raise TrackerError(
+                f"marker {marker_id} is given to {first.kind} {first.name!r} and to {kind} {name!r}; "
+                "every robot and obstacle needs its own marker id"
+            )
+        height = robot_height if kind == "robot" else obstacle_height
+        specs[marker_id] = MarkerSpec(marker_id, kind, size, height, name=name, radius=radius)
+    return specs
 
 
 def marker_image(
