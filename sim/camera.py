@@ -9,6 +9,9 @@ the simulation time as its capture stamp. Markers are rendered supersampled
 Simplified for speed (the tracker's input stays realistic): no motion blur,
 no rolling shutter, no vignetting, flat uniform light, bodies drawn as flat
 discs at their top height (their sides are not drawn).
+
+:class:`SyntheticCamera` is a :class:`tracker.sources.FrameSource`: ``read()`` brings the world
+up to its clock's now and renders it.
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ import numpy as np
 
 from tracker.camera import CameraModel, Intrinsics, marker_corners
 from tracker.markers import MarkerSpec, get_dictionary, marker_image
+from tracker.sources import ClosesOnExit, Frame
+
+from .world import World
 
 SUPERSAMPLE = 4
 CELL_PIXELS = 16
@@ -95,8 +101,8 @@ def render_target(
     return np.clip(frame, 0, 255).astype(np.uint8)
 
 
-class SyntheticCamera:
-    """Renders frames of a :class:`sim.World` for a camera model and a marker table.
+class SyntheticCamera(ClosesOnExit):
+    """Renders frames of a :class:`sim.World` for a camera model and a marker table (a frame source).
 
     Args:
         world: the world to look at.
@@ -110,7 +116,7 @@ class SyntheticCamera:
 
     def __init__(
         self,
-        world: object,
+        world: World,
         camera: CameraModel,
         markers: dict[int, MarkerSpec],
         dictionary: str,
@@ -120,6 +126,7 @@ class SyntheticCamera:
         faults: tuple[CameraFault, ...] = (),
     ) -> None:
         self.world = world
+        self.closed = False
         self.faults = faults
         self.camera = camera
         self.markers = markers
@@ -195,23 +202,37 @@ class SyntheticCamera:
         roi = image[y_min:y_max, x_min:x_max]
         roi[:] = roi * (1.0 - mask) + patch * mask
 
+    def read(self) -> Frame | None:
+        """The world as it is now (integrated up to its clock first), stamped on the world's clock (s);
+        None while a ``drop`` fault is active or once the camera is closed."""
+        if self.closed:
+            return None
+        self.world.sync()
+        rendered = self.render()
+        return None if rendered is None else Frame(*rendered)
+
+    def close(self) -> None:
+        """Stop giving frames (there is nothing else to release)."""
+        self.closed = True
+
     def render(self) -> tuple[np.ndarray, float] | None:
-        """A grey uint8 frame of the world now and its capture time (world clock, s); None if dropped."""
+        """A grey uint8 frame of the world as last integrated and its capture time (world clock, s);
+        None if dropped."""
         world = self.world
-        stamp = world.clock.now()  # type: ignore[attr-defined]
+        stamp = world.clock.now()
         active = [f for f in self.faults if f.active(stamp)]
         if any(f.kind == "drop" for f in active):
             return None
         hidden = {f.marker for f in active if f.kind == "occlude"}
         image = self._floor.copy()
-        obstacles = {o.name: o for o in world.obstacles}  # type: ignore[attr-defined]
+        obstacles = {o.name: o for o in world.obstacles}
         for spec in self.markers.values():
             if spec.kind == "obstacle" and spec.name in obstacles:
                 o = obstacles[spec.name]
                 self._disc(image, o.x, o.y, o.radius, spec.height, 60.0)
                 self._marker(image, spec, o.x, o.y, 0.0)
         for spec in self.markers.values():
-            robot = world.robots.get(spec.name) if spec.kind == "robot" else None  # type: ignore[attr-defined]
+            robot = world.robots.get(spec.name) if spec.kind == "robot" else None
             if robot is not None and spec.marker_id not in hidden:
                 self._disc(image, robot.pose.x, robot.pose.y, robot.geometry.body_radius, spec.height, 110.0)
                 self._marker(image, spec, robot.pose.x, robot.pose.y, robot.pose.theta)
