@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import serial
 
@@ -19,9 +19,6 @@ from .config import CameraConfig, Config, ConfigError
 from .platform import Platform, Pose, PoseSource
 from .poses import TruthPoses, camera_poses, marker_table
 from .runlog import RunLog
-
-if TYPE_CHECKING:
-    from sim.camera import SyntheticCamera
 
 _worlds = itertools.count()
 
@@ -112,24 +109,6 @@ class MockPlatform(Platform):
             self.world.close()
 
 
-class _Rendered:
-    """The synthetic camera as a frame source: renders the world as it is now (temporary adapter)."""
-
-    def __init__(self, world: sim.World, camera: SyntheticCamera) -> None:
-        self.world = world
-        self.camera = camera
-
-    def read(self) -> Any:
-        from types import SimpleNamespace
-
-        self.world.sync()
-        frame = self.camera.render()
-        return None if frame is None else SimpleNamespace(image=frame[0], stamp=frame[1])
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-
 def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     import numpy as np
@@ -172,7 +151,7 @@ def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
         floor_extent=(arena.x_min - 0.5, arena.x_max + 0.5, arena.y_min - 0.5, arena.y_max + 0.5),
         faults=faults,
     )
-    return camera_poses(config, model, _Rendered(world, synthetic))  # type: ignore[arg-type]
+    return camera_poses(config, model, synthetic)
 
 
 def run_mock(config: Config, run_log: RunLog, *, camera: bool = False) -> dict[str, Any]:

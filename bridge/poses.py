@@ -181,26 +181,21 @@ def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int
     ``worn`` overrides the marker a robot wears (what the synthetic camera renders when a test
     stages a swap); without it, the table is what the tracker expects.
     """
-    from tracker.markers import MarkerSpec
+    from tracker import markers
 
     cam = config.camera
     assert cam is not None
-    specs = {}
-    for robot in config.robots:
-        if robot.marker is None:
-            continue
-        marker = (worn or {}).get(robot.robot_id, robot.marker)
-        specs[marker] = MarkerSpec(marker, "robot", cam.marker_size, cam.robot_marker_height, name=robot.robot_id)
-    for index, marker in cam.obstacle_markers.items():
-        specs[marker] = MarkerSpec(
-            marker,
-            "obstacle",
-            cam.marker_size,
-            cam.obstacle_marker_height,
-            name=config.obstacles[index].key,
-            radius=config.obstacles[index].radius,
-        )
-    return specs
+    robots = {r.robot_id: (worn or {}).get(r.robot_id, r.marker) for r in config.robots if r.marker is not None}
+    obstacles = {
+        config.obstacles[i].key: (marker, config.obstacles[i].radius) for i, marker in cam.obstacle_markers.items()
+    }
+    return markers.marker_table(
+        robots,
+        obstacles,
+        size=cam.marker_size,
+        robot_height=cam.robot_marker_height,
+        obstacle_height=cam.obstacle_marker_height,
+    )
 
 
 def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource) -> CameraPoses:
