@@ -112,7 +112,9 @@ class Serial(SerialBase):
                 )
             fault_options = {k: v for k, v in options.items() if k in FAULT_OPTIONS}
             if fault_options:
-                robot.faults = FaultPlan.from_options(fault_options, where)
+                plan = FaultPlan.from_options(fault_options, where)
+                # on a real clock (a standalone robot) start/stop count from opening the URL, not from boot
+                robot.faults = plan if world.clock.is_virtual else plan.counted_from(world.clock.now())
             if world.clock.is_virtual and isinstance(world.clock, VirtualClock):
                 self.link_clock = LinkClock(world.clock)
             else:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 import serial
@@ -100,3 +101,13 @@ def test_feeding_in_one_write_or_byte_by_byte_is_the_same(commands, end):
             t += link.byte_time * len(chunk)  # a host writing back to back
         answers.append(link.take(float("inf")))
     assert answers[0] == answers[1]
+
+
+def test_fault_times_of_a_standalone_url_count_from_opening_it():
+    from khepera import Khepera3, LinkTimeout
+
+    with Khepera3("kh3sim://standalone-mute?mute=1&start=0.6", timeout=0.2, deadman=None) as robot:
+        assert robot.version().version == 3  # not muted yet: 0.6 s after opening, not after boot
+        time.sleep(0.7)
+        with pytest.raises(LinkTimeout):
+            robot.version()
