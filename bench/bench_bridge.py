@@ -67,7 +67,7 @@ def mock_real_time_factor(scenario: Path, camera: bool = False) -> tuple[float, 
     """(wall-clock, process-CPU) real-time factors of one mock run of ``scenario``."""
     config = load_config(scenario, require_simulation=True)
     with MockPlatform(config, camera=camera) as mock:
-        runtime = Runtime(config, mock, RunLog(os.devnull))
+        runtime = Runtime(config, mock, RunLog(None))
         start, cpu = time.perf_counter(), time.process_time()
         runtime.run(config.duration)
         wall, cpu = time.perf_counter() - start, time.process_time() - cpu

@@ -1,10 +1,15 @@
 """``formation-bridge``: run the formation controller on real or emulated Khepera III robots.
 
 formation-bridge --mock                                  # the default scenario on emulated robots
-formation-bridge --mock --scenario bridge/scenarios/fig7_obstacles.yaml --plot out/
+formation-bridge --mock --scenario fig7_obstacles --plot # a shipped scenario, with the figure panels
 formation-bridge --config lab.yaml --port 1=/dev/ttyUSB0 --port 2=/dev/rfcomm0
-formation-bridge plot out/run.csv --out out/
+formation-bridge plot runs/20261214-101500-lab/
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
+
+Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``). Exit
+status: 0 when the run reached its duration, 128 + the signal when a signal ended it (130 SIGINT,
+143 SIGTERM, 129 SIGHUP, 131 SIGQUIT), 1 when an error ended it, 2 for a configuration or
+command-line problem (no robot moved).
 """
 
 from __future__ import annotations
@@ -12,7 +17,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -20,13 +24,15 @@ from typing import Any
 from khepera import Khepera3, KheperaError
 
 from .config import Config, ConfigError, load_config
+from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
+from .runfolder import OutputError, RunFolder
 from .runlog import RunLog, write_summary
-from .runtime import RunInterrupted, Runtime, scale_speeds
+from .runtime import Runtime, scale_speeds
+from .scenarios import names as scenario_names
 from .scenarios import scenario_path
-
-DEFAULT_OUTPUT = Path("out")
+from .signals import RunInterrupted, StopSignals, exit_status, received
 
 log = logging.getLogger("formation-bridge")
 
@@ -35,10 +41,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="formation-bridge",
         description="Formation navigation of Khepera III robots (Benzerrouk et al., IROS 2010).",
-        epilog="Sub-commands: 'formation-bridge plot LOG.csv --out DIR', 'formation-bridge stop PORT...'.",
+        epilog="Sub-commands: 'formation-bridge plot RUNDIR|LOG.csv [--out DIR]', 'formation-bridge stop PORT...'. "
+        "Exit status: 0 duration reached, 128+signal when interrupted, 1 error, 2 bad input.",
     )
     parser.add_argument("--config", metavar="FILE.yaml", help="platform configuration")
-    parser.add_argument("--scenario", metavar="FILE.yaml", help="a configuration plus its simulation section")
+    parser.add_argument(
+        "--scenario",
+        metavar="FILE.yaml|NAME",
+        help=f"a configuration plus its simulation section, or a shipped one: {', '.join(scenario_names())}",
+    )
     parser.add_argument(
         "--port",
         action="append",
@@ -49,10 +60,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mock", action="store_true", help="run on emulated robots (kh3sim://) on a virtual clock")
     parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
     parser.add_argument("--camera-source", metavar="FILE", help="recorded video standing in for the camera")
+    parser.add_argument(
+        "--as-fast-as-possible",
+        action="store_true",
+        help="with --camera-source: read the video unpaced (offline re-tracking) instead of at its recorded rate",
+    )
     parser.add_argument("--duration", type=float, metavar="SECONDS", help="run time (default: from the file)")
-    parser.add_argument("--log", metavar="FILE.csv", help="run log (mock default: out/run.csv)")
-    parser.add_argument("--summary", metavar="FILE.json", help="run summary (mock default: out/summary.json)")
-    parser.add_argument("--plot", metavar="DIR", help="write the paper's figure panels as PNG (needs matplotlib)")
+    parser.add_argument("--out", metavar="DIR", help="run folder (default runs/<date>-<time>-<scenario>/)")
+    parser.add_argument("--log", metavar="FILE.csv", help="run log somewhere else than the run folder")
+    parser.add_argument("--summary", metavar="FILE.json", help="run summary somewhere else than the run folder")
+    parser.add_argument(
+        "--plot",
+        nargs="?",
+        const=True,
+        metavar="DIR",
+        help="write the paper's figure panels as PNG into the run folder (or DIR); needs matplotlib",
+    )
     parser.add_argument(
         "--speed-scale",
         type=float,
@@ -71,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="real robots: skip turning each robot to check its marker (not recommended)",
     )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log more to stderr")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log every event and reconnect attempt to stderr")
     return parser
 
 
@@ -94,12 +117,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.print_config:
         print((Path(__file__).parent / "default_config.yaml").read_text(encoding="utf-8"), end="")
         return 0
+    problem = _check_arguments(args)
+    if problem:
+        print(f"formation-bridge: {problem}", file=sys.stderr)
+        return 2
     try:
-        return _run(args)
+        with StopSignals():  # from before the first port opens to the last byte written
+            return _run(args, argv)
     except BrokenPipeError:  # the reader of our output went away (| head): not an error of the run
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
         return 0
-    except ConfigError as error:
+    except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
+        print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
+        return exit_status(interruption.signum)
+    except (ConfigError, OutputError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2
     except KheperaError as error:
@@ -107,64 +138,125 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
-def _run(args: argparse.Namespace) -> int:
+def _check_arguments(args: argparse.Namespace) -> str:
+    """What is wrong with the command line before anything is read or opened ('' if nothing)."""
     if args.camera and not args.mock:
-        print("formation-bridge: --camera is for --mock; on real robots set pose_source: camera", file=sys.stderr)
-        return 2
+        return "--camera is for --mock; on real robots set pose_source: camera"
     if not 0 < args.speed_scale <= 1:
-        print(f"formation-bridge: --speed-scale must be in (0, 1], got {args.speed_scale}", file=sys.stderr)
-        return 2
+        return f"--speed-scale must be in (0, 1], got {args.speed_scale}"
+    if args.duration is not None and not args.duration > 0:
+        return f"--duration must be > 0 s, got {args.duration}"
     if not args.mock and not args.config:
-        print("formation-bridge: real robots need --config FILE.yaml (or use --mock)", file=sys.stderr)
-        return 2
-    if args.mock:
-        config = load_config(Path(args.scenario or args.config or default_scenario()), require_simulation=True)
-        log_path, summary_path = args.log or DEFAULT_OUTPUT / "run.csv", args.summary or DEFAULT_OUTPUT / "summary.json"
-    else:
-        config = load_config(args.config)
-        log_path, summary_path = args.log, args.summary
-    with _open_platform(args, config) as platform:
-        if _wants_pairing_check(args, config):
-            problems = check_pairing(platform, config.control_period)
-            if problems:
-                print("formation-bridge: the pairing check failed, no run started:", file=sys.stderr)
-                for problem in problems:
-                    print(f"  {problem}", file=sys.stderr)
-                return 2
-            print(f"pairing check: every robot turned its own marker ({len(platform.robot_ids)} robots)")
-        run_log = RunLog(log_path)
-        runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
-        previous_handlers = _install_signal_handlers()
-        try:
-            runtime.run(args.duration or config.duration)
-        finally:
-            for signum, handler in previous_handlers.items():
-                signal.signal(signum, handler)
-            run_log.close()
-            if runtime.summary_result is not None and summary_path:
-                write_summary(summary_path, runtime.summary_result)
-    summary = runtime.summary_result
-    assert summary is not None
-    if args.plot:
-        from .plot import plot_run
+        return "real robots need --config FILE.yaml (or use --mock)"
+    if args.mock and args.port:
+        return "--port is for real robots; --mock opens emulated links of its own"
+    return ""
 
-        try:
-            written = plot_run(log_path, args.plot, config)
-        except ImportError:
-            print("formation-bridge: --plot needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
+
+def _scenario(name: str) -> Path:
+    """A scenario file, or the shipped scenario of that name."""
+    path = Path(name)
+    if path.exists() or path.suffix in (".yaml", ".yml") or os.sep in name:
+        return path
+    try:
+        return scenario_path(name)
+    except KeyError as error:
+        raise ConfigError(name, [str(error.args[0])]) from None
+
+
+def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    if args.mock:
+        source = _scenario(args.scenario) if args.scenario else Path(args.config or default_scenario())
+        config = load_config(source, require_simulation=True)
+        ports: dict[str, str] = {}
+    else:
+        source = Path(args.config)
+        config = load_config(source)
+        ports = resolve_ports(config, args.port)
+    duration = args.duration or config.duration
+    plot = None if args.plot is None else ("" if args.plot is True else args.plot)
+    out = RunFolder.choose(args.out, source.stem, log=args.log, summary=args.summary, plot=plot)
+    changes: dict[str, Any] = {"duration": duration, "ports": ports}
+    with _open_platform(args, config, ports) as platform:
+        refusal = _start(args, config, platform)
+        if refusal:
+            out.discard()
+            print(f"formation-bridge: {refusal}", file=sys.stderr)
             return 2
-        print(f"plots: {', '.join(str(p) for p in written)}")
-    print(_describe(summary, log_path, summary_path))
+        out.write_config(source, changes, argv)
+        run_log = RunLog(out.log)
+        try:
+            runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
+            if sys.stdout.isatty():
+                run_log.listeners.append(Progress(duration, sys.stdout))
+            summary = runtime.run(duration)
+            if runtime.error is not None:
+                log.debug("the error that ended the run", exc_info=runtime.error)
+        finally:
+            run_log.close()
+    return _finish(config, out, summary)
+
+
+def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
+    """Say what is connected, wait for every robot to be seen, check pairing; why not to start ('' to go)."""
+    watched = config.pose_source == "camera"  # a camera's first frames take a moment; other sources answer at once
+    missing = wait_for_poses(platform, FIRST_POSES_TIMEOUT) if watched else []
+    for robot_id in platform.robot_ids:
+        seen = None if not watched else robot_id not in missing
+        print(describe_robot(platform, robot_id, seen=seen), flush=True)
+    if missing:
+        names = ", ".join(f"robot {rid} (port {platform.ports[rid]})" for rid in missing)
+        return (
+            f"not seen within {FIRST_POSES_TIMEOUT:.0f} s: {names}; check that each marker is on its robot and in "
+            "view, camera.source and the calibration; no robot was moved"
+        )
+    if _wants_pairing_check(args, config):
+        problems = check_pairing(platform, config.control_period)
+        if problems:
+            return "the pairing check failed, no run started:\n  " + "\n  ".join(problems)
+        print(f"pairing check: every robot turned its own marker ({len(platform.robot_ids)} robots)", flush=True)
+    return ""
+
+
+def _finish(config: Config, out: RunFolder, summary: dict[str, Any]) -> int:
+    """Summary file, plots and the closing lines; the exit status says how the run ended."""
+    status = 0
+    try:
+        write_summary(out.summary, summary)
+    except OSError as error:
+        print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
+        status = 1
+    if out.plots is not None:
+        status = max(status, _plots(out, config))
+    print(_describe(summary, out))
+    signum = received()
+    if signum is not None:
+        return exit_status(signum)
+    return status if summary["end_reason"] == "duration reached" else 1
+
+
+def _plots(out: RunFolder, config: Config) -> int:
+    try:
+        from .plot import plot_run
+    except ImportError:
+        print("formation-bridge: --plot needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
+        return 2
+    try:
+        written = plot_run(out.log, out.plots or out.folder, config)
+    except (OSError, ValueError) as error:
+        print(f"formation-bridge: no plots: {error}", file=sys.stderr)
+        return 1
+    print(f"plots: {', '.join(str(p) for p in written)}")
     return 0
 
 
-def _open_platform(args: argparse.Namespace, config: Config) -> Platform:
+def _open_platform(args: argparse.Namespace, config: Config, ports: dict[str, str]) -> Platform:
     """The emulated platform of a scenario (``--mock``) or the real robots on their ports."""
     if args.mock:
         from .mock import MockPlatform
 
         return MockPlatform(config, camera=args.camera)
-    return RealPlatform(config, resolve_ports(config, args.port), camera_source=args.camera_source)
+    return RealPlatform(config, ports, camera_source=args.camera_source, pace=not args.as_fast_as_possible)
 
 
 def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
@@ -181,7 +273,7 @@ def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
     return True
 
 
-def _describe(summary: dict[str, Any], log_path: Any, summary_path: Any) -> str:
+def _describe(summary: dict[str, Any], out: RunFolder) -> str:
     lines = [
         f"run ended at t={summary['end_time']:.2f} s: {summary['end_reason']}; "
         f"collisions: {summary['collisions']['total']}; overruns: {summary['overruns']}"
@@ -195,33 +287,35 @@ def _describe(summary: dict[str, Any], log_path: Any, summary_path: Any) -> str:
             f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
             f"switches {stats['switches']}"
         )
-    if log_path:
-        lines.append(f"log: {log_path}")
-    if summary_path:
-        lines.append(f"summary: {summary_path}")
+    lines.extend(f"  t={e['t']:.2f} s robot {e['robot']}: {e['event']}" for e in summary["events"])
+    lines.append(f"run folder: {out.folder}")
+    lines.append(f"log: {out.log}")
+    lines.append(f"summary: {out.summary}")
     return "\n".join(lines)
 
 
-def _install_signal_handlers() -> dict[int, Any]:
-    """SIGINT and SIGTERM end the run the same way (robots stopped, log and summary complete)."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise RunInterrupted(f"interrupted ({signal.Signals(signum).name})")
-
-    return {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)}
-
-
 def _plot_main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="formation-bridge plot", description="Draw the paper's panels from a log.")
-    parser.add_argument("log", help="run log CSV")
-    parser.add_argument("--out", default="out", help="output folder (default out/)")
-    parser.add_argument("--config", help="configuration or scenario, to draw the obstacles")
+    parser = argparse.ArgumentParser(
+        prog="formation-bridge plot", description="Draw the paper's panels from a run folder or a log."
+    )
+    parser.add_argument("run", metavar="RUNDIR|LOG.csv", help="a run folder, or a run log CSV")
+    parser.add_argument("--out", help="output folder (default: the run's folder)")
+    parser.add_argument("--config", help="configuration the run used (default: the run folder's config.yaml)")
     args = parser.parse_args(argv)
+    run = Path(args.run)
+    log_path = run / "run.csv" if run.is_dir() else run
+    recorded = log_path.parent / "config.yaml"
     try:
         from .plot import plot_run
 
-        config = load_config(args.config) if args.config else None
-        written = plot_run(args.log, args.out, config)
+        if args.config:
+            config = load_config(args.config)
+        elif recorded.exists():
+            config = load_config(recorded)
+        else:
+            config = None
+            print(f"formation-bridge plot: no {recorded}: obstacles are not drawn (give --config)", file=sys.stderr)
+        written = plot_run(log_path, args.out or log_path.parent, config)
     except ImportError:
         print("formation-bridge plot: needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
         return 2

@@ -210,7 +210,8 @@ class RealPlatform(Platform):
     Args:
         config: the validated configuration (``pose_source`` camera or odometry).
         ports: robot id → device path or URL (see :func:`resolve_ports`).
-        camera_source: a recorded video to stand in for ``camera.source`` (replayed at its own rate).
+        camera_source: a recorded video to stand in for ``camera.source``.
+        pace: replay ``camera_source`` at its recorded rate (False: as fast as it decodes, offline).
         on_open: called with (robot id, driver) after each link opens and answers (start-up lines).
         clock: the run's clock (real time; injectable for tests).
     """
@@ -221,6 +222,7 @@ class RealPlatform(Platform):
         ports: Mapping[str, str],
         *,
         camera_source: str | None = None,
+        pace: bool = True,
         on_open: Callable[[str, Khepera3], None] | None = None,
         clock: Clock | None = None,
     ) -> None:
@@ -235,7 +237,7 @@ class RealPlatform(Platform):
         self._source: PoseSource | None = None
         self._open_all(on_open)
         try:
-            self._source = self._pose_source(camera_source)
+            self._source = self._pose_source(camera_source, pace)
         except BaseException:
             self.close()
             raise
@@ -250,12 +252,12 @@ class RealPlatform(Platform):
             raise
         return driver
 
-    def _pose_source(self, camera_source: str | None) -> PoseSource:
+    def _pose_source(self, camera_source: str | None, pace: bool) -> PoseSource:
         from .poses import OdometryPoses
 
         if self.config.pose_source == "odometry":
             return OdometryPoses(self, self.config)
-        return _camera_source(self.config, camera_source, self.clock)
+        return _camera_source(self.config, camera_source, self.clock, pace)
 
     def poses(self) -> dict[str, Pose]:
         assert self._source is not None
@@ -272,11 +274,11 @@ class RealPlatform(Platform):
             self._source.close()
 
 
-def _camera_source(config: Config, camera_source: str | None, clock: Clock) -> PoseSource:
+def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace: bool) -> PoseSource:
     """Poses from the live ceiling camera (or a recorded video) through the tracker."""
     from tracker.calibration import Calibration
     from tracker.errors import TrackerError
-    from tracker.sources import LatestFrameGrabber, VideoReplay
+    from tracker.sources import FrameSource, LatestFrameGrabber, VideoReplay
 
     from .poses import camera_poses
 
@@ -288,7 +290,7 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock) -> P
     try:
         calibration = Calibration.load(Path(config.source).parent / cam.calibration)
         if camera_source:
-            frames = VideoReplay(camera_source, clock=clock)
+            frames: FrameSource = VideoReplay(camera_source, clock=clock, pace=pace)
         else:
             if cam.source is None:
                 raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])

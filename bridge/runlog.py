@@ -8,7 +8,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 from .control.avoidance import Circle
 
@@ -38,20 +38,39 @@ SETTLE_TOLERANCE = 0.02
 """m: the distance error a robot must stay under to count as settled."""
 
 
+class RowListener(Protocol):
+    """Something that watches the rows as they are logged (a progress line, a live view)."""
+
+    def step(self, rows: list[dict[str, Any]]) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class RunLog:
-    """CSV with its header first, one row per robot per step, flushed after every step."""
+    """CSV with its header first, one row per robot per step, flushed after every step.
+
+    ``path`` None keeps no file (the listeners still see every step). A file that cannot be
+    created or written raises ``OSError`` (a full disk mid-run ends the run in order).
+    """
 
     def __init__(self, path: str | Path | None) -> None:
         self._file: TextIO | None = None
         self._writer: Any = None
+        self.listeners: list[RowListener] = []
         if path is not None:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
-            self._writer = csv.writer(self._file)
-            self._writer.writerow(COLUMNS)
-            self._file.flush()
+            self._file = open(path, "x", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
+            try:
+                self._writer = csv.writer(self._file)
+                self._writer.writerow(COLUMNS)
+                self._file.flush()
+            except OSError:
+                self.close()
+                raise
 
     def write_step(self, rows: list[dict[str, Any]]) -> None:
+        for listener in self.listeners:
+            listener.step(rows)
         if self._writer is None:
             return
         get = dict.get
@@ -59,9 +78,16 @@ class RunLog:
         self._file.flush()  # type: ignore[union-attr]
 
     def close(self) -> None:
+        """Close the file and the listeners; safe to call twice."""
+        for listener in self.listeners:
+            listener.close()
+        self.listeners.clear()
         if self._file is not None:
-            self._file.close()
-            self._file = None
+            file, self._file, self._writer = self._file, None, None
+            try:
+                file.close()
+            except OSError:  # buffered rows that no longer fit (a full disk): already reported by write_step
+                pass
 
 
 def _format(value: Any) -> Any:

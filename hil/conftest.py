@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -59,3 +60,9 @@ def link_port(request: pytest.FixtureRequest) -> Iterator[str]:
 def allow_motion(request: pytest.FixtureRequest, link_port: str) -> bool:
     """Whether tests may move the robot: always on the emulator, on request on a real one."""
     return not request.config.getoption("--khepera-port") or request.config.getoption("--allow-motion")
+
+
+@pytest.fixture(autouse=True)
+def _run_folders_in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """formation-bridge writes runs/ in the working directory: keep the checkout clean."""
+    monkeypatch.chdir(tmp_path)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -28,3 +29,9 @@ def robot(world: sim.World) -> Iterator[Khepera3]:
     driver = open_robot(world)
     yield driver
     driver.close()
+
+
+@pytest.fixture(autouse=True)
+def _run_folders_in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """formation-bridge writes runs/ in the working directory: keep the checkout clean."""
+    monkeypatch.chdir(tmp_path)

@@ -181,7 +181,7 @@ def test_signal_stops_every_robot_and_completes_log_and_summary(tmp_path, signum
         time.sleep(0.05)
     process.send_signal(signum)
     _, err = process.communicate(timeout=30)
-    assert process.returncode == 0, err
+    assert process.returncode == 128 + signum, err
     assert "Traceback" not in err
     with log.open(newline="") as handle:
         rows = list(csv.DictReader(handle))
