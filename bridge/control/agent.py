@@ -2,13 +2,14 @@
 
 A :class:`RobotAgent` sees only what a robot would see: its own pose, the main
 target and the formation's nodes, the obstacles it perceives (static ones and,
-beyond the paper, the other robots as moving circles), and the claims the other
-agents broadcast. Each period it broadcasts its own :class:`Claim`, then
-:meth:`step` runs the assignment, the hierarchical set-point selection
-(attraction or limit-cycle avoidance), and the one control law.
+beyond the paper, the other robots as moving circles: :mod:`.perception`), and
+the claims the other agents broadcast. Each period it broadcasts its own
+:class:`Claim`, then :meth:`RobotAgent.step` runs the assignment, the
+hierarchical set-point selection (attraction or limit-cycle avoidance), and the
+one control law.
 
 ω_S is set to zero on every discrete change (controller switch, obstacle
-change, phase change, node change), where θ_S jumps (notes §5.2).
+change, phase change, node change), where θ_S jumps (docs/controller.md §5.2).
 """
 
 from __future__ import annotations
@@ -21,36 +22,29 @@ from khepera.units import DEFAULT_GEOMETRY, Geometry
 
 from .assignment import Claim, OptimalAssigner, greedy_assignment, sorted_distances
 from .attraction import attraction_setpoint
-from .avoidance import (
-    Avoidance,
-    Circle,
-    avoidance_setpoint,
-    find_latched,
-    hard_override,
-    influence_radius,
-    merge_overlapping,
-    select_obstacle,
-)
-from .control_law import control
+from .avoidance import Avoidance, Circle, avoidance_setpoint, hard_override, relatch, select_obstacle
+from .control_law import Command, control
 from .formation import TargetState
 from .params import ControllerParams
+from .perception import PerceivedRobot, Perception, perceive
 
-MODES = ("attract", "avoid-attractive", "avoid-repulsive", "stopped")
-
-
-class PerceivedRobot(NamedTuple):
-    """Another robot as this robot perceives it: id, position (m), priority, and the radius (m) to
-    keep clear of (None: the robot radius; larger for a robot that is out of control)."""
-
-    robot_id: str
-    x: float
-    y: float
-    priority: int
-    radius: float | None = None
+__all__ = ["AgentOutput", "PerceivedRobot", "RobotAgent"]
 
 
 class AgentOutput(NamedTuple):
-    """What one step decided, for the driver and the log."""
+    """What one step decided, for the driver and the log.
+
+    Attributes:
+        v: m/s, the linear speed command.
+        omega: rad/s, the turn rate command.
+        mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"`` or ``"stopped"`` (no node).
+        node: the node followed (None when stopped).
+        node_x: m, the node's position (NaN when stopped).
+        node_y: m.
+        obstacle: key of the circle avoided (``""`` while attracting).
+        d: m, distance to the node (NaN when stopped).
+        lyapunov: rad², V = ½ θ̃² of eq. (23).
+    """
 
     v: float
     omega: float
@@ -63,13 +57,33 @@ class AgentOutput(NamedTuple):
     lyapunov: float
 
 
+class _Setpoint(NamedTuple):
+    """What the active controller asks of the control law this period."""
+
+    theta_s: float
+    """rad, θ_S."""
+    omega_s: float
+    """rad/s, ω_S (before it is zeroed on a discrete change)."""
+    v: float
+    """m/s, eq. (20a)'s speed."""
+    v_floor: float
+    """m/s, the speed saturation must not go below (v_T while attracting off the node)."""
+    mode: str
+    obstacle: str
+    jumped: bool
+    """θ_S jumped inside the controller (avoidance phase change, on-node change)."""
+
+
 @dataclass
 class _Memory:
+    """What an agent keeps from one period to the next."""
+
     node: int | None = None
     avoidance: Avoidance | None = None
     mode: str = "stopped"
     obstacle: str = ""
     v: float = 0.0
+    """m/s, the last commanded linear speed (the robot's speed for the analytic ω_S)."""
     on_node: bool = False
 
 
@@ -111,13 +125,8 @@ class RobotAgent:
         self.switches = 0
         """Number of controller switches (attraction ↔ avoidance) so far."""
 
-    @property
-    def node(self) -> int | None:
-        """The node this robot follows now."""
-        return self._memory.node
-
     def claim(self, x: float, y: float, nodes: dict[int, TargetState]) -> Claim:
-        """The message this agent broadcasts this period."""
+        """The message this agent broadcasts this period, for the robot at (``x``, ``y``) (m)."""
         positions = {node_id: (state.x, state.y) for node_id, state in nodes.items()}
         return Claim(self.robot_id, self.priority, sorted_distances((x, y), positions), self._memory.node)
 
@@ -129,109 +138,139 @@ class RobotAgent:
         others: list[PerceivedRobot],
         claims: list[Claim],
     ) -> AgentOutput:
-        """One control period: assignment, set-point selection, control law."""
-        memory = self._memory
+        """One control period: assignment, perception, set-point selection, control law.
+
+        ``pose`` is the robot's (x (m), y (m), θ (rad)); ``nodes`` the active nodes by id;
+        ``obstacles`` the static circles; ``others`` the other robots; ``claims`` every agent's
+        claim of this period, this one's included.
+        """
         x, y, theta = pose
-        params = self.params
+        node_id = self._assigned_node(claims, nodes)
+        if node_id is None:
+            return self._stop()
+        memory = self._memory
+        node_changed = node_id != memory.node
+        memory.node = node_id
+        node = nodes[node_id]
+        perception = perceive(x, y, self.priority, (node.x, node.y), obstacles, others, self.params)
+        self._update_avoidance(x, y, node, perception)
+        if memory.avoidance is not None:
+            setpoint = self._avoidance_setpoint(x, y, theta, node, memory.avoidance, perception)
+        else:
+            setpoint = self._attraction_setpoint(x, y, theta, node)
+        command = self._command(theta, setpoint, node_changed)
+        d = math.hypot(node.x - x, node.y - y)
+        mode, obstacle = setpoint.mode, setpoint.obstacle
+        return AgentOutput(command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov)
+
+    def _assigned_node(self, claims: list[Claim], nodes: dict[int, TargetState]) -> int | None:
+        """The node this robot follows this period (Algorithm 1 or the optimum), None if none is active."""
         if self.assignment == "greedy":
-            assignment = greedy_assignment(claims, params.hysteresis, until=self.robot_id)
+            assignment = greedy_assignment(claims, self.params.hysteresis, until=self.robot_id)
         else:
             assignment = self._optimal.assign(claims)
         node_id = assignment.get(self.robot_id)
-        if node_id is None or node_id not in nodes:
-            memory.node, memory.avoidance, memory.v = None, None, 0.0
-            self._note_mode("stopped")
-            return AgentOutput(0.0, 0.0, "stopped", None, math.nan, math.nan, "", math.nan, 0.0)
-        discrete_change = node_id != memory.node
-        memory.node = node_id
-        node = nodes[node_id]
-        d_node = math.hypot(node.x - x, node.y - y)
+        return node_id if node_id is not None and node_id in nodes else None
 
-        # higher-priority robots are avoided like obstacles; lower-priority ones only by the hard
-        # override (bodies about to touch): a newcomer that keeps to its own influence margin never
-        # comes that close, so it cannot push a robot off its node; one that does is yielded to
-        reach = params.perception_range
-        circles = [c for c in obstacles if math.hypot(c.x - x, c.y - y) - c.radius <= reach]
-        guards: list[Circle] = []
-        if params.avoid_robots:
-            for o in others:
-                if math.hypot(o.x - x, o.y - y) - params.robot_radius > reach:
-                    continue
-                circle = Circle(f"robot {o.robot_id}", o.x, o.y, o.radius or params.robot_radius)
-                if o.priority < self.priority:
-                    circles.append(circle)
-                else:
-                    guards.append(circle)
-        bodies = circles + guards  # every single body, for the hard override
-        circles = merge_overlapping(circles, params, (node.x, node.y))
+    def _stop(self) -> AgentOutput:
+        """No node for this robot: forget the node and any manoeuvre, and stand still."""
+        memory = self._memory
+        memory.node, memory.avoidance, memory.v = None, None, 0.0
+        self._note_mode("stopped")
+        return AgentOutput(0.0, 0.0, "stopped", None, math.nan, math.nan, "", math.nan, 0.0)
 
+    def _update_avoidance(self, x: float, y: float, node: TargetState, perception: Perception) -> None:
+        """Keep, follow, end or start the avoidance manoeuvre, then let the hard override take over.
+
+        The robot is at (``x``, ``y``) (m). A latched manoeuvre ends when its obstacle is out of
+        sight or the robot is farther than R_I + exit_margin from it (the escape); then the
+        closest constraining obstacle may start a new one (docs/controller.md §2).
+        """
+        memory, params = self._memory, self.params
         if memory.avoidance is not None:
-            if memory.avoidance.hard:
-                circle = next((c for c in bodies if c.key == memory.avoidance.key), None)
-            else:
-                circle = find_latched(memory.avoidance.key, circles + guards)
-            if circle is not None and circle.key != memory.avoidance.key:
-                # the latched obstacle joined or left a cluster: follow it, keep the sense and phase,
-                # and never orbit closer than the robot is now
-                here = math.hypot(x - circle.x, y - circle.y)
-                memory.avoidance.key = circle.key
-                memory.avoidance.influence = max(
-                    influence_radius(circle, node.x, node.y, params), min(memory.avoidance.influence, here)
-                )
-                memory.avoidance.rc = max(memory.avoidance.rc, here)
-            limit = memory.avoidance.influence + params.exit_margin
-            if circle is None or math.hypot(x - circle.x, y - circle.y) > limit:
-                memory.avoidance = None  # escaped (or the obstacle is no longer perceived)
+            memory.avoidance = self._follow_latched(x, y, node, memory.avoidance, perception)
         if memory.avoidance is None:
-            memory.avoidance = select_obstacle(x, y, node.x, node.y, circles, self.period, params)
+            memory.avoidance = select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
         latched = memory.avoidance.key if memory.avoidance is not None else None
-        urgent = hard_override(x, y, node.x, node.y, [c for c in bodies if c.key != latched], params)
+        urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(latched), params)
         if urgent is not None:
             memory.avoidance = urgent
-        by_key = {c.key: c for c in circles + guards + bodies}
 
-        v_floor = 0.0
-        if memory.avoidance is not None:
-            memory.on_node = False
-            state = memory.avoidance
-            setpoint = avoidance_setpoint(
-                state, x, y, theta, memory.v, by_key[state.key], node.x, node.y, self.period, params
-            )
-            theta_s, omega_s, d_s = setpoint.theta_s, setpoint.omega_s, setpoint.d_s
-            discrete_change |= setpoint.phase_changed
-            mode = f"avoid-{state.phase}"
-            obstacle = state.key
-            v = params.v_max - (params.v_max - node.v) * math.exp(-(d_s * d_s) / (params.sigma**2))
-        else:
-            attraction = attraction_setpoint(
-                x,
-                y,
-                theta,
-                memory.v,
-                node,
-                v_max=params.v_max,
-                sigma=params.sigma,
-                epsilon_d=params.epsilon_d,
-                was_on_node=memory.on_node,
-            )
-            theta_s, omega_s, v = attraction.theta_s, attraction.omega_s, attraction.v
-            discrete_change |= attraction.on_node != memory.on_node
-            memory.on_node = attraction.on_node
-            mode, obstacle = "attract", ""
-            v_floor = 0.0 if attraction.on_node else node.v
-        if mode.split("-")[0] != memory.mode.split("-")[0] or obstacle != memory.obstacle:
-            discrete_change = True
-        memory.obstacle = obstacle
-        if discrete_change:
-            omega_s = 0.0
+    def _follow_latched(
+        self, x: float, y: float, node: TargetState, state: Avoidance, perception: Perception
+    ) -> Avoidance | None:
+        """The latched manoeuvre ``state``, moved onto the circle that holds its obstacle now, or
+        None once the robot at (``x``, ``y``) (m) has escaped it or no longer perceives it."""
+        circle = perception.latched(state)
+        if circle is None:
+            return None
+        if circle.key != state.key:
+            relatch(state, circle, x, y, node.x, node.y, self.params)
+        if math.hypot(x - circle.x, y - circle.y) > state.influence + self.params.exit_margin:
+            return None
+        return state
+
+    def _avoidance_setpoint(
+        self, x: float, y: float, theta: float, node: TargetState, state: Avoidance, perception: Perception
+    ) -> _Setpoint:
+        """The limit-cycle set-point (Algorithm 2) for the robot at (``x``, ``y``) (m), heading ``theta`` (rad)."""
+        memory, params = self._memory, self.params
+        memory.on_node = False
+        circle = perception.circle(state.key)
+        setpoint = avoidance_setpoint(state, x, y, theta, memory.v, circle, node.x, node.y, self.period, params)
+        d_s = setpoint.d_s
+        # eq. (20a) with d_S = |p - c| (docs/controller.md §3.6), kept as sigma**2: for some sigma it
+        # differs in the last bit from linear_speed's sigma * sigma
+        v = params.v_max - (params.v_max - node.v) * math.exp(-(d_s * d_s) / (params.sigma**2))
+        mode = f"avoid-{state.phase}"
+        return _Setpoint(setpoint.theta_s, setpoint.omega_s, v, 0.0, mode, state.key, setpoint.phase_changed)
+
+    def _attraction_setpoint(self, x: float, y: float, theta: float, node: TargetState) -> _Setpoint:
+        """Eq. (12)'s set-point toward ``node`` for the robot at (``x``, ``y``) (m), heading ``theta`` (rad)."""
+        memory, params = self._memory, self.params
+        attraction = attraction_setpoint(
+            x,
+            y,
+            theta,
+            memory.v,
+            node,
+            v_max=params.v_max,
+            sigma=params.sigma,
+            epsilon_d=params.epsilon_d,
+            was_on_node=memory.on_node,
+        )
+        jumped = attraction.on_node != memory.on_node
+        memory.on_node = attraction.on_node
+        v_floor = 0.0 if attraction.on_node else node.v
+        return _Setpoint(attraction.theta_s, attraction.omega_s, attraction.v, v_floor, "attract", "", jumped)
+
+    def _command(self, theta: float, setpoint: _Setpoint, node_changed: bool) -> Command:
+        """The control law (eqs. 20-23) on ``setpoint`` for heading ``theta`` (rad), ω_S zeroed where θ_S jumps."""
+        memory, params = self._memory, self.params
+        discrete_change = (
+            node_changed
+            or setpoint.jumped
+            or setpoint.mode.split("-")[0] != memory.mode.split("-")[0]  # a controller switch
+            or setpoint.obstacle != memory.obstacle
+        )
+        memory.obstacle = setpoint.obstacle
+        omega_s = 0.0 if discrete_change else setpoint.omega_s
         command = control(
-            theta_s, omega_s, theta, v, k1=params.k1, wheel_max=self.wheel_max, v_floor=v_floor, geometry=self.geometry
+            setpoint.theta_s,
+            omega_s,
+            theta,
+            setpoint.v,
+            k1=params.k1,
+            wheel_max=self.wheel_max,
+            v_floor=setpoint.v_floor,
+            geometry=self.geometry,
         )
         memory.v = command.v
-        self._note_mode(mode)
-        return AgentOutput(command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d_node, command.lyapunov)
+        self._note_mode(setpoint.mode)
+        return command
 
     def _note_mode(self, mode: str) -> None:
+        """Remember ``mode``, counting a controller switch (attraction ↔ avoidance; not to or from stopped)."""
         old, new = self._memory.mode, mode
         if old != "stopped" and new != "stopped" and (old == "attract") != (new == "attract"):
             self.switches += 1

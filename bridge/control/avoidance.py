@@ -1,13 +1,14 @@
-"""Limit-cycle obstacle avoidance: eqs. (17)-(19) and Algorithm 2, as control-notes §2-§3 settle them. Pure.
+"""Limit-cycle obstacle avoidance: eqs. (17)-(19) and Algorithm 2, as docs/controller.md §2-§3 settle them. Pure.
 
-Activation (notes §12.1): an obstacle constrains the robot when the robot is
+Activation (docs/controller.md §12.1): an obstacle constrains the robot when the robot is
 inside its influence circle R_I = R_O + R_r + Δ and has not passed the obstacle
-yet (x_O ≤ 0). (The notes' third test, "the segment robot → node cuts the
+yet (x_O ≤ 0). (The third test there, "the segment robot → node cuts the
 circle", always holds for a robot inside the circle, so it is not coded.) The
 closest by d - R_I wins and is latched with its sense until the robot leaves
-the circle (d > R_I). Inside R_O + R_r + Δ/2 of any obstacle the robot avoids it
+the circle (d > R_I + exit_margin). Inside R_O + R_r + Δ/2 of any obstacle the robot avoids it
 regardless (hard override, starting repulsive). A node inside an influence
-circle shrinks that circle so attraction and avoidance do not chatter.
+circle shrinks that circle so attraction and avoidance do not chatter. Which
+circles the robot perceives (robots, merged clusters) is :mod:`.perception`'s.
 
 Obstacle frame: X_O from the obstacle centre to the robot's own node, Y_O at
 +90°; y_O ≥ 0 → clockwise (17), else counter-clockwise (18). Phases: x_O ≤ 0 →
@@ -16,8 +17,8 @@ step, capped at R_I + Δ. Once repulsive, the phase is latched until the robot
 leaves the circle (the node moves, so x_O can change sign again; re-entering
 the attractive phase would make the robot circle the obstacle).
 
-Field: normalised, μ-weighted (notes §3.4), in world-aligned axes:
-ẋ̄ = m ȳ + μ x̄ (1 - ρ̄²), ẏ̄ = -m x̄ + μ ȳ (1 - ρ̄²), θ_S = atan2(ẏ̄, ẋ̄); ω_S analytic (§5.2 a').
+Field: normalised, μ-weighted (docs/controller.md §3.4), in world-aligned axes:
+ẋ̄ = m ȳ + μ x̄ (1 - ρ̄²), ẏ̄ = -m x̄ + μ ȳ (1 - ρ̄²), θ_S = atan2(ẏ̄, ẋ̄); ω_S analytic (docs/controller.md §5.2 a').
 """
 
 from __future__ import annotations
@@ -46,7 +47,17 @@ class Circle(NamedTuple):
 
 @dataclass
 class Avoidance:
-    """The latched state of one avoidance manoeuvre."""
+    """The latched state of one avoidance manoeuvre.
+
+    Attributes:
+        key: the latched circle's key (a merged cluster's keys joined with ``+``).
+        sense: the sign m of eqs. (17)-(18): :data:`CLOCKWISE` (+1) or :data:`COUNTER_CLOCKWISE` (-1),
+            latched at activation.
+        influence: m, R_I of the latched circle (shrunk if the node lies inside it).
+        rc: m, R_c, the radius of the limit cycle now.
+        phase: ``"attractive"`` (R_c = R_I - ξ) or ``"repulsive"`` (R_c grows by ξ per period).
+        hard: started by the hard override: latched on one body, not on the cluster it may belong to.
+    """
 
     key: str
     sense: int
@@ -54,7 +65,6 @@ class Avoidance:
     rc: float
     phase: str = "attractive"
     hard: bool = False
-    """Started by the hard override: latched on one body, not on the cluster it may belong to."""
 
 
 class AvoidanceSetpoint(NamedTuple):
@@ -66,68 +76,8 @@ class AvoidanceSetpoint(NamedTuple):
     phase_changed: bool
 
 
-def merge_overlapping(
-    circles: list[Circle], params: ControllerParams, node: tuple[float, float] | None = None
-) -> list[Circle]:
-    """Merge circles whose influence circles overlap into one enclosing circle each (notes §8).
-
-    Two obstacles closer than 2 (R_r + Δ) leave no room to orbit between them:
-    the robot would flip between two limit cycles and end up in the gap. A merged
-    circle's key joins its members' keys with ``+`` (sorted), so a latch can
-    follow a cluster whose membership changes. A cluster whose enclosing circle
-    would cover the robot's own ``node`` stays unmerged: the node is reachable
-    between its members, and a robot cannot avoid its own target.
-    """
-    gap = 2.0 * (params.robot_radius + params.delta)
-    parent = list(range(len(circles)))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, a in enumerate(circles):
-        for j in range(i + 1, len(circles)):
-            b = circles[j]
-            if math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
-                parent[root(i)] = root(j)
-    clusters: dict[int, list[Circle]] = {}
-    for i, circle in enumerate(circles):
-        clusters.setdefault(root(i), []).append(circle)
-    merged = []
-    for members in clusters.values():
-        if len(members) == 1:
-            merged.append(members[0])
-            continue
-        members = sorted(members, key=lambda c: -c.radius)
-        cx, cy, r = members[0].x, members[0].y, members[0].radius
-        for m in members[1:]:
-            dist = math.hypot(m.x - cx, m.y - cy)
-            if dist + m.radius <= r:
-                continue
-            new_r = (dist + r + m.radius) / 2.0
-            shift = new_r - r
-            cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
-        if node is not None and math.hypot(node[0] - cx, node[1] - cy) < r + params.robot_radius:
-            merged.extend(members)
-            continue
-        key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
-        merged.append(Circle(key, cx, cy, r))
-    return merged
-
-
-def find_latched(key: str, circles: list[Circle]) -> Circle | None:
-    """The circle that now holds any member of the latched ``key`` (clusters merge and split)."""
-    members = set(key.split("+"))
-    for circle in circles:
-        if members & set(circle.key.split("+")):
-            return circle
-    return None
-
-
 def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: float) -> tuple[float, float]:
-    """(x_O, y_O) of the robot at (px, py) in the frame of obstacle (cx, cy) toward node (tx, ty)."""
+    """(x_O, y_O) of the robot at (px, py) in the frame of obstacle (cx, cy) toward node (tx, ty); all in m."""
     ux, uy = tx - cx, ty - cy
     norm = math.hypot(ux, uy)
     if norm < 1e-12:
@@ -138,24 +88,41 @@ def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: fl
 
 
 def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerParams) -> float:
-    """R_I of ``circle``, shrunk when the node (tx, ty) lies inside it (notes §2.5)."""
-    full = circle.radius + params.robot_radius + params.delta
+    """R_I (m) of ``circle``, shrunk when the node (tx, ty) (m) lies inside it (docs/controller.md §2.5)."""
+    full = params.influence_radius(circle.radius)
     node_distance = math.hypot(tx - circle.x, ty - circle.y)
     if node_distance < full:
         return max(circle.radius + params.robot_radius + params.target_margin, node_distance - SHRINK_EPSILON)
     return full
 
 
+def relatch(
+    state: Avoidance, circle: Circle, px: float, py: float, tx: float, ty: float, params: ControllerParams
+) -> None:
+    """Move the latch ``state`` onto ``circle``, which now holds the latched obstacle (a cluster it joined or left).
+
+    The sense and the phase are kept. With d (m) the distance from the robot at (px, py) (m) to
+    the new circle's centre, R_c is never set below d (it never orbits closer than it is now),
+    and R_I becomes the new circle's (for the node at (tx, ty), m) but not below min(old R_I, d):
+    a robot still within the old R_I is not let go by the handover alone.
+    """
+    here = math.hypot(px - circle.x, py - circle.y)
+    state.key = circle.key
+    state.influence = max(influence_radius(circle, tx, ty, params), min(state.influence, here))
+    state.rc = max(state.rc, here)
+
+
 def hard_override(
     px: float, py: float, tx: float, ty: float, circles: list[Circle], params: ControllerParams
 ) -> Avoidance | None:
-    """The closest circle whose body the robot is about to touch (inside R_O + R_r + Δ/2), or None.
+    """The closest circle whose body the robot at (px, py) is about to touch (d < R_O + R_r + Δ/2), or None.
 
     Checked every period, also during another avoidance: the latched obstacle is
-    dropped for one that is about to be hit (notes §2.5). Starts repulsive with
-    R_c = d + Δ (the notes say R_c = d; an orbit at the current distance does
-    not open the gap when the other body is a robot coming closer, so the orbit
-    is set outside it and the field points ~50° outwards), the sense from y_O.
+    dropped for one that is about to be hit (docs/controller.md §2.5). Starts
+    repulsive with R_c = d + Δ rather than R_c = d: an orbit at the current
+    distance does not open the gap when the other body is a robot coming closer,
+    so the orbit is set outside it and the field points ~50° outwards. The sense
+    comes from y_O toward the node (tx, ty). Positions in m.
     """
     best: tuple[float, Avoidance] | None = None
     for circle in circles:
@@ -174,7 +141,10 @@ def hard_override(
 def select_obstacle(
     px: float, py: float, tx: float, ty: float, obstacles: list[Circle], period: float, params: ControllerParams
 ) -> Avoidance | None:
-    """The obstacle to start avoiding now, latched with its sense and R_c, or None (hard override first)."""
+    """The obstacle to start avoiding now, latched with its sense and R_c, or None (hard override first).
+
+    The robot at (px, py) heads for its node (tx, ty) (m); ``period`` is T_e (s), ξ = xi_rate · T_e.
+    """
     urgent = hard_override(px, py, tx, ty, obstacles, params)
     if urgent is not None:
         return urgent
@@ -183,11 +153,10 @@ def select_obstacle(
         r_i = influence_radius(circle, tx, ty, params)
         d = math.hypot(px - circle.x, py - circle.y)
         x_o, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+        if not (d <= r_i and x_o <= 0):
+            continue  # outside the influence circle, or already past the obstacle
         sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        if d <= r_i and x_o <= 0:
-            candidate = Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
-        else:
-            continue
+        candidate = Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
         rank = (d - r_i, d)
         if best is None or rank < best[:2]:
             best = (rank[0], rank[1], candidate)
@@ -206,7 +175,11 @@ def avoidance_setpoint(
     period: float,
     params: ControllerParams,
 ) -> AvoidanceSetpoint:
-    """Advance the latched manoeuvre ``state`` by one period and return the set-point."""
+    """Advance the latched manoeuvre ``state`` by one period T_e = ``period`` (s) and return the set-point.
+
+    The robot at (px, py) (m) with heading ``theta`` (rad) moves at ``v_robot`` (m/s), avoids
+    ``circle`` and heads for its node (tx, ty) (m).
+    """
     xi = params.xi_rate * period
     x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
     previous_phase = state.phase
@@ -228,7 +201,7 @@ def avoidance_setpoint(
     fx = m * yb + xb * g
     fy = -m * xb + yb * g
     theta_s = math.atan2(fy, fx)
-    # analytic rate of θ_S along the robot's motion (notes §5.2 a')
+    # analytic rate of θ_S along the robot's motion (docs/controller.md §5.2 a')
     xb_dot = v_robot * math.cos(theta) / rc - xb * rc_dot / rc
     yb_dot = v_robot * math.sin(theta) / rc - yb * rc_dot / rc
     fx_dot = (g - 2 * params.mu * xb * xb) * xb_dot + (m - 2 * params.mu * xb * yb) * yb_dot

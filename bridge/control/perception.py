@@ -1,0 +1,170 @@
+"""What one robot perceives: the circles it avoids, and the bodies it must not touch. Pure.
+
+Range: obstacles and other robots whose surface lies farther than ``perception_range`` (m) from
+the robot's centre are ignored (a robot's surface is taken at the robot radius R_r).
+
+Robots as obstacles (beyond the paper, docs/controller.md §8), when ``avoid_robots`` is set: a
+robot of higher priority (a smaller number) is avoided like an obstacle, by the limit cycle; one
+of lower priority is a *guard*, avoided only by the hard override (bodies about to touch). A
+newcomer that keeps to its own influence margin never comes that close, so it cannot push a robot
+off its node; one that does is yielded to. A robot is a circle of its perceived radius (R_r unless
+the runtime gives a larger one, e.g. for a robot out of control), keyed ``"robot <id>"``.
+
+Influence circles that overlap are merged into one enclosing circle (docs/controller.md §8), so
+the robot does not flip between two limit cycles into the gap; a merged circle's key joins its
+members' keys with ``+``, so a latch can follow a cluster whose membership changes.
+
+The hard override checks every single body in range (obstacles and robots of any priority,
+unmerged) except the one already latched.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .avoidance import Avoidance, Circle
+from .params import ControllerParams
+
+
+class PerceivedRobot(NamedTuple):
+    """Another robot as this robot perceives it: id, position (m), priority, and the radius (m) to
+    keep clear of (None: the robot radius R_r; larger for a robot that is out of control)."""
+
+    robot_id: str
+    x: float
+    y: float
+    priority: int
+    radius: float | None = None
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What one robot perceives in one control period (centres and radii in m).
+
+    Attributes:
+        circles: what the limit cycle avoids: obstacles and higher-priority robots in range, with
+            overlapping influence circles merged.
+        guards: lower-priority robots in range, avoided only by the hard override.
+        bodies: every single body in range (obstacles, then robots), unmerged.
+    """
+
+    circles: list[Circle]
+    guards: list[Circle]
+    bodies: list[Circle]
+
+    def latched(self, state: Avoidance) -> Circle | None:
+        """The circle that holds the obstacle ``state`` is latched on, or None if it is out of sight.
+
+        A hard-override latch holds one body; any other latch follows its cluster as it merges
+        and splits (:func:`find_latched`).
+        """
+        if state.hard:
+            return next((c for c in self.bodies if c.key == state.key), None)
+        return find_latched(state.key, self.circles + self.guards)
+
+    def override_candidates(self, latched_key: str | None) -> list[Circle]:
+        """The bodies the hard override checks: every single body but the latched one."""
+        return [c for c in self.bodies if c.key != latched_key]
+
+    def circle(self, key: str) -> Circle:
+        """The perceived circle named ``key``: the single body of that name before a merged cluster."""
+        return {c.key: c for c in self.circles + self.guards + self.bodies}[key]
+
+
+def perceive(
+    x: float,
+    y: float,
+    priority: int,
+    node: tuple[float, float],
+    obstacles: list[Circle],
+    others: list[PerceivedRobot],
+    params: ControllerParams,
+) -> Perception:
+    """What the robot at (``x``, ``y``) (m) of ``priority`` perceives, its own node at ``node`` (m).
+
+    ``obstacles`` are the static circles, ``others`` the other robots (any order; the order is
+    kept, and decides ties downstream).
+    """
+    reach = params.perception_range
+    circles = [c for c in obstacles if math.hypot(c.x - x, c.y - y) - c.radius <= reach]
+    guards: list[Circle] = []
+    if params.avoid_robots:
+        for other in others:
+            if math.hypot(other.x - x, other.y - y) - params.robot_radius > reach:
+                continue
+            body = Circle(f"robot {other.robot_id}", other.x, other.y, other.radius or params.robot_radius)
+            (circles if other.priority < priority else guards).append(body)
+    bodies = circles + guards
+    return Perception(merge_overlapping(circles, params, node), guards, bodies)
+
+
+def merge_overlapping(
+    circles: list[Circle], params: ControllerParams, node: tuple[float, float] | None = None
+) -> list[Circle]:
+    """Merge circles whose influence circles overlap into one enclosing circle each (docs/controller.md §8).
+
+    Two obstacles closer than 2 (R_r + Δ) (m) leave no room to orbit between them:
+    the robot would flip between two limit cycles and end up in the gap. A merged
+    circle's key joins its members' keys with ``+`` (sorted), so a latch can
+    follow a cluster whose membership changes. A cluster whose enclosing circle
+    would cover the robot's own ``node`` (m) stays unmerged: the node is reachable
+    between its members, and a robot cannot avoid its own target.
+    """
+    merged = []
+    for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta)):
+        if len(members) == 1:
+            merged.append(members[0])
+            continue
+        members = sorted(members, key=lambda c: -c.radius)
+        cx, cy, r = _enclosing_circle(members)
+        if node is not None and math.hypot(node[0] - cx, node[1] - cy) < r + params.robot_radius:
+            merged.extend(members)
+            continue
+        key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
+        merged.append(Circle(key, cx, cy, r))
+    return merged
+
+
+def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
+    """The circles grouped by surfaces closer than ``gap`` (m), transitively; groups and members in input order."""
+    parent = list(range(len(circles)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, a in enumerate(circles):
+        for j in range(i + 1, len(circles)):
+            b = circles[j]
+            if math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
+                parent[root(i)] = root(j)
+    clusters: dict[int, list[Circle]] = {}
+    for i, circle in enumerate(circles):
+        clusters.setdefault(root(i), []).append(circle)
+    return list(clusters.values())
+
+
+def _enclosing_circle(members: list[Circle]) -> tuple[float, float, float]:
+    """Centre (m) and radius (m) of a circle enclosing ``members``, grown from the first one by one."""
+    cx, cy, r = members[0].x, members[0].y, members[0].radius
+    for m in members[1:]:
+        dist = math.hypot(m.x - cx, m.y - cy)
+        if dist + m.radius <= r:
+            continue
+        new_r = (dist + r + m.radius) / 2.0
+        shift = new_r - r
+        cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+    return cx, cy, r
+
+
+def find_latched(key: str, circles: list[Circle]) -> Circle | None:
+    """The first of ``circles`` that holds any member of the latched ``key`` (clusters merge and split)."""
+    members = set(key.split("+"))
+    for circle in circles:
+        if members & set(circle.key.split("+")):
+            return circle
+    return None

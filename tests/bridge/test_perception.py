@@ -1,0 +1,93 @@
+"""What a robot perceives: range, robots as obstacles by priority, merged influence circles, latches."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from bridge.control.avoidance import Avoidance, Circle
+from bridge.control.params import ControllerParams
+from bridge.control.perception import PerceivedRobot, find_latched, merge_overlapping, perceive
+
+P = ControllerParams()  # R_r = 0.065 m, Δ = 0.04 m: circles merge when their surfaces are < 0.21 m apart
+FAR_NODE = (5.0, 5.0)
+
+
+def keys(circles: list[Circle]) -> list[str]:
+    return [c.key for c in circles]
+
+
+def test_robots_are_circles_by_priority_and_bodies_hold_everything():
+    obstacles = [Circle("o", 0.0, 0.5, 0.05)]
+    others = [
+        PerceivedRobot("1", 0.5, 0.0, 1),  # higher priority than this robot (2): avoided like an obstacle
+        PerceivedRobot("3", -0.5, 0.0, 3),  # lower: a guard, for the hard override only
+        PerceivedRobot("lost", 0.0, -0.5, 0, radius=0.145),  # out of control: its own radius, avoided
+    ]
+    seen = perceive(0.0, 0.0, 2, FAR_NODE, obstacles, others, P)
+    assert seen.circles == [obstacles[0], Circle("robot 1", 0.5, 0.0, 0.065), Circle("robot lost", 0.0, -0.5, 0.145)]
+    assert seen.guards == [Circle("robot 3", -0.5, 0.0, 0.065)]
+    assert keys(seen.bodies) == ["o", "robot 1", "robot lost", "robot 3"]
+
+
+def test_without_avoid_robots_only_obstacles_are_perceived():
+    seen = perceive(0.0, 0.0, 2, FAR_NODE, [], [PerceivedRobot("1", 0.2, 0.0, 1)], ControllerParams(avoid_robots=False))
+    assert (seen.circles, seen.guards, seen.bodies) == ([], [], [])
+
+
+def test_bodies_whose_surface_is_beyond_the_perception_range_are_ignored():
+    reach = P.perception_range
+    obstacles = [Circle("near", reach + 0.05 - 1e-6, 0.0, 0.05), Circle("far", -(reach + 0.05 + 1e-6), 0.0, 0.05)]
+    others = [PerceivedRobot("near", 0.0, reach + 0.065 - 1e-6, 1), PerceivedRobot("far", 0.0, -(reach + 0.066), 3)]
+    seen = perceive(0.0, 0.0, 2, FAR_NODE, obstacles, others, P)
+    assert keys(seen.bodies) == ["near", "robot near"]
+
+
+def test_overlapping_influence_circles_merge_into_one_enclosing_circle():
+    a, b, lone = Circle("b", 0.0, 0.0, 0.05), Circle("a", 0.2, 0.0, 0.05), Circle("c", 1.0, 0.0, 0.05)
+    merged = merge_overlapping([a, b, lone], P)
+    assert keys(merged) == ["a+b", "c"]
+    cluster = merged[0]
+    assert (cluster.x, cluster.y, cluster.radius) == pytest.approx((0.1, 0.0, 0.15))
+    for member in (a, b):  # encloses both
+        assert math.hypot(member.x - cluster.x, member.y - cluster.y) + member.radius <= cluster.radius + 1e-12
+
+
+def test_a_cluster_that_would_cover_the_robots_node_stays_unmerged():
+    a, b = Circle("a", 0.0, 0.0, 0.05), Circle("b", 0.2, 0.0, 0.05)
+    assert keys(merge_overlapping([a, b], P, node=(0.1, 0.0))) == ["a", "b"]
+    assert keys(merge_overlapping([a, b], P, node=(0.1, 1.0))) == ["a+b"]
+
+
+def test_circles_just_far_enough_apart_stay_single():
+    gap = 2 * (P.robot_radius + P.delta)
+    a, b = Circle("a", 0.0, 0.0, 0.05), Circle("b", 0.1 + gap + 1e-6, 0.0, 0.05)
+    assert keys(merge_overlapping([a, b], P)) == ["a", "b"]
+
+
+def test_a_latch_follows_its_cluster_but_a_hard_latch_holds_its_body():
+    obstacles = [Circle("a", 0.3, 0.0, 0.05), Circle("b", 0.5, 0.0, 0.05)]
+    seen = perceive(0.0, 0.0, 2, FAR_NODE, obstacles, [], P)
+    assert keys(seen.circles) == ["a+b"]  # one cluster
+    soft, hard = Avoidance("a", 1, 0.2, 0.2), Avoidance("a", 1, 0.2, 0.2, "repulsive", hard=True)
+    assert seen.latched(soft) == seen.circles[0]
+    assert seen.latched(hard) == seen.bodies[0]
+    assert seen.latched(Avoidance("gone", 1, 0.2, 0.2)) is None
+    assert find_latched("a+z", seen.circles) == seen.circles[0]  # any member is enough
+
+
+def test_the_hard_override_checks_every_body_but_the_latched_one():
+    others = [PerceivedRobot("1", 0.0, 0.3, 1), PerceivedRobot("3", 0.0, -0.3, 3)]
+    seen = perceive(0.0, 0.0, 2, FAR_NODE, [Circle("o", 0.3, 0.0, 0.05)], others, P)
+    assert keys(seen.override_candidates(None)) == ["o", "robot 1", "robot 3"]
+    assert keys(seen.override_candidates("robot 3")) == ["o", "robot 1"]
+
+
+def test_a_key_names_the_single_body_before_a_merged_cluster():
+    body = Circle("a", 0.0, 0.0, 0.05)
+    seen = perceive(0.1, 0.5, 2, FAR_NODE, [body, Circle("b", 0.2, 0.0, 0.05)], [], P)
+    assert seen.circle("a") == body
+    assert seen.circle("a+b") == seen.circles[0]
+    with pytest.raises(KeyError):
+        seen.circle("c")
