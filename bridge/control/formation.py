@@ -3,20 +3,21 @@
 The main target moves along a path (straight line, circle, or waypoint polyline)
 at speed ``v_T``, with optional pauses and a final stop. Node ``j`` sits at
 distance ``D_j`` and angle ``Phi_j`` (counter-clockwise from the target's heading)
-from it (control-notes §1):
+from it (docs/controller.md §1):
 
     x_Tj = x_T + D_j cos(theta_T + Phi_j),   y_Tj = y_T + D_j sin(theta_T + Phi_j)
 
 While the structure translates every node moves like the target (the paper's
 eq. 1). When it turns (circle), node ``j`` moves at
 ``v_T u(theta_T) + dtheta_T D_j u(theta_T + Phi_j + pi/2)``; its own speed and
-heading are used for eq. (12) (control-notes §1, PROPOSAL).
+heading are used for eq. (12) (docs/controller.md §1, PROPOSAL).
 
 Units: metres, radians, seconds.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -47,6 +48,7 @@ class Node:
     active_until: float = math.inf
 
     def active(self, t: float) -> bool:
+        """Whether the node is part of the structure at time ``t`` (s)."""
         return self.active_from <= t < self.active_until
 
 
@@ -56,13 +58,13 @@ class Path:
     length: float = math.inf
 
     def at(self, s: float) -> tuple[float, float, float, float]:
-        """(x, y, heading, curvature) at arc length ``s`` (clamped to the path)."""
+        """(x (m), y (m), heading (rad), curvature (1/m)) at arc length ``s`` (m), clamped to the path."""
         raise NotImplementedError
 
 
 @dataclass(frozen=True)
 class LinePath(Path):
-    """Straight line from (x, y) with heading ``theta``."""
+    """Straight line from (x, y) (m) with heading ``theta`` (rad)."""
 
     x: float
     y: float
@@ -74,7 +76,7 @@ class LinePath(Path):
 
 @dataclass(frozen=True)
 class CirclePath(Path):
-    """Circle of ``radius`` around (cx, cy), starting at angle ``start_angle``; ``clockwise`` sets the sense."""
+    """Circle of ``radius`` (m) around (cx, cy) (m), from angle ``start_angle`` (rad); ``clockwise`` sets the sense."""
 
     cx: float
     cy: float
@@ -91,7 +93,7 @@ class CirclePath(Path):
 
 
 class PolylinePath(Path):
-    """Straight legs through waypoints; the target stops at the last one."""
+    """Straight legs through waypoints (m); the target stops at the last one."""
 
     def __init__(self, points: list[tuple[float, float]]) -> None:
         if len(points) < 2:
@@ -107,13 +109,12 @@ class PolylinePath(Path):
 
     def at(self, s: float) -> tuple[float, float, float, float]:
         s = min(max(s, 0.0), self.length)
-        for i in range(len(self.points) - 1):
-            if s <= self.cumulative[i + 1] or i == len(self.points) - 2:
-                (x0, y0), (x1, y1) = self.points[i], self.points[i + 1]
-                leg = self.cumulative[i + 1] - self.cumulative[i]
-                f = (s - self.cumulative[i]) / leg
-                return x0 + f * (x1 - x0), y0 + f * (y1 - y0), math.atan2(y1 - y0, x1 - x0), 0.0
-        raise AssertionError("unreachable")
+        # the first leg that ends at or after s (a joint belongs to the leg it ends)
+        i = min(bisect.bisect_left(self.cumulative, s, 1), len(self.points) - 1) - 1
+        (x0, y0), (x1, y1) = self.points[i], self.points[i + 1]
+        leg = self.cumulative[i + 1] - self.cumulative[i]
+        f = (s - self.cumulative[i]) / leg
+        return x0 + f * (x1 - x0), y0 + f * (y1 - y0), math.atan2(y1 - y0, x1 - x0), 0.0
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,7 @@ class Trajectory:
     stop_time: float = math.inf
 
     def moving_time(self, t: float) -> float:
-        """Seconds of motion up to time ``t``."""
+        """Seconds of motion up to time ``t`` (s)."""
         t_end = min(t, self.stop_time)
         paused = sum(max(0.0, min(end, t_end) - start) for start, end in self.pauses if start < t_end)
         return max(0.0, t_end - paused)
@@ -170,9 +171,10 @@ class Formation:
     nodes: tuple[Node, ...]
 
     def target(self, t: float) -> TargetState:
+        """The main target at time ``t`` (s)."""
         return self.trajectory.state(t)
 
     def active_nodes(self, t: float) -> dict[int, TargetState]:
-        """Node id → node state for every node active at ``t``."""
+        """Node id → node state for every node active at time ``t`` (s)."""
         target = self.target(t)
         return {node.node_id: node_state(target, node) for node in self.nodes if node.active(t)}

@@ -1,4 +1,4 @@
-"""Controller parameters, SI units, with the values control-notes §7.2 recommends."""
+"""Controller parameters, SI units, with the values docs/controller.md §7.2 recommends."""
 
 from __future__ import annotations
 
@@ -14,14 +14,14 @@ class ControllerParams:
         v_max: m/s, the robot's top linear speed in eq. (20a).
         sigma: m, the distance scale of eq. (20a); 2 cm is reached ~5 s after pursuit at 0.10.
         k1: 1/s, heading gain of eq. (20b).
-        mu: 1, pull of the normalised limit-cycle field onto its orbit (notes §3.4).
+        mu: 1, pull of the normalised limit-cycle field onto its orbit (docs/controller.md §3.4).
         robot_radius: m, R_r: radius of the circle holding a robot's body.
         delta: m, Δ: safety margin in R_I = R_O + R_r + Δ.
         xi_rate: m/s, growth rate of R_c in the repulsive phase (ξ = xi_rate · T_e).
         epsilon_d: m, below this distance to its node the robot takes the node's heading (eq. 15).
         hysteresis: m, a robot changes node only for one closer by more than this.
         avoid_robots: treat higher-priority robots as moving obstacles (beyond the paper).
-        target_margin: m, Δ_min of the shrunken influence circle when a node lies inside one (notes §2.5).
+        target_margin: m, Δ_min of the shrunken influence circle when a node lies inside one (docs/controller.md §2.5).
         exit_margin: m, avoidance ends at d > R_I + exit_margin: hysteresis against pose noise, which
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
         perception_range: m, obstacles and robots whose surface is farther than this are ignored
@@ -45,11 +45,11 @@ class ControllerParams:
     def __post_init__(self) -> None:
         for field in fields(self):
             value = getattr(self, field.name)
-            if field.type == "bool" or field.name == "avoid_robots":
+            if field.type == "bool":
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"controller parameter {field.name} must be a positive number, got {value!r}")
 
-    def influence_radius(self, obstacle_radius: float, other_radius: float | None = None) -> float:
-        """R_I = R_O + R_r + Δ for an obstacle of radius ``obstacle_radius`` (m)."""
+    def influence_radius(self, obstacle_radius: float) -> float:
+        """R_I = R_O + R_r + Δ (m) for an obstacle of radius ``obstacle_radius`` R_O (m)."""
         return obstacle_radius + self.robot_radius + self.delta
