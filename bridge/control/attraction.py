@@ -2,7 +2,7 @@
 
     γ = atan2(e_y, e_x),  b = v_T / v,  θ_S = γ + arcsin(b sin(θ_T - γ))    (7, 12)
 
-Edge cases (control-notes §4): the arcsin argument is clamped to [-1, 1]; atan2
+Edge cases (docs/controller.md §4): the arcsin argument is clamped to [-1, 1]; atan2
 instead of atan. On the node (entered below ``epsilon_d``, left above
 2 ``epsilon_d``: hysteresis against pose noise) the set-point is the node's own
 heading (eq. 15's limit) and the speed corrects the along-track error,
@@ -11,7 +11,7 @@ node slows down instead of taking eq. (16)'s set-point, which points backwards
 and would turn it around (PROPOSAL; the paper keeps v ≥ v_T, which only holds
 its analysis outside this zone).
 
-ω_S = dθ_S/dt is analytic (notes §5.2 a), from the robot's actual speed and
+ω_S = dθ_S/dt is analytic (docs/controller.md §5.2 a), from the robot's actual speed and
 heading, so it needs no finite difference that would amplify camera noise.
 """
 
@@ -51,7 +51,11 @@ def attraction_setpoint(
     epsilon_d: float,
     was_on_node: bool = False,
 ) -> AttractionSetpoint:
-    """The attraction controller's set-point for a robot at (x, y, θ) moving at ``v_robot`` m/s."""
+    """The attraction controller's set-point for a robot at (x, y) (m), heading θ (rad), moving at ``v_robot`` (m/s).
+
+    ``node`` is the dynamical target T_j; ``v_max`` (m/s), ``sigma`` (m) are eq. (20a)'s, the robot
+    is on its node below ``epsilon_d`` (m), or below 2 ``epsilon_d`` if it ``was_on_node``.
+    """
     ex, ey = node.x - x, node.y - y
     d = math.hypot(ex, ey)
     v = linear_speed(d, v_max, node.v, sigma)
@@ -64,7 +68,7 @@ def attraction_setpoint(
     phi = node.theta - gamma
     argument = max(-1.0, min(1.0, b * math.sin(phi)))
     theta_s = wrap_angle(gamma + math.asin(argument))
-    # analytic rate (notes §5.2 a)
+    # analytic rate (docs/controller.md §5.2 a)
     d_dot = node.v * math.cos(phi) - v_robot * math.cos(theta - gamma)
     gamma_dot = (node.v * math.sin(phi) - v_robot * math.sin(theta - gamma)) / d
     v_dot = (v_max - node.v) * (2.0 * d * d_dot / (sigma * sigma)) * math.exp(-(d * d) / (sigma * sigma))

@@ -4,8 +4,8 @@
     ω = ω_S + k1 θ̃,   θ̃ = wrap(θ_S - θ)                      (20b, 21)
     V = ½ θ̃²                                                 (23)
 
-then saturation to the wheel limits of the robot's firmware profile (notes
-§5.4): ω clipped first, v lowered to fit; while attracting, ω is clipped further
+then saturation to the wheel limits of the robot's firmware profile
+(docs/controller.md §5.4): ω clipped first, v lowered to fit; while attracting, ω is clipped further
 rather than letting v drop below v_T, so that b = v_T / v stays ≤ 1.
 """
 
