@@ -12,11 +12,27 @@ from hypothesis import strategies as st
 from bridge.control.agent import RobotAgent
 from bridge.control.assignment import Claim, greedy_assignment, optimal_assignment, sorted_distances
 from bridge.control.attraction import attraction_setpoint
-from bridge.control.avoidance import CLOCKWISE, COUNTER_CLOCKWISE, Circle, select_obstacle
+from bridge.control.avoidance import (
+    CLOCKWISE,
+    COUNTER_CLOCKWISE,
+    SHRINK_EPSILON,
+    Circle,
+    influence_radius,
+    select_obstacle,
+)
 from bridge.control.control_law import control, linear_speed
-from bridge.control.formation import CirclePath, Formation, LinePath, Node, TargetState, Trajectory, node_state
+from bridge.control.formation import (
+    CirclePath,
+    Formation,
+    LinePath,
+    Node,
+    PolylinePath,
+    TargetState,
+    Trajectory,
+    node_state,
+)
 from bridge.control.params import ControllerParams
-from khepera.units import wrap_angle
+from khepera.units import DEFAULT_GEOMETRY, wrap_angle
 
 P = ControllerParams()
 
@@ -57,13 +73,19 @@ def test_distance_strictly_decreases_for_an_escaping_target_eq13(d0, bearing, th
 
 @given(st.floats(-math.pi / 2 + 0.01, math.pi / 2 - 0.01), st.floats(-math.pi, math.pi))
 def test_setpoint_tends_to_the_target_heading_eq15(phi, theta_t):
-    # escaping target: theta_T - gamma = phi in (-pi/2, pi/2); as d -> 0, b -> 1 and theta_S -> theta_T
+    # escaping target: theta_T - gamma = phi in (-pi/2, pi/2); as d -> 0, b = v_T / v -> 1 and theta_S -> theta_T.
+    # |theta_S - theta_T| = |phi - asin(b sin phi)| grows with |phi|, so it is at most acos(b) (phi -> pi/2)
     gamma = theta_t - phi
+    errors = []
     for d in (1e-2, 1e-3, 1e-4):
         node = TargetState(d * math.cos(gamma), d * math.sin(gamma), theta_t, 0.042, 0.0)
         sp = attraction_setpoint(0.0, 0.0, theta_t, 0.042, node, v_max=0.15, sigma=0.1, epsilon_d=1e-9)
         error = abs(wrap_angle(sp.theta_s - theta_t))
-    assert error < 1e-3
+        bound = math.acos(0.042 / linear_speed(d, 0.15, 0.042, 0.1))
+        assert error <= bound + 1e-9, f"d = {d}: error {error} rad above {bound} rad"
+        errors.append(error)
+    assert all(later <= earlier + 1e-12 for earlier, later in itertools.pairwise(errors)), errors  # closer, better
+    assert errors[-1] < 1e-3
 
 
 def test_arcsin_argument_is_clamped_when_the_robot_is_slower_than_the_target():
@@ -102,13 +124,30 @@ def test_no_avoidance_outside_influence_or_once_past_the_obstacle():
 
 def test_hard_override_inside_the_inner_margin():
     state = select_obstacle(0.08, 0.08, -2.0, -2.0, [Circle("o", 0.0, 0.0, 0.05)], 0.02, P)
-    assert state is not None and state.phase == "repulsive"
+    assert state is not None and state.hard and state.phase == "repulsive"
+
+
+def test_influence_radius_shrinks_when_the_node_lies_inside():
+    obstacle = Circle("o", 0.0, 0.0, 0.05)
+    assert P.influence_radius(0.05) == pytest.approx(0.155)  # R_I = R_O + R_r + Δ
+    assert influence_radius(obstacle, 1.0, 0.0, P) == pytest.approx(0.155)
+    assert influence_radius(obstacle, 0.15, 0.0, P) == pytest.approx(0.15 - SHRINK_EPSILON)
+    assert influence_radius(obstacle, 0.0, 0.0, P) == pytest.approx(0.05 + 0.065 + P.target_margin)
+
+
+def test_controller_parameters_must_be_positive_numbers():
+    assert ControllerParams(avoid_robots=False).avoid_robots is False  # the one switch is not a number
+    with pytest.raises(ValueError, match=r"controller parameter sigma must be a positive number, got 0\.0"):
+        ControllerParams(sigma=0.0)
+    with pytest.raises(ValueError, match="controller parameter k1 must be a positive number, got nan"):
+        ControllerParams(k1=math.nan)
 
 
 def test_control_law_saturates_within_the_wheels_and_keeps_the_turn():
     command = control(math.pi / 2, 0.0, 0.0, 0.15, k1=3.0, wheel_max=0.196)
-    half = 0.0885 / 2
-    assert abs(command.v + half * command.omega) <= 0.196 + 1e-9
+    half = DEFAULT_GEOMETRY.axle_track / 2
+    for wheel in (command.v - half * command.omega, command.v + half * command.omega):
+        assert abs(wheel) <= 0.196 + 1e-9, f"wheel speed {wheel} m/s"
     assert command.omega > 0
     assert command.lyapunov == pytest.approx(0.5 * (math.pi / 2) ** 2)
 
@@ -173,3 +212,13 @@ def test_trajectory_pauses_and_stops():
     assert trajectory.state(1.5).v == 0.0 and trajectory.state(1.5).x == pytest.approx(0.1)
     assert trajectory.state(2.5).x == pytest.approx(0.15)
     assert trajectory.state(10.0).x == pytest.approx(0.2) and trajectory.state(10.0).v == 0.0
+
+
+def test_a_polyline_runs_leg_by_leg_and_clamps_at_its_ends():
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)])
+    assert path.length == 2.0
+    assert path.at(-1.0) == pytest.approx((0.0, 0.0, 0.0, 0.0))
+    assert path.at(0.5) == pytest.approx((0.5, 0.0, 0.0, 0.0))
+    assert path.at(1.0) == pytest.approx((1.0, 0.0, 0.0, 0.0))  # a joint belongs to the leg it ends
+    assert path.at(1.5) == pytest.approx((1.0, 0.5, math.pi / 2, 0.0))
+    assert path.at(5.0) == pytest.approx((1.0, 1.0, math.pi / 2, 0.0))
