@@ -42,7 +42,7 @@ def sorted_distances(
 
 
 def greedy_assignment(claims: list[Claim], hysteresis: float, *, until: str | None = None) -> dict[str, int | None]:
-    """Priority-greedy assignment (Algorithm 1): robot id → node id (None if no node is left).
+    """Priority-greedy assignment (Algorithm 1) with ``hysteresis`` (m): robot id → node id (None if no node is left).
 
     A robot's choice depends only on the robots above it, so an agent that
     needs only its own node passes ``until=<its id>`` and the pass stops there.
@@ -97,6 +97,7 @@ class OptimalAssigner:
         self._assignment: dict[str, int | None] = {}
 
     def assign(self, claims: list[Claim]) -> dict[str, int | None]:
+        """Robot id → node id: the optimum, recomputed only if the claims' robots or nodes changed."""
         key = (frozenset(c.robot_id for c in claims), frozenset(n for c in claims for n, _ in c.sorted_distances))
         if key != self._key:
             self._key = key
