@@ -55,7 +55,10 @@ def plot_run(log_path: str | Path, out_dir: str | Path, config: Config | None = 
             if not s["t"] or s["t"][0] > t_snap:
                 continue
             i = min(range(len(s["t"])), key=lambda j: abs(s["t"][j] - t_snap))
-            xs.append(s["x"][i]), ys.append(s["y"][i]), nx.append(s["node_x"][i]), ny.append(s["node_y"][i])
+            xs.append(s["x"][i])
+            ys.append(s["y"][i])
+            nx.append(s["node_x"][i])
+            ny.append(s["node_y"][i])
         ax.scatter(nx, ny, marker="x", color="black", s=40, label="nodes" if k == 0 else None)
         ax.scatter(
             xs, ys, marker="o", facecolors="none", edgecolors="tab:blue", s=60, label="robots" if k == 0 else None

@@ -105,7 +105,7 @@ def random_scene(seed: int) -> dict | None:
     angles = [2 * math.pi * k / n_robots for k in range(n_robots)]
     end = (0.8 + speed * MOVING, 1.0)
     finals = [(end[0] + d_node * math.cos(a), end[1] + d_node * math.sin(a)) for a in angles]
-    obstacles = []
+    obstacles: list[dict[str, float]] = []
     for _ in range(n_obstacles):
         r = float(rng.uniform(0.03, 0.08))
         x, y = float(rng.uniform(0.1, 3.1)), float(rng.uniform(0.1, 1.9))

@@ -158,9 +158,9 @@ class SyntheticCamera(ClosesOnExit):
         x0, x1, y0, y1 = extent
         resolution = 0.004  # m per texture pixel
         w, h = int((x1 - x0) / resolution), int((y1 - y0) / resolution)
-        texture = self._rng.normal(0.0, 1.0, (h, w)).astype(np.float32)
-        texture = cv2.GaussianBlur(texture, (0, 0), 6.0)
-        texture = 150.0 + 25.0 * texture / max(1e-6, float(texture.std()))
+        noise = self._rng.normal(0.0, 1.0, (h, w)).astype(np.float32)
+        smooth: np.ndarray = cv2.GaussianBlur(noise, (0, 0), 6.0)
+        texture = 150.0 + 25.0 * smooth / max(1e-6, float(smooth.std()))
         # texture pixel centre (u, v) → world (x0 + (u + ½)·res, y1 − (v + ½)·res)
         to_world = np.array([[resolution, 0, x0 + resolution / 2], [0, -resolution, y1 - resolution / 2], [0, 0, 1]])
         homography = self._ideal_homography(0.0) @ to_world
@@ -242,7 +242,7 @@ class SyntheticCamera(ClosesOnExit):
         for spec in self.markers.values():
             if spec.kind == "reference" and spec.position is not None:
                 self._marker(image, spec, spec.position[0], spec.position[1], 0.0)
-        frame = cv2.remap(image, self._map_x, self._map_y, cv2.INTER_LINEAR, borderValue=0.0)
+        frame: np.ndarray = cv2.remap(image, self._map_x, self._map_y, cv2.INTER_LINEAR, borderValue=0.0)
         e = self.exposure
         if e.blur > 0:
             frame = cv2.GaussianBlur(frame, (0, 0), e.blur)

@@ -50,6 +50,7 @@ class Serial(SerialBase):
     """A serial port whose far end is an emulated Khepera III."""
 
     BAUDRATES = SerialBase.BAUDRATES
+    is_open: bool
 
     def __init__(self, *args: object, **kwargs: object) -> None:
         self._link: LinkEndpoint | None = None

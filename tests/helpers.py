@@ -27,7 +27,7 @@ def start_khepera_sim(*args: str) -> tuple[subprocess.Popen[str], list[tuple[str
     )
     robots = int(args[args.index("--robots") + 1]) if "--robots" in args else 1
     lines = []
-    assert process.stdout is not None
+    assert process.stdout is not None and process.stderr is not None
     for _ in range(robots):
         line = process.stdout.readline()
         if not line:

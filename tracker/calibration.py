@@ -71,7 +71,7 @@ def calibrate_intrinsics(
         corners, ids, _, _ = detector.detectBoard(image)
         if ids is None or len(ids) < 8:
             continue
-        obj, img = charuco.matchImagePoints(corners, ids)
+        obj, img = charuco.matchImagePoints(list(corners), ids)
         objects.append(obj)
         points.append(img)
     if len(objects) < min_views:
@@ -204,7 +204,7 @@ def calibrate_floor(
     for m in sorted(seen):
         measured = camera.pixels_to_plane(seen[m], 0.0).mean(axis=0)
         residuals[m] = float(np.hypot(*(measured - np.array(references.markers[m]))))
-    worst = max(residuals, key=residuals.get)
+    worst = max(residuals, key=lambda m: residuals[m])
     if residuals[worst] > max_residual:
         raise CalibrationError(
             f"reference marker {worst} is {residuals[worst] * 1000:.1f} mm from its surveyed position "
