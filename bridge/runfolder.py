@@ -73,6 +73,9 @@ class RunFolder:
         else:
             stamp = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S")
             folder = _fresh(RUNS / f"{stamp}-{name}")
+        for text, flag in ((log, "--log"), (summary, "--summary")):
+            if text and text.endswith(("/", os.sep)):
+                raise OutputError(f"{flag} {text}: is a folder; give a file name")
         run = cls(
             folder,
             Path(log) if log else folder / "run.csv",
@@ -85,10 +88,10 @@ class RunFolder:
     def _check(self) -> None:
         _writable_folder(self.folder, "--out")
         for path, flag in ((self.log, "--log"), (self.summary, "--summary")):
+            if path.is_dir():
+                raise OutputError(f"{flag} {path}: is a folder; give a file name")
             if path.exists() and path.parent != self.folder:
                 raise OutputError(f"{flag} {path}: exists already; nothing is overwritten, choose another name")
-            if path.is_dir() or str(path).endswith(os.sep):
-                raise OutputError(f"{flag} {path}: is a folder; give a file name")
             _writable_folder(path.parent, flag)
         if self.plots is not None:
             _writable_folder(self.plots, "--plot")

@@ -231,3 +231,59 @@ def test_pairing_check_refuses_swapped_markers_and_names_them(tmp_path, capsys):
     assert "(robot 1) turned the marker of robot 2: ports or markers are swapped" in err
     assert "(robot 2) turned the marker of robot 1" in err
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_a_run_leaves_one_complete_run_folder_that_plot_needs_nothing_else_for(tmp_path, capsys):
+    assert main(["--mock", "--scenario", "fig7_obstacles", "--duration", "3", "--out", str(tmp_path / "run")]) == 0
+    run = tmp_path / "run"
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
+    from bridge.config import load_config
+
+    recorded = load_config(run / "config.yaml", require_simulation=True)
+    assert recorded.duration == 3.0 and len(recorded.obstacles) == 2
+    assert json.loads((run / "run.json").read_text())["argv"][:3] == ["--mock", "--scenario", "fig7_obstacles"]
+    capsys.readouterr()
+    assert main(["plot", str(run)]) == 0
+    assert "obstacles are not drawn" not in capsys.readouterr().err
+    assert (run / "formation.png").exists()
+
+
+def test_the_default_run_folder_is_new_for_every_run(tmp_path):
+    for _ in range(2):
+        assert main(["--mock", "--duration", "0.5"]) == 0
+    folders = sorted((tmp_path / "runs").iterdir())  # the tests run in tmp_path
+    assert len(folders) == 2 and all(f.name.split("-", 2)[2].startswith("fig6") for f in folders)
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "expected"),
+    [
+        ("--log", "/proc/x.csv", "--log /proc: cannot write there"),
+        ("--log", "somedir/", "is a folder; give a file name"),
+        ("--summary", "/proc/s.json", "--summary /proc: cannot write there"),
+        ("--plot", "/proc/plots", "--plot /proc/plots: cannot write there"),
+        ("--out", "/proc/run", "--out /proc/run: cannot write there"),
+    ],
+)
+def test_output_paths_are_checked_before_any_robot_moves(tmp_path, capsys, flag, value, expected):
+    (tmp_path / "somedir").mkdir()
+    assert main(["--mock", "--duration", "1", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+    assert "robot 1 on" not in capsys.readouterr().out  # refused before the platform opened
+
+
+def test_nothing_is_overwritten(tmp_path, capsys):
+    (tmp_path / "old.csv").write_text("precious\n")
+    assert main(["--mock", "--duration", "1", "--log", str(tmp_path / "old.csv")]) == 2
+    assert "exists already; nothing is overwritten" in capsys.readouterr().err
+    assert (tmp_path / "old.csv").read_text() == "precious\n"
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "run.csv").write_text("x")
+    assert main(["--mock", "--duration", "1", "--out", str(tmp_path / "full")]) == 2
+    assert "exists and is not an empty folder" in capsys.readouterr().err
+
+
+def test_an_unknown_shipped_scenario_names_the_choices(capsys):
+    assert main(["--mock", "--scenario", "fig8"]) == 2
+    assert "shipped: fig6_triangle_to_diamond, fig7_obstacles" in capsys.readouterr().err

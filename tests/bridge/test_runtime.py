@@ -232,3 +232,24 @@ def test_speed_scale_slows_the_controller_and_the_trajectory():
     assert scale_speeds(config, 1.0) is config
     with pytest.raises(ValueError, match=r"\(0, 1\]"):
         scale_speeds(config, 1.5)
+
+
+def test_a_full_disk_mid_run_is_an_orderly_stop_with_its_reason(tmp_path):
+    import errno
+
+    class FullDisk(RunLog):
+        def __init__(self) -> None:
+            super().__init__(None)
+            self.steps = 0
+
+        def write_step(self, rows):
+            self.steps += 1
+            if self.steps > 10:
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+    platform = FakePlatform(_config())
+    runtime = Runtime(_config(), platform, FullDisk())
+    summary = runtime.run(5.0)
+    assert summary["end_reason"] == "error: OSError: [Errno 28] No space left on device"
+    assert summary["end_time"] == pytest.approx(0.2)
+    assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))

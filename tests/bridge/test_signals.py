@@ -1,0 +1,54 @@
+"""bridge.signals: the first signal interrupts once; a stop sequence is never cut short."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from bridge.signals import HANDLED, RunInterrupted, StopSignals, exit_status, received, shielded
+
+
+def _send(signum: int) -> None:
+    os.kill(os.getpid(), signum)
+
+
+@pytest.mark.parametrize("signum", HANDLED)
+def test_each_handled_signal_interrupts_with_its_exit_status(signum):
+    with StopSignals(), pytest.raises(RunInterrupted) as caught:
+        _send(signum)
+    assert caught.value.signum == signum
+    assert str(caught.value) == f"interrupted ({signal.Signals(signum).name})"
+    assert received() == signum
+    assert exit_status(signum) == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129, signal.SIGQUIT: 131}[
+        signum
+    ]
+
+
+def test_later_signals_only_wait_while_the_first_is_being_handled():
+    with StopSignals():
+        with pytest.raises(RunInterrupted):
+            _send(signal.SIGINT)
+        stops = []
+        for _ in range(3):  # a person hammering Ctrl-C during the stop sequence
+            _send(signal.SIGINT)
+            stops.append("sent")
+        assert stops == ["sent"] * 3
+        assert received() == signal.SIGINT
+
+
+def test_a_signal_during_a_shielded_stop_is_noted_not_raised():
+    with StopSignals():
+        with shielded():
+            _send(signal.SIGTERM)  # must not raise inside the stop loop
+            done = True
+        assert done and received() == signal.SIGTERM
+        _send(signal.SIGINT)  # stopping has begun: never raises again
+
+
+def test_previous_handlers_come_back():
+    before = signal.getsignal(signal.SIGHUP)
+    with StopSignals():
+        assert signal.getsignal(signal.SIGHUP) is not before
+    assert signal.getsignal(signal.SIGHUP) is before
