@@ -30,14 +30,42 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Callable
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager
+from typing import Any, Protocol
 
+from khepera.clock import Clock
 from khepera.protocol import IR_SENSOR_NAMES
-from khepera.units import FirmwareProfile, profile_for_version
+from khepera.units import FirmwareProfile, Geometry, profile_for_version
 
-if TYPE_CHECKING:
-    from .world import World
+from .faults import FaultPlan
+
+
+class Body(Protocol):
+    """What the firmware needs of its own robot's body: its geometry and the faults injected into it."""
+
+    geometry: Geometry
+
+    def faults_active(self, now: float) -> FaultPlan | None: ...
+
+
+class Surroundings(Protocol):
+    """The world as a robot's firmware senses it (implemented by :class:`sim.world.World`).
+
+    A protocol, not an import: the world builds firmwares, the firmware only reads the world.
+    """
+
+    clock: Clock
+
+    @property
+    def lock(self) -> AbstractContextManager[Any, Any]: ...
+
+    @property
+    def robots(self) -> Mapping[str, Body]: ...
+
+    def sync(self) -> None: ...
+
+    def ranges(self, robot_id: str, bearing: float, half_cone: float, mount_radius: float) -> list[float]: ...
 
 MOTOR_TIME_CONSTANT = 0.03
 """Seconds: first-order lag from set-point to wheel speed (speed and open-loop modes)."""
@@ -92,7 +120,7 @@ class Khepera3Firmware:
 
     def __init__(
         self,
-        world: World,
+        world: Surroundings,
         robot_id: str,
         *,
         version: tuple[int, int] = (3, 0),
