@@ -191,7 +191,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
                 run_log.listeners.append(Progress(duration, sys.stdout))
             summary = runtime.run(duration)
             if runtime.error is not None:
-                log.debug("the error that ended the run", exc_info=runtime.error)
+                log.info("the error that ended the run", exc_info=runtime.error)
         finally:
             run_log.close()
     return _finish(config, out, summary)

@@ -124,7 +124,6 @@ class Runtime:
         except Exception as error:
             self.error = error
             reason = f"error: {type(error).__name__}: {error}"
-            log.debug("the run ended on an error", exc_info=True)
         with shielded():
             self._stop_all()
             self.summary_result = self.summary.build(
