@@ -1,9 +1,16 @@
 """Conformance checks of one Khepera III link, usable from pytest or by a technician.
 
 ``check_link(port)`` runs every check against the robot on ``port`` and prints a
-readable report; ``python -m hil.check_link PORT [--allow-motion]`` does the same
-from a shell. Only checks marked ``moves`` drive the robot (a few centimetres,
-slowly), and only when motion is allowed.
+table; ``python -m hil.check_link PORT [--allow-motion]`` does the same from a
+shell and exits 1 when anything failed. Only checks marked ``moves`` drive the
+robot (a few centimetres, slowly), and only when motion is allowed.
+
+The table is always printed, whatever the robot does: each check is ok, failing
+or skipped with what was seen; a port that cannot be opened, or a robot that has
+not answered anything when its link times out, skips the remaining checks. A
+stop is sent at the end and its own outcome is a row of the table. On failure
+the report names the first failure and lists what to check (power, the device
+path, the baud rate, the cable or Bluetooth binding, another program on the port).
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ from typing import TextIO
 
 import serial
 
-from khepera import Khepera3, KheperaError
+from khepera import Khepera3, KheperaError, LinkClosed, LinkTimeout
 from khepera.protocol import IR_SENSOR_NAMES
 
 BYTE_TIME_115200 = 10 / 115200
@@ -35,14 +42,6 @@ class Check:
     name: str
     moves: bool
     run: Callable[[Khepera3], str]
-
-
-@dataclass(frozen=True)
-class CheckResult:
-    name: str
-    passed: bool
-    skipped: bool
-    detail: str
 
 
 def _expect(condition: bool, message: str) -> None:
@@ -155,46 +154,186 @@ CHECKS = (
     Check("drive and stop", True, check_drive_and_stop),
 )
 
+OK, FAIL, SKIP = "ok", "fail", "skipped"
 
-def check_link(
-    port: str | serial.SerialBase, *, allow_motion: bool = False, out: TextIO | None = None
-) -> list[CheckResult]:
-    """Run every check against the robot on ``port``; print a report to ``out`` (stdout by default)."""
+
+@dataclass(frozen=True)
+class CheckResult:
+    """The outcome of one row of the report: ``status`` is ``ok``, ``fail`` or ``skipped``."""
+
+    name: str
+    status: str
+    detail: str
+
+    @property
+    def failed(self) -> bool:
+        """True when the check ran and failed."""
+        return self.status == FAIL
+
+
+@dataclass(frozen=True)
+class LinkReport:
+    """Everything one run of :func:`check_link` found.
+
+    ``opening`` is the attempt to open the port, ``checks`` has one result per
+    entry of :data:`CHECKS` in order, ``final_stop`` the stop sent at the end.
+    """
+
+    port: str
+    baudrate: int
+    opening: CheckResult
+    checks: list[CheckResult]
+    final_stop: CheckResult
+
+    @property
+    def rows(self) -> list[CheckResult]:
+        """Every row of the table, in the order they ran."""
+        return [self.opening, *self.checks, self.final_stop]
+
+    @property
+    def first_failure(self) -> CheckResult | None:
+        """The first row that failed, or None when nothing failed."""
+        return next((row for row in self.rows if row.failed), None)
+
+    @property
+    def ok(self) -> bool:
+        """True when no row failed (skipped rows are not failures)."""
+        return self.first_failure is None
+
+
+def _run_checks(robot: Khepera3, allow_motion: bool) -> list[CheckResult]:
+    """Run :data:`CHECKS` in order; after a dead link (nothing answered yet, or closed) skip the rest."""
     results: list[CheckResult] = []
-    with Khepera3(port) as robot:
-        for check in CHECKS:
-            if check.moves and not allow_motion:
-                results.append(CheckResult(check.name, True, True, "skipped: moves the robot (allow motion to run)"))
-                continue
-            try:
-                results.append(CheckResult(check.name, True, False, check.run(robot)))
-            except (AssertionError, KheperaError) as error:
-                results.append(CheckResult(check.name, False, False, f"{type(error).__name__}: {error}"))
-                robot.stop()
-    out = out or sys.stdout
-    out.write(f"Khepera III link check of {port}\n")
-    for result in results:
-        mark = "SKIP" if result.skipped else ("ok  " if result.passed else "FAIL")
-        out.write(f"  [{mark}] {result.name}: {result.detail}\n")
-    failed = sum(not r.passed for r in results)
-    skipped = sum(r.skipped for r in results)
-    out.write(f"summary: {len(results) - failed - skipped} ok, {failed} failing, {skipped} skipped\n")
+    dead: CheckResult | None = None
+    for check in CHECKS:
+        if dead is not None:
+            results.append(CheckResult(check.name, SKIP, f"not run: the link failed at {dead.name!r}"))
+            continue
+        if check.moves and not allow_motion:
+            results.append(CheckResult(check.name, SKIP, "moves the robot (pass --allow-motion to run it)"))
+            continue
+        try:
+            results.append(CheckResult(check.name, OK, check.run(robot)))
+        except (AssertionError, KheperaError) as error:
+            detail = f"{type(error).__name__}: {error}"
+            if check.moves:
+                detail += f"; stop after the failure: {_stop(robot).detail}"
+            results.append(CheckResult(check.name, FAIL, detail))
+            answered = any(r.status == OK for r in results)
+            if isinstance(error, LinkClosed) or (isinstance(error, LinkTimeout) and not answered):
+                dead = results[-1]
     return results
 
 
+def _stop(robot: Khepera3) -> CheckResult:
+    """Send a stop and say how it went; never raises a link error."""
+    try:
+        robot.stop()
+    except KheperaError as error:
+        return CheckResult("final stop", FAIL, f"{type(error).__name__}: {error}")
+    return CheckResult("final stop", OK, "D,l0,l0 acknowledged")
+
+
+def run_link_checks(
+    port: str | serial.SerialBase, *, allow_motion: bool = False, baudrate: int = 115200, timeout: float = 1.0
+) -> LinkReport:
+    """Run every check against the robot on ``port`` and end with a stop; never raises a link error.
+
+    Args:
+        port: a port name or URL (see :class:`khepera.Khepera3`) or an open serial object.
+        allow_motion: also run the checks that drive the robot ~2 cm forward and back.
+        baudrate: bits per second when opening ``port`` by name.
+        timeout: seconds within which each driver call answers (retries included).
+    """
+    name = port if isinstance(port, str) else str(getattr(port, "name", None) or getattr(port, "port", None) or port)
+    try:
+        robot = Khepera3(port, baudrate=baudrate, timeout=timeout)
+    except KheperaError as error:
+        opening = CheckResult("open port", FAIL, f"{type(error).__name__}: {error}")
+        checks = [CheckResult(c.name, SKIP, "not run: the port could not be opened") for c in CHECKS]
+        final = CheckResult("final stop", SKIP, "not sent: the port could not be opened")
+        return LinkReport(name, baudrate, opening, checks, final)
+    try:
+        opening = CheckResult("open port", OK, f"{name} open at {baudrate} baud, 8N1")
+        checks = _run_checks(robot, allow_motion)
+        final = _stop(robot)
+    finally:
+        robot.close(stop=False)  # the final stop was just sent (or reported as failed)
+    return LinkReport(name, baudrate, opening, checks, final)
+
+
+_MARKS = {OK: "ok  ", FAIL: "FAIL", SKIP: "SKIP"}
+
+
+def format_report(report: LinkReport) -> str:
+    """The report as text: one row per check, a summary, and on failure the first one and what to check."""
+    lines = [f"Khepera III link check of {report.port}"]
+    lines += [f"  [{_MARKS[row.status]}] {row.name}: {row.detail}" for row in report.rows]
+    counts = {status: sum(row.status == status for row in report.rows) for status in (OK, FAIL, SKIP)}
+    lines.append(f"summary: {counts[OK]} ok, {counts[FAIL]} failing, {counts[SKIP]} skipped")
+    first = report.first_failure
+    if first is not None:
+        lines.append(f"first failure: {first.name}: {first.detail}")
+        lines.append("what to check:")
+        lines += [f"  - {hint}" for hint in hints(report)]
+    return "\n".join(lines) + "\n"
+
+
+def hints(report: LinkReport) -> list[str]:
+    """What a technician should look at, the most likely cause for this failure first."""
+    port = report.port
+    path = (
+        f"the port: is {port} the robot's device? (ls /dev/ttyUSB* /dev/rfcomm*; "
+        "a USB adapter may come back under another number; permission denied: join the 'dialout' group)"
+    )
+    power = "power: is the robot switched on and its battery charged?"
+    baud = (
+        f"the baud rate: the robot talks at 115200 baud 8N1; this run used {report.baudrate} "
+        "(garbled answers usually mean a wrong speed)"
+    )
+    cable = (
+        "the cable or the Bluetooth binding: cable seated on the robot's serial connector; for Bluetooth, "
+        "paired with PIN 0000 and bound (rfcomm bind 0 <address>), robot in range"
+    )
+    holder = f"another program holding the port: close any bridge, terminal or check still using it (fuser {port})"
+    first = report.first_failure
+    if first is report.opening:
+        order = [path, holder, cable, power, baud]
+    elif first is not None and "ProtocolError" in first.detail:
+        order = [baud, holder, cable, power, path]
+    else:
+        order = [power, path, baud, cable, holder]
+    return order
+
+
+def check_link(
+    port: str | serial.SerialBase,
+    *,
+    allow_motion: bool = False,
+    baudrate: int = 115200,
+    timeout: float = 1.0,
+    out: TextIO | None = None,
+) -> LinkReport:
+    """Run every check against the robot on ``port`` and write the report to ``out`` (stdout by default)."""
+    report = run_link_checks(port, allow_motion=allow_motion, baudrate=baudrate, timeout=timeout)
+    (out or sys.stdout).write(format_report(report))
+    return report
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``python -m hil.check_link PORT``: 0 when every check passed (or was skipped), 1 otherwise."""
     parser = argparse.ArgumentParser(prog="python -m hil.check_link", description=__doc__.splitlines()[0])
     parser.add_argument("port", help="serial device or URL: /dev/ttyUSB0, /dev/rfcomm0, socket://host:port, kh3sim://1")
     parser.add_argument("--allow-motion", action="store_true", help="run the checks that move the robot ~2 cm")
+    parser.add_argument("--baudrate", type=int, default=115200, help="bits per second (default 115200, the robot's)")
+    parser.add_argument("--timeout", type=float, default=1.0, help="seconds each command may take (default 1)")
     args = parser.parse_args(argv)
+    if not args.timeout > 0:
+        parser.error(f"--timeout must be > 0 s, got {args.timeout}")
     import sim  # noqa: F401  (registers kh3sim:// so the emulator can be checked too)
 
-    try:
-        results = check_link(args.port, allow_motion=args.allow_motion)
-    except KheperaError as error:
-        print(f"check_link: {error}", file=sys.stderr)
-        return 2
-    return 0 if all(r.passed for r in results) else 1
+    report = check_link(args.port, allow_motion=args.allow_motion, baudrate=args.baudrate, timeout=args.timeout)
+    return 0 if report.ok else 1
 
 
 if __name__ == "__main__":
