@@ -4,19 +4,24 @@ By default every link test runs three times, over each exposure of the
 emulator: the pyserial URL handler, a pty served by ``khepera-sim --pty`` and a
 TCP port served by ``khepera-sim --tcp``. With ``--khepera-port DEVICE`` (or the
 environment variable ``KHEPERA_PORT``) they run once, against that robot; the
-tests that move it need ``--allow-motion`` too.
+tests that move it need ``--allow-motion`` too, and every hil test that does not
+use the port (scenarios and fault injection, which run on the emulator only) is
+deselected, so a run against a robot spends its time on the robot.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
 from tests.helpers import start_khepera_sim, stop_process
 
 EXPOSURES = ("url", "pty", "tcp")
+HERE = Path(__file__).parent
+_DESELECTED = pytest.StashKey[int]()
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -34,6 +39,28 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     if "link_port" in metafunc.fixturenames:
         real = metafunc.config.getoption("--khepera-port")
         metafunc.parametrize("link_port", ["real"] if real else list(EXPOSURES), indirect=True)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """With a real port, keep only the hil tests that use it (``link_port``)."""
+    if not config.getoption("--khepera-port"):
+        return
+    emulator_only = [i for i in items if HERE in i.path.parents and "link_port" not in getattr(i, "fixturenames", ())]
+    config.stash[_DESELECTED] = len(emulator_only)
+    if emulator_only:
+        config.hook.pytest_deselected(items=emulator_only)
+        items[:] = [i for i in items if i not in emulator_only]
+
+
+def pytest_report_collectionfinish(config: pytest.Config) -> list[str]:
+    deselected = config.stash.get(_DESELECTED, 0)
+    if not deselected:
+        return []
+    return [
+        f"--khepera-port {config.getoption('--khepera-port')}: {deselected} hil test(s) that run only on the "
+        "emulator (scenarios, fault injection, check_link's own tests) deselected; run pytest hil without "
+        "--khepera-port for them"
+    ]
 
 
 @pytest.fixture

@@ -7,7 +7,10 @@ test ``check_link`` itself on the emulator and are deselected with ``--khepera-p
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -29,6 +32,7 @@ DETAILS = {
     "drive and stop": rf"drove {NUMBER} cm forward and back; E while moving .+, after stop .+",
 }
 """What each check's detail must say when it passes."""
+ROOT = Path(__file__).parent.parent
 
 
 def test_every_check_has_an_expected_detail():
@@ -143,3 +147,19 @@ def test_a_timeout_after_the_robot_answered_does_not_skip_the_other_checks(monke
     assert [r.status for r in report.checks] == [OK, FAIL, OK, OK]
     assert report.first_failure is report.checks[1] and report.final_stop.status == OK
     assert "first failure: encoders: LinkTimeout: no answer to b'R\\r'" in capsys.readouterr().out
+
+
+def test_a_real_port_run_collects_only_the_port_tests():
+    command = [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "hil"]
+    result = subprocess.run(
+        [*command, "--khepera-port", "/dev/ttyKH3-none"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    ids = [line for line in result.stdout.splitlines() if "::" in line]
+    assert ids and all(line.startswith("hil/test_link.py::") and "[real" in line for line in ids), ids
+    assert len(ids) == len(CHECKS) + 3
+    assert "run only on the emulator" in result.stdout and "deselected" in result.stdout
