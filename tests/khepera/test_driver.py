@@ -6,7 +6,7 @@ import pytest
 import serial
 
 import sim
-from khepera import CommandRejected, Khepera3, LinkClosed, LinkTimeout, ProtocolError
+from khepera import Battery, CommandRejected, Khepera3, LinkClosed, LinkTimeout, ProtocolError, protocol
 from tests.helpers import open_robot
 
 
@@ -15,15 +15,43 @@ def advance(world: sim.World, seconds: float) -> None:
     world.sync()
 
 
+def assert_fields(reading, kind, field_type):
+    """``reading`` is exactly a ``kind`` whose every field is exactly a ``field_type``."""
+    assert type(reading) is kind, type(reading)
+    for name, value in zip(kind._fields, reading, strict=True):
+        assert type(value) is field_type, (kind.__name__, name, value)
+
+
 def test_reads_are_typed(robot):
-    assert robot.version() == (3, 0)
-    assert robot.read_speed() == (0, 0)
-    assert robot.read_encoders() == (0, 0)
-    assert len(robot.proximity()) == 12
-    assert robot.ultrasound(3).sensor == 3
-    assert robot.battery().voltage == pytest.approx(7.9, abs=0.01)
+    version = robot.version()
+    assert_fields(version, protocol.Version, int)
+    assert version == (3, 0)
+    for pair in (robot.read_speed(), robot.read_encoders()):
+        assert_fields(pair, protocol.WheelPair, int)
+        assert pair == (0, 0)
+    for infrared in (robot.proximity(), robot.ambient()):
+        assert_fields(infrared, protocol.InfraRed, int)
+        assert infrared._fields == (*protocol.IR_SENSOR_NAMES, "timestamp")
+    ultrasound = robot.ultrasound(3)
+    assert type(ultrasound) is protocol.Ultrasound
+    assert type(ultrasound.sensor) is int and ultrasound.sensor == 3
+    assert type(ultrasound.echoes) is tuple and type(ultrasound.noise) is int  # echoes: test_echoes_are_typed
+    battery = robot.battery()
+    assert_fields(battery, Battery, float)
+    assert battery.voltage == pytest.approx(7.9, abs=0.01)
+    assert type(robot.battery_reading("relative_capacity")) is float
+    v, omega = robot.read_velocity()
+    assert type(v) is float and type(omega) is float
     with pytest.raises(ValueError, match="unknown battery reading 'volts'"):
         robot.battery_reading("volts")
+
+
+def test_echoes_are_typed(world, robot):
+    world.add_obstacle(1.0, 0.0, 0.05)
+    echoes = robot.ultrasound(3).echoes
+    assert len(echoes) >= 1
+    for echo in echoes:
+        assert_fields(echo, protocol.Echo, int)
 
 
 def test_set_velocity_moves_the_robot_as_commanded(world, robot):
