@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 import sim
 from khepera import VirtualClock
+from khepera.protocol import parse_battery
 
 
 @pytest.fixture
@@ -94,12 +95,18 @@ def test_ultrasound_echo_distance_and_mask(fw):
     assert fields[1] == "0"
 
 
+def battery(fw, selector):
+    """The decoded value of the firmware's answer to ``V,<selector>``."""
+    return parse_battery(fw.handle(b"V,%d" % selector), selector).value
+
+
 def test_battery_drains_with_use(fw):
-    volts = fw.handle(b"V,0")
+    volts, capacity = battery(fw, 0), battery(fw, 5)
     fw.handle(b"D,l40000,l40000")
     run(fw, 600.0)
-    assert fw.handle(b"V,0") < volts
-    assert fw.handle(b"V,1").startswith(b"v,-0,")
+    assert battery(fw, 0) < volts - 0.01  # volts, compared as numbers
+    assert battery(fw, 5) < capacity  # percent
+    assert -1.0 < battery(fw, 1) < 0.0  # amperes, discharging
 
 
 def test_timestamp_counts_milliseconds_since_z(fw):
