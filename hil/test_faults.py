@@ -43,23 +43,35 @@ def assert_others_go_on(rows, summary):
         assert max_error(rows, robot, DURATION - 3, DURATION) < 0.02, robot
 
 
-@pytest.mark.parametrize(
-    "name", ["dropped bytes", "corrupted bytes", "delayed answers", "robot stops answering", "disconnect and reconnect"]
-)
+LINK_FAULTS = {
+    # name: does the stop sent when the link is given up reach the firmware?
+    "dropped bytes": True,
+    "corrupted bytes": True,
+    "delayed answers": True,
+    "robot stops answering": False,
+    "disconnect and reconnect": False,
+}
+
+
+@pytest.mark.parametrize("name", LINK_FAULTS)
 def test_link_faults_stop_only_that_robot_and_it_rejoins(runs, name):
     rows, summary = runs(name)
     assert_others_go_on(rows, summary)
     events = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
-    if name in ("delayed answers", "robot stops answering", "disconnect and reconnect"):
-        assert any("link failed" in e for e in events), events
-        assert time_to_stop(rows, VICTIM) is not None and time_to_stop(rows, VICTIM) <= 1.1
-    if any("link failed" in e for e in events):
-        assert any("rejoining with priority" in e for e in events), events
-        if name in ("dropped bytes", "corrupted bytes", "delayed answers"):
-            # commands still reach the firmware: the stop sent when the link is given up takes effect
-            assert time_to_standstill(rows, VICTIM) is not None and time_to_standstill(rows, VICTIM) < 0.5
-        assert resumed(rows, VICTIM, FAULT_START + 3.0)
-    # whatever happened, the victim is controlled again at the end and converges
+    # every one of these faults (seeded, so the same every run) ends in the link being given up
+    assert any("link failed" in e for e in events), events
+    assert any("rejoining with priority" in e for e in events), events
+    delay = time_to_stop(rows, VICTIM)
+    assert delay is not None and delay <= 1.1, delay
+    standstill = time_to_standstill(rows, VICTIM)
+    if LINK_FAULTS[name]:
+        # commands still reach the firmware: the stop sent when the link is given up takes effect
+        assert standstill is not None and standstill < 0.5, standstill
+    else:
+        # the documented limit (README, "kept moving"): the stop cannot reach it, it keeps its last speed
+        assert standstill is None, standstill
+    assert resumed(rows, VICTIM, FAULT_START + 3.0)
+    # the victim is controlled again at the end and converges
     assert max_error(rows, VICTIM, DURATION - 2, DURATION) < 0.02
 
 
@@ -113,6 +125,7 @@ def test_low_battery_stops_the_robot_within_three_periods_with_a_message(runs):
     messages = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
     assert any(m.startswith("battery low: 6.50 V < 6.80 V") for m in messages), messages
     # the first reading is at the first period, confirmed by two more, one per period
-    assert time_to_stop(rows, VICTIM, start=0.0) <= 0.061
+    delay = time_to_stop(rows, VICTIM, start=0.0)
+    assert delay is not None and delay <= 0.061, delay
     assert not resumed(rows, VICTIM, 0.1)
     assert_others_go_on(rows, summary)
