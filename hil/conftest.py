@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from khepera import RealClock
 from tests.helpers import start_khepera_sim, stop_process
 
 EXPOSURES = ("url", "pty", "tcp")
@@ -66,13 +67,19 @@ def pytest_report_collectionfinish(config: pytest.Config) -> list[str]:
 @pytest.fixture
 def link_port(request: pytest.FixtureRequest) -> Iterator[str]:
     """The port of the robot under test: a real one, or an emulator exposure."""
-    import sim  # noqa: F401  (registers kh3sim://)
+    import sim  # registers kh3sim://
 
     if request.param == "real":
         yield request.config.getoption("--khepera-port")
         return
     if request.param == "url":
-        yield f"kh3sim://hil-{abs(hash(request.node.nodeid)) % 10**8}"
+        # a named world on the real clock, so that a test reopening the port finds the same robot
+        # (a bare kh3sim://ID is a new world at every open)
+        world = sim.World(RealClock(), name=f"hil-{abs(hash(request.node.nodeid)) % 10**8}")
+        try:
+            yield f"kh3sim://1?world={world.name}"
+        finally:
+            world.close()
         return
     args = ["--pty"] if request.param == "pty" else ["--tcp", "127.0.0.1:0"]
     process, robots = start_khepera_sim(*args)
