@@ -1,7 +1,8 @@
 """``tracker-calibrate``: print markers, calibrate intrinsics and the floor, check a calibration.
 
 tracker-calibrate markers --kind robot --ids 1-4 --size 0.07 --output sheets/
-tracker-calibrate markers --charuco --output sheets/
+tracker-calibrate markers --kind reference --ids 40-43 --size 0.10 --output sheets/   (4 pages)
+tracker-calibrate markers --charuco --output sheets/   (7x5 squares of 36 mm on A4)
 tracker-calibrate intrinsics --images calib_images/ --output camera.yaml
 tracker-calibrate floor --image FRAME --intrinsics camera.yaml --reference refs.yaml --output calib.yaml
 tracker-calibrate check --image FRAME --calibration calib.yaml [--config lab.yaml | --height 0.07] [--json]
@@ -30,7 +31,17 @@ from .calibration import (
 from .camera import Intrinsics, _read_yaml
 from .detect import MarkerDetector
 from .errors import TrackerError
-from .markers import DEFAULT_DICTIONARY, DICTIONARY_NAMES, MarkerSpec, marker_sheet, save_page
+from .markers import (
+    DEFAULT_DICTIONARY,
+    DICTIONARY_NAMES,
+    PAGE_SIZES,
+    MarkerSpec,
+    SheetLayout,
+    charuco_sheet,
+    render_sheet,
+    save_pages,
+    sheet_layout,
+)
 from .pipeline import MarkerTracker
 from .sources import IMAGE_SUFFIXES
 from .tracks import Tracker
@@ -53,6 +64,27 @@ def _squares(text: str) -> tuple[int, int]:
     return int(x), int(y)
 
 
+BOARD_SQUARES = (7, 5)
+BOARD_SQUARE = 0.036
+"""m: default ChArUco square; 7x5 squares of 36 mm (252 x 180 mm) fit an A4 page."""
+BOARD_MARKER = 0.027
+"""m: default ChArUco marker side (3/4 of the square)."""
+
+
+def _board_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ChArUco board options, the same for printing it (markers) and for calibrating (intrinsics)."""
+    parser.add_argument(
+        "--squares", type=_squares, default=BOARD_SQUARES, help="ChArUco squares COLUMNSxROWS (default 7x5)"
+    )
+    parser.add_argument(
+        "--square", type=float, default=BOARD_SQUARE, help=f"ChArUco square side, metres (default {BOARD_SQUARE})"
+    )
+    parser.add_argument(
+        "--marker", type=float, default=BOARD_MARKER, help=f"ChArUco marker side, metres (default {BOARD_MARKER})"
+    )
+    parser.add_argument("--board-dictionary", default="DICT_5X5_100", choices=DICTIONARY_NAMES)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tracker-calibrate",
@@ -60,16 +92,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    m = sub.add_parser("markers", help="printable marker sheets (PNG + PDF at true size) or a ChArUco board")
+    m = sub.add_parser(
+        "markers",
+        help="printable marker sheets or a ChArUco board (PNG + PDF at true size)",
+        description="Printable marker sheets, as many pages as the markers need, or a ChArUco board. "
+        "Files are named after the kind, the ids, the size and the page number; an existing file is "
+        "never replaced without --force.",
+    )
     m.add_argument("--kind", default="robot", choices=("robot", "obstacle", "reference"), help="label on the sheet")
     m.add_argument("--ids", type=_ids, default=[0, 1, 2, 3], help="marker ids, e.g. 1-4,10 (default 0-3)")
     m.add_argument("--size", type=float, default=0.07, help="side of the black square, metres (default 0.07)")
     m.add_argument("--dictionary", default=DEFAULT_DICTIONARY, choices=DICTIONARY_NAMES)
+    m.add_argument("--page", default="A4", choices=tuple(PAGE_SIZES), help="paper size (default A4)")
+    m.add_argument("--per-id", action="store_true", help="one file (one page) per marker id")
+    m.add_argument("--force", action="store_true", help="replace sheets that already exist in --output")
     m.add_argument("--charuco", action="store_true", help="a ChArUco calibration board instead")
-    m.add_argument("--squares", type=_squares, default=(7, 5), help="ChArUco squares COLUMNSxROWS (default 7x5)")
-    m.add_argument("--square", type=float, default=0.04, help="ChArUco square side, metres (default 0.04)")
-    m.add_argument("--marker", type=float, default=0.03, help="ChArUco marker side, metres (default 0.03)")
-    m.add_argument("--board-dictionary", default="DICT_5X5_100", choices=DICTIONARY_NAMES)
+    _board_arguments(m)
     m.add_argument("--dpi", type=int, default=300)
     m.add_argument("--output", required=True, help="folder for the sheets")
 
@@ -78,10 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--images", help="folder of ChArUco board images")
     source.add_argument("--camera", type=int, metavar="INDEX", help="live camera: grab --frames views")
     i.add_argument("--frames", type=int, default=25, help="views to grab from a live camera")
-    i.add_argument("--squares", type=_squares, default=(7, 5))
-    i.add_argument("--square", type=float, default=0.04)
-    i.add_argument("--marker", type=float, default=0.03)
-    i.add_argument("--board-dictionary", default="DICT_5X5_100", choices=DICTIONARY_NAMES)
+    _board_arguments(i)
     i.add_argument("--min-views", type=int, default=10)
     i.add_argument("--max-rms", type=float, default=1.0, help="px")
     i.add_argument("--output", required=True, help="camera_info YAML to write")
@@ -120,34 +155,65 @@ def _read_grey(path: str) -> np.ndarray:
     return image
 
 
+def _id_ranges(ids: list[int]) -> str:
+    """``[1, 2, 3, 4, 10]`` as ``1-4_10``, for file names."""
+    parts: list[str] = []
+    ordered = sorted(ids)
+    start = previous = ordered[0]
+    for marker_id in [*ordered[1:], None]:
+        if marker_id is not None and marker_id == previous + 1:
+            previous = marker_id
+            continue
+        parts.append(str(start) if start == previous else f"{start}-{previous}")
+        if marker_id is not None:
+            start = previous = marker_id
+    return "_".join(parts)
+
+
+def _sheet_files(out: Path, layout: SheetLayout, per_id: bool) -> list[tuple[list[int], list[Path], Path]]:
+    """For each file group: the page indices, their PNG paths and the PDF path."""
+    size = f"{layout.size * 1000:.0f}mm"
+    if per_id:
+        stems = [f"{layout.kind}_{page[0].marker_id}_{size}" for page in layout.pages]
+        return [([k], [out / f"{stem}.png"], out / f"{stem}.pdf") for k, stem in enumerate(stems)]
+    stem = f"{layout.kind}_{_id_ranges([p.marker_id for page in layout.pages for p in page])}_{size}"
+    count = len(layout.pages)
+    pngs = [out / (f"{stem}.png" if count == 1 else f"{stem}_p{k + 1}of{count}.png") for k in range(count)]
+    return [(list(range(count)), pngs, out / f"{stem}.pdf")]
+
+
+def _refuse_overwrite(paths: list[Path], force: bool) -> None:
+    existing = [p for p in paths if p.exists()]
+    if existing and not force:
+        more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
+        raise TrackerError(
+            f"{existing[0]} already exists{more}; nothing written: choose another --output or pass --force to replace"
+        )
+
+
 def _markers(args: argparse.Namespace) -> int:
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
     if args.charuco:
         board = Board(args.squares, args.square, args.marker, args.board_dictionary).opencv()
-        per_metre = args.dpi / 0.0254
-        size = (round(args.squares[0] * args.square * per_metre), round(args.squares[1] * args.square * per_metre))
-        page = board.generateImage(size, marginSize=0)
-        margin = round(0.01 * per_metre)
-        page = cv2.copyMakeBorder(page, margin, margin * 3, margin, margin, cv2.BORDER_CONSTANT, value=255)
         label = (
             f"ChArUco {args.squares[0]}x{args.squares[1]}, square {args.square * 1000:.0f} mm, marker "
-            f"{args.marker * 1000:.0f} mm, {args.board_dictionary} - print at 100 %, glue flat"
+            f"{args.marker * 1000:.0f} mm, {args.board_dictionary}"
         )
-        cv2.putText(
-            page,
-            label,
-            (margin, page.shape[0] - margin),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            per_metre * 0.0001,
-            0,
-            2,
-            cv2.LINE_AA,
-        )
-        written = save_page(page, str(out / "charuco"), args.dpi)
+        page, _ = charuco_sheet(board, label, dpi=args.dpi, page=args.page)
+        stem = f"charuco_{args.squares[0]}x{args.squares[1]}_{args.square * 1000:.0f}mm_{args.page}"
+        groups = [([0], [out / f"{stem}.png"], out / f"{stem}.pdf")]
+        pages = [page]
     else:
-        page = marker_sheet(args.dictionary, args.ids, args.size, args.kind, args.dpi)
-        written = save_page(page, str(out / f"{args.kind}_markers"), args.dpi)
+        layout = sheet_layout(
+            args.dictionary, args.ids, args.size, args.kind, dpi=args.dpi, page=args.page, per_id=args.per_id
+        )
+        groups = _sheet_files(out, layout, args.per_id)
+        pages = render_sheet(layout)
+    _refuse_overwrite([path for _, pngs, pdf in groups for path in (*pngs, pdf)], args.force)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[str] = []
+    for indices, pngs, pdf in groups:
+        written += save_pages([pages[k] for k in indices], [str(p) for p in pngs], str(pdf), args.dpi)
     print("\n".join(written))
     return 0
 

@@ -18,7 +18,7 @@ from tracker.calibration import Board, calibrate_intrinsics
 from tracker.camera import CameraModel, Intrinsics, look_down_pose
 from tracker.cli import main
 from tracker.errors import CalibrationError
-from tracker.markers import MarkerSpec
+from tracker.markers import MarkerSpec, render_sheet, sheet_layout
 
 K = np.array([[900.0, 0, 639.5], [0, 900.0, 479.5], [0, 0, 1]])
 D = np.array([-0.22, 0.06, 0.0, 0.0, 0.0])
@@ -39,22 +39,134 @@ def board_views(count: int, seed: int = 0) -> list[np.ndarray]:
     return views
 
 
+A4_POINTS = (210 / 25.4 * 72, 297 / 25.4 * 72)
+
+
+def media_boxes(pdf_path):
+    """(width, height) in points of every page of a PDF."""
+    found = re.findall(rb"MediaBox \[ 0 0 ([\d.]+) ([\d.]+) \]", pdf_path.read_bytes())
+    return [(float(w), float(h)) for w, h in found]
+
+
+def detect(png_path, dictionary=cv2.aruco.DICT_4X4_50):
+    """{id: corners (4, 2) px} of the markers found on a sheet."""
+    page = cv2.imread(str(png_path), cv2.IMREAD_GRAYSCALE)
+    found, ids, _ = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dictionary)).detectMarkers(page)
+    return {} if ids is None else {int(i): c.reshape(4, 2) for i, c in zip(ids.ravel(), found, strict=True)}
+
+
+def side_mm(corners, dpi):
+    return float(np.linalg.norm(corners[1] - corners[0])) / dpi * 25.4
+
+
 def test_marker_sheets_at_true_size(tmp_path, capsys):
     assert main(["markers", "--kind", "robot", "--ids", "1-4", "--size", "0.07", "--output", str(tmp_path)]) == 0
-    assert main(["markers", "--charuco", "--output", str(tmp_path)]) == 0
-    pdf = (tmp_path / "robot_markers.pdf").read_bytes()
-    width, height = (float(v) for v in re.search(rb"MediaBox \[ 0 0 ([\d.]+) ([\d.]+) \]", pdf).groups())
-    assert width == pytest.approx(210 / 25.4 * 72, abs=1) and height == pytest.approx(297 / 25.4 * 72, abs=1)
-    page = cv2.imread(str(tmp_path / "robot_markers.png"), cv2.IMREAD_GRAYSCALE)
+    assert capsys.readouterr().out.split() == [str(tmp_path / f"robot_1-4_70mm.{e}") for e in ("png", "pdf")]
+    (width, height), *more = media_boxes(tmp_path / "robot_1-4_70mm.pdf")
+    assert not more and (width, height) == pytest.approx(A4_POINTS, abs=1)
+    found = detect(tmp_path / "robot_1-4_70mm.png")
+    assert sorted(found) == [1, 2, 3, 4]
+    assert all(side_mm(c, 300) == pytest.approx(70, abs=0.5) for c in found.values())  # 70 mm at 300 dpi
+
+
+def test_markers_that_do_not_fit_one_page_go_on_numbered_pages(tmp_path, capsys):
+    # the README's own command: four 100 mm reference markers, one per A4 page
+    args = ["markers", "--kind", "reference", "--ids", "40-43", "--size", "0.10", "--dpi", "100"]
+    assert main([*args, "--output", str(tmp_path)]) == 0
+    pngs = [tmp_path / f"reference_40-43_100mm_p{k}of4.png" for k in range(1, 5)]
+    assert capsys.readouterr().out.split() == [*map(str, pngs), str(tmp_path / "reference_40-43_100mm.pdf")]
+    boxes = media_boxes(tmp_path / "reference_40-43_100mm.pdf")
+    assert len(boxes) == 4 and all(box == pytest.approx(A4_POINTS, abs=1) for box in boxes)
+    for marker_id, png in zip(range(40, 44), pngs, strict=True):
+        found = detect(png)
+        assert list(found) == [marker_id]
+        assert side_mm(found[marker_id], 100) == pytest.approx(100, abs=1)
+
+
+def test_one_id_per_call_never_overwrites_a_sheet(tmp_path, capsys):
+    out = ["--size", "0.05", "--dpi", "100", "--output", str(tmp_path)]
+    assert main(["markers", "--ids", "1", *out]) == 0
+    assert main(["markers", "--ids", "2", *out]) == 0
+    assert {p.name for p in tmp_path.iterdir()} == {f"robot_{i}_50mm.{e}" for i in (1, 2) for e in ("png", "pdf")}
+    before = (tmp_path / "robot_1_50mm.png").read_bytes()
+    capsys.readouterr()
+    assert main(["markers", "--ids", "1", "--kind", "robot", *out]) == 2
+    err = capsys.readouterr().err
+    assert "robot_1_50mm.png already exists (and 1 more); nothing written" in err and "--force" in err
+    assert (tmp_path / "robot_1_50mm.png").read_bytes() == before
+    assert main(["markers", "--ids", "1", "--force", *out]) == 0
+
+
+def test_per_id_writes_one_file_per_marker(tmp_path, capsys):
+    assert main(["markers", "--ids", "5-7", "--per-id", "--dpi", "100", "--output", str(tmp_path)]) == 0
+    for marker_id in (5, 6, 7):
+        assert list(detect(tmp_path / f"robot_{marker_id}_70mm.png")) == [marker_id]
+        assert len(media_boxes(tmp_path / f"robot_{marker_id}_70mm.pdf")) == 1
+
+
+def test_robot_markers_carry_a_forward_arrow_along_the_heading_the_tracker_reads():
+    layout = sheet_layout("DICT_4X4_50", [1, 2, 3], 0.05, "robot", dpi=100)
+    page = render_sheet(layout)[0]
     found, ids, _ = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)).detectMarkers(
         page
     )
-    assert sorted(ids.ravel()) == [1, 2, 3, 4]
-    side = np.linalg.norm(found[0][0][1] - found[0][0][0])
-    assert side / 300 * 25.4 == pytest.approx(70, abs=0.5)  # 70 mm at 300 dpi
-    assert (tmp_path / "charuco.pdf").exists()
-    assert main(["markers", "--ids", "0-40", "--size", "0.07", "--output", str(tmp_path)]) == 2
-    assert "do not fit on one A4 page" in capsys.readouterr().err
+    seen = {int(i): c.reshape(4, 2) for i, c in zip(ids.ravel(), found, strict=True)}
+    for placement in layout.pages[0]:
+        corners = seen[placement.marker_id]
+        heading = corners[1] - corners[0]  # TL -> TR: the marker's +x, its heading (tracker.camera.marker_corners)
+        (tail_x, tail_y), (tip_x, tip_y) = placement.arrow
+        arrow = np.array([tip_x - tail_x, tip_y - tail_y], dtype=float)
+        cosine = heading @ arrow / (np.linalg.norm(heading) * np.linalg.norm(arrow))
+        assert cosine > math.cos(math.radians(1))
+        assert tail_y > corners[:, 1].max() + placement.side / 6  # below the marker, outside its quiet zone
+        middle = ((tail_x + tip_x) // 2, tail_y)
+        assert page[middle[1], middle[0]] < 128  # the arrow is printed
+        assert (page[tail_y - 20 : tail_y + 20, tip_x + 4 : placement.box[2]] < 128).any()  # "forward" after it
+        left, top, right, bottom = placement.box
+        assert left < tail_x and tip_x < right and top < tail_y < bottom  # kept on the piece that is cut out
+    for kind in ("obstacle", "reference"):
+        assert all(p.arrow is None for p in sheet_layout("DICT_4X4_50", [1], 0.05, kind, dpi=100).pages[0])
+
+
+def test_bad_sheet_requests_are_refused_with_the_reason(tmp_path, capsys):
+    cases = [
+        (["--ids", "1,2,1"], "marker id 1 is listed twice"),
+        (["--ids", "48-52"], "marker id 50 is not in DICT_4X4_50 (ids 0-49)"),
+        (["--ids", "1", "--size", "0.2"], "does not fit on an A4 page"),
+    ]
+    for extra, message in cases:
+        assert main(["markers", *extra, "--dpi", "100", "--output", str(tmp_path)]) == 2
+        assert message in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+    a3 = ["--page", "A3", "--dpi", "72", "--output", str(tmp_path)]
+    assert main(["markers", "--ids", "1", "--size", "0.2", *a3]) == 0
+
+
+def test_charuco_board_fits_an_a4_page_at_true_size(tmp_path, capsys):
+    assert main(["markers", "--charuco", "--dpi", "150", "--output", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.split() == [str(tmp_path / f"charuco_7x5_36mm_A4.{e}") for e in ("png", "pdf")]
+    assert media_boxes(tmp_path / "charuco_7x5_36mm_A4.pdf") == [pytest.approx(A4_POINTS[::-1], abs=1)]  # landscape
+    page = cv2.imread(str(tmp_path / "charuco_7x5_36mm_A4.png"), cv2.IMREAD_GRAYSCALE)
+    board = Board((7, 5), 0.036, 0.027, "DICT_5X5_100").opencv()
+    corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(page)
+    assert ids is not None and len(ids) == 24  # every inner corner of 7x5 squares
+    points = dict(zip(ids.ravel().tolist(), corners.reshape(-1, 2), strict=True))
+    across = np.linalg.norm(points[5] - points[0]) / 5  # corners 0 and 5 are one row, 5 squares apart
+    assert across / 150 * 25.4 == pytest.approx(36, abs=0.2)
+    rows, cols = np.nonzero(page < 128)
+    margin = 0.008 * 150 / 0.0254
+    assert rows.min() >= margin - 1 and cols.min() >= margin - 1 and cols.max() <= page.shape[1] - margin
+
+
+def test_a_charuco_board_too_large_for_the_page_is_refused_with_what_fits(tmp_path, capsys):
+    args = ["markers", "--charuco", "--square", "0.04", "--marker", "0.03", "--dpi", "100", "--output", str(tmp_path)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "a 7x5 ChArUco board of 40 mm squares is 280 x 200 mm and does not fit on an A4 page" in err
+    assert "squares up to 37 mm fit" in err and "--page" in err
+    assert main([*args, "--page", "A3"]) == 0
+    a3_landscape = (420 / 25.4 * 72, 297 / 25.4 * 72)
+    assert media_boxes(tmp_path / "charuco_7x5_40mm_A3.pdf") == [pytest.approx(a3_landscape, abs=1)]
 
 
 def test_intrinsics_from_charuco_views_recover_the_camera():
