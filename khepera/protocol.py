@@ -13,7 +13,7 @@ value and the range before anything could be sent. Parsers raise
 not a well-formed answer to the command, and
 :class:`~khepera.errors.CommandRejected` for ``$``.
 
-Sources for every command: shared/reference/khepera3-protocol.md §2.
+Sources for every command: docs/protocol.md §2.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Units, firmware profiles and geometry of the Khepera III.
 
 Firmware before 3.0 and from 3.0 use different encoder and speed scalings; the
-``B`` answer tells which (shared/reference/khepera3-protocol.md §3):
+``B`` answer tells which (docs/protocol.md §3):
 
 =============  ===============  ====================  =======================
 profile        mm per pulse     mm/s per speed unit   regulated max (43000)

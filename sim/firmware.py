@@ -1,7 +1,7 @@
 """An emulated Khepera III firmware: the ASCII command set over a motor model.
 
 Bytes in, bytes out, with the grammar of the K-Team manual and kh3server
-(shared/reference/khepera3-protocol.md §2): one upper-case letter, comma-separated
+(docs/protocol.md §2): one upper-case letter, comma-separated
 arguments with optional ``l``/``d`` width prefixes, answers in lower case ending
 in ``\\r\\n``, ``$`` for anything it does not accept.
 

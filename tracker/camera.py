@@ -3,8 +3,8 @@
 A pixel is undistorted with the intrinsics, turned into a ray from the camera
 centre, and intersected with the horizontal plane z = h of the marker it
 belongs to (robot top plate, obstacle top, floor references at 0). Not
-per-marker PnP and not one floor homography: tracker-notes §2.4 measures
-8-35 mm and 36-39 mm of error for those, against sub-millimetre here.
+per-marker PnP and not one floor homography: measured on synthetic views, those
+give 8-35 mm and 36-39 mm of error, against sub-millimetre here.
 
 World frame: right-handed, metres, z up towards the camera. The pose is the
 world → camera transform (x_cam = R x_world + t).

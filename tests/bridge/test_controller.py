@@ -183,7 +183,7 @@ def test_greedy_assignment_is_algorithm_1_with_hysteresis():
     r1 = Claim("1", 1, sorted_distances((0.99, 0.0), nodes), None)
     r2 = Claim("2", 2, sorted_distances((-1.0, 0.0), nodes), None)
     assert greedy_assignment([r2, r1], 0.04) == {"1": 0, "2": 1}
-    assert optimal_assignment([r1, r2]) == {"1": 1, "2": 0}  # notes §6.4: sum 2.01 instead of 3.99
+    assert optimal_assignment([r1, r2]) == {"1": 1, "2": 0}  # docs/controller.md §6.4: sum 2.01 instead of 3.99
     # hysteresis: robot 1 keeps node 1 although node 0 is 2 cm closer
     keep = Claim("1", 1, sorted_distances((0.99, 0.0), nodes), 1)
     assert greedy_assignment([keep], 0.04) == {"1": 1}
