@@ -67,6 +67,7 @@ class Surroundings(Protocol):
 
     def ranges(self, robot_id: str, bearing: float, half_cone: float, mount_radius: float) -> list[float]: ...
 
+
 MOTOR_TIME_CONSTANT = 0.03
 """Seconds: first-order lag from set-point to wheel speed (speed and open-loop modes)."""
 OPEN_LOOP_LIMIT = 48000

@@ -21,9 +21,10 @@ def test_each_handled_signal_interrupts_with_its_exit_status(signum):
     assert caught.value.signum == signum
     assert str(caught.value) == f"interrupted ({signal.Signals(signum).name})"
     assert received() == signum
-    assert exit_status(signum) == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129, signal.SIGQUIT: 131}[
-        signum
-    ]
+    assert (
+        exit_status(signum)
+        == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129, signal.SIGQUIT: 131}[signum]
+    )
 
 
 def test_later_signals_only_wait_while_the_first_is_being_handled():
