@@ -50,7 +50,7 @@ trajectory:                   # the main target
   # pauses: [[10.0, 15.0]]    # s, windows in which the target stands still
   # stop_time: 50.0           # s, the target stops for good
 
-controller:                   # the paper's gains (control-notes §7.2)
+controller:                   # the paper's gains (docs/controller.md §7.2)
   v_max: 0.15                 # m/s
   sigma: 0.10                 # m
   k1: 3.0                     # 1/s

@@ -1,0 +1,126 @@
+"""The ``formation`` and ``trajectory`` sections: the virtual structure and its main target."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..control.formation import CirclePath, Formation, LinePath, Node, Path, PolylinePath, Trajectory
+from .checker import Checker
+from .schema import Config, default
+
+FORMATION_KEYS = ("nodes", "assignment")
+ASSIGNMENTS = ("greedy", "optimal")
+NODE_KEYS = ("distance", "angle", "active_from", "active_until")
+COMMON_TRAJECTORY_KEYS = ("type", "speed", "pauses", "stop_time")
+TRAJECTORY_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "line": (("start", "heading"), ()),
+    "circle": (("center", "radius", "start_angle", "clockwise"), ("center", "radius")),
+    "polyline": (("waypoints",), ("waypoints",)),
+}
+"""Trajectory type → (its own keys, those of them required)."""
+LINE_START = (0.0, 0.0)
+"""m: where a line starts when ``trajectory.start`` is not given (LinePath itself has no default)."""
+LINE_HEADING = 0.0
+"""rad: a line's heading when ``trajectory.heading`` is not given."""
+
+
+def parse_formation(c: Checker, formation: Any, trajectory: Any) -> tuple[Formation, str]:
+    """The formation (nodes D_j m, Φ_j rad, activity windows s) on its trajectory, and the assignment rule."""
+    f = c.mapping(formation, "formation", FORMATION_KEYS, ("nodes",))
+    assignment = default(Config, "assignment")
+    if "assignment" in f:
+        assignment = c.choice(f["assignment"], "formation.assignment", ASSIGNMENTS)
+    node_list = f.get("nodes", [])
+    if not isinstance(node_list, list) or not node_list:
+        c.fail("formation.nodes", "a non-empty list of {distance, angle} nodes", node_list)
+        node_list = []
+    nodes = tuple(_node(c, item, i) for i, item in enumerate(node_list))
+    return Formation(parse_trajectory(c, trajectory), nodes), assignment
+
+
+def _node(c: Checker, item: Any, index: int) -> Node:
+    path = f"formation.nodes[{index}]"
+    n = c.mapping(item, path, NODE_KEYS, ("distance", "angle"))
+    before = c.count
+    values: dict[str, float] = {}
+    if "active_from" in n:
+        values["active_from"] = c.number(n["active_from"], f"{path}.active_from", minimum=0.0)
+    if "active_until" in n:
+        values["active_until"] = c.number(n["active_until"], f"{path}.active_until", positive=True)
+    node = Node(index, c.number_in(n, "distance", path, minimum=0.0), c.number_in(n, "angle", path), **values)
+    if c.count == before and not node.active_until > node.active_from:
+        c.problem(path, f"expected active_until > active_from, got {node.active_until} <= {node.active_from}")
+    return node
+
+
+def parse_trajectory(c: Checker, data: Any) -> Trajectory:
+    """The main target: its path (m, rad), speed v_T (m/s), pauses and stop time (s)."""
+    every_key = {key for keys, _ in TRAJECTORY_KEYS.values() for key in keys}
+    given = data.get("type") if isinstance(data, dict) else None
+    kind = given if isinstance(given, str) and given in TRAJECTORY_KEYS else ""
+    own, required = TRAJECTORY_KEYS[kind] if kind else ((), ())
+    t = c.mapping(data, "trajectory", (*COMMON_TRAJECTORY_KEYS, *every_key), ("type", "speed", *required))
+    if "type" in t and not kind:
+        c.fail("trajectory.type", f"one of {list(TRAJECTORY_KEYS)}", given)
+    for key in sorted(every_key - set(own)) if kind else ():
+        if key in t:
+            c.problem(f"trajectory.{key}", f"not used by a {kind} trajectory (it uses {', '.join(own)})")
+    speed = c.number_in(t, "speed", "trajectory", minimum=0.0)
+    values: dict[str, Any] = {}
+    if t.get("pauses") is not None:
+        values["pauses"] = _pauses(c, t["pauses"])
+    if "stop_time" in t:
+        values["stop_time"] = c.number(t["stop_time"], "trajectory.stop_time", minimum=0.0)
+    return Trajectory(_path(c, kind or "line", t), speed, **values)
+
+
+def _pauses(c: Checker, data: Any) -> tuple[tuple[float, float], ...]:
+    """Windows [start, end] (s) in which the main target stands still."""
+    pauses = []
+    for i, window in enumerate(c.items(data, "trajectory.pauses", "a list of [start, end] windows (s)")):
+        start, end = c.point(window, f"trajectory.pauses[{i}]")
+        if not end > start:
+            c.problem(f"trajectory.pauses[{i}]", "expected [start, end] with end > start")
+        pauses.append((start, end))
+    return tuple(pauses)
+
+
+def _path(c: Checker, kind: str, t: dict[Any, Any]) -> Path:
+    if kind == "circle":
+        return _circle(c, t)
+    if kind == "polyline":
+        return _polyline(c, t)
+    x, y = c.point(t["start"], "trajectory.start") if "start" in t else LINE_START
+    heading = c.number(t["heading"], "trajectory.heading") if "heading" in t else LINE_HEADING
+    return LinePath(x, y, heading)
+
+
+def _circle(c: Checker, t: dict[Any, Any]) -> CirclePath:
+    cx, cy = c.point(t["center"], "trajectory.center") if "center" in t else (math.nan, math.nan)
+    radius = c.number_in(t, "radius", "trajectory", positive=True)
+    values: dict[str, Any] = {}
+    if "start_angle" in t:
+        values["start_angle"] = c.number(t["start_angle"], "trajectory.start_angle")
+    if "clockwise" in t:
+        values["clockwise"] = c.boolean(t["clockwise"], "trajectory.clockwise")
+    return CirclePath(cx, cy, radius if radius > 0 else 1.0, **values)
+
+
+def _polyline(c: Checker, t: dict[Any, Any]) -> Path:
+    """The waypoints' polyline; a line placeholder when they are wrong (and reported)."""
+    placeholder = LinePath(*LINE_START, LINE_HEADING)
+    points = t.get("waypoints")
+    if not isinstance(points, list) or len(points) < 2:
+        if "waypoints" in t:
+            c.fail("trajectory.waypoints", "a list of at least two [x, y] points", points)
+        return placeholder
+    before = c.count
+    parsed = [c.point(p, f"trajectory.waypoints[{i}]") for i, p in enumerate(points)]
+    if c.count > before:
+        return placeholder
+    try:
+        return PolylinePath(parsed)  # type: ignore[arg-type]
+    except ValueError as error:
+        c.problem("trajectory.waypoints", str(error))
+        return placeholder

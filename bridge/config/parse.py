@@ -1,0 +1,84 @@
+"""From parsed YAML to a :class:`Config`: every section, then the checks across them."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..safety import Arena
+from .camera import parse_camera
+from .checker import Checker
+from .checks import check_setup
+from .errors import ConfigError
+from .formation import parse_formation
+from .robots import parse_obstacles, parse_robots
+from .schema import CameraConfig, Config
+from .simulation import parse_simulation
+from .tuning import parse_controller, parse_geometry, parse_safety
+
+TOP_KEYS = (
+    "control_period",
+    "duration",
+    "arena",
+    "robots",
+    "obstacles",
+    "formation",
+    "trajectory",
+    "controller",
+    "robot_geometry",
+    "pose_source",
+    "simulation",
+    "camera",
+    "safety",
+)
+REQUIRED_KEYS = ("robots", "formation", "trajectory", "arena")
+ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
+POSE_SOURCES = ("sim", "odometry", "camera")
+
+
+def parse_config(data: Any, source: str, *, require_simulation: bool = False) -> Config:
+    """Validate parsed YAML; raise :class:`ConfigError` listing every problem.
+
+    Each section is checked first, every problem collected; once all are valid, the checks
+    across sections (:mod:`bridge.config.checks`) run on the result.
+    """
+    c = Checker()
+    top = c.mapping(data, "", TOP_KEYS, REQUIRED_KEYS)
+    values: dict[str, Any] = {"source": source}
+    for key in ("control_period", "duration"):
+        if key in top:
+            values[key] = c.number(top[key], key, positive=True)
+    values["arena"] = _arena(c, top.get("arena", {}))
+    values["robots"] = parse_robots(c, top.get("robots", []))
+    values["obstacles"], obstacle_markers = parse_obstacles(c, top.get("obstacles"))
+    values["formation"], values["assignment"] = parse_formation(c, top.get("formation", {}), top.get("trajectory", {}))
+    values["controller"] = parse_controller(c, top.get("controller"))
+    values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
+    values["safety"] = parse_safety(c, top.get("safety"))
+    if "pose_source" in top:
+        values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
+    if "camera" in top:
+        values["camera"] = parse_camera(c, top["camera"], obstacle_markers)
+    elif obstacle_markers:
+        values["camera"] = CameraConfig(obstacle_markers=obstacle_markers)
+    if "simulation" in top:
+        values["simulation"] = parse_simulation(c, top["simulation"], [r.robot_id for r in values["robots"]])
+    elif require_simulation:
+        c.problem("simulation", "missing (a scenario is a configuration plus its simulation section)")
+    if c.problems:
+        raise ConfigError(source, c.problems)
+    config = Config(**values)
+    check_setup(c, config)
+    if c.problems:
+        raise ConfigError(source, c.problems)
+    return config
+
+
+def _arena(c: Checker, data: Any) -> Arena:
+    """The floor area (m): x_max > x_min, y_max > y_min."""
+    a = c.mapping(data, "arena", ARENA_KEYS, ARENA_KEYS)
+    arena = Arena(*(c.number_in(a, key, "arena") for key in ARENA_KEYS))
+    given = all(math.isfinite(value) for value in (arena.x_min, arena.x_max, arena.y_min, arena.y_max))
+    if given and not (arena.x_max > arena.x_min and arena.y_max > arena.y_min):
+        c.problem("arena", "expected x_max > x_min and y_max > y_min")
+    return arena

@@ -1,0 +1,106 @@
+"""The schema: what a validated configuration is, with units and defaults.
+
+The parsers take every default from these dataclasses (and from the ones they
+hold: :class:`~bridge.control.params.ControllerParams`,
+:class:`~khepera.units.Geometry`, :class:`~bridge.safety.SafetyLimits`), never
+from a second literal: a key that is absent is simply not passed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from khepera.units import Geometry
+
+from ..control.avoidance import Circle
+from ..control.formation import Formation
+from ..control.params import ControllerParams
+from ..safety import Arena, SafetyLimits
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """One robot: its id, priority (1 is the highest), link, marker, join time (s) and start pose (m, m, rad)."""
+
+    robot_id: str
+    priority: int
+    port: str | None = None
+    marker: int | None = None
+    start_time: float = 0.0
+    initial_pose: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """The emulated world of a scenario: seed, pose noise (m, rad), start poses (m, m, rad), faults."""
+
+    seed: int = 0
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    initial_poses: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    firmware: tuple[int, int] = (3, 0)
+    faults: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """robot id → :class:`sim.FaultPlan` fields, typed and validated (``start``/``stop`` s)."""
+    camera_faults: tuple[dict[str, Any], ...] = ()
+    """:class:`sim.camera.CameraFault` fields, typed and validated (``start``/``stop`` s, ``x``/``y`` m)."""
+    markers: dict[str, int] = field(default_factory=dict)
+    """robot id → the marker it physically wears, when it differs from the configuration (tests)."""
+    battery: dict[str, float] = field(default_factory=dict)
+    """robot id → initial battery voltage of the emulated robot, volts."""
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The ceiling camera and its markers; lengths m, times s, rate Hz, image sizes px."""
+
+    calibration: str | None = None
+    source: str | None = None
+    latency: float = 0.03
+    rate: float = 25.0
+    dictionary: str = "DICT_4X4_50"
+    marker_size: float = 0.07
+    robot_marker_height: float = 0.07
+    obstacle_marker_height: float = 0.10
+    obstacle_markers: dict[int, int] = field(default_factory=dict)
+    """obstacle index → marker id."""
+    synthetic_width: int = 1280
+    synthetic_height: int = 960
+    synthetic_mount_height: float = 2.5
+    synthetic_distortion: tuple[float, ...] = (-0.25, 0.08, 0.0, 0.0, 0.0)
+    synthetic_blur: float = 0.6
+    synthetic_noise: float = 2.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """A whole configuration; ``control_period`` and ``duration`` in s, everything else as its type says."""
+
+    source: str
+    arena: Arena
+    robots: tuple[RobotConfig, ...]
+    formation: Formation
+    control_period: float = 0.02
+    duration: float = 60.0
+    obstacles: tuple[Circle, ...] = ()
+    """The obstacles, one type from configuration to controller to log (key ``obstacle <index>``)."""
+    assignment: str = "greedy"
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    geometry: Geometry = field(default_factory=Geometry)
+    pose_source: str = "sim"
+    simulation: SimulationConfig | None = None
+    camera: CameraConfig | None = None
+    safety: SafetyLimits = field(default_factory=SafetyLimits)
+
+
+def default(cls: type, name: str) -> Any:
+    """The default of dataclass ``cls``'s field ``name`` (its factory's value for a mutable one)."""
+    for item in dataclasses.fields(cls):
+        if item.name == name:
+            if item.default is not dataclasses.MISSING:
+                return item.default
+            if item.default_factory is not dataclasses.MISSING:
+                return item.default_factory()
+            break
+    raise KeyError(f"{cls.__name__}.{name} has no default")

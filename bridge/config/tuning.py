@@ -1,0 +1,92 @@
+"""The ``controller``, ``robot_geometry`` and ``safety`` sections: numbers with ranges that catch unit slips.
+
+Every range is documented in docs/configuration.md (a test holds the two together).
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any
+
+from khepera.units import Geometry
+
+from ..control.params import ControllerParams
+from ..safety import SafetyLimits
+from .checker import Bound, Checker, join
+
+MILLISECONDS = "seconds, not milliseconds"
+METRES = "metres, not centimetres or millimetres"
+
+CONTROLLER_BOUNDS: dict[str, Bound] = {
+    "v_max": Bound(0.001, 1.0, "m/s", "metres per second, not cm/s"),
+    "sigma": Bound(0.001, 10.0, "m", METRES),
+    "k1": Bound(0.01, 100.0, "1/s"),
+    "mu": Bound(0.01, 100.0, "1"),
+    "robot_radius": Bound(0.01, 1.0, "m", METRES),
+    "delta": Bound(0.001, 1.0, "m", METRES),
+    "xi_rate": Bound(0.0001, 1.0, "m/s", "metres per second, not cm/s"),
+    "epsilon_d": Bound(0.0001, 0.5, "m", METRES),
+    "hysteresis": Bound(0.0001, 1.0, "m", METRES),
+    "target_margin": Bound(0.0001, 1.0, "m", METRES),
+    "exit_margin": Bound(0.0001, 1.0, "m", METRES),
+    "perception_range": Bound(0.01, 100.0, "m", METRES),
+}
+"""The accepted range of every numeric controller parameter (SI units)."""
+
+GEOMETRY_BOUNDS: dict[str, Bound] = {
+    "wheel_radius": Bound(0.005, 0.5, "m", METRES),
+    "axle_track": Bound(0.01, 1.0, "m", METRES),
+    "body_radius": Bound(0.01, 1.0, "m", METRES),
+}
+
+SAFETY_BOUNDS: dict[str, Bound] = {
+    "max_pose_age": Bound(None, 1.0, "s", MILLISECONDS),
+    "min_gap": Bound(None, 0.1, "m", METRES),
+    "min_battery": Bound(None, 20.0, "V"),
+    "blocked_ratio": Bound(None, 1.0, "1", "a share of the set-point, not a percentage"),
+    "blocked_time": Bound(None, 60.0, "s", MILLISECONDS),
+    "battery_period": Bound(None, 3600.0, "s"),
+    "speed_check_period": Bound(None, 60.0, "s", MILLISECONDS),
+    "max_link_lag": Bound(None, 1.0, "s", MILLISECONDS),
+}
+"""The accepted range of every safety limit but the integer ``blocked_min_setpoint``."""
+BLOCKED_MIN_SETPOINT_MAX = 100_000
+"""Raw firmware speed units: the largest ``safety.blocked_min_setpoint``."""
+
+
+def _bounded_values(c: Checker, data: dict[Any, Any], path: str, bounds: dict[str, Bound]) -> dict[str, float]:
+    """The keys of ``data`` that have a bound, read within it; a wrong one is left out (and reported)."""
+    values: dict[str, float] = {}
+    for key, value in data.items():
+        if key in bounds:
+            before = c.count
+            number = c.bounded(value, join(path, key), bounds[key])
+            if c.count == before:
+                values[key] = number
+    return values
+
+
+def parse_controller(c: Checker, data: Any) -> ControllerParams:
+    """The controller's gains and margins; absent keys keep the :class:`ControllerParams` defaults."""
+    d = c.section(data, "controller", [f.name for f in fields(ControllerParams)])
+    values: dict[str, Any] = _bounded_values(c, d, "controller", CONTROLLER_BOUNDS)
+    if "avoid_robots" in d:
+        values["avoid_robots"] = c.boolean(d["avoid_robots"], "controller.avoid_robots")
+    return ControllerParams(**values)
+
+
+def parse_geometry(c: Checker, data: Any) -> Geometry:
+    """The robots' drive geometry (m); absent keys keep the :class:`Geometry` defaults."""
+    d = c.section(data, "robot_geometry", list(GEOMETRY_BOUNDS))
+    return Geometry(**_bounded_values(c, d, "robot_geometry", GEOMETRY_BOUNDS))
+
+
+def parse_safety(c: Checker, data: Any) -> SafetyLimits:
+    """The supervisor's limits; absent keys keep the :class:`SafetyLimits` defaults."""
+    d = c.section(data, "safety", [f.name for f in fields(SafetyLimits)])
+    values: dict[str, Any] = _bounded_values(c, d, "safety", SAFETY_BOUNDS)
+    if "blocked_min_setpoint" in d:
+        values["blocked_min_setpoint"] = c.integer(
+            d["blocked_min_setpoint"], "safety.blocked_min_setpoint", 1, BLOCKED_MIN_SETPOINT_MAX
+        )
+    return SafetyLimits(**values)
