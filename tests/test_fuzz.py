@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import sim
 from bridge.cli import default_scenario
-from bridge.config import ConfigError, parse_config
+from bridge.config import ConfigError, load_config, parse_config
 from khepera import VirtualClock
 from khepera.errors import CommandRejected, ProtocolError
 from tests.khepera.test_protocol import PARSERS
@@ -72,14 +72,58 @@ def test_configuration_with_a_wrong_value_anywhere_gets_a_clear_error(path_index
 
 @given(st.text(max_size=200))
 def test_malformed_yaml_text_gets_a_clear_error(tmp_path_factory, text):
-    from bridge.config import load_config
-
     path = tmp_path_factory.mktemp("fuzz") / "bad.yaml"
     path.write_text(text)
     try:
         load_config(path, require_simulation=True)
     except ConfigError as error:
         assert "bad.yaml" in str(error)
+
+
+def load_or_clear_error(path):
+    """Loading ``path`` gives a scenario or a ConfigError naming the file, and nothing else."""
+    try:
+        load_config(path, require_simulation=True)
+    except ConfigError as error:
+        assert error.problems and str(error).startswith(f"{len(error.problems)} problem(s) in {path}")
+
+
+@settings(max_examples=100)
+@given(st.binary(max_size=300))
+def test_any_bytes_in_a_file_get_a_clear_error(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("fuzz") / "bytes.yaml"
+    path.write_bytes(data)
+    load_or_clear_error(path)
+
+
+YAML_TOKENS = [
+    "&a ",
+    "&b ",
+    "*a",
+    "*b",
+    "[",
+    "]",
+    "{",
+    "}",
+    ": ",
+    ", ",
+    "\n",
+    "  ",
+    "- ",
+    "x",
+    "1",
+    "<<: ",
+    "? ",
+    "!!int ",
+]
+
+
+@settings(max_examples=200, deadline=1000)
+@given(st.lists(st.sampled_from(YAML_TOKENS), max_size=60))
+def test_yaml_built_of_anchors_aliases_and_nesting_gets_a_clear_error(tmp_path_factory, tokens):
+    path = tmp_path_factory.mktemp("fuzz") / "tokens.yaml"
+    path.write_text("".join(tokens))
+    load_or_clear_error(path)
 
 
 @pytest.mark.slow
