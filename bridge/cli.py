@@ -3,6 +3,7 @@
 formation-bridge --mock                                  # the default scenario on emulated robots
 formation-bridge --mock --scenario fig7_obstacles --plot # a shipped scenario, with the figure panels
 formation-bridge --config lab.yaml --port 1=/dev/ttyUSB0 --port 2=/dev/rfcomm0
+formation-bridge --config lab.yaml --rehearse            # the same real run against the lab, emulated
 formation-bridge plot runs/20261214-101500-lab/
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
 
@@ -15,6 +16,7 @@ command-line problem (no robot moved).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import sys
@@ -27,6 +29,7 @@ from .config import Config, ConfigError, load_config
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
+from .rehearsal import RehearsalError
 from .runfolder import OutputError, RunFolder
 from .runlog import RunLog, write_summary
 from .runtime import Runtime, scale_speeds
@@ -58,6 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="robot link (repeatable); a single --port DEVICE runs one robot",
     )
     parser.add_argument("--mock", action="store_true", help="run on emulated robots (kh3sim://) on a virtual clock")
+    parser.add_argument(
+        "--rehearse",
+        action="store_true",
+        help="real run against the configuration's lab emulated in real time (robots on ptys, an MJPEG camera)",
+    )
     parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
     parser.add_argument("--camera-source", metavar="FILE", help="recorded video standing in for the camera")
     parser.add_argument(
@@ -133,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, OutputError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2
-    except KheperaError as error:
+    except (KheperaError, RehearsalError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 1
 
@@ -150,6 +158,10 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "real robots need --config FILE.yaml (or use --mock)"
     if args.mock and args.port:
         return "--port is for real robots; --mock opens emulated links of its own"
+    if args.rehearse and args.mock:
+        return "--rehearse is the real path against an emulated lab; --mock is the virtual-clock one: choose one"
+    if args.rehearse and args.port:
+        return "--port is for real robots; --rehearse opens the emulated robots' ptys itself"
     return ""
 
 
@@ -172,29 +184,48 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     else:
         source = Path(args.config)
         config = load_config(source)
-        ports = resolve_ports(config, args.port)
+        ports = {} if args.rehearse else resolve_ports(config, args.port)
     duration = args.duration or config.duration
     plot = None if args.plot is None else ("" if args.plot is True else args.plot)
-    out = RunFolder.choose(args.out, source.stem, log=args.log, summary=args.summary, plot=plot)
-    changes: dict[str, Any] = {"duration": duration, "ports": ports}
-    with _open_platform(args, config, ports) as platform:
-        refusal = _start(args, config, platform)
-        if refusal:
-            out.discard()
-            print(f"formation-bridge: {refusal}", file=sys.stderr)
-            return 2
-        out.write_config(source, changes, argv)
-        run_log = RunLog(out.log)
-        try:
-            runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
-            if sys.stdout.isatty():
-                run_log.listeners.append(Progress(duration, sys.stdout))
-            summary = runtime.run(duration)
-            if runtime.error is not None:
-                log.debug("the error that ended the run", exc_info=runtime.error)
-        finally:
-            run_log.close()
+    name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
+    out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
+    with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
+        if args.rehearse:
+            config, ports = _rehearse(rehearsal, source, config, out)
+        changes: dict[str, Any] = {"duration": duration, "ports": ports}
+        with _open_platform(args, config, ports) as platform:
+            refusal = _start(args, config, platform)
+            if refusal:
+                out.discard()
+                print(f"formation-bridge: {refusal}", file=sys.stderr)
+                return 2
+            out.write_config(source, changes, argv)
+            run_log = RunLog(out.log)
+            try:
+                runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
+                if sys.stdout.isatty():
+                    run_log.listeners.append(Progress(duration, sys.stdout))
+                summary = runtime.run(duration)
+                if runtime.error is not None:
+                    log.debug("the error that ended the run", exc_info=runtime.error)
+            finally:
+                run_log.close()
     return _finish(config, out, summary)
+
+
+def _rehearse(
+    stack: contextlib.ExitStack, source: Path, config: Config, out: RunFolder
+) -> tuple[Config, dict[str, str]]:
+    """Start the emulated lab of ``source`` (stopped with ``stack``); the configuration and ports to run on it."""
+    from .rehearsal import RehearsalProcess
+
+    try:
+        rehearsal = stack.enter_context(RehearsalProcess(source))
+    except RehearsalError:
+        out.discard()
+        raise
+    print(rehearsal.describe(config), flush=True)
+    return rehearsal.configure(config), rehearsal.ports
 
 
 def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:

@@ -8,17 +8,20 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import serial
 
 import sim
 from khepera import Khepera3, LinkClosed, VirtualClock
 
-from .config import CameraConfig, Config, ConfigError
+from .config import CameraConfig, Config, ConfigError, SimulationConfig
 from .platform import Platform, Pose, PoseSource
 from .poses import TruthPoses, camera_poses, marker_table
 from .runlog import RunLog
+
+if TYPE_CHECKING:
+    from sim.camera import SyntheticCamera
 
 _worlds = itertools.count()
 
@@ -111,6 +114,18 @@ class MockPlatform(Platform):
 
 def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
+    synthetic = synthetic_camera(config, world)
+    return camera_poses(config, synthetic.camera, synthetic)
+
+
+def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -> SyntheticCamera:
+    """A synthetic ceiling camera looking straight down on the whole arena of ``config``, rendering ``world``.
+
+    Its model (``.camera``) is what the tracker must use to read it: the mock gives it to the tracker
+    directly, the rehearsal (:mod:`bridge.rehearsal`) writes it as the calibration file. With a
+    ``simulation`` section the camera renders the markers the robots physically wear
+    (``simulation.markers``) and its ``camera_faults``, whose times count from world time ``origin`` (s).
+    """
     import numpy as np
 
     from sim.camera import CameraFault, Exposure, SyntheticCamera
@@ -125,23 +140,22 @@ def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
     k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
     pose = look_down_pose((arena.x_min + arena.x_max) / 2, (arena.y_min + arena.y_max) / 2, cam.synthetic_mount_height)
     model = CameraModel(Intrinsics(k, np.array(cam.synthetic_distortion), width, height), *pose)
-    simulation = config.simulation
-    assert simulation is not None
+    simulation = config.simulation or SimulationConfig()
     # the camera renders the marker each robot physically wears (simulation.markers may stage a swap
     # for the pairing check); the tracker expects the configuration's
     rendered = marker_table(config, simulation.markers)
     faults = tuple(
         CameraFault(
             str(f["kind"]),
-            float(f["start"]),
-            float(f["stop"]),
+            origin + float(f["start"]),
+            origin + float(f["stop"]),
             f.get("marker"),
             float(f.get("x", 0.0)),
             float(f.get("y", 0.0)),
         )
         for f in simulation.camera_faults
     )
-    synthetic = SyntheticCamera(
+    return SyntheticCamera(
         world,
         model,
         rendered,
@@ -151,7 +165,6 @@ def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
         floor_extent=(arena.x_min - 0.5, arena.x_max + 0.5, arena.y_min - 0.5, arena.y_max + 0.5),
         faults=faults,
     )
-    return camera_poses(config, model, synthetic)
 
 
 def run_mock(config: Config, run_log: RunLog, *, camera: bool = False) -> dict[str, Any]:
