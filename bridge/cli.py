@@ -35,7 +35,7 @@ from .runlog import RunLog, write_summary
 from .runtime import Runtime, scale_speeds
 from .scenarios import names as scenario_names
 from .scenarios import scenario_path
-from .signals import RunInterrupted, StopSignals, exit_status, received
+from .signals import RunInterrupted, StopSignals, exit_status, received, shielded
 
 log = logging.getLogger("formation-bridge")
 
@@ -253,7 +253,8 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any]) -> int:
     """Summary file, plots and the closing lines; the exit status says how the run ended."""
     status = 0
     try:
-        write_summary(out.summary, summary)
+        with shielded():  # a signal now must not leave an empty or half-written summary
+            write_summary(out.summary, summary)
     except OSError as error:
         print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
         status = 1

@@ -5,7 +5,10 @@ written. The first signal raises :class:`RunInterrupted` wherever the bridge is
 (opening links, the pairing check, the loop, plotting); everything that stops
 robots runs under :func:`shielded`, where a signal is only noted, so a person
 hammering Ctrl-C or a second SIGTERM cannot cut the stop sequence short. Later
-signals never raise: stopping has begun.
+signals never raise: stopping has begun. Once a signal has ended the run, the
+handled signals are ignored until the process has exited: a default handler put
+back (by this module, or by the interpreter as it finalizes) would let the next
+Ctrl-C kill the exiting process with the wrong status or a traceback.
 """
 
 from __future__ import annotations
@@ -67,7 +70,12 @@ def _handle(signum: int, frame: FrameType | None) -> None:
 
 
 class StopSignals:
-    """Context manager: the handled signals raise :class:`RunInterrupted` once, then only wait."""
+    """Context manager: the handled signals raise :class:`RunInterrupted` once, then only wait.
+
+    On exit the previous handlers come back, unless a signal was received: the process is then on
+    its way out with status 128 + that signal, and later signals are ignored (SIG_IGN, which the
+    interpreter keeps while it finalizes, unlike a Python handler).
+    """
 
     def __init__(self) -> None:
         self._previous: dict[int, Any] = {}
@@ -82,5 +90,5 @@ class StopSignals:
         self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
     ) -> None:
         for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
+            signal.signal(signum, signal.SIG_IGN if _received else handler)
         self._previous.clear()

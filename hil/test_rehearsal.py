@@ -1,0 +1,677 @@
+"""The lab rehearsal: formation-bridge's real path against a lab emulated in real time.
+
+Every run is ``python -m bridge --config lab.yaml --port ID=PTY ...`` (the real path: ports, real
+time, poses from the ceiling camera through the tracker, the pairing check, the run folder, exit
+status, signals) against ``python -m bridge.rehearsal`` started by the test, whose robots the test
+reads through their ptys once the bridge has exited: every wheel must have stopped. The bridge runs
+in a session of its own and signals go to its process group, as a terminal's Ctrl-C does. One run
+goes through ``formation-bridge --rehearse``, which starts and stops the rehearsal itself.
+
+About a minute by default (each signal once, each in another phase); ``-m slow`` runs every signal
+in every phase and the longer variants.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import pytest
+import yaml
+
+from khepera import Khepera3, VirtualClock
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
+"""The subprocesses run this checkout's code, whatever the working directory."""
+STOPPED = 200
+"""Raw speed units: a wheel measured slower than this has stopped (full speed is ~30000)."""
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+PHASES = ("opening", "pairing", "running", "plotting")
+
+LAB: dict[str, Any] = {
+    "control_period": 0.02,
+    "duration": 7.0,
+    "arena": {"x_min": 0.0, "x_max": 1.6, "y_min": 0.0, "y_max": 1.2},
+    "pose_source": "camera",
+    "camera": {"rate": 15, "marker_size": 0.08, "synthetic": {"width": 640, "height": 480}},
+    "robots": [
+        {"id": "1", "marker": 1, "initial_pose": [0.3, 0.3, 0.0]},
+        {"id": "2", "marker": 2, "initial_pose": [0.3, 0.9, 0.0]},
+        {"id": "3", "marker": 3, "initial_pose": [0.15, 0.6, 0.0]},
+    ],
+    "obstacles": [{"x": 1.2, "y": 0.85, "radius": 0.05}],
+    "formation": {
+        "nodes": [
+            {"distance": 0.25, "angle": 0.0},
+            {"distance": 0.25, "angle": 2.094},
+            {"distance": 0.25, "angle": -2.094},
+        ]
+    },
+    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03},
+    "controller": {"v_max": 0.12},
+}
+"""Three robots under a 640x480 camera over a 1.6 m x 1.2 m table (small frames: CI has two cores)."""
+
+
+def lab(**changes: Any) -> dict[str, Any]:
+    data = copy.deepcopy(LAB)
+    data.update(changes)
+    return data
+
+
+def write(path: Path, data: dict[str, Any]) -> Path:
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+class Output:
+    """A subprocess's stdout and stderr, collected by threads as they come."""
+
+    def __init__(self, process: subprocess.Popen[str]) -> None:
+        self.process = process
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._readers = [
+            threading.Thread(target=self._collect, args=(stream, lines), daemon=True)
+            for stream, lines in ((process.stdout, self.out), (process.stderr, self.err))
+        ]
+        for reader in self._readers:
+            reader.start()
+
+    @staticmethod
+    def _collect(stream: Any, lines: list[str]) -> None:
+        for line in stream:
+            lines.append(line)
+
+    def stdout(self) -> str:
+        return "".join(self.out)
+
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+    def join(self) -> None:
+        """Wait for the ends of both streams and close them."""
+        for reader in self._readers:
+            reader.join(timeout=5)
+        for stream in (self.process.stdout, self.process.stderr):
+            stream.close()  # type: ignore[union-attr]
+
+
+def wait_for(condition: Callable[[], object], what: str, timeout: float = 30.0, poll: float = 0.002) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(poll)
+
+
+class Rehearsal:
+    """``python -m bridge.rehearsal --stdin`` on a lab file: the ptys, the camera, the calibration."""
+
+    def __init__(self, config: Path) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "bridge.rehearsal", "--config", str(config), "--stdin"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+        )
+        self.ports: dict[str, str] = {}
+        self.camera: str | None = None
+        self.calibration: str | None = None
+        self.unplugged: set[str] = set()
+        watchdog = threading.Timer(30, self.process.kill)
+        watchdog.start()
+        assert self.process.stdout is not None
+        try:
+            while (line := self.process.stdout.readline()) != "ready\n":
+                assert line, f"the rehearsal ended before 'ready': {self.process.stderr.read()}"  # type: ignore[union-attr]
+                kind, *rest = line.split()
+                if kind == "robot":
+                    self.ports[rest[0]] = rest[1]
+                elif kind == "camera":
+                    self.camera = rest[0]
+                else:
+                    assert kind == "calibration", line
+                    self.calibration = rest[0]
+        finally:
+            watchdog.cancel()
+
+    def lab_file(self, path: Path, data: dict[str, Any]) -> Path:
+        """The lab's file as a person would write it: camera source and calibration are the rehearsal's."""
+        data = copy.deepcopy(data)
+        if "camera" in data:
+            data["camera"].update(source=self.camera, calibration=self.calibration)
+        return write(path, data)
+
+    def port_args(self) -> list[str]:
+        return [arg for rid, dev in self.ports.items() for arg in ("--port", f"{rid}={dev}")]
+
+    def unplug(self, robot_id: str) -> None:
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(f"unplug {robot_id}\n")
+        self.process.stdin.flush()
+        assert self.process.stdout.readline() == f"unplugged {robot_id}\n"
+        self.unplugged.add(robot_id)
+
+    def wheels(self, robot_id: str, timeout: float = 0.5) -> tuple[int, int]:
+        """The robot's measured wheel speeds, once both are under STOPPED or ``timeout`` s have passed."""
+        with Khepera3(self.ports[robot_id], deadman=None) as probe:
+            deadline = time.monotonic() + timeout
+            while True:
+                speed = probe.read_speed()
+                if max(abs(speed.left), abs(speed.right)) < STOPPED or time.monotonic() > deadline:
+                    return speed.left, speed.right
+                time.sleep(0.02)
+
+    def assert_every_robot_stopped(self) -> None:
+        wheels = {rid: self.wheels(rid) for rid in self.ports if rid not in self.unplugged}
+        assert all(max(map(abs, w)) < STOPPED for w in wheels.values()), f"robots left moving: {wheels}"
+
+    def stop(self) -> str:
+        """End the rehearsal (its stdin closes); its stderr."""
+        assert self.process.stdin is not None
+        self.process.stdin.close()
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        err = self.process.stderr.read()  # type: ignore[union-attr]
+        for stream in (self.process.stdout, self.process.stderr):
+            stream.close()  # type: ignore[union-attr]
+        return err
+
+
+class Bridge:
+    """``python -m bridge ARGS`` in a session of its own (signals go to its group, like a terminal's)."""
+
+    def __init__(self, *args: str) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "bridge", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+            start_new_session=True,
+        )
+        self.output = Output(self.process)
+
+    def signal(self, signum: int) -> None:
+        os.killpg(self.process.pid, signum)
+
+    def said(self, prefix: str) -> bool:
+        return any(line.startswith(prefix) for line in self.output.out)
+
+    def holds_a_port_of(self, rehearsal: Rehearsal) -> bool:
+        """Whether the bridge has opened one of the rehearsal's ptys (it is opening links)."""
+        fds = Path(f"/proc/{self.process.pid}/fd")
+        try:
+            links = {os.readlink(fd) for fd in fds.iterdir()}
+        except OSError:  # an fd closed while listing
+            return False
+        return bool(links & set(rehearsal.ports.values()))
+
+    def finish(self, timeout: float = 60.0) -> int:
+        try:
+            code = self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.signal(signal.SIGKILL)
+            self.process.wait()
+            raise AssertionError(f"the bridge did not exit within {timeout:.0f} s: {self.output.stderr()}") from None
+        self.output.join()
+        return code
+
+    @property
+    def out(self) -> str:
+        return self.output.stdout()
+
+    @property
+    def err(self) -> str:
+        return self.output.stderr()
+
+
+@pytest.fixture
+def rehearsal(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Rehearsal]:
+    """The lab of ``LAB`` (or of the test's ``lab_data`` marker-free override), emulated."""
+    data = getattr(request, "param", None) or LAB
+    started = Rehearsal(write(tmp_path / "rehearsal.yaml", data))
+    yield started
+    err = started.stop()
+    assert "Traceback" not in err, err
+
+
+def rows(run: Path) -> list[dict[str, str]]:
+    with (run / "run.csv").open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def data_rows(run: Path) -> int:
+    """How many log rows are written so far (0 before the log exists)."""
+    try:
+        return max(0, (run / "run.csv").read_text().count("\n") - 1)
+    except OSError:
+        return 0
+
+
+def _complete_json(path: Path) -> bool:
+    try:
+        json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def summary(run: Path) -> dict[str, Any]:
+    return json.loads((run / "summary.json").read_text())
+
+
+def assert_log_ends_with_every_robot_stopped(
+    run: Path, robot_ids: list[str], unreachable: tuple[str, ...] = ()
+) -> None:
+    """The last row of each robot says ``stopped``, with wheels 0 (acknowledged) unless it was unreachable."""
+    last = {row["robot"]: row for row in rows(run)}
+    assert set(last) == set(robot_ids)
+    for rid, row in last.items():
+        wheels = ("", "") if rid in unreachable else ("0", "0")  # an unreachable robot's wheels are not known
+        assert (row["mode"], row["left"], row["right"]) == ("stopped", *wheels), row
+
+
+def assert_interrupted(bridge: Bridge, rehearsal: Rehearsal, signum: int) -> None:
+    code = bridge.finish()
+    assert code == 128 + signum, f"exit status {code}, expected {128 + signum}:\n{bridge.err}"
+    assert "Traceback" not in bridge.err, bridge.err
+    rehearsal.assert_every_robot_stopped()
+
+
+# ---------------------------------------------------------------------- a complete run
+
+
+def test_a_complete_run_checks_pairing_runs_the_formation_and_stops_every_robot(rehearsal, tmp_path):
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=6.0))
+    run = tmp_path / "run"
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run))
+    assert bridge.finish() == 0, bridge.err
+    assert "Traceback" not in bridge.err
+    assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
+    for rid, port in rehearsal.ports.items():
+        assert f"robot {rid} on {port}: firmware 3.0, battery 7.90 V, marker {rid} seen" in bridge.out
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
+    result = summary(run)
+    assert result["end_reason"] == "duration reached" and result["end_time"] == pytest.approx(6.0)
+    log = rows(run)
+    moving = {row["robot"] for row in log if row["left"] not in ("", "0")}
+    assert moving == {"1", "2", "3"}  # they did drive: "stopped afterwards" means something
+    stale = [row for row in log if "ms old" in row["safety"]]
+    assert not stale, stale[:3]  # the stream is live: poses are fresh all along
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+    rehearsal.assert_every_robot_stopped()
+
+
+# ---------------------------------------------------------------------- signals in every phase
+
+
+def _signal_in(phase: str, signum: int, rehearsal: Rehearsal, tmp_path: Path) -> None:
+    """Start a run, send ``signum`` in ``phase``, check the way out."""
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=1.0 if phase == "plotting" else 30.0))
+    run = tmp_path / "run"
+    extra = ["--plot"] if phase == "plotting" else []
+    if phase in ("running", "plotting"):
+        extra.append("--skip-pairing-check")  # the complete run checks pairing; these save its 3 s
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run), *extra)
+    if phase == "opening":
+        wait_for(lambda: bridge.holds_a_port_of(rehearsal), "the bridge to open a port")
+    elif phase == "pairing":
+        wait_for(lambda: bridge.said("robot 1 on "), "the start lines")
+        time.sleep(0.4)  # robot 1 is turning
+    elif phase == "running":
+        wait_for(lambda: data_rows(run) >= 30, "log rows")
+    else:
+        wait_for(lambda: _complete_json(run / "summary.json"), "the summary (plotting starts)", poll=0.001)
+    bridge.signal(signum)
+    assert_interrupted(bridge, rehearsal, signum)
+    if phase == "opening":
+        assert not bridge.said("robot "), bridge.out  # it was still opening or waiting for first frames
+    if phase == "pairing":
+        assert "pairing check:" not in bridge.out and not (run / "run.csv").exists()
+    if phase == "running":
+        assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+        assert summary(run)["end_reason"] == f"interrupted ({signal.Signals(signum).name})"
+    if phase == "plotting":
+        assert "plots:" not in bridge.out, "the signal came after plotting"
+        assert summary(run)["end_reason"] == "duration reached"
+
+
+ROTATION = [(signum, PHASES[i]) for i, signum in enumerate(SIGNALS)]
+"""Each signal once, each in another phase (the default run)."""
+
+
+@pytest.mark.parametrize(("signum", "phase"), ROTATION, ids=[f"{s.name}-{p}" for s, p in ROTATION])
+def test_a_signal_in_any_phase_stops_every_robot_and_exits_128_plus_it(rehearsal, tmp_path, signum, phase):
+    _signal_in(phase, signum, rehearsal, tmp_path)
+
+
+OTHERS = [(s, p) for s in SIGNALS for p in PHASES if (s, p) not in ROTATION]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signum", "phase"), OTHERS, ids=[f"{s.name}-{p}" for s, p in OTHERS])
+def test_every_signal_in_every_phase(rehearsal, tmp_path, signum, phase):
+    _signal_in(phase, signum, rehearsal, tmp_path)
+
+
+def _mid_run(rehearsal: Rehearsal, tmp_path: Path) -> tuple[Bridge, Path]:
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=30.0))
+    run = tmp_path / "run"
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run), "--skip-pairing-check")
+    wait_for(lambda: data_rows(run) >= 30, "log rows")
+    return bridge, run
+
+
+def test_three_sigints_a_millisecond_apart_stop_the_run_once(rehearsal, tmp_path):
+    bridge, run = _mid_run(rehearsal, tmp_path)
+    for _ in range(3):
+        bridge.signal(signal.SIGINT)
+        time.sleep(0.001)
+    assert_interrupted(bridge, rehearsal, signal.SIGINT)
+    assert summary(run)["end_reason"] == "interrupted (SIGINT)"
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+
+
+def test_ctrl_c_every_60_ms_for_a_second_cannot_cut_the_stop_short(rehearsal, tmp_path):
+    bridge, run = _mid_run(rehearsal, tmp_path)
+    until = time.monotonic() + 1.0
+    while time.monotonic() < until:
+        if bridge.process.poll() is None:
+            bridge.signal(signal.SIGINT)
+        time.sleep(0.06)
+    assert_interrupted(bridge, rehearsal, signal.SIGINT)
+    assert summary(run)["end_reason"] == "interrupted (SIGINT)"
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+
+
+# ---------------------------------------------------------------------- a recorded video instead of the camera
+
+
+def render_recording(path: Path, config_path: Path, seconds: float) -> None:
+    """``seconds`` of the lab's scene (robots at their initial poses), as the rehearsal's camera renders it."""
+    import sim
+    from bridge.config import load_config
+    from bridge.mock import synthetic_camera
+
+    config = load_config(config_path)
+    assert config.camera is not None
+    clock = VirtualClock()
+    with sim.World(clock) as world:
+        for robot in config.robots:
+            assert robot.initial_pose is not None
+            world.add_robot(robot.robot_id, *robot.initial_pose)
+        for obstacle in config.obstacles:
+            world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
+        camera = synthetic_camera(config, world)
+        size = (config.camera.synthetic_width, config.camera.synthetic_height)
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), config.camera.rate, size, False)
+        for _ in range(round(seconds * config.camera.rate)):
+            frame = camera.read()
+            assert frame is not None
+            writer.write(frame.image)
+            clock.advance(1 / config.camera.rate)
+        writer.release()
+
+
+def test_a_recorded_video_replays_at_its_rate_and_gives_fresh_poses(rehearsal, tmp_path):
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
+    video = tmp_path / "recording.avi"
+    render_recording(video, config, seconds=8.0)
+    run = tmp_path / "run"
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--camera-source", str(video), "--out", str(run))
+    assert bridge.finish() == 0, bridge.err
+    assert "Traceback" not in bridge.err
+    assert "the pairing check is skipped" in bridge.err and "pairing check:" not in bridge.out
+    assert summary(run)["end_reason"] == "duration reached"
+    log = rows(run)
+    stale = [row for row in log if "ms old" in row["safety"] and float(row["t"]) > 1.0]
+    assert not stale, stale[:3]
+    first = {row["robot"]: row for row in reversed(log) if row["x"]}
+    for robot in LAB["robots"]:  # the poses are the recording's, not the live camera's
+        x, y, _ = robot["initial_pose"]
+        assert (float(first[robot["id"]]["x"]), float(first[robot["id"]]["y"])) == pytest.approx((x, y), abs=0.01)
+    rehearsal.assert_every_robot_stopped()
+
+
+# ---------------------------------------------------------------------- a link killed mid-run (odometry)
+
+ODOMETRY = {key: value for key, value in lab(pose_source="odometry").items() if key != "camera"}
+
+
+@pytest.mark.parametrize("rehearsal", [ODOMETRY], indirect=True, ids=["odometry"])
+def test_a_link_killed_mid_run_stops_only_that_robot_and_the_others_finish(rehearsal, tmp_path):
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", {**ODOMETRY, "duration": 5.0})
+    run = tmp_path / "run"
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run))
+    wait_for(lambda: data_rows(run) >= 3 * 75, "1.5 s of log rows")
+    rehearsal.unplug("2")
+    assert bridge.finish() == 0, bridge.err  # the run reached its duration; the failure is in the summary
+    assert "Traceback" not in bridge.err
+    result = summary(run)
+    assert result["end_reason"] == "duration reached"
+    assert list(result["failed_robots"]) == ["2"]
+    assert [e["robot"] for e in result["events"] if "link failed" in e["event"]] == ["2"]
+    assert "robot 2: link failed" in bridge.out
+    log = rows(run)
+    failed_at = min(float(r["t"]) for r in log if r["robot"] == "2" and "link failed" in r["safety"])
+    after = [r for r in log if float(r["t"]) > failed_at + 0.1]
+    assert all(r["mode"] == "stopped" for r in after if r["robot"] == "2")
+    assert {r["robot"] for r in after if r["mode"] != "stopped"} == {"1", "3"}  # the others went on
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"], unreachable=("2",))
+    rehearsal.assert_every_robot_stopped()  # robots 1 and 3 (robot 2's port is gone)
+
+
+# ---------------------------------------------------------------------- formation-bridge --rehearse
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _rehearsal_pid(bridge: Bridge) -> int:
+    line = next(line for line in bridge.output.out if line.startswith("rehearsal (pid "))
+    return int(line.split()[2].rstrip(","))
+
+
+def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(tmp_path):
+    config = write(tmp_path / "lab.yaml", lab(duration=2.0))  # no ports, no camera source: the lab is emulated
+    run = tmp_path / "run"
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run))
+    assert bridge.finish() == 0, bridge.err
+    assert "Traceback" not in bridge.err
+    line = next(line for line in bridge.output.out if line.startswith("rehearsal "))
+    assert "no real robot moves" in line and "robot 1 at (0.30, 0.30) m on /dev/pts/" in line
+    assert "camera http://127.0.0.1:" in line
+    assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
+    assert summary(run)["end_reason"] == "duration reached"
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+    assert _gone(_rehearsal_pid(bridge))
+    assert yaml.safe_load(config.read_text()) == lab(duration=2.0)  # the person's file is untouched
+
+
+@pytest.mark.parametrize(
+    "signum", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)], ids=["SIGINT", "SIGTERM"]
+)
+def test_rehearse_interrupted_mid_run_stops_the_robots_then_the_rehearsal(tmp_path, signum):
+    config = write(tmp_path / "lab.yaml", lab(duration=30.0))
+    run = tmp_path / "run"
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run), "--skip-pairing-check")
+    wait_for(lambda: data_rows(run) >= 30, "log rows")
+    bridge.signal(signum)  # to the group: the rehearsal, in a session of its own, is not hit
+    code = bridge.finish()
+    assert code == 128 + signum, bridge.err
+    assert "Traceback" not in bridge.err and "could not send stop" not in bridge.err
+    assert summary(run)["end_reason"] == f"interrupted ({signal.Signals(signum).name})"
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+    assert _gone(_rehearsal_pid(bridge))
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def test_rehearse_interrupted_while_the_rehearsal_starts_stops_it(tmp_path):
+    config = write(tmp_path / "lab.yaml", lab())
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(tmp_path / "run"))
+    wait_for(lambda: _children(bridge.process.pid), "the rehearsal to be started")
+    [child] = _children(bridge.process.pid)
+    bridge.signal(signal.SIGTERM)
+    assert bridge.finish() == 128 + signal.SIGTERM, bridge.err
+    assert "Traceback" not in bridge.err and not bridge.said("rehearsal (pid ")
+    assert _gone(child)
+
+
+def test_rehearse_is_the_real_path_only(tmp_path, capsys):
+    from bridge.cli import main
+
+    config = write(tmp_path / "lab.yaml", lab())
+    assert main(["--rehearse", "--mock", "--config", str(config)]) == 2
+    assert "--rehearse is the real path against an emulated lab" in capsys.readouterr().err
+    assert main(["--rehearse", "--config", str(config), "--port", "1=/dev/ttyUSB0"]) == 2
+    assert "--rehearse opens the emulated robots' ptys itself" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- the rehearsal world, in-process
+
+
+def test_robots_without_a_pose_stand_in_a_row_inside_the_arena(tmp_path):
+    from bridge.config import parse_config
+    from bridge.rehearsal import RehearsalWorld, placements
+
+    data = lab(pose_source="odometry")
+    del data["camera"]
+    for robot in data["robots"][1:]:
+        del robot["initial_pose"]
+    config = parse_config(data, "lab.yaml")
+    poses, row = placements(config)
+    assert row == ("2", "3")
+    assert poses["1"] == (0.3, 0.3, 0.0)
+    assert poses["2"] == pytest.approx((0.2, 0.6, 0.0)) and poses["3"] == pytest.approx((0.6, 0.6, 0.0))
+    world = RehearsalWorld(config, tmp_path)
+    try:
+        assert [line.split()[:2] for line in world.lines()] == [["robot", "1"], ["robot", "2"], ["robot", "3"]]
+        assert world.world.robot("3").pose.x == pytest.approx(0.6)
+        with Khepera3(world.servers["2"].address, deadman=None) as probe:
+            assert probe.version().version == 3
+        address = world.servers["2"].address
+        world.unplug("2")
+        assert not Path(address).exists()
+    finally:
+        world.close()
+        world.close()
+    assert world.servers == {}
+
+
+def test_a_simulation_section_places_the_robots_and_stages_its_faults_from_the_start(tmp_path):
+    from bridge.config import parse_config
+    from bridge.rehearsal import RehearsalWorld
+
+    data = lab()
+    data["simulation"] = {
+        "initial_poses": {"1": [0.5, 0.5, 1.0], "2": [0.9, 0.5, 0.0], "3": [1.3, 0.5, 0.0]},
+        "faults": {"2": {"mute": True, "start": 100.0}},
+        "markers": {"1": 2, "2": 1},
+    }
+    world = RehearsalWorld(parse_config(data, "lab.yaml"), tmp_path)
+    try:
+        assert world.in_row == ()
+        assert world.world.robot("1").pose.theta == 1.0
+        faults = world.world.robot("2").faults
+        assert faults.mute and faults.start == pytest.approx(world.origin + 100.0)  # not 100 s after boot
+        assert world.camera_url is not None and world.calibration is not None
+        from tracker.calibration import Calibration
+
+        assert Calibration.load(world.calibration).camera.intrinsics.width == 640
+    finally:
+        world.close()
+
+
+def test_a_rehearsal_that_cannot_start_is_a_clear_error(tmp_path):
+    from bridge.rehearsal import RehearsalError, RehearsalProcess
+
+    with pytest.raises(RehearsalError, match="exited with status 2 before it was ready"):
+        RehearsalProcess(tmp_path / "missing.yaml")
+
+
+# ---------------------------------------------------------------------- what the rehearsal found, in-process
+
+
+@pytest.fixture
+def signal_handlers() -> Iterator[None]:
+    """Put pytest's own signal handlers back after a test that lets a StopSignals receive one."""
+    from bridge.signals import HANDLED
+
+    previous = {signum: signal.getsignal(signum) for signum in HANDLED}
+    yield
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
+
+
+def test_a_signal_while_the_summary_is_written_leaves_it_whole(tmp_path, monkeypatch, signal_handlers):
+    """Found by the plotting phase: a signal as the summary was written left summary.json empty."""
+    from bridge import cli, runlog
+    from bridge.config import parse_config
+    from bridge.runfolder import RunFolder
+    from bridge.signals import StopSignals
+
+    dumps = runlog.json.dumps
+
+    def dumps_then_signal(*args: Any, **kwargs: Any) -> str:
+        text = dumps(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)  # handled before write_summary goes on
+        return text
+
+    monkeypatch.setattr(runlog.json, "dumps", dumps_then_signal)
+    out = RunFolder.choose(str(tmp_path / "run"), "lab")
+    result = {
+        "end_time": 1.0,
+        "end_reason": "duration reached",
+        "collisions": {"total": 0},
+        "overruns": {},
+        "robots": {},
+        "events": [],
+    }
+    with StopSignals():
+        status = cli._finish(parse_config(lab(), "lab.yaml"), out, result)
+    monkeypatch.undo()
+    assert status == 128 + signal.SIGTERM
+    assert summary(tmp_path / "run") == result
+
+
+def test_after_a_stop_signal_later_ones_are_ignored_while_the_process_exits(signal_handlers):
+    """Found by Ctrl-C every 60 ms: the handlers put back let the next Ctrl-C kill the exiting bridge (-2)."""
+    from bridge.signals import RunInterrupted, StopSignals
+
+    with pytest.raises(RunInterrupted), StopSignals():
+        os.kill(os.getpid(), signal.SIGINT)
+    assert all(signal.getsignal(s) is signal.SIG_IGN for s in SIGNALS)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    with StopSignals():
+        pass
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # no signal came: the previous one is back
