@@ -303,16 +303,18 @@ class RehearsalProcess:
         self.calibration: str | None = None
         package_root = str(Path(__file__).resolve().parent.parent)  # the child runs this very product
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")]))}
+        command = [sys.executable, "-m", "bridge.rehearsal", "--config", str(Path(path).resolve()), "--stdin"]
+        noted = received()
         with shielded():  # a signal must not leave a started child unknown to us
-            self.process = subprocess.Popen(
-                [sys.executable, "-m", "bridge.rehearsal", "--config", str(Path(path).resolve()), "--stdin"],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                env=env,
-                start_new_session=True,
-            )
+            try:
+                self.process = subprocess.Popen(
+                    command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, start_new_session=True
+                )
+            except OSError as error:
+                raise RehearsalError(f"cannot start the rehearsal ({' '.join(command)}): {error}") from error
         try:
-            _raise_if_signalled()
+            if noted is None:
+                _raise_if_signalled()
             self._read_ready(timeout)
         except BaseException:
             self.stop()
@@ -400,7 +402,7 @@ class RehearsalProcess:
 
 
 def _raise_if_signalled() -> None:
-    """Raise the :class:`RunInterrupted` that a stop signal noted while shielded would have raised."""
+    """Raise the :class:`RunInterrupted` that a stop signal noted while shielded would have raised (the first)."""
     signum = received()
     if signum is not None:
         raise RunInterrupted(f"interrupted ({signal.Signals(signum).name})", signum)

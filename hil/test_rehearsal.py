@@ -512,6 +512,20 @@ def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(t
     assert yaml.safe_load(config.read_text()) == lab(duration=2.0)  # the person's file is untouched
 
 
+@pytest.mark.slow
+def test_a_long_rehearsal_keeps_every_pose_fresh_and_settles_the_formation(tmp_path):
+    trajectory = {**LAB["trajectory"], "speed": 0.015}  # 45 cm in 30 s: the formation stays on the table
+    config = write(tmp_path / "lab.yaml", lab(duration=30.0, trajectory=trajectory))
+    run = tmp_path / "run"
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run))
+    assert bridge.finish(timeout=120) == 0, bridge.err
+    result = summary(run)
+    assert result["end_reason"] == "duration reached" and result["collisions"]["total"] == 0
+    assert all(stats["settle_time"] is not None for stats in result["robots"].values()), result["robots"]
+    assert not [row for row in rows(run) if "ms old" in row["safety"]]
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+
+
 @pytest.mark.parametrize(
     "signum", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)], ids=["SIGINT", "SIGTERM"]
 )
@@ -610,6 +624,34 @@ def test_a_simulation_section_places_the_robots_and_stages_its_faults_from_the_s
         assert Calibration.load(world.calibration).camera.intrinsics.width == 640
     finally:
         world.close()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_the_rehearsal_serves_until_a_signal_then_exits_0_and_removes_its_calibration(tmp_path, signum):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "bridge.rehearsal", "--config", str(write(tmp_path / "lab.yaml", LAB))],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    err = ""
+    try:
+        assert process.stdout is not None
+        lines = [process.stdout.readline() for _ in range(6)]
+        assert [line.split()[0] for line in lines] == ["robot", "robot", "robot", "camera", "calibration", "ready"]
+        calibration = Path(lines[4].split()[1])
+        assert calibration.exists()
+        time.sleep(0.2)
+        assert process.poll() is None  # serving
+        process.send_signal(signum)
+        err = process.communicate(timeout=10)[1]
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 0, err
+    assert not calibration.exists() and "Traceback" not in err
 
 
 def test_a_rehearsal_that_cannot_start_is_a_clear_error(tmp_path):
