@@ -1,5 +1,5 @@
 """``python -m bridge`` is ``formation-bridge``."""
 
-from .cli import main
+from .cli import entry
 
-raise SystemExit(main())
+entry()

@@ -5,7 +5,10 @@ written. The first signal raises :class:`RunInterrupted` wherever the bridge is
 (opening links, the pairing check, the loop, plotting); everything that stops
 robots runs under :func:`shielded`, where a signal is only noted, so a person
 hammering Ctrl-C or a second SIGTERM cannot cut the stop sequence short. Later
-signals never raise: stopping has begun.
+signals never raise: stopping has begun. A process that exits after its run
+ignores the handled signals from then on: a default handler put back (by this
+module, or by the interpreter as it finalizes) would let the next Ctrl-C kill
+the exiting process with the wrong status or a traceback.
 """
 
 from __future__ import annotations
@@ -67,10 +70,16 @@ def _handle(signum: int, frame: FrameType | None) -> None:
 
 
 class StopSignals:
-    """Context manager: the handled signals raise :class:`RunInterrupted` once, then only wait."""
+    """Context manager: the handled signals raise :class:`RunInterrupted` once, then only wait.
 
-    def __init__(self) -> None:
+    On exit the previous handlers come back, or, with ``ignore_after`` (a process that exits next,
+    its robots stopped and its outputs written), the handled signals are ignored: SIG_IGN is kept
+    while the interpreter finalizes, unlike a Python handler.
+    """
+
+    def __init__(self, *, ignore_after: bool = False) -> None:
         self._previous: dict[int, Any] = {}
+        self._ignore_after = ignore_after
 
     def __enter__(self) -> StopSignals:
         _received.clear()
@@ -82,5 +91,5 @@ class StopSignals:
         self, kind: type[BaseException] | None, error: BaseException | None, traceback: TracebackType | None
     ) -> None:
         for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
+            signal.signal(signum, signal.SIG_IGN if self._ignore_after else handler)
         self._previous.clear()

@@ -53,3 +53,14 @@ def test_previous_handlers_come_back():
     with StopSignals():
         assert signal.getsignal(signal.SIGHUP) is not before
     assert signal.getsignal(signal.SIGHUP) is before
+
+
+def test_a_process_on_its_way_out_ignores_later_signals():
+    before = {signum: signal.getsignal(signum) for signum in HANDLED}
+    try:
+        with StopSignals(ignore_after=True):
+            pass
+        assert all(signal.getsignal(signum) is signal.SIG_IGN for signum in HANDLED)
+    finally:
+        for signum, handler in before.items():
+            signal.signal(signum, handler)
