@@ -88,3 +88,9 @@ safety:                       # the supervisor's limits
   blocked_ratio: 0.3          # measured / set-point under which a wheel counts as blocked
   blocked_time: 1.0           # s
   max_link_lag: 0.1           # s
+
+watch:                        # when a robot is reported stuck (the run FAILS) or oscillating (an event)
+  stuck_time: 10.0            # s off its node without getting min_progress closer to it
+  min_progress: 0.01          # m
+  oscillation_switches: 10    # changes of mode or of the body avoided ...
+  oscillation_time: 10.0      # s ... within this window

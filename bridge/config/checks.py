@@ -5,6 +5,8 @@ They run on a :class:`Config` whose sections are each valid, so they compare rea
 
 from __future__ import annotations
 
+import math
+
 from .checker import Checker
 from .schema import Config
 
@@ -18,6 +20,29 @@ def check_setup(c: Checker, config: Config) -> None:
     _check_controller(c, config)
     _check_markers(c, config)
     _check_camera_faults(c, config)
+    for starts in _start_pose_sets(config):
+        _check_start_poses(c, config, starts)
+
+
+Start = tuple[str, str, tuple[float, float, float]]
+"""A start pose to check: (its key path, robot id, (x m, y m, θ rad))."""
+
+
+def _start_pose_sets(config: Config) -> list[list[Start]]:
+    """The start poses, one list per set that must fit together: ``robots[].initial_pose`` (odometry)
+    and ``simulation.initial_poses`` (the emulated world, given or drawn at random)."""
+    given = [(f"robots[{i}].initial_pose", r.robot_id, r.initial_pose) for i, r in enumerate(config.robots)]
+    sets = [[(path, rid, pose) for path, rid, pose in given if pose is not None]]
+    simulation = config.simulation
+    if simulation is not None:
+        random, path = simulation.random_placed, "simulation.initial_poses."
+        sets.append(
+            [
+                ("simulation.random_initial_poses" if rid in random else path + rid, rid, pose)
+                for rid, pose in simulation.initial_poses.items()
+            ]
+        )
+    return sets
 
 
 def _check_controller(c: Checker, config: Config) -> None:
@@ -80,3 +105,32 @@ def _check_camera_faults(c: Checker, config: Config) -> None:
                 f"simulation.camera_faults[{i}].marker",
                 f"expected one of the configured markers {sorted(known)}, got {marker}; the fault would do nothing",
             )
+
+
+def _check_start_poses(c: Checker, config: Config, starts: list[tuple[str, str, tuple[float, float, float]]]) -> None:
+    """Every start (key path, robot id, (x m, y m, θ rad)): its body inside the arena, clear of the
+    obstacles and of the other robots' bodies (radius ``robot_geometry.body_radius``)."""
+    r, a = config.geometry.body_radius, config.arena
+    for k, (path, rid, (x, y, _)) in enumerate(starts):
+        at = f"robot {rid} at ({x:g}, {y:g}) m"
+        if not a.contains(x, y, margin=r):
+            c.problem(
+                path,
+                f"{at}: expected its body (radius {r:g} m) inside the arena "
+                f"[{a.x_min:g}, {a.x_max:g}] x [{a.y_min:g}, {a.y_max:g}] m",
+            )
+        for j, o in enumerate(config.obstacles):
+            gap = math.hypot(x - o.x, y - o.y) - o.radius - r
+            if gap < 0:
+                c.problem(
+                    path,
+                    f"{at}: its body (radius {r:g} m) overlaps obstacles[{j}] (at ({o.x:g}, {o.y:g}) m, "
+                    f"radius {o.radius:g} m) by {-gap * 100:.1f} cm",
+                )
+        for other_path, other, (ox, oy, _) in starts[:k]:
+            gap = math.hypot(x - ox, y - oy) - 2 * r
+            if gap < 0:
+                c.problem(
+                    path,
+                    f"{at}: its body (radius {r:g} m) overlaps robot {other}'s ({other_path}) by {-gap * 100:.1f} cm",
+                )

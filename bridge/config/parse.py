@@ -14,7 +14,7 @@ from .formation import parse_formation
 from .robots import parse_obstacles, parse_robots
 from .schema import CameraConfig, Config
 from .simulation import parse_simulation
-from .tuning import parse_controller, parse_geometry, parse_safety
+from .tuning import parse_controller, parse_geometry, parse_safety, parse_watch
 
 TOP_KEYS = (
     "control_period",
@@ -30,6 +30,7 @@ TOP_KEYS = (
     "simulation",
     "camera",
     "safety",
+    "watch",
 )
 REQUIRED_KEYS = ("robots", "formation", "trajectory", "arena")
 ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
@@ -55,6 +56,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     values["controller"] = parse_controller(c, top.get("controller"))
     values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
     values["safety"] = parse_safety(c, top.get("safety"))
+    values["watch"] = parse_watch(c, top.get("watch"))
     if "pose_source" in top:
         values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
     if "camera" in top:

@@ -2,7 +2,8 @@
 
 The parsers take every default from these dataclasses (and from the ones they
 hold: :class:`~bridge.control.params.ControllerParams`,
-:class:`~khepera.units.Geometry`, :class:`~bridge.safety.SafetyLimits`), never
+:class:`~khepera.units.Geometry`, :class:`~bridge.safety.SafetyLimits`,
+:class:`~bridge.watch.WatchLimits`), never
 from a second literal: a key that is absent is simply not passed.
 """
 
@@ -18,6 +19,7 @@ from ..control.avoidance import Circle
 from ..control.formation import Formation
 from ..control.params import ControllerParams
 from ..safety import Arena, SafetyLimits
+from ..watch import WatchLimits
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,8 @@ class SimulationConfig:
     position_noise: float = 0.0
     heading_noise: float = 0.0
     initial_poses: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    random_placed: tuple[str, ...] = ()
+    """The robots whose ``initial_poses`` were drawn by ``random_initial_poses``."""
     firmware: tuple[int, int] = (3, 0)
     faults: dict[str, dict[str, Any]] = field(default_factory=dict)
     """robot id → :class:`sim.FaultPlan` fields, typed and validated (``start``/``stop`` s)."""
@@ -92,6 +96,8 @@ class Config:
     simulation: SimulationConfig | None = None
     camera: CameraConfig | None = None
     safety: SafetyLimits = field(default_factory=SafetyLimits)
+    watch: WatchLimits = field(default_factory=WatchLimits)
+    """When the runtime reports a robot stuck or oscillating."""
 
 
 def default(cls: type, name: str) -> Any:

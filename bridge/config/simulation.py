@@ -22,6 +22,9 @@ SIMULATION_KEYS = (
     "battery",
 )
 FIRMWARE = re.compile(r"([0-9]{1,3})(?:\.([0-9]{1,3}))?")
+KNOWN_FIRMWARE = (2, 3)
+"""Firmware major versions whose units :mod:`khepera.units` has measured (``FIRMWARE_BEFORE_3`` for
+2.x, ``FIRMWARE_FROM_3`` for 3.x): ``profile_for_version`` would run any other with a guess."""
 CAMERA_FAULT_KINDS = ("drop", "occlude", "duplicate")
 CAMERA_FAULT_KEYS = ("kind", "start", "stop", "marker", "x", "y")
 MIN_SEPARATION = 0.3
@@ -40,7 +43,8 @@ def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationC
     for key in ("position", "heading"):
         if key in noise:
             values[f"{key}_noise"] = c.number(noise[key], f"simulation.pose_noise.{key}", minimum=0.0)
-    values["initial_poses"] = _initial_poses(c, s, robot_ids, values.get("seed", default(SimulationConfig, "seed")))
+    seed = values.get("seed", default(SimulationConfig, "seed"))
+    values["initial_poses"], values["random_placed"] = _initial_poses(c, s, robot_ids, seed)
     if "firmware" in s:
         values["firmware"] = _firmware(c, s["firmware"])
     values["faults"] = _faults(c, s.get("faults"), robot_ids)
@@ -55,10 +59,11 @@ def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationC
 
 def _initial_poses(
     c: Checker, s: dict[Any, Any], robot_ids: list[str], seed: int
-) -> dict[str, tuple[float, float, float]]:
-    """Given start poses (m, m, rad), then seeded random ones for the robots without one."""
+) -> tuple[dict[str, tuple[float, float, float]], tuple[str, ...]]:
+    """Given start poses (m, m, rad), then seeded random ones for the robots without one; and those robots."""
     given = c.by_robot(s.get("initial_poses"), "simulation.initial_poses", robot_ids)
     poses = {k: c.point(v, f"simulation.initial_poses.{k}", 3) for k, v in given.items()}
+    random_placed: tuple[str, ...] = ()
     if "random_initial_poses" in s:
         path = "simulation.random_initial_poses"
         spec = c.mapping(s["random_initial_poses"], path, ("region", "min_separation"), ("region",))
@@ -70,23 +75,28 @@ def _initial_poses(
                 f"expected [x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max, got {list(region)}",
             )
         if not c.problems:
+            random_placed = tuple(r for r in robot_ids if r not in poses)
             try:
-                poses = {**random_poses(seed, region, separation, [r for r in robot_ids if r not in poses]), **poses}
+                poses = {**random_poses(seed, region, separation, list(random_placed)), **poses}
             except ValueError as error:
                 c.problem(path, f"{error}; enlarge the region or lower min_separation")
     missing = [r for r in robot_ids if r not in poses]
     if missing:
         c.problem("simulation.initial_poses", f"missing for robot(s) {missing}")
-    return poses  # type: ignore[return-value]
+    return poses, random_placed  # type: ignore[return-value]
 
 
 def _firmware(c: Checker, value: Any) -> tuple[int, int]:
-    """A firmware version written ``3.0`` (or ``3``) as (version, revision)."""
+    """A firmware version written ``3.0`` (or ``3``) as (version, revision), of a :data:`KNOWN_FIRMWARE` major."""
     match = FIRMWARE.fullmatch(str(value)) if isinstance(value, (str, int, float)) else None
     if isinstance(value, bool) or match is None:
         c.fail("simulation.firmware", "a version such as 3.0", value)
         return default(SimulationConfig, "firmware")
-    return int(match.group(1)), int(match.group(2) or 0)
+    version = int(match.group(1)), int(match.group(2) or 0)
+    if version[0] not in KNOWN_FIRMWARE:
+        known = " or ".join(f"{major}.x" for major in KNOWN_FIRMWARE)
+        c.fail("simulation.firmware", f"a firmware version the driver has units for ({known})", value)
+    return version
 
 
 def _faults(c: Checker, data: Any, robot_ids: list[str]) -> dict[str, dict[str, Any]]:

@@ -1,4 +1,4 @@
-"""The ``controller``, ``robot_geometry`` and ``safety`` sections: numbers with ranges that catch unit slips.
+"""The ``controller``, ``robot_geometry``, ``safety`` and ``watch`` sections: numbers with ranges that catch unit slips.
 
 Every range is documented in docs/configuration.md (a test holds the two together).
 """
@@ -12,6 +12,7 @@ from khepera.units import Geometry
 
 from ..control.params import ControllerParams
 from ..safety import SafetyLimits
+from ..watch import WatchLimits
 from .checker import Bound, Checker, join
 
 MILLISECONDS = "seconds, not milliseconds"
@@ -53,6 +54,15 @@ SAFETY_BOUNDS: dict[str, Bound] = {
 BLOCKED_MIN_SETPOINT_MAX = 100_000
 """Raw firmware speed units: the largest ``safety.blocked_min_setpoint``."""
 
+WATCH_BOUNDS: dict[str, Bound] = {
+    "stuck_time": Bound(None, 3600.0, "s", MILLISECONDS),
+    "min_progress": Bound(None, 1.0, "m", METRES),
+    "oscillation_time": Bound(None, 3600.0, "s", MILLISECONDS),
+}
+"""The accepted range of every watch limit but the integer ``oscillation_switches``."""
+OSCILLATION_SWITCHES_MAX = 100_000
+"""The largest ``watch.oscillation_switches``."""
+
 
 def _bounded_values(c: Checker, data: dict[Any, Any], path: str, bounds: dict[str, Bound]) -> dict[str, float]:
     """The keys of ``data`` that have a bound, read within it; a wrong one is left out (and reported)."""
@@ -90,3 +100,14 @@ def parse_safety(c: Checker, data: Any) -> SafetyLimits:
             d["blocked_min_setpoint"], "safety.blocked_min_setpoint", 1, BLOCKED_MIN_SETPOINT_MAX
         )
     return SafetyLimits(**values)
+
+
+def parse_watch(c: Checker, data: Any) -> WatchLimits:
+    """When a robot is reported stuck or oscillating; absent keys keep the :class:`WatchLimits` defaults."""
+    d = c.section(data, "watch", [f.name for f in fields(WatchLimits)])
+    values: dict[str, Any] = _bounded_values(c, d, "watch", WATCH_BOUNDS)
+    if "oscillation_switches" in d:
+        values["oscillation_switches"] = c.integer(
+            d["oscillation_switches"], "watch.oscillation_switches", 1, OSCILLATION_SWITCHES_MAX
+        )
+    return WatchLimits(**values)

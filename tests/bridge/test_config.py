@@ -12,9 +12,10 @@ import yaml
 from bridge.cli import default_scenario
 from bridge.config import MAX_DEPTH, MAX_FILE_BYTES, MAX_INT_CHARS, MAX_NODES, ConfigError, load_config, parse_config
 from bridge.config.loader import load_yaml
-from bridge.config.tuning import CONTROLLER_BOUNDS, GEOMETRY_BOUNDS, SAFETY_BOUNDS
+from bridge.config.tuning import CONTROLLER_BOUNDS, GEOMETRY_BOUNDS, SAFETY_BOUNDS, WATCH_BOUNDS
 from bridge.control.params import ControllerParams
 from bridge.safety import SafetyLimits
+from bridge.watch import WatchLimits
 from sim import FaultPlan
 
 
@@ -288,12 +289,19 @@ def test_every_numeric_controller_parameter_has_a_range_its_default_satisfies():
         assert bound.holds(getattr(ControllerParams(), key)), key
     for key, bound in SAFETY_BOUNDS.items():
         assert bound.holds(getattr(SafetyLimits(), key)), key
+    for key, bound in WATCH_BOUNDS.items():
+        assert bound.holds(getattr(WatchLimits(), key)), key
 
 
 def test_the_documentation_states_every_range():
     doc = (Path(__file__).parents[2] / "docs" / "configuration.md").read_text()
     rows = {line.split("|")[1].strip(): line for line in doc.splitlines() if line.startswith("| `")}
-    sections = (("controller", CONTROLLER_BOUNDS), ("robot_geometry", GEOMETRY_BOUNDS), ("safety", SAFETY_BOUNDS))
+    sections = (
+        ("controller", CONTROLLER_BOUNDS),
+        ("robot_geometry", GEOMETRY_BOUNDS),
+        ("safety", SAFETY_BOUNDS),
+        ("watch", WATCH_BOUNDS),
+    )
     for section, bounds in sections:
         for key, bound in bounds.items():
             row = next((row for name, row in rows.items() if f"{section}.{key}" in name), "")
@@ -432,3 +440,73 @@ def test_a_node_active_for_no_time_is_refused():
     data = fig7()
     data["formation"]["nodes"][1].update(active_from=20.0, active_until=10.0)
     assert "formation.nodes[1]: expected active_until > active_from, got 10.0 <= 20.0" in problems(data)
+
+
+# --- impossible set-ups: start poses, firmware; the watch section ---------------------------------
+
+
+@pytest.mark.parametrize(
+    ("pose", "expected"),
+    [
+        (
+            [1.05, 0.6, 0.0],
+            "simulation.initial_poses.3: robot 3 at (1.05, 0.6) m: its body (radius 0.065 m) overlaps obstacles[0] "
+            "(at (1.05, 0.55) m, radius 0.05 m) by 6.5 cm",
+        ),
+        ([0.05, 1.0, 0.0], "simulation.initial_poses.3: robot 3 at (0.05, 1) m: expected its body (radius 0.065 m)"),
+        ([3.5, 1.0, 0.0], "inside the arena [0, 3.2] x [0, 2] m"),
+        (
+            [0.45, 1.5, 0.0],
+            "simulation.initial_poses.3: robot 3 at (0.45, 1.5) m: its body (radius 0.065 m) overlaps robot 1's "
+            "(simulation.initial_poses.1) by 8.0 cm",
+        ),
+    ],
+    ids=["in an obstacle", "across a wall", "outside", "on another robot"],
+)
+def test_a_start_pose_that_cannot_be_is_refused_with_its_key_path(pose, expected):
+    data = fig7()
+    data["simulation"]["initial_poses"]["3"] = pose
+    assert expected in problems(data)
+
+
+def test_bodies_may_start_a_centimetre_apart_and_the_body_radius_is_the_geometrys():
+    data = fig7()
+    data["simulation"]["initial_poses"]["3"] = [0.4 + 0.13 + 0.011, 1.5, 0.0]  # 1.1 cm from robot 1, body to body
+    parse_config(data, "s.yaml", require_simulation=True)
+    assert "overlaps robot 1's" in problems(fig7(simulation=data["simulation"], robot_geometry={"body_radius": 0.08}))
+
+
+def test_an_odometry_start_pose_is_checked_too():
+    data = fig7()
+    data["robots"][1]["initial_pose"] = [0.65, 1.0, 0.0]
+    data["robots"][2]["initial_pose"] = [0.65, 1.1, 0.0]
+    text = problems(data)
+    assert "robots[1].initial_pose: robot 2 at (0.65, 1) m: its body (radius 0.065 m) overlaps obstacles[1]" in text
+    assert "robots[2].initial_pose: robot 3 at (0.65, 1.1) m: its body (radius 0.065 m) overlaps robot 2's" in text
+
+
+def test_a_random_placement_on_an_obstacle_is_refused_under_its_key():
+    data = yaml.safe_load(default_scenario().read_text())
+    data["obstacles"] = [{"x": 1.6, "y": 0.5, "radius": 0.4}]  # most of the placement region
+    text = problems(data)
+    assert "simulation.random_initial_poses: robot 1 at (" in text and "overlaps obstacles[0]" in text
+
+
+@pytest.mark.parametrize("firmware", ["9.9", "1.0", 4])
+def test_a_firmware_version_the_driver_has_no_units_for_is_refused(firmware):
+    text = problems(fig7(simulation={"firmware": firmware}))
+    assert (
+        f"simulation.firmware: expected a firmware version the driver has units for (2.x or 3.x), got {firmware!r}"
+        in (text)
+    )
+
+
+def test_the_watch_section_sets_when_a_robot_is_stuck_or_oscillating():
+    watch = {"stuck_time": 5.0, "min_progress": 0.02, "oscillation_switches": 4, "oscillation_time": 3.0}
+    config = parse_config(fig7(watch=watch), "s.yaml", require_simulation=True)
+    assert config.watch == WatchLimits(5.0, 0.02, 4, 3.0)
+    assert parse_config(fig7(), "s.yaml", require_simulation=True).watch == WatchLimits()
+    text = problems(fig7(watch={"stuck_time": 10000, "oscillation_switches": 2.5, "patience": 1}))
+    assert "watch.stuck_time: expected a number > 0 and <= 3600 (s), got 10000; seconds, not milliseconds" in text
+    assert "watch.oscillation_switches: expected an integer >= 1 and <= 100000, got 2.5" in text
+    assert "watch.patience: unknown key" in text

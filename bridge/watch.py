@@ -1,0 +1,131 @@
+"""Deadlock and livelock watch: robots that make no progress toward their node, or keep switching. Pure.
+
+The runtime feeds it one sample per robot per control period, from the row it logs: time (s), the
+node followed, the distance d (m) to it, the mode and the body avoided.
+
+* **stuck**: the robot's distance to its node has not fallen ``min_progress`` m below where it was
+  at its last progress for ``stuck_time`` s. Not counted: time on its node (d under the settle
+  tolerance), time without a node or without a distance (not seen, link down), time before its
+  start (it is not fed then). A new node starts afresh. A safety-stopped robot is counted: a robot
+  stopped for good next to an obstacle is exactly the deadlock this is for.
+* **oscillating**: more than ``oscillation_switches`` changes of mode or of the body avoided
+  (``attract`` → ``avoid-attractive``, ``stopped`` → ``attract``, obstacle 1 → obstacle 2 …)
+  within ``oscillation_time`` s. It ends once the window holds half as many.
+
+Each is reported once when it begins, as the event text the runtime logs and puts in the summary.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+from .runlog import SETTLE_TOLERANCE
+
+
+@dataclass(frozen=True)
+class WatchLimits:
+    """When a robot counts as stuck or oscillating; times s, lengths m."""
+
+    stuck_time: float = 10.0
+    """s without progress toward its node (off the node) before a robot is stuck."""
+    min_progress: float = 0.01
+    """m the distance must fall to count as progress (well above a camera's 2 mm of noise)."""
+    oscillation_switches: int = 10
+    """changes of mode or avoided body a robot may make within ``oscillation_time``."""
+    oscillation_time: float = 10.0
+    """s, the window in which switches are counted."""
+
+
+@dataclass
+class _Track:
+    node: int | None = None
+    reference: float = math.nan
+    """m, the distance at the robot's last progress."""
+    since: float | None = None
+    """s, since when it has made no progress (None: not counted now)."""
+    stuck_since: float | None = None
+    """s, the start of the current stuck episode (None: not stuck)."""
+    stuck_total: float = 0.0
+    """s, in stuck episodes that ended."""
+    state: tuple[str, str] | None = None
+    switches: deque[float] = field(default_factory=deque)
+    oscillating: bool = False
+
+
+class Watch:
+    """Per-robot progress and switching over one run.
+
+    Args:
+        limits: when to report.
+        tolerance: m, the distance under which a robot is on its node (not counted as stuck).
+    """
+
+    def __init__(self, limits: WatchLimits, tolerance: float = SETTLE_TOLERANCE) -> None:
+        self.limits = limits
+        self.tolerance = tolerance
+        self._tracks: dict[str, _Track] = {}
+
+    def step(self, robot: str, t: float, node: int | None, d: float, mode: str, body: str = "") -> list[str]:
+        """Note one sample at ``t`` (s): ``node`` followed (None: none), ``d`` (m, NaN: unknown),
+        ``mode`` and ``body`` avoided; return the events it raises (``"stuck: …"``, ``"oscillating: …"``)."""
+        track = self._tracks.setdefault(robot, _Track())
+        events = []
+        stuck = self._progress(track, t, node, d, mode)
+        if stuck:
+            events.append(stuck)
+        oscillating = self._switching(track, t, mode, body)
+        if oscillating:
+            events.append(oscillating)
+        return events
+
+    def stuck_time(self, robot: str, t: float) -> float:
+        """Seconds the robot has spent stuck up to ``t`` (s), counted from its last progress."""
+        track = self._tracks.get(robot)
+        if track is None:
+            return 0.0
+        ongoing = 0.0 if track.stuck_since is None else t - track.stuck_since
+        return track.stuck_total + ongoing
+
+    def _progress(self, track: _Track, t: float, node: int | None, d: float, mode: str) -> str:
+        """Update the no-progress stretch; the stuck event text when one begins now ('' otherwise)."""
+        counted = node is not None and not math.isnan(d) and d >= self.tolerance
+        since = track.since
+        if not counted or since is None or node != track.node or d < track.reference - self.limits.min_progress:
+            self._end_stuck(track, t)  # progress, or a fresh start
+            track.node, track.reference = node, d
+            track.since = t if counted else None
+            return ""
+        if track.stuck_since is not None:
+            return ""
+        elapsed = t - since
+        if elapsed < self.limits.stuck_time - 1e-9:
+            return ""
+        track.stuck_since = track.since
+        return f"stuck: {d:.2f} m from node {node}, no progress for {elapsed:.1f} s ({mode})"
+
+    @staticmethod
+    def _end_stuck(track: _Track, t: float) -> None:
+        if track.stuck_since is not None:
+            track.stuck_total += t - track.stuck_since
+            track.stuck_since = None
+
+    def _switching(self, track: _Track, t: float, mode: str, body: str) -> str:
+        """Count a change of (mode, body); the oscillating event text when an episode begins now."""
+        limits = self.limits
+        state = (mode, body)
+        if track.state is not None and state != track.state:
+            track.switches.append(t)
+        track.state = state
+        while track.switches and track.switches[0] <= t - limits.oscillation_time + 1e-9:
+            track.switches.popleft()
+        count = len(track.switches)
+        if track.oscillating:
+            track.oscillating = count > limits.oscillation_switches // 2
+            return ""
+        if count <= limits.oscillation_switches:
+            return ""
+        track.oscillating = True
+        where = f"{mode}, {body}" if body else mode
+        return f"oscillating: {count} changes of mode or avoided body in {limits.oscillation_time:.0f} s ({where})"

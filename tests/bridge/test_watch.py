@@ -1,0 +1,98 @@
+"""bridge.watch: stuck and oscillating robots, on synthetic (t, node, d, mode) sequences."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from bridge.watch import Watch, WatchLimits
+
+PERIOD = 0.02
+
+
+def feed(watch: Watch, samples, robot: str = "1") -> list[tuple[float, str]]:
+    """Feed (t, node, d, mode[, body]) samples; the (t, event) pairs raised."""
+    events = []
+    for t, node, d, mode, *body in samples:
+        events += [(round(t, 3), what) for what in watch.step(robot, t, node, d, mode, *body)]
+    return events
+
+
+def times(start: float, stop: float) -> list[float]:
+    return [start + k * PERIOD for k in range(round((stop - start) / PERIOD) + 1)]
+
+
+def test_a_robot_that_stays_put_off_its_node_is_stuck_once_after_stuck_time():
+    watch = Watch(WatchLimits())
+    events = feed(watch, [(t, 0, 1.10, "stopped") for t in times(0.0, 30.0)])
+    assert events == [(10.0, "stuck: 1.10 m from node 0, no progress for 10.0 s (stopped)")]
+    assert watch.stuck_time("1", 30.0) == pytest.approx(30.0)  # counted from its last progress
+
+
+def test_a_robot_closing_in_slowly_is_not_stuck():
+    watch = Watch(WatchLimits())
+    assert feed(watch, [(t, 0, 1.0 - 0.0015 * t, "attract") for t in times(0.0, 60.0)]) == []  # 1.5 mm/s
+
+
+def test_noise_is_not_progress():
+    watch = Watch(WatchLimits())
+    samples = [(t, 0, 0.5 + 0.004 * math.sin(7 * t), "avoid-repulsive") for t in times(0.0, 12.0)]
+    assert [t for t, _ in feed(watch, samples)] == [10.0]
+
+
+def test_time_on_the_node_without_a_node_or_unseen_does_not_count():
+    watch = Watch(WatchLimits())
+    samples = [(t, 0, 0.5, "attract") for t in times(0.0, 6.0)]
+    samples += [(t, 0, 0.01, "attract") for t in times(6.02, 20.0)]  # on its node (within 2 cm)
+    samples += [(t, None, math.nan, "stopped") for t in times(20.02, 40.0)]  # its node disappeared
+    samples += [(t, 0, math.nan, "stopped") for t in times(40.02, 50.0)]  # not seen
+    samples += [(t, 0, 0.5, "attract") for t in times(50.02, 59.0)]
+    assert feed(watch, samples) == []
+    assert feed(watch, [(t, 0, 0.5, "attract") for t in times(59.02, 61.0)]) == [
+        (60.02, "stuck: 0.50 m from node 0, no progress for 10.0 s (attract)")
+    ]
+
+
+def test_a_new_node_starts_afresh():
+    watch = Watch(WatchLimits())
+    samples = [(t, 0, 0.5, "attract") for t in times(0.0, 8.0)] + [(t, 2, 0.5, "attract") for t in times(8.02, 17.0)]
+    assert feed(watch, samples) == []
+
+
+def test_progress_ends_an_episode_and_a_second_one_is_reported_again():
+    watch = Watch(WatchLimits(stuck_time=5.0))
+    samples = [(t, 1, 0.8, "stopped") for t in times(0.0, 7.0)]
+    samples += [(t, 1, 0.8 - 0.05 * (t - 7.0), "attract") for t in times(7.02, 9.0)]  # 10 cm closer
+    samples += [(t, 1, 0.7, "stopped") for t in times(9.02, 16.0)]
+    events = feed(watch, samples)
+    (first, what), (second, again) = events
+    assert (first, what.split(",")[0]) == (5.0, "stuck: 0.80 m from node 1")
+    assert second == pytest.approx(14.0, abs=0.03) and again.startswith("stuck: 0.70 m from node 1")
+    # the first episode ran from 0 s to the first progress (1 cm closer, at 7.2 s); the second from 9 s on
+    assert watch.stuck_time("1", 16.0) == pytest.approx(7.2 + (16.0 - 9.0), abs=0.05)
+    assert watch.stuck_time("2", 16.0) == 0.0  # never fed
+
+
+def test_switching_mode_more_than_n_times_in_the_window_is_oscillating_once_per_episode():
+    watch = Watch(WatchLimits(oscillation_switches=10, oscillation_time=10.0))
+    flip = [(t, 0, 0.01, "attract" if int(t / 0.5) % 2 == 0 else "avoid-attractive") for t in times(0.0, 20.0)]
+    events = feed(watch, flip)
+    assert events == [(5.5, "oscillating: 11 changes of mode or avoided body in 10 s (avoid-attractive)")]
+    calm = [(t, 0, 0.01, "attract") for t in times(20.02, 30.0)]
+    assert feed(watch, calm) == []
+    assert [t for t, _ in feed(watch, [(t + 30.0, *rest) for t, *rest in flip])] == [35.5]
+
+
+def test_an_avoided_body_that_alternates_every_period_is_oscillating():
+    watch = Watch(WatchLimits())
+    samples = [(t, 0, 0.3, "avoid-repulsive", f"robot {2 + k % 2}") for k, t in enumerate(times(0.0, 1.0))]
+    assert feed(watch, samples) == [
+        (0.22, "oscillating: 11 changes of mode or avoided body in 10 s (avoid-repulsive, robot 3)")
+    ]
+
+
+def test_ten_switches_in_a_window_are_allowed():
+    watch = Watch(WatchLimits(oscillation_switches=10, oscillation_time=10.0))
+    samples = [(t, 0, 0.01, "attract" if int(t) % 2 == 0 else "avoid-repulsive") for t in times(0.0, 10.5)]
+    assert feed(watch, samples) == []  # a switch every second: 10 in any 10 s
