@@ -7,10 +7,12 @@ formation-bridge --config lab.yaml --rehearse            # the same real run aga
 formation-bridge plot runs/20261214-101500-lab/
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
 
-Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``). Exit
-status: 0 when the run reached its duration, 128 + the signal when a signal ended it (130 SIGINT,
-143 SIGTERM, 129 SIGHUP, 131 SIGQUIT), 1 when an error ended it, 2 for a configuration or
-command-line problem (no robot moved).
+Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``). The last
+line printed is the summary's verdict: ``OK``, or ``FAILED:`` and what failed. Exit status: 0 when
+the run reached its duration and the verdict is OK; 1 when it is not (a collision, a robot stuck,
+a robot not on its node at the end, a robot whose link is down) or an error ended the run; 128 +
+the signal when a signal ended it (130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT); 2 for a
+configuration or command-line problem (no robot moved).
 """
 
 from __future__ import annotations
@@ -45,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="formation-bridge",
         description="Formation navigation of Khepera III robots (Benzerrouk et al., IROS 2010).",
         epilog="Sub-commands: 'formation-bridge plot RUNDIR|LOG.csv [--out DIR]', 'formation-bridge stop PORT...'. "
-        "Exit status: 0 duration reached, 128+signal when interrupted, 1 error, 2 bad input.",
+        "Exit status: 0 duration reached and verdict OK; 1 verdict FAILED (a collision, a robot stuck or not on "
+        "its node at the end) or an error; 128+signal when interrupted; 2 bad input.",
     )
     parser.add_argument("--config", metavar="FILE.yaml", help="platform configuration")
     parser.add_argument(
@@ -274,7 +277,7 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any]) -> int:
     signum = received()
     if signum is not None:
         return exit_status(signum)
-    return status if summary["end_reason"] == "duration reached" else 1
+    return status if summary["end_reason"] == "duration reached" and summary["ok"] else 1
 
 
 def _plots(out: RunFolder, config: Config) -> int:
@@ -316,24 +319,36 @@ def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
 
 
 def _describe(summary: dict[str, Any], out: RunFolder) -> str:
+    """The closing lines: how the run ended, each robot, the events, the outputs; last the verdict."""
     lines = [
         f"run ended at t={summary['end_time']:.2f} s: {summary['end_reason']}; "
         f"collisions: {summary['collisions']['total']}; overruns: {summary['overruns']}"
     ]
-    for robot_id, stats in summary["robots"].items():
-        settle = stats["settle_time_after_start"]
-        error = stats["final_error"]
-        lines.append(
-            f"  robot {robot_id}: settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
-            f"final error {error if error is None else round(error, 4)} m, "
-            f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
-            f"switches {stats['switches']}"
-        )
+    lines.extend(f"  robot {robot_id}: {_describe_robot(stats)}" for robot_id, stats in summary["robots"].items())
     lines.extend(f"  t={e['t']:.2f} s robot {e['robot']}: {e['event']}" for e in summary["events"])
     lines.append(f"run folder: {out.folder}")
     lines.append(f"log: {out.log}")
     lines.append(f"summary: {out.summary}")
+    lines.append(summary["verdict"])
     return "\n".join(lines)
+
+
+def _describe_robot(stats: dict[str, Any]) -> str:
+    holds = {True: "holds its node", False: "NOT on its node", None: "no node at the end"}[stats["holds_node"]]
+    settle = stats["settle_time_after_start"]
+    error = stats["final_error"]
+    text = (
+        f"{holds}, settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
+        f"final error {error if error is None else round(error, 4)} m, "
+        f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
+        f"switches {stats['switches']}"
+    )
+    if stats["stopped_time"]:
+        reasons = ", ".join(f"{kind} {seconds:.1f} s" for kind, seconds in stats["stopped_reasons"].items())
+        text += f", safety-stopped {stats['stopped_time']:.1f} s ({reasons})"
+    if stats["stuck_time"]:
+        text += f", stuck {stats['stuck_time']:.1f} s"
+    return text
 
 
 def _plot_main(argv: list[str]) -> int:

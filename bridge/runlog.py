@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,14 +97,45 @@ def _format(value: Any) -> Any:
     return "" if value is None else value
 
 
+HOLD_TIME = 1.0
+"""s: a robot holds its node at the end when within :data:`SETTLE_TOLERANCE` of it for this long
+(or for all of its run, when that was shorter)."""
+STOP_KINDS = (
+    ("link failed", "link failed"),
+    ("no pose", "not seen"),
+    ("ms old", "pose too old"),
+    ("outside the arena", "outside the arena"),
+    ("from a robot body", "next to a robot"),
+    ("from a obstacle body", "next to an obstacle"),
+    ("battery low", "battery low"),
+    ("motor blocked", "motor blocked"),
+)
+"""(words in a ``safety`` reason, the kind of stop it is) for the summary's ``stopped_reasons``."""
+
+
+def stop_kind(reason: str) -> str:
+    """The kind of a safety stop (``next to an obstacle``) from its logged reason (which carries numbers)."""
+    for words, kind in STOP_KINDS:
+        if words in reason:
+            return kind
+    return re.sub(r"-?[0-9]+(\.[0-9]+)?", "#", reason)
+
+
 @dataclass
 class RobotStats:
-    """Per-robot figures accumulated during a run."""
+    """Per-robot figures accumulated during a run; times s, lengths m."""
 
     start_time: float
     last_above: float | None = None
-    first_row: bool = True
+    """s, the last time the robot was not within :data:`SETTLE_TOLERANCE` of its node (or not seen)."""
     final_error: float = math.nan
+    node: int | None = None
+    """The node of its last controlled row (None: it had none)."""
+    stopped_time: float = 0.0
+    stopped_reasons: dict[str, float] = field(default_factory=dict)
+    """kind of stop (:func:`stop_kind`) → s."""
+    last_stop: str = ""
+    """The kind of stop of its last row ('' when it was not stopped by the safety)."""
     min_obstacle_clearance: float = math.inf
     min_robot_clearance: float = math.inf
     switches: int = 0
@@ -124,10 +156,28 @@ class SummaryBuilder:
         return self.robots.setdefault(robot_id, RobotStats(start_time))
 
     def record_error(self, robot_id: str, t: float, d: float) -> None:
+        """Note the distance ``d`` (m, NaN: unknown) of the robot to its node at ``t`` (s)."""
         stats = self.robots[robot_id]
         if math.isnan(d) or d >= SETTLE_TOLERANCE:
             stats.last_above = t
         stats.final_error = d
+
+    def record_rows(self, rows: list[dict[str, Any]], period: float) -> None:
+        """Note one step's rows (as logged): distances, nodes, and ``period`` s of each safety stop."""
+        for row in rows:
+            stats = self.robots.get(row["robot"])
+            if stats is None:
+                continue
+            if "d" in row:  # the robot was seen and its controller ran
+                self.record_error(row["robot"], row["t"], row["d"])
+                stats.node = row.get("node")
+            else:
+                stats.last_above = row["t"]
+            reason = row.get("safety") or ""
+            stats.last_stop = stop_kind(reason) if row["mode"] == "stopped" and reason else ""
+            if stats.last_stop:
+                stats.stopped_time += period
+                stats.stopped_reasons[stats.last_stop] = stats.stopped_reasons.get(stats.last_stop, 0.0) + period
 
     def record_clearances(
         self, positions: dict[str, tuple[float, float]], obstacles: Sequence[Circle], body: float
@@ -157,30 +207,83 @@ class SummaryBuilder:
                 elif gap >= 0:
                     stats.in_robot_contact.discard(other)
 
-    def build(self, end_time: float, reason: str, extra: dict[str, Any]) -> dict[str, Any]:
+    def build(
+        self, end_time: float, reason: str, extra: dict[str, Any], stuck: dict[str, float] | None = None
+    ) -> dict[str, Any]:
+        """The summary at ``end_time`` (s); ``stuck``: robot id → s it spent stuck (:class:`bridge.watch.Watch`).
+
+        ``extra`` goes in as it is; its ``failed_robots`` (robot id → why its link is down) are robots
+        that do not hold their node.
+        """
+        failed = extra.get("failed_robots", {})
         robots = {}
         for robot_id, stats in sorted(self.robots.items()):
-            settled = None
-            if not math.isnan(stats.final_error) and stats.final_error < SETTLE_TOLERANCE:
-                settled = stats.start_time if stats.last_above is None else stats.last_above
-            robots[robot_id] = {
-                "start_time": stats.start_time,
-                "settle_time": settled,
-                "settle_time_after_start": None if settled is None else round(settled - stats.start_time, 3),
-                "final_error": _finite(stats.final_error),
-                "min_obstacle_clearance": _finite(stats.min_obstacle_clearance),
-                "min_robot_clearance": _finite(stats.min_robot_clearance),
-                "switches": stats.switches,
-            }
+            robots[robot_id] = self._robot_summary(stats, end_time, robot_id in failed)
+            robots[robot_id]["stuck_time"] = round((stuck or {}).get(robot_id, 0.0), 3)
+        collisions = {**self.collisions, "total": sum(self.collisions.values())}
+        failures = _failures(reason, robots, collisions["total"], failed)
         return {
             "end_time": round(end_time, 6),
             "end_reason": reason,
+            "ok": not failures,
+            "verdict": "FAILED: " + ", ".join(failures) if failures else "OK",
             "steps": self.steps,
-            "collisions": {**self.collisions, "total": sum(self.collisions.values())},
+            "collisions": collisions,
             "overruns": self.overruns,
             "robots": robots,
             **extra,
         }
+
+    @staticmethod
+    def _robot_summary(stats: RobotStats, end_time: float, link_down: bool) -> dict[str, Any]:
+        settled = None
+        if not math.isnan(stats.final_error) and stats.final_error < SETTLE_TOLERANCE:
+            settled = stats.start_time if stats.last_above is None else stats.last_above
+        holds = None
+        if stats.node is not None:
+            since = stats.start_time if stats.last_above is None else stats.last_above
+            held = end_time - since >= min(HOLD_TIME, end_time - stats.start_time) - 1e-9
+            holds = not link_down and stats.final_error < SETTLE_TOLERANCE and held
+        return {
+            "start_time": stats.start_time,
+            "settle_time": settled,
+            "settle_time_after_start": None if settled is None else round(settled - stats.start_time, 3),
+            "final_error": _finite(stats.final_error),
+            "holds_node": holds,
+            "stopped_time": round(stats.stopped_time, 3),
+            "stopped_reasons": {kind: round(seconds, 3) for kind, seconds in stats.stopped_reasons.items()},
+            "last_stop": stats.last_stop,
+            "min_obstacle_clearance": _finite(stats.min_obstacle_clearance),
+            "min_robot_clearance": _finite(stats.min_robot_clearance),
+            "switches": stats.switches,
+        }
+
+
+def _failures(reason: str, robots: dict[str, dict[str, Any]], collisions: int, failed: dict[str, str]) -> list[str]:
+    """What makes a run not a success, each in a few words (empty: it was one)."""
+    failures = [] if reason == "duration reached" else [f"ended early ({reason})"]
+    for robot_id, stats in robots.items():
+        if stats["holds_node"] is False:
+            failures.append(f"robot {robot_id} not on its node ({_why_off(stats, robot_id in failed)})")
+        if stats["stuck_time"] > 0:
+            failures.append(f"robot {robot_id} stuck {stats['stuck_time']:.0f} s")
+    if collisions:
+        failures.append(f"{collisions} collision{'s' if collisions > 1 else ''}")
+    return failures
+
+
+def _why_off(stats: dict[str, Any], link_down: bool) -> str:
+    """How far off a robot that does not hold its node is, and why when it is known."""
+    if link_down:
+        return "link down"
+    error = stats["final_error"]
+    if error is None:
+        where = "distance unknown"
+    elif error < SETTLE_TOLERANCE:
+        where = f"within {SETTLE_TOLERANCE * 100:.0f} cm for less than the last {HOLD_TIME:.0f} s"
+    else:
+        where = f"{error:.2f} m off"
+    return f"{where}, stopped: {stats['last_stop']}" if stats["last_stop"] else where
 
 
 def _finite(value: float) -> float | None:

@@ -10,7 +10,8 @@ T_e is counted and reported, never silently stretched.
 The safety supervisor (:mod:`bridge.safety`) overrides the controller: stale
 poses, leaving the arena, bodies about to touch, a low battery or a blocked
 motor stop that robot, with the reason in the log's ``safety`` column. A robot
-whose link fails leaves the formation alone (:mod:`bridge.links`). On any exit
+whose link fails leaves the formation alone (:mod:`bridge.links`). A robot that makes no progress
+toward its node, or keeps switching, is reported as it happens (:mod:`bridge.watch`). On any exit
 (end of run, Ctrl-C, SIGTERM, error) every reachable robot gets a stop command
 and a last log row with mode ``stopped`` and zero wheels.
 
@@ -37,6 +38,7 @@ from .platform import Platform
 from .runlog import RunLog, SummaryBuilder
 from .safety import SafetySupervisor
 from .signals import RunInterrupted, shielded
+from .watch import Watch
 
 __all__ = ["RunInterrupted", "Runtime", "scale_speeds"]
 
@@ -75,6 +77,7 @@ class Runtime:
         self.events: list[dict[str, Any]] = []
         self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._event)
         self.summary = SummaryBuilder()
+        self.watch = Watch(config.watch)
         self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, platform.obstacles())
         self.summary_result: dict[str, Any] | None = None
         self.error: Exception | None = None
@@ -126,8 +129,9 @@ class Runtime:
             reason = f"error: {type(error).__name__}: {error}"
         with shielded():
             self._stop_all()
+            stuck = {rid: self.watch.stuck_time(rid, self.t) for rid in self.robots}
             self.summary_result = self.summary.build(
-                self.t, reason, {"failed_robots": self.failed, "events": self.events}
+                self.t, reason, {"failed_robots": self.failed, "events": self.events}, stuck
             )
         return self.summary_result
 
@@ -166,10 +170,20 @@ class Runtime:
             self.params.robot_radius,
         )
         self.summary.steps += 1
+        self.summary.record_rows(rows, self.config.control_period)
+        self._watch(t, rows)
         self.run_log.write_step(rows)
 
+    def _watch(self, t: float, rows: list[dict[str, Any]]) -> None:
+        """Report robots that stop making progress toward their node, or keep switching (:mod:`bridge.watch`)."""
+        for row in rows:
+            rid = row["robot"]
+            node, d = row.get("node"), row.get("d", math.nan)
+            for what in self.watch.step(rid, t, node, d, row["mode"], row.get("obstacle") or ""):
+                self._event(t, rid, what)
+
     def _decide(
-        self, rid: str, t: float, poses: dict[str, Pose], nodes: dict[int, TargetState], claims: list[Any]
+        self, rid: str, poses: dict[str, Pose], nodes: dict[int, TargetState], claims: list[Any]
     ) -> AgentOutput | None:
         """The agent's output for a robot that is seen (None when it is not)."""
         pose = poses.get(rid)
@@ -187,7 +201,6 @@ class Runtime:
         agent = self.agents[rid]
         out = agent.step((pose.x, pose.y, pose.theta), nodes, self.platform.obstacles(), others, claims)
         self.summary.robots[rid].switches = agent.switches
-        self.summary.record_error(rid, t, out.d)
         return out
 
     def _control(
@@ -200,7 +213,7 @@ class Runtime:
         claims: list[Any],
         truth: dict[str, Pose] | None,
     ) -> dict[str, Any]:
-        out = self._decide(rid, t, poses, nodes, claims)
+        out = self._decide(rid, poses, nodes, claims)
         # a robot whose link failed is not a body to freeze next to: it may be moving, so freezing
         # in its way cannot help; the controller flees it instead (everyone yields to it)
         others_xy = [(p.x, p.y) for o, p in poses.items() if o != rid and o in self.robots and o not in self.failed]

@@ -18,6 +18,8 @@ from bridge.cli import default_scenario, main
 from tests.helpers import start_khepera_sim, stop_process
 
 FIG7 = default_scenario().parent / "fig7_obstacles.yaml"
+TOO_SHORT = 1
+"""The exit status of a run that reached its duration before the robots reached their nodes: FAILED."""
 
 
 def test_print_config_is_a_valid_commented_configuration(capsys, tmp_path):
@@ -31,15 +33,13 @@ def test_print_config_is_a_valid_commented_configuration(capsys, tmp_path):
     assert len(load_config(path).robots) == 3
 
 
-def test_mock_run_writes_log_summary_and_plots(tmp_path, capsys):
+def test_mock_run_writes_log_summary_and_plots_and_ends_with_its_verdict(tmp_path, capsys):
     log, summary, plots = tmp_path / "run.csv", tmp_path / "s.json", tmp_path / "plots"
     code = main(
         [
             "--mock",
             "--scenario",
             str(FIG7),
-            "--duration",
-            "4",
             "--log",
             str(log),
             "--summary",
@@ -51,6 +51,8 @@ def test_mock_run_writes_log_summary_and_plots(tmp_path, capsys):
     assert code == 0
     out = capsys.readouterr().out
     assert f"log: {log}" in out and f"summary: {summary}" in out
+    assert out.splitlines()[-1] == "OK"
+    assert "  robot 2: holds its node, settled 12.1 s after start" in out
     with log.open(newline="") as handle:
         header = next(csv.reader(handle))
     for column in (
@@ -74,6 +76,8 @@ def test_mock_run_writes_log_summary_and_plots(tmp_path, capsys):
         assert column in header
     data = json.loads(summary.read_text())
     assert data["end_reason"] == "duration reached" and set(data["robots"]) == {"1", "2", "3"}
+    assert data["ok"] is True and data["verdict"] == "OK"
+    assert all(stats["holds_node"] is True for stats in data["robots"].values())
     assert sorted(p.name for p in plots.iterdir()) == [
         "distance.png",
         "formation.png",
@@ -101,7 +105,7 @@ def test_speed_scale_slows_everything(tmp_path):
                 str(tmp_path / "s.json"),
             ]
         )
-        == 0
+        == TOO_SHORT
     )
     with log.open(newline="") as handle:
         speeds = [float(r["v"]) for r in csv.DictReader(handle) if r["v"]]
@@ -218,7 +222,7 @@ def _pairing_run(tmp_path, scenario):
 def test_pairing_check_passes_when_every_robot_wears_its_marker(tmp_path, capsys):
     path = _fig7_with(tmp_path)
     args = _pairing_run(tmp_path, path)
-    assert main(args) == 0
+    assert main(args) == TOO_SHORT
     assert "pairing check: every robot turned its own marker (3 robots)" in capsys.readouterr().out
 
 
@@ -234,7 +238,9 @@ def test_pairing_check_refuses_swapped_markers_and_names_them(tmp_path, capsys):
 
 
 def test_a_run_leaves_one_complete_run_folder_that_plot_needs_nothing_else_for(tmp_path, capsys):
-    assert main(["--mock", "--scenario", "fig7_obstacles", "--duration", "3", "--out", str(tmp_path / "run")]) == 0
+    assert (
+        main(["--mock", "--scenario", "fig7_obstacles", "--duration", "3", "--out", str(tmp_path / "run")]) == TOO_SHORT
+    )
     run = tmp_path / "run"
     assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
     from bridge.config import load_config
@@ -248,9 +254,52 @@ def test_a_run_leaves_one_complete_run_folder_that_plot_needs_nothing_else_for(t
     assert (run / "formation.png").exists()
 
 
+def test_a_short_run_says_which_robots_are_not_on_their_node_last_and_exits_1(tmp_path, capsys):
+    assert main(["--mock", "--scenario", "fig7_obstacles", "--duration", "2", "--out", str(tmp_path / "run")]) == 1
+    verdict = capsys.readouterr().out.splitlines()[-1]
+    assert verdict.startswith("FAILED: robot 1 not on its node (") and "robot 3 not on its node (" in verdict
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["verdict"] == verdict
+
+
+def test_a_robot_stopped_for_good_by_a_blocked_motor_is_stuck_and_fails_the_run(tmp_path, capsys, caplog):
+    path = _fig7_with(tmp_path, faults={"3": {"blocked": "both", "start": 0.0}})
+    assert main(["--mock", "--scenario", str(path), "--duration", "16", "--out", str(tmp_path / "run")]) == 1
+    captured = capsys.readouterr()
+    assert "robot 3: stuck: " in caplog.text  # logged as it happened (stderr, outside pytest)
+    verdict = captured.out.splitlines()[-1]
+    assert verdict.startswith("FAILED: robot 3 not on its node (") and "m off, stopped: motor blocked)" in verdict
+    assert verdict.endswith("robot 3 stuck 16 s")  # the others made it: only robot 3 is named
+    assert "robot 3: NOT on its node, settled never" in captured.out
+    assert "safety-stopped 15.0 s (motor blocked 15.0 s)" in captured.out
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [e["event"].split(":")[0] for e in summary["events"] if e["robot"] == "3"] == [
+        "left and right motor blocked",
+        "stuck",
+    ]
+
+
+def test_a_collision_fails_a_run_that_reached_its_duration(tmp_path, capsys):
+    from bridge.cli import _finish
+    from bridge.config import load_config
+    from bridge.control.avoidance import Circle
+    from bridge.runfolder import RunFolder
+    from bridge.runlog import SummaryBuilder
+
+    builder = SummaryBuilder()
+    builder.robot("1", 0.0)
+    builder.record_rows([{"t": 0.0, "robot": "1", "mode": "attract", "node": 0, "d": 0.001}], 0.02)
+    ok = builder.build(0.0, "duration reached", {"events": []})
+    assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "a"), "fig7"), ok) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "OK"
+    builder.record_clearances({"1": (1.0, 1.0)}, [Circle("obstacle 0", 1.0, 1.1, 0.05)], 0.065)
+    collided = builder.build(0.0, "duration reached", {"events": []})
+    assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "b"), "fig7"), collided) == 1
+    assert capsys.readouterr().out.splitlines()[-1] == "FAILED: 1 collision"
+
+
 def test_the_default_run_folder_is_new_for_every_run(tmp_path):
     for _ in range(2):
-        assert main(["--mock", "--duration", "0.5"]) == 0
+        assert main(["--mock", "--duration", "0.5"]) == TOO_SHORT
     folders = sorted((tmp_path / "runs").iterdir())  # the tests run in tmp_path
     assert len(folders) == 2 and all(f.name.split("-", 2)[2].startswith("fig6") for f in folders)
 

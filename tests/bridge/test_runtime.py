@@ -253,3 +253,29 @@ def test_a_full_disk_mid_run_is_an_orderly_stop_with_its_reason(tmp_path):
     assert summary["end_reason"] == "error: OSError: [Errno 28] No space left on device"
     assert summary["end_time"] == pytest.approx(0.2)
     assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))
+
+
+def test_a_robot_that_makes_no_progress_is_reported_stuck_as_it_happens(caplog):
+    platform = FakePlatform(_config())
+    platform.pose_age = lambda rid, t: 0.5 if rid == "2" else 0.0  # robot 2 is never seen fresh: always stopped
+    summary = Runtime(_config(), platform, RunLog(None)).run(11.0)
+    stuck = [e for e in summary["events"] if e["event"].startswith("stuck:")]
+    assert [(e["t"], e["robot"]) for e in stuck] == [(10.0, "2")]
+    assert stuck[0]["event"].endswith("m from node 1, no progress for 10.0 s (stopped)")
+    assert "robot 2: stuck: " in caplog.text  # logged when it happens, not only in the summary
+    robot = summary["robots"]["2"]
+    assert robot["holds_node"] is False and robot["stuck_time"] == pytest.approx(11.0)
+    assert robot["stopped_time"] == pytest.approx(11.02) and set(robot["stopped_reasons"]) == {"pose too old"}
+    assert summary["ok"] is False and summary["verdict"].startswith("FAILED: robot 2 not on its node (")
+    assert "stopped: pose too old), robot 2 stuck 11 s" in summary["verdict"]
+    assert summary["robots"]["1"]["holds_node"] is True and summary["robots"]["1"]["stuck_time"] == 0.0
+
+
+def test_a_robot_whose_node_disappears_has_no_node_to_hold():
+    data = yaml.safe_load(SCENE)
+    data["formation"]["nodes"][1]["active_until"] = 1.0
+    config = parse_config(data, "scene.yaml")
+    summary = Runtime(config, FakePlatform(config), RunLog(None)).run(6.0)
+    assert summary["robots"]["2"]["holds_node"] is None
+    assert summary["robots"]["1"]["holds_node"] is True
+    assert summary["verdict"] == "OK"
