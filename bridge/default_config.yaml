@@ -92,5 +92,5 @@ safety:                       # the supervisor's limits
 watch:                        # when a robot is reported stuck (the run FAILS) or oscillating (an event)
   stuck_time: 10.0            # s off its node without getting min_progress closer to it
   min_progress: 0.01          # m
-  oscillation_switches: 10    # changes of mode or of the body avoided ...
+  oscillation_switches: 20    # changes of mode or of the body avoided ...
   oscillation_time: 10.0      # s ... within this window

@@ -32,8 +32,10 @@ class WatchLimits:
     """s without progress toward its node (off the node) before a robot is stuck."""
     min_progress: float = 0.01
     """m the distance must fall to count as progress (well above a camera's 2 mm of noise)."""
-    oscillation_switches: int = 10
-    """changes of mode or avoided body a robot may make within ``oscillation_time``."""
+    oscillation_switches: int = 20
+    """changes of mode or avoided body a robot may make within ``oscillation_time``: an avoidance
+    makes 2 to 4, a crowded start up to 17 in 10 s; a robot chattering between attraction and
+    avoidance every few periods makes 20 in a second."""
     oscillation_time: float = 10.0
     """s, the window in which switches are counted."""
 

@@ -88,7 +88,7 @@ def test_an_avoided_body_that_alternates_every_period_is_oscillating():
     watch = Watch(WatchLimits())
     samples = [(t, 0, 0.3, "avoid-repulsive", f"robot {2 + k % 2}") for k, t in enumerate(times(0.0, 1.0))]
     assert feed(watch, samples) == [
-        (0.22, "oscillating: 11 changes of mode or avoided body in 10 s (avoid-repulsive, robot 3)")
+        (0.42, "oscillating: 21 changes of mode or avoided body in 10 s (avoid-repulsive, robot 3)")
     ]
 
 
