@@ -71,8 +71,9 @@ def test_link_faults_stop_only_that_robot_and_it_rejoins(runs, name):
         # the documented limit (README, "kept moving"): the stop cannot reach it, it keeps its last speed
         assert standstill is None, standstill
     assert resumed(rows, VICTIM, FAULT_START + 3.0)
-    # the victim is controlled again at the end and converges
+    # the victim is controlled again at the end and converges: the run is a success
     assert max_error(rows, VICTIM, DURATION - 2, DURATION) < 0.02
+    assert summary["verdict"] == "OK", summary["verdict"]
 
 
 def test_disconnect_releases_the_node_while_the_robot_is_away(runs):
@@ -89,11 +90,18 @@ def test_blocked_motor_stops_the_robot_for_good_with_a_message(runs):
     messages = [e["event"] for e in summary["events"] if e["robot"] == VICTIM]
     assert any("left motor blocked" in m for m in messages), messages
     assert not resumed(rows, VICTIM, FAULT_START + 1.3)
+    # the safety did its job, the formation did not: a person must come, the run FAILED (exit 1)
+    assert any(m.startswith("stuck: ") for m in messages), messages
+    assert summary["robots"][VICTIM]["holds_node"] is False and not summary["ok"]
+    assert (
+        summary["verdict"].startswith("FAILED: robot 1 not on its node (")
+        and "stopped: motor blocked" in (summary["verdict"])
+    )
 
 
 def test_dropped_camera_frames_stop_every_robot_within_one_period(runs):
     rows, summary = runs("camera frames dropped")
-    assert summary["collisions"]["total"] == 0
+    assert summary["collisions"]["total"] == 0 and summary["verdict"] == "OK", summary["verdict"]
     for robot in ("1", "2", "3"):
         delay = time_to_stop(rows, robot)
         # the last frame came up to one frame (40 ms) before the drop; stop when it is 200 ms old, at a period
@@ -103,7 +111,7 @@ def test_dropped_camera_frames_stop_every_robot_within_one_period(runs):
 
 def test_an_occluded_marker_stops_only_that_robot(runs):
     rows, summary = runs("one marker occluded")
-    assert summary["collisions"]["total"] == 0
+    assert summary["collisions"]["total"] == 0 and summary["verdict"] == "OK", summary["verdict"]
     delay = time_to_stop(rows, VICTIM)
     assert delay is not None and 0.2 - 0.04 <= delay <= 0.2 + 0.021
     assert resumed(rows, VICTIM, FAULT_START + 1.0)
@@ -114,7 +122,7 @@ def test_an_occluded_marker_stops_only_that_robot(runs):
 
 def test_a_duplicated_marker_id_does_not_move_the_robot(runs):
     rows, summary = runs("a marker id seen twice")
-    assert summary["collisions"]["total"] == 0
+    assert summary["collisions"]["total"] == 0 and summary["verdict"] == "OK", summary["verdict"]
     assert time_to_stop(rows, VICTIM) is None
     during = [r for r in rows if r["robot"] == VICTIM and FAULT_START <= r["t"] < FAULT_START + 2 and "x" in r]
     assert during and max(abs(r["x"] - r["x_true"]) + abs(r["y"] - r["y_true"]) for r in during) < 0.01
@@ -129,3 +137,4 @@ def test_low_battery_stops_the_robot_within_three_periods_with_a_message(runs):
     assert delay is not None and delay <= 0.061, delay
     assert not resumed(rows, VICTIM, 0.1)
     assert_others_go_on(rows, summary)
+    assert "robot 1 not on its node (" in summary["verdict"] and "stopped: battery low" in summary["verdict"]

@@ -71,6 +71,13 @@ def lab(**changes: Any) -> dict[str, Any]:
     return data
 
 
+SETTLING = lab(duration=7.0, trajectory={**LAB["trajectory"], "speed": 0.0})
+SETTLING["robots"][2]["initial_pose"] = [0.6, 0.6, 0.0]
+"""The lab with its structure standing still and robot 3 15 cm from its node: every robot is on its
+node within about 4 s and holds it to the end, so the run's verdict is OK (exit status 0). From
+LAB's starts robot 3 needs 10 s: a shorter run ends FAILED, exit status 1."""
+
+
 def write(path: Path, data: dict[str, Any]) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return path
@@ -300,18 +307,21 @@ def assert_interrupted(bridge: Bridge, rehearsal: Rehearsal, signum: int) -> Non
 # ---------------------------------------------------------------------- a complete run
 
 
+@pytest.mark.parametrize("rehearsal", [SETTLING], indirect=True, ids=["settling"])
 def test_a_complete_run_checks_pairing_runs_the_formation_and_stops_every_robot(rehearsal, tmp_path):
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=6.0))
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", SETTLING)
     run = tmp_path / "run"
     bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run))
-    assert bridge.finish() == 0, bridge.err
+    assert bridge.finish() == 0, bridge.out + bridge.err
+    assert bridge.out.splitlines()[-1] == "OK"
     assert "Traceback" not in bridge.err
     assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
     for rid, port in rehearsal.ports.items():
         assert f"robot {rid} on {port}: firmware 3.0, battery 7.90 V, marker {rid} seen" in bridge.out
     assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
     result = summary(run)
-    assert result["end_reason"] == "duration reached" and result["end_time"] == pytest.approx(6.0)
+    assert result["end_reason"] == "duration reached" and result["end_time"] == pytest.approx(7.0)
+    assert all(stats["holds_node"] for stats in result["robots"].values()), result["robots"]
     log = rows(run)
     moving = {row["robot"] for row in log if row["left"] not in ("", "0")}
     assert moving == {"1", "2", "3"}  # they did drive: "stopped afterwards" means something
@@ -438,7 +448,8 @@ def test_a_recorded_video_replays_at_its_rate_and_gives_fresh_poses(rehearsal, t
     render_recording(video, config, seconds=8.0)
     run = tmp_path / "run"
     bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--camera-source", str(video), "--out", str(run))
-    assert bridge.finish() == 0, bridge.err
+    assert bridge.finish() == 1, bridge.err  # the recording shows the robots standing at their starts
+    assert bridge.out.splitlines()[-1].startswith("FAILED: robot 1 not on its node (")
     assert "Traceback" not in bridge.err
     assert "the pairing check is skipped" in bridge.err and "pairing check:" not in bridge.out
     assert summary(run)["end_reason"] == "duration reached"
@@ -464,10 +475,11 @@ def test_a_link_killed_mid_run_stops_only_that_robot_and_the_others_finish(rehea
     bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run))
     wait_for(lambda: data_rows(run) >= 3 * 75, "1.5 s of log rows")
     rehearsal.unplug("2")
-    assert bridge.finish() == 0, bridge.err  # the run reached its duration; the failure is in the summary
+    assert bridge.finish() == 1, bridge.err  # the run reached its duration without robot 2: FAILED
     assert "Traceback" not in bridge.err
     result = summary(run)
     assert result["end_reason"] == "duration reached"
+    assert "robot 2 not on its node (link down)" in bridge.out.splitlines()[-1]
     assert list(result["failed_robots"]) == ["2"]
     assert [e["robot"] for e in result["events"] if "link failed" in e["event"]] == ["2"]
     assert "robot 2: link failed" in bridge.out
@@ -500,7 +512,8 @@ def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(t
     config = write(tmp_path / "lab.yaml", lab(duration=2.0))  # no ports, no camera source: the lab is emulated
     run = tmp_path / "run"
     bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run))
-    assert bridge.finish() == 0, bridge.err
+    assert bridge.finish() == 1, bridge.err  # 2 s are too short for robot 3 to reach its node: FAILED
+    assert "robot 3 not on its node (" in bridge.out.splitlines()[-1]
     assert "Traceback" not in bridge.err
     line = next(line for line in bridge.output.out if line.startswith("rehearsal "))
     assert "no real robot moves" in line and "robot 1 at (0.30, 0.30) m on /dev/pts/" in line
@@ -694,6 +707,8 @@ def test_a_signal_while_the_summary_is_written_leaves_it_whole(tmp_path, monkeyp
     result = {
         "end_time": 1.0,
         "end_reason": "duration reached",
+        "ok": True,
+        "verdict": "OK",
         "collisions": {"total": 0},
         "overruns": {},
         "robots": {},
