@@ -124,6 +124,13 @@ def test_bad_scenario_is_reported_without_traceback(tmp_path, capsys):
     assert "Traceback" not in err
 
 
+def test_help_says_when_the_exit_status_is_0(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "Exit status: 0 duration reached and verdict OK; 1 verdict FAILED (a collision, a robot stuck" in help_text
+
+
 def test_real_mode_needs_a_config_and_ports(tmp_path, capsys):
     assert main([]) == 2
     assert "real robots need --config" in capsys.readouterr().err
