@@ -1,5 +1,5 @@
 """``python -m bridge`` is ``formation-bridge``."""
 
-from .cli import entry
+from .entry import main
 
-entry()
+main()

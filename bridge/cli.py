@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import logging
+import math
 import os
 import sys
 from pathlib import Path
@@ -27,7 +29,7 @@ from typing import Any
 
 from khepera import Khepera3, KheperaError
 
-from .config import Config, ConfigError, load_config
+from .config import Config, ConfigError, check_duration, load_config
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
@@ -113,15 +115,6 @@ def default_scenario() -> Path:
     return scenario_path()
 
 
-def entry() -> None:
-    """The ``formation-bridge`` process: :func:`main`, then exit ignoring further stop signals.
-
-    The robots are stopped and the outputs written by the time :func:`main` returns; a Ctrl-C
-    pressed while the interpreter finalizes must not turn the exit status into a traceback.
-    """
-    raise SystemExit(main(exiting=True))
-
-
 def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     """Run one command; ``exiting``: the process ends next, so stop signals stay ignored afterwards."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -145,9 +138,13 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     try:
         with StopSignals(ignore_after=exiting):  # from before the first port opens to the last byte written
             return _run(args, argv)
-    except BrokenPipeError:  # the reader of our output went away (| head): not an error of the run
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
-        return 0
+    except OSError as error:
+        if error.errno not in (errno.EPIPE, errno.EIO):
+            raise
+        # our reader went away (| head, a closed terminal): the robots are stopped all the same
+        sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (silence the final flushes)
+        signum = received()
+        return 0 if signum is None else exit_status(signum)
     except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
         print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
         return exit_status(interruption.signum)
@@ -165,8 +162,12 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--camera is for --mock; on real robots set pose_source: camera"
     if not 0 < args.speed_scale <= 1:
         return f"--speed-scale must be in (0, 1], got {args.speed_scale}"
-    if args.duration is not None and not args.duration > 0:
-        return f"--duration must be > 0 s, got {args.duration}"
+    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
+        return f"--duration must be a finite number of seconds > 0, got {args.duration}"
+    if args.mock and args.config and args.scenario:
+        return "--mock takes one file: --scenario FILE (or --config FILE with a simulation section), not both"
+    if args.scenario and not args.mock:
+        return "--scenario is for --mock; real robots and --rehearse take --config FILE.yaml"
     if not args.mock and not args.config:
         return "real robots need --config FILE.yaml (or use --mock)"
     if args.mock and args.port:
@@ -199,44 +200,60 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         config = load_config(source)
         ports = {} if args.rehearse else resolve_ports(config, args.port)
     duration = args.duration or config.duration
+    if duration != config.duration:
+        check_duration(config, duration)
     plot = None if args.plot is None else ("" if args.plot is True else args.plot)
     name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
-        if args.rehearse:
-            config, ports = _rehearse(rehearsal, source, config, out)
-        changes: dict[str, Any] = {"duration": duration, "ports": ports}
-        with _open_platform(args, config, ports) as platform:
+        try:
+            if args.rehearse:
+                config, ports = _rehearse(rehearsal, source, config)
+            platform = rehearsal.enter_context(_open_platform(args, config, ports))
             refusal = _start(args, config, platform)
-            if refusal:
-                out.discard()
-                print(f"formation-bridge: {refusal}", file=sys.stderr)
-                return 2
-            out.write_config(source, changes, argv)
-            run_log = RunLog(out.log)
-            try:
-                runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
-                if sys.stdout.isatty():
-                    run_log.listeners.append(Progress(duration, sys.stdout))
-                summary = runtime.run(duration)
-                if runtime.error is not None:
-                    log.info("the error that ended the run", exc_info=runtime.error)
-            finally:
-                run_log.close()
+        except (KheperaError, RehearsalError, RunInterrupted) as error:
+            _not_started(out, str(error))
+            raise
+        if refusal:
+            _not_started(out, refusal.splitlines()[0])
+            print(f"formation-bridge: {refusal}", file=sys.stderr)
+            return 2
+        out.write_config(source, {"duration": duration, "ports": ports}, argv)
+        run_log = RunLog(out.log)
+        try:
+            runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
+            if sys.stdout.isatty():
+                run_log.listeners.append(Progress(duration, sys.stdout))
+            summary = runtime.run(duration)
+            if runtime.error is not None:
+                log.info("the error that ended the run", exc_info=runtime.error)
+        finally:
+            run_log.close()
     return _finish(config, out, summary)
 
 
-def _rehearse(
-    stack: contextlib.ExitStack, source: Path, config: Config, out: RunFolder
-) -> tuple[Config, dict[str, str]]:
+def _not_started(out: RunFolder, reason: str) -> None:
+    """A summary for a run that never started (a link that did not answer, a refused check, a signal)."""
+    summary = {
+        "end_time": 0.0,
+        "end_reason": f"not started: {reason}",
+        "ok": False,
+        "verdict": f"FAILED: not started ({reason})",
+        "robots": {},
+        "events": [],
+    }
+    try:
+        with shielded():
+            write_summary(out.summary, summary)
+    except OSError as error:
+        log.error("could not write %s: %s", out.summary, error)
+
+
+def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str]]:
     """Start the emulated lab of ``source`` (stopped with ``stack``); the configuration and ports to run on it."""
     from .rehearsal import RehearsalProcess
 
-    try:
-        rehearsal = stack.enter_context(RehearsalProcess(source))
-    except RehearsalError:
-        out.discard()
-        raise
+    rehearsal = stack.enter_context(RehearsalProcess(source))
     print(rehearsal.describe(config), flush=True)
     return rehearsal.configure(config), rehearsal.ports
 
@@ -264,16 +281,21 @@ def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
 
 def _finish(config: Config, out: RunFolder, summary: dict[str, Any]) -> int:
     """Summary file, plots and the closing lines; the exit status says how the run ended."""
-    status = 0
+    status, written = 0, True
     try:
         with shielded():  # a signal now must not leave an empty or half-written summary
             write_summary(out.summary, summary)
     except OSError as error:
         print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
-        status = 1
+        status, written = 1, False
     if out.plots is not None:
         status = max(status, _plots(out, config))
-    print(_describe(summary, out))
+    try:
+        print(_describe(summary, out, summary_written=written), flush=True)
+    except OSError as error:  # a terminal closed (SIGHUP) or a reader gone: the summary file has it all
+        if error.errno not in (errno.EPIPE, errno.EIO):
+            raise
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
     signum = received()
     if signum is not None:
         return exit_status(signum)
@@ -318,7 +340,7 @@ def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
     return True
 
 
-def _describe(summary: dict[str, Any], out: RunFolder) -> str:
+def _describe(summary: dict[str, Any], out: RunFolder, *, summary_written: bool = True) -> str:
     """The closing lines: how the run ended, each robot, the events, the outputs; last the verdict."""
     lines = [
         f"run ended at t={summary['end_time']:.2f} s: {summary['end_reason']}; "
@@ -328,7 +350,13 @@ def _describe(summary: dict[str, Any], out: RunFolder) -> str:
     lines.extend(f"  t={e['t']:.2f} s robot {e['robot']}: {e['event']}" for e in summary["events"])
     lines.append(f"run folder: {out.folder}")
     lines.append(f"log: {out.log}")
-    lines.append(f"summary: {out.summary}")
+    lines.append(f"summary: {out.summary}" if summary_written else f"summary: not written ({out.summary})")
+    late, steps = summary["overruns"].get("compute", 0), summary.get("steps", 0)
+    if late > 0.1 * max(1, steps):
+        lines.append(
+            f"warning: {late} of {steps} control periods ran late: "
+            "this machine is too busy for the control period (close other programs, or raise control_period)"
+        )
     lines.append(summary["verdict"])
     return "\n".join(lines)
 
@@ -358,12 +386,23 @@ def _plot_main(argv: list[str]) -> int:
     parser.add_argument("run", metavar="RUNDIR|LOG.csv", help="a run folder, or a run log CSV")
     parser.add_argument("--out", help="output folder (default: the run's folder)")
     parser.add_argument("--config", help="configuration the run used (default: the run folder's config.yaml)")
+    parser.add_argument("--force", action="store_true", help="replace panels already in the output folder")
     args = parser.parse_args(argv)
     run = Path(args.run)
     log_path = run / "run.csv" if run.is_dir() else run
     recorded = log_path.parent / "config.yaml"
     try:
-        from .plot import plot_run
+        from .plot import PANELS, plot_run
+
+        out = Path(args.out or log_path.parent)
+        existing = [name for name in PANELS if (out / name).exists()]
+        if existing and not args.force:
+            print(
+                f"formation-bridge plot: {out} already has {', '.join(existing)}; nothing is overwritten "
+                "(--out DIR for another folder, --force to replace them)",
+                file=sys.stderr,
+            )
+            return 2
 
         if args.config:
             config = load_config(args.config)
@@ -372,7 +411,7 @@ def _plot_main(argv: list[str]) -> int:
         else:
             config = None
             print(f"formation-bridge plot: no {recorded}: obstacles are not drawn (give --config)", file=sys.stderr)
-        written = plot_run(log_path, args.out or log_path.parent, config)
+        written = plot_run(log_path, out, config)
     except ImportError:
         print("formation-bridge plot: needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
         return 2

@@ -48,7 +48,7 @@ trajectory:                   # the main target
   # circle:   center: [1.6, 1.0], radius: 0.6, start_angle: -1.5707963, clockwise: false
   # polyline: waypoints: [[0.5, 1.0], [2.5, 1.0], [2.5, 1.5]]
   # pauses: [[10.0, 15.0]]    # s, windows in which the target stands still
-  # stop_time: 50.0           # s, the target stops for good
+  stop_time: 40.0             # s, the target stops for good (here 1.7 m on, the nodes still inside the arena)
 
 controller:                   # the paper's gains (docs/controller.md §7.2)
   v_max: 0.15                 # m/s

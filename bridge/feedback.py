@@ -57,6 +57,7 @@ class Progress:
         self.stream = stream
         self._next = 0.0
         self._written = False
+        self._gone = False
 
     def step(self, rows: list[dict[str, Any]]) -> None:
         if not rows or rows[0]["t"] + 1e-9 < self._next:
@@ -66,15 +67,23 @@ class Progress:
         on_node = sum(1 for d in errors if d < SETTLE_TOLERANCE)
         stopped = sum(1 for row in rows if row.get("mode") == "stopped")
         worst = f"{max(errors):.3f} m" if errors else "-"
-        self.stream.write(
+        self._write(
             f"\rt={rows[0]['t']:6.1f} / {self.duration:.0f} s  on node {on_node}/{len(rows)}  "
             f"worst error {worst}  stopped {stopped}   "
         )
-        self.stream.flush()
         self._written = True
 
     def close(self) -> None:
         if self._written:
-            self.stream.write("\n")
-            self.stream.flush()
+            self._write("\n")
             self._written = False
+
+    def _write(self, text: str) -> None:
+        """Write to the terminal; a terminal that went away (closed, SIGHUP) ends the progress line."""
+        if self._gone:
+            return
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except OSError:
+            self._gone = True

@@ -201,6 +201,17 @@ def resolve_ports(config: Config, overrides: list[str]) -> dict[str, str]:
     missing = [rid for rid, port in ports.items() if not port]
     if missing:
         raise ConfigError(config.source, [f"robots {missing} have no port (set robots[].port or --port ID=DEVICE)"])
+    owners: dict[str, str] = {}
+    for rid, port in ports.items():
+        if port in owners:
+            raise ConfigError(
+                config.source,
+                [
+                    f"robots {owners[port]!r} and {rid!r} are both on {port}: "
+                    "every robot needs its own link (--port ID=DEVICE)"
+                ],
+            )
+        owners[str(port)] = rid
     return {rid: str(port) for rid, port in ports.items()}
 
 
@@ -229,7 +240,11 @@ class RealPlatform(Platform):
         super().__init__()
         if config.pose_source not in ("camera", "odometry"):
             raise ConfigError(
-                config.source, ["pose_source: 'sim' is for --mock; on real robots use 'camera' or 'odometry'"]
+                config.source,
+                [
+                    f"pose_source: {config.pose_source!r} (the default) is for --mock; "
+                    "on real robots set pose_source: camera or odometry"
+                ],
             )
         self.config = config
         self.clock = clock or RealClock()

@@ -96,13 +96,6 @@ class RunFolder:
         if self.plots is not None:
             _writable_folder(self.plots, "--plot")
 
-    def discard(self) -> None:
-        """Remove the run folder if nothing was written in it (a run refused before it started)."""
-        try:
-            self.folder.rmdir()
-        except OSError:
-            pass
-
     def write_config(self, source: str | Path, changes: dict[str, Any], argv: list[str]) -> None:
         """``config.yaml`` (the file that ran, with ``changes`` applied at top level) and ``run.json``."""
         data = yaml.safe_load(Path(source).read_text(encoding="utf-8"))

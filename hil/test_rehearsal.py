@@ -59,7 +59,7 @@ LAB: dict[str, Any] = {
             {"distance": 0.25, "angle": -2.094},
         ]
     },
-    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03},
+    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03, "stop_time": 20.0},
     "controller": {"v_max": 0.12},
 }
 """Three robots under a 640x480 camera over a 1.6 m x 1.2 m table (small frames: CI has two cores)."""

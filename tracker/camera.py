@@ -88,6 +88,8 @@ def _read_yaml(path: str | Path) -> Any:
         return yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except OSError as error:
         raise TrackerError(f"{path}: cannot read ({error.strerror or error})") from error
+    except UnicodeDecodeError as error:
+        raise TrackerError(f"{path}: not a text file (byte {error.start} is not UTF-8); expected YAML") from error
     except yaml.YAMLError as error:
         raise TrackerError(f"{path}: not valid YAML ({error})") from error
 

@@ -13,6 +13,7 @@ across sections), :mod:`.parse` (:func:`parse_config`) and :mod:`.loader` (:func
 a bounded YAML reader that never gives a traceback).
 """
 
+from .checks import check_duration
 from .errors import ConfigError
 from .loader import MAX_DEPTH, MAX_FILE_BYTES, MAX_INT_CHARS, MAX_NODES, load_config
 from .parse import parse_config
@@ -28,6 +29,7 @@ __all__ = [
     "ConfigError",
     "RobotConfig",
     "SimulationConfig",
+    "check_duration",
     "load_config",
     "parse_config",
 ]

@@ -18,6 +18,8 @@ period, so from 2 on it grows instead of shrinking (eq. 20b at the control perio
 def check_setup(c: Checker, config: Config) -> None:
     """Add a problem for every impossible combination of sections in ``config``."""
     _check_controller(c, config)
+    check_structure_in_arena(c, config, config.duration)
+    _check_ports(c, config)
     _check_markers(c, config)
     _check_camera_faults(c, config)
     for starts in _start_pose_sets(config):
@@ -68,6 +70,55 @@ def _check_controller(c: Checker, config: Config) -> None:
         )
 
 
+STRUCTURE_SAMPLE = 0.1
+"""s between the instants at which the nodes are checked to stay inside the arena."""
+
+
+def check_structure_in_arena(c: Checker, config: Config, duration: float) -> None:
+    """Every active node keeps a robot's body inside the arena for the whole ``duration`` (s).
+
+    A node outside the arena cannot be held: its robot is stopped at the wall by the safety
+    supervisor and the run cannot succeed (the trajectory, its speed or the duration are wrong).
+    """
+    r, a = config.geometry.body_radius, config.arena
+    steps = int(duration / STRUCTURE_SAMPLE) + 1
+    for k in range(steps + 1):
+        t = min(duration, k * STRUCTURE_SAMPLE)
+        for node_id, state in config.formation.active_nodes(t).items():
+            if not a.contains(state.x, state.y, margin=r):
+                c.problem(
+                    f"formation.nodes[{node_id}]",
+                    f"leaves the arena at t = {t:.1f} s (at ({state.x:.2f}, {state.y:.2f}) m, a body of "
+                    f"{r:g} m must fit inside [{a.x_min:g}, {a.x_max:g}] x [{a.y_min:g}, {a.y_max:g}] m); "
+                    "shorten the duration, slow or stop the trajectory, or enlarge the arena",
+                )
+                return
+
+
+def check_duration(config: Config, duration: float) -> None:
+    """Raise :class:`ConfigError` when the structure cannot stay in the arena for ``duration`` s (``--duration``)."""
+    from .errors import ConfigError
+
+    c = Checker()
+    check_structure_in_arena(c, config, duration)
+    if c.problems:
+        raise ConfigError(config.source, [f"with --duration {duration:g}: {problem}" for problem in c.problems])
+
+
+def _check_ports(c: Checker, config: Config) -> None:
+    """No two robots on one port: two agents would drive one robot and leave the other uncontrolled."""
+    seen: dict[str, str] = {}
+    for i, robot in enumerate(config.robots):
+        if robot.port is None:
+            continue
+        if robot.port in seen:
+            c.problem(
+                f"robots[{i}].port", f"{robot.port} is already {seen[robot.port]}'s; every robot needs its own link"
+            )
+        else:
+            seen[robot.port] = f"robots[{i}]"
+
+
 def _check_markers(c: Checker, config: Config) -> None:
     camera = config.camera
     if config.pose_source == "camera" and camera is None:
@@ -111,8 +162,10 @@ def _check_start_poses(c: Checker, config: Config, starts: list[tuple[str, str, 
     """Every start (key path, robot id, (x m, y m, θ rad)): its body inside the arena, clear of the
     obstacles and of the other robots' bodies (radius ``robot_geometry.body_radius``)."""
     r, a = config.geometry.body_radius, config.arena
-    for k, (path, rid, (x, y, _)) in enumerate(starts):
+    for k, (path, rid, (x, y, theta)) in enumerate(starts):
         at = f"robot {rid} at ({x:g}, {y:g}) m"
+        if not -math.pi - 1e-9 <= theta <= math.pi + 1e-9:
+            c.problem(path, f"{at}: expected a heading in radians within [-pi, pi], got {theta:g} (degrees?)")
         if not a.contains(x, y, margin=r):
             c.problem(
                 path,

@@ -7,7 +7,7 @@ from typing import Any
 
 from ..safety import Arena
 from .camera import parse_camera
-from .checker import Checker
+from .checker import Bound, Checker
 from .checks import check_setup
 from .errors import ConfigError
 from .formation import parse_formation
@@ -37,6 +37,10 @@ ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
 POSE_SOURCES = ("sim", "odometry", "camera")
 
 
+CONTROL_PERIOD = Bound(0.001, 1.0, "s", "seconds, not milliseconds")
+"""The paper's T_e is 0.02 s; a period over a second is a unit slip (20 typed for 20 ms)."""
+
+
 def parse_config(data: Any, source: str, *, require_simulation: bool = False) -> Config:
     """Validate parsed YAML; raise :class:`ConfigError` listing every problem.
 
@@ -46,9 +50,10 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     c = Checker()
     top = c.mapping(data, "", TOP_KEYS, REQUIRED_KEYS)
     values: dict[str, Any] = {"source": source}
-    for key in ("control_period", "duration"):
-        if key in top:
-            values[key] = c.number(top[key], key, positive=True)
+    if "control_period" in top:
+        values["control_period"] = c.bounded(top["control_period"], "control_period", CONTROL_PERIOD)
+    if "duration" in top:
+        values["duration"] = c.number(top["duration"], "duration", positive=True)
     values["arena"] = _arena(c, top.get("arena", {}))
     values["robots"] = parse_robots(c, top.get("robots", []))
     values["obstacles"], obstacle_markers = parse_obstacles(c, top.get("obstacles"))

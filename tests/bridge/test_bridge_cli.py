@@ -168,6 +168,7 @@ def test_signal_stops_every_robot_and_completes_log_and_summary(tmp_path, signum
     slow = tmp_path / "long.yaml"
     data = yaml.safe_load(FIG7.read_text())
     data["duration"] = 100000.0
+    data["trajectory"]["stop_time"] = 30.0  # the structure stays in the arena however long the run
     slow.write_text(yaml.safe_dump(data))
     process = subprocess.Popen(
         [
@@ -343,3 +344,91 @@ def test_nothing_is_overwritten(tmp_path, capsys):
 def test_an_unknown_shipped_scenario_names_the_choices(capsys):
     assert main(["--mock", "--scenario", "fig8"]) == 2
     assert "shipped: fig6_triangle_to_diamond, fig7_obstacles" in capsys.readouterr().err
+
+
+LAB_ODOMETRY = """
+arena: {x_min: 0.0, x_max: 3.0, y_min: 0.0, y_max: 2.0}
+pose_source: odometry
+robots:
+  - {id: "1", port: /dev/pts/91, initial_pose: [0.5, 0.5, 0.0]}
+  - {id: "2", port: /dev/pts/92, initial_pose: [1.0, 0.5, 0.0]}
+formation: {nodes: [{distance: 0.3, angle: 3.14}, {distance: 0.3, angle: 1.57}]}
+trajectory: {type: line, start: [0.8, 1.0], heading: 0.0, speed: 0.02}
+"""
+
+
+def _lab(tmp_path, text=LAB_ODOMETRY):
+    path = tmp_path / "lab.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_two_robots_on_one_port_are_refused(tmp_path, capsys):
+    same = _lab(tmp_path, LAB_ODOMETRY.replace("/dev/pts/92", "/dev/pts/91"))
+    assert main(["--config", str(same)]) == 2
+    assert "robots[1].port: /dev/pts/91 is already robots[0]'s" in capsys.readouterr().err
+    lab = _lab(tmp_path)
+    assert main(["--config", str(lab), "--port", "2=/dev/pts/91"]) == 2
+    assert "robots '1' and '2' are both on /dev/pts/91" in capsys.readouterr().err
+
+
+def test_unit_slips_in_start_poses_and_periods_are_refused(tmp_path, capsys):
+    degrees = _lab(tmp_path, LAB_ODOMETRY.replace("[0.5, 0.5, 0.0]", "[0.5, 0.5, 90]"))
+    assert main(["--config", str(degrees)]) == 2
+    assert "robots[0].initial_pose: robot 1 at (0.5, 0.5) m: expected a heading in radians" in capsys.readouterr().err
+    period = _lab(tmp_path, "control_period: 20\n" + LAB_ODOMETRY)
+    assert main(["--config", str(period)]) == 2
+    assert "control_period: expected" in (err := capsys.readouterr().err) and "seconds, not milliseconds" in err
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--mock", "--duration", "inf"], "--duration must be a finite number of seconds > 0"),
+        (["--mock", "--scenario", "fig7_obstacles", "--config", "x.yaml"], "--mock takes one file"),
+        (["--config", "x.yaml", "--scenario", "fig7_obstacles"], "--scenario is for --mock"),
+    ],
+)
+def test_conflicting_or_impossible_options_are_refused(capsys, args, expected):
+    assert main(args) == 2
+    assert expected in capsys.readouterr().err
+
+
+def test_a_link_that_fails_at_start_leaves_a_summary_saying_so(tmp_path, capsys):
+    lab = _lab(tmp_path)
+    code = main(["--config", str(lab), "--port", "1=/dev/no-such-1", "--port", "2=/dev/no-such-2", "--out", "r"])
+    assert code == 1
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["ok"] is False and summary["end_reason"].startswith("not started: robot 1 (/dev/no-such-1)")
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_plot_does_not_overwrite_panels(tmp_path, capsys):
+    assert main(["--mock", "--scenario", "fig7_obstacles", "--duration", "2", "--out", "r", "--plot"]) == 1
+    capsys.readouterr()
+    assert main(["plot", "r"]) == 2
+    assert "already has formation.png" in capsys.readouterr().err
+    assert main(["plot", "r", "--force"]) == 0
+
+
+def test_a_terminal_that_went_away_ends_the_progress_line_quietly():
+    from bridge.feedback import Progress
+
+    class Gone:
+        def write(self, text):
+            raise OSError(5, "Input/output error")
+
+        def flush(self):
+            raise OSError(5, "Input/output error")
+
+    progress = Progress(10.0, Gone())  # type: ignore[arg-type]
+    progress.step([{"t": 0.0, "robot": "1", "d": 0.1, "mode": "attract"}])
+    progress.close()
+
+
+def test_a_structure_that_would_leave_the_arena_is_refused(tmp_path, capsys):
+    assert main(["--mock", "--scenario", "fig7_obstacles", "--duration", "2000"]) == 2
+    assert "with --duration 2000: formation.nodes[" in (err := capsys.readouterr().err) and "leaves the arena" in err
+    leaving = _lab(tmp_path, "duration: 200\n" + LAB_ODOMETRY)
+    assert main(["--config", str(leaving)]) == 2
+    assert "leaves the arena at t = " in capsys.readouterr().err

@@ -34,7 +34,7 @@ def _odometry_config(*robots):
     text = (
         "arena: {x_min: 0, x_max: 3, y_min: 0, y_max: 2}\npose_source: odometry\n"
         f"robots:\n{lines}\n"
-        "formation: {nodes: [{distance: 0.3, angle: 0}]}\ntrajectory: {type: line, speed: 0.0}\n"
+        "formation: {nodes: [{distance: 0.3, angle: 0}]}\ntrajectory: {type: line, start: [1.0, 1.0], speed: 0.0}\n"
     )
     return parse_config(yaml.safe_load(text), "odometry.yaml")
 

@@ -322,3 +322,13 @@ def test_bridge_on_a_real_link_takes_its_poses_from_a_recorded_video(tmp_path):
     assert seen, "no pose ever came from the video"
     assert float(seen[-1]["x"]) == pytest.approx(1.2, abs=0.003)
     assert float(seen[-1]["theta"]) == pytest.approx(0.5, abs=0.02)
+
+
+def test_a_binary_file_given_as_calibration_is_a_clear_error(tmp_path):
+    from tracker.calibration import Calibration
+    from tracker.errors import TrackerError
+
+    path = tmp_path / "frame.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
+    with pytest.raises(TrackerError, match=r"frame\.png: not a text file"):
+        Calibration.load(path)
