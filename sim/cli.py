@@ -16,6 +16,7 @@ from khepera.clock import RealClock
 
 from .errors import SimError
 from .faults import FaultPlan
+from .rules import RULE_SETS
 from .servers import PtyServer, RobotServer, TcpServer
 from .world import World
 
@@ -27,13 +28,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="khepera-sim",
         description="Serve emulated Khepera III robots that speak the real ASCII protocol.",
-        epilog="Example: khepera-sim --pty --robots 3   |   khepera-sim --tcp 127.0.0.1:0 --mute --start 5",
+        epilog="Example: khepera-sim --pty --robots 3   |   khepera-sim --tcp 127.0.0.1:0 --mute --start 5   |   "
+        "khepera-sim --pty --parser kh3server --icrnl off",
     )
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--pty", action="store_true", help="one pseudo-terminal per robot (open it as a serial port)")
     where.add_argument("--tcp", metavar="HOST:PORT", help="one TCP port per robot from PORT up (0 picks free ports)")
     parser.add_argument("--robots", type=int, default=1, metavar="N", help="number of robots (default 1)")
     parser.add_argument("--firmware", default="3.0", metavar="V.R", help="firmware version answered to B (default 3.0)")
+    parser.add_argument(
+        "--parser",
+        default="strict",
+        choices=RULE_SETS,
+        help="how command bytes are read: strict (default) answers $ to every form whose meaning differs between "
+        "servers; kh3server reads them as K-Team's kh3server does",
+    )
+    parser.add_argument(
+        "--icrnl",
+        default="on",
+        choices=("on", "off"),
+        help="whether the robot's port translates CR to LF, so \\r ends a command (default on, a freshly opened "
+        "tty; off: a port left raw, only \\n ends one)",
+    )
     parser.add_argument("--baudrate", type=int, default=115200, help="modelled line speed (default 115200)")
     parser.add_argument("--processing", type=float, default=0.0, metavar="S", help="firmware time per command, seconds")
     parser.add_argument(
@@ -110,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
                 0.0,
                 firmware_version=(int(version), int(revision or 0)),
                 seed=args.seed + index,
+                rules=args.parser,
             )
             robot.faults = plan
             options = {
@@ -117,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                 "processing": args.processing,
                 "seed": args.seed + index,
                 "spin": args.spin,
+                "icrnl": args.icrnl == "on",
             }
             if host_port is None:
                 servers.append(PtyServer(world, robot, **options))

@@ -1,9 +1,11 @@
 """An emulated Khepera III firmware: the ASCII command set over a motor model.
 
 Bytes in, bytes out, with the grammar of the K-Team manual and kh3server
-(docs/protocol.md §2): one upper-case letter, comma-separated
-arguments with optional ``l``/``d`` width prefixes, answers in lower case ending
-in ``\\r\\n``, ``$`` for anything it does not accept.
+(docs/protocol.md §2): one upper-case letter, comma-separated arguments, answers in lower
+case ending in ``\\r\\n``, ``$`` for anything it does not accept. How a line's bytes are
+read is the robot's *rule set* (:mod:`sim.rules`): ``strict`` (the default) refuses every
+form whose meaning differs between the known servers; ``kh3server`` reads them the way
+K-Team's kh3server does (docs/protocol.md §5.1).
 
 Modelled:
 
@@ -17,19 +19,24 @@ Modelled:
 * ultrasound echoes (cm) within a 30° cone, 0.2-4 m, respecting the ``C,0`` mask
   and ``C,1`` echo count;
 * battery voltage draining with use; the relative timestamp (ms since ``Z``);
-* the Braitenberg mode ``A,0``/``A,1`` (a simple IR-driven reflex).
+* the Braitenberg mode ``A,0``/``A,1`` (a simple IR-driven reflex that updates the wheel
+  set-points every 20 ms, like kh3server's loop), left only by ``A,2``; under ``kh3server``
+  a second ``A,0`` nests (each ``A,2`` leaves one level, as its recursive loop does) and a
+  motion command inside the mode is overwritten at the next update; ``strict`` answers
+  ``$`` to both, since what they do differs between servers;
+* kh3server's binary ``X`` frame (67 bytes, ``kh3server`` rule set only).
 
 Not modelled (UNCONFIRMED on real robots, or not needed by a host): the exact
 IR value range, ultrasound amplitude/time physics, PID gains (``H`` is
-accepted and stored), LEDs (``K`` accepted), the binary ``X`` frame, wheel slip.
-Malformed arguments (wrong count, non-numeric) are answered ``$``; kh3server
-silently reads them as zero, the native firmware's behaviour is UNCONFIRMED.
+accepted and stored), LEDs (``K`` accepted), kh3server's own Braitenberg weights and its
+20 ms command latency inside the mode, wheel slip.
 """
 
 from __future__ import annotations
 
 import math
 import random
+import struct
 from collections.abc import Callable, Mapping
 from contextlib import AbstractContextManager
 from typing import Any, Protocol
@@ -38,7 +45,9 @@ from khepera.clock import Clock
 from khepera.protocol import IR_SENSOR_NAMES
 from khepera.units import FirmwareProfile, Geometry, profile_for_version
 
+from .errors import SimError
 from .faults import FaultPlan
+from .rules import RULE_SETS, Command, Kh3serverParser, parse_strict, wrap
 
 
 class Body(Protocol):
@@ -76,8 +85,18 @@ ACCELERATION_SCALE = 4000.0
 """Raw speed units per second² per unit of the ``J`` acceleration argument (assumed)."""
 DEFAULT_PROFILE = (15000, 10)
 """K-Team's default speed profile of trapezoidal moves: max speed, acceleration."""
-MAX_LINE = 82
-"""Longest command line (kh3server)."""
+DEFAULT_PID = {0: (620, 10, 3), 1: (600, 30, 20)}
+"""K-Team's default PID gains (Kp, Ki, Kd) of the speed (0) and position (1) loops (kh3server's ``initMot``)."""
+BRAITENBERG_PERIOD = 0.02
+"""Seconds between two set-point updates of the Braitenberg mode (kh3server's loop sleeps 20 ms)."""
+SETTLED = 1e-6
+"""Raw speed units: a wheel this close to its set-point is settled (see :meth:`Khepera3Firmware.settled`)."""
+MOTION_COMMANDS = frozenset("DFLMP")
+"""Commands that set the motors: ``strict`` refuses them during the Braitenberg mode."""
+REJECTED = b"$\r\n"
+X_FRAME = struct.Struct("<c11H11H4iI2s")
+"""kh3server's ``X`` frame: ``x``, 11 IR proximity and 11 ambient values (uint16 LE), left and
+right speed and position (int32 LE), the timestamp (uint32 LE), then ``\\n\\r``: 67 bytes."""
 
 IR_BEARINGS = {
     "back_left": math.radians(135),
@@ -117,6 +136,7 @@ class Khepera3Firmware:
             old unit scaling (0.047 mm/pulse, 144.01 units per mm/s).
         battery_voltage: initial battery voltage, volts.
         seed: seed of the sensor noise.
+        rules: the parser rule set, ``"strict"`` or ``"kh3server"`` (:mod:`sim.rules`).
     """
 
     def __init__(
@@ -127,25 +147,33 @@ class Khepera3Firmware:
         version: tuple[int, int] = (3, 0),
         battery_voltage: float = 7.9,
         seed: int = 0,
+        rules: str = "strict",
     ) -> None:
+        if rules not in RULE_SETS:
+            raise SimError(f"robot {robot_id!r}: parser must be one of {', '.join(RULE_SETS)}, got {rules!r}")
         self.world = world
         self.robot_id = robot_id
         self.version = version
+        self.rules = rules
+        self._kh3server = Kh3serverParser() if rules == "kh3server" else None
         self.profile: FirmwareProfile = profile_for_version(version[0])
         self.wheels = (_Wheel(), _Wheel())
         self._pulses_per_unit_second = self.profile.m_to_pulses(self.profile.speed_to_mps(1.0))
-        self._lag: dict[float, float] = {}
+        self._lag_dt = 0.0
+        self._lag = 0.0
         self.speed_profile = DEFAULT_PROFILE
         self.config = [4, 3, 0, 0, 0xFFFF, 12, 1]
-        self.pid = {0: (620, 10, 3), 1: (600, 30, 20)}
+        self.pid = dict(DEFAULT_PID)
         self.leds: dict[int, int] = {}
-        self.braitenberg = False
+        self.braitenberg_depth = 0
+        """Nesting of the Braitenberg mode: 0 off; kh3server enters it again on every ``A,0``."""
+        self._braitenberg_due = 0.0
         self.battery_voltage = battery_voltage
         self.used_mah = 0.0
         self.commands_handled = 0
         self._timestamp_origin = world.clock.now()
         self._rng = random.Random(seed)
-        self._handlers: dict[str, Callable[[list[int]], str | None]] = {
+        self._handlers: dict[str, Callable[[Command], str | bytes | None]] = {
             "A": self._braitenberg_mode,
             "B": self._version,
             "C": self._configure,
@@ -164,62 +192,68 @@ class Khepera3Firmware:
             "P": self._move_direct,
             "R": self._read_position,
             "V": self._battery,
+            "X": self._binary_frame,
             "Z": self._reset_timestamp,
         }
+
+    @property
+    def braitenberg(self) -> bool:
+        """True while the Braitenberg mode drives the wheels."""
+        return self.braitenberg_depth > 0
 
     # ------------------------------------------------------------------ commands
 
     def handle(self, line: bytes) -> bytes:
-        """Execute one command line (without or with its line end); return the answer."""
-        text = line.strip(b"\r\n")
-        if not text:
+        """Execute one command line (with or without one line end); return the whole answer, line end included.
+
+        An empty line gets no answer (``b""``).
+        """
+        if line.endswith(b"\n"):
+            line = line[:-1]
+        if line.endswith(b"\r"):
+            line = line[:-1]
+        if not line:
             return b""
         with self.world.lock:
             self.world.sync()
             self.commands_handled += 1
-            answer = self._dispatch(text)
-        return answer.encode("ascii") + b"\r\n"
+            return self._dispatch(line)
 
-    def _dispatch(self, text: bytes) -> str:
-        if len(text) > MAX_LINE:
-            return "$"
-        try:
-            decoded = text.decode("ascii")
-        except UnicodeDecodeError:
-            return "$"
-        letter, rest = decoded[0], decoded[1:]
-        handler = self._handlers.get(letter)
-        if handler is None or (rest and rest[0] != ","):
-            return "$"
-        args: list[int] = []
-        for field in rest[1:].split(",") if rest else []:
-            body = field[1:] if field[:1] in ("l", "d") else field
-            digits = body[1:] if body[:1] == "-" else body
-            if not digits.isdigit() or not digits.isascii() or len(field) > 12:
-                return "$"
-            args.append(int(body))
-        answer = handler(args)
-        return "$" if answer is None else answer
+    def _dispatch(self, line: bytes) -> bytes:
+        command = parse_strict(line) if self._kh3server is None else self._kh3server.parse(line)
+        if command is None:
+            return REJECTED
+        handler = self._handlers.get(command.letter)
+        if handler is None or (self._kh3server is None and self.braitenberg and command.letter in MOTION_COMMANDS):
+            return REJECTED
+        answer = handler(command)
+        if answer is None:
+            return REJECTED
+        return answer if isinstance(answer, bytes) else answer.encode("ascii") + b"\r\n"
 
-    @staticmethod
-    def _fits(args: list[int], count: int, lo: int = -(2**31), hi: int = 2**31 - 1) -> bool:
-        return len(args) == count and all(lo <= a <= hi for a in args)
-
-    def _braitenberg_mode(self, args: list[int]) -> str | None:
-        if not self._fits(args, 1, 0, 2):
+    def _braitenberg_mode(self, command: Command) -> str | None:
+        if command.argc != 1:
             return None
-        self.braitenberg = args[0] in (0, 1)
-        if not self.braitenberg:
-            self._set_mode("speed", 0, 0)
+        mode = command.args[0]
+        if mode == 2:
+            if self.braitenberg_depth:
+                self.braitenberg_depth -= 1
+                if not self.braitenberg_depth:
+                    self._set_mode("speed", 0, 0)  # kh3server stops the motors when it leaves the loop
+            return "a"
+        if mode not in (0, 1) or (self._kh3server is None and self.braitenberg):
+            return None
+        self.braitenberg_depth += 1
+        self._braitenberg_due = self.world.clock.now()
         return "a"
 
-    def _version(self, args: list[int]) -> str | None:
-        return None if args else f"b,{self.version[0]},{self.version[1]}"
+    def _version(self, command: Command) -> str:
+        return f"b,{self.version[0]},{self.version[1]}"
 
-    def _configure(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2, 0, 0xFFFF) or args[0] >= len(self.config):
-            return None
-        self.config[args[0]] = args[1]
+    def _configure(self, command: Command) -> str:
+        index, value = wrap(command.args[0], 16, signed=True), wrap(command.args[1], 16, signed=False)
+        if 0 <= index < len(self.config):
+            self.config[index] = value
         return "c"
 
     def _set_mode(self, mode: str, left: float, right: float) -> None:
@@ -230,87 +264,61 @@ class Khepera3Firmware:
             else:
                 wheel.target = float(value)
 
-    def _set_speed(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2):
-            return None
-        self.braitenberg = False
-        self._set_mode("speed", *args)
+    def _set_speed(self, command: Command) -> str:
+        self._set_mode("speed", *command.args[:2])
         return "d"
 
-    def _open_loop(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2):
-            return None
-        self.braitenberg = False
-        self._set_mode("open_loop", *args)
+    def _open_loop(self, command: Command) -> str:
+        self._set_mode("open_loop", *command.args[:2])
         return "l"
 
-    def _read_speed(self, args: list[int]) -> str | None:
-        if args:
-            return None
+    def _read_speed(self, command: Command) -> str:
         left, right = (round(w.speed) for w in self.wheels)
         return f"e,{left},{right}"
 
-    def _move_profile(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2):
-            return None
-        self.braitenberg = False
-        self._set_mode("profile", *args)
+    def _move_profile(self, command: Command) -> str:
+        self._set_mode("profile", *command.args[:2])
         return "f"
 
-    def _move_direct(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2):
-            return None
-        self.braitenberg = False
-        self._set_mode("position", *args)
+    def _move_direct(self, command: Command) -> str:
+        self._set_mode("position", *command.args[:2])
         return "p"
 
-    def _set_position(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2):
-            return None
-        for wheel, value in zip(self.wheels, args, strict=True):
+    def _set_position(self, command: Command) -> str:
+        for wheel, value in zip(self.wheels, command.args[:2], strict=True):
             shift = value - wheel.position
             wheel.position = float(value)
             wheel.target += shift
         return "i"
 
-    def _read_position(self, args: list[int]) -> str | None:
-        if args:
-            return None
+    def _read_position(self, command: Command) -> str:
         left, right = (_wrap_int32(round(w.position)) for w in self.wheels)
         return f"r,{left},{right}"
 
-    def _set_pid(self, args: list[int]) -> str | None:
-        if not self._fits(args, 4, -(2**15), 2**15 - 1) or args[0] not in (0, 1):
-            return None
-        self.pid[args[0]] = (args[1], args[2], args[3])
+    def _set_pid(self, command: Command) -> str:
+        kind, kp, ki, kd = (wrap(value, 16, signed=True) for value in command.args[:4])
+        self.pid[1 if kind else 0] = (kp, ki, kd)
         return "h"
 
-    def _set_speed_profile(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2, 0) or args[0] > OPEN_LOOP_LIMIT:
-            return None
-        self.speed_profile = (args[0], args[1])
+    def _set_speed_profile(self, command: Command) -> str:
+        max_speed, acceleration = command.args[:2]
+        self.speed_profile = (max(0, min(OPEN_LOOP_LIMIT, max_speed)), max(0, acceleration))
         return "j"
 
-    def _set_led(self, args: list[int]) -> str | None:
-        if not self._fits(args, 2, 0, 255):
-            return None
-        self.leds[args[0]] = args[1]
+    def _set_led(self, command: Command) -> str:
+        self.leds[wrap(command.args[0], 8, signed=False)] = wrap(command.args[1], 8, signed=False)
         return "k"
 
-    def _reset_motors(self, args: list[int]) -> str | None:
-        if args:
-            return None
-        self.braitenberg = False
+    def _reset_motors(self, command: Command) -> str:
         self._set_mode("speed", 0, 0)
         self.speed_profile = DEFAULT_PROFILE
+        self.pid = dict(DEFAULT_PID)
         return "m"
 
     def _timestamp(self) -> int:
         return int((self.world.clock.now() - self._timestamp_origin) * 1000.0) % 2**32
 
-    def _reset_timestamp(self, args: list[int]) -> str | None:
-        if args:
-            return None
+    def _reset_timestamp(self, command: Command) -> str:
         self._timestamp_origin = self.world.clock.now()
         return "z"
 
@@ -331,25 +339,31 @@ class Khepera3Firmware:
                 values.append(noise)
         return values
 
-    def _proximity(self, args: list[int]) -> str | None:
-        if args:
-            return None
+    def _masked_proximity(self) -> list[int]:
         mask = self.config[4]
-        values = [v if mask >> i & 1 else 0 for i, v in enumerate(self.proximity_values())]
-        return "n," + ",".join(map(str, values)) + f",{self._timestamp()}"
+        return [v if mask >> i & 1 else 0 for i, v in enumerate(self.proximity_values())]
 
-    def _ambient(self, args: list[int]) -> str | None:
-        if args:
-            return None
-        values = [AMBIENT_LEVEL + self._rng.randint(-30, 30) for _ in IR_SENSOR_NAMES]
-        return "o," + ",".join(map(str, values)) + f",{self._timestamp()}"
+    def _ambient_values(self) -> list[int]:
+        return [AMBIENT_LEVEL + self._rng.randint(-30, 30) for _ in IR_SENSOR_NAMES]
 
-    def _ultrasound(self, args: list[int]) -> str | None:
-        if not self._fits(args, 1, 1, 5):
-            return None
-        sensor = args[0]
+    def _proximity(self, command: Command) -> str:
+        return "n," + ",".join(map(str, self._masked_proximity())) + f",{self._timestamp()}"
+
+    def _ambient(self, command: Command) -> str:
+        return "o," + ",".join(map(str, self._ambient_values())) + f",{self._timestamp()}"
+
+    def _binary_frame(self, command: Command) -> bytes | None:
+        if self._kh3server is None:
+            return None  # kh3server's alone: the native firmware's X is UNCONFIRMED
+        speeds = [_wrap_int32(round(w.speed)) for w in self.wheels]
+        positions = [_wrap_int32(round(w.position)) for w in self.wheels]
+        proximity, ambient = self._masked_proximity(), self._ambient_values()
+        return X_FRAME.pack(b"x", *proximity, *ambient, *speeds, *positions, self._timestamp(), b"\n\r")
+
+    def _ultrasound(self, command: Command) -> str:
+        sensor = command.args[0]
         fields = [0] * 16
-        if self.config[0] >> (sensor - 1) & 1:
+        if 1 <= sensor <= 5 and self.config[0] >> (sensor - 1) & 1:
             geometry = self.world.robots[self.robot_id].geometry
             ranges = self.world.ranges(self.robot_id, US_BEARINGS[sensor - 1], math.radians(15), geometry.body_radius)
             echoes = [r for r in ranges if 0.20 <= r <= 4.0][: max(0, min(5, self.config[1]))]
@@ -365,17 +379,17 @@ class Khepera3Firmware:
         load = sum(abs(w.speed) for w in self.wheels) / (2 * OPEN_LOOP_LIMIT)
         return -(0.25 + 0.35 * load)
 
-    def _battery(self, args: list[int]) -> str | None:
-        if not self._fits(args, 1, 0, 5):
+    def _battery(self, command: Command) -> str | None:
+        selector = wrap(command.args[0], 16, signed=True)
+        if command.argc != 1 or not 0 <= selector <= 5:
             return None
-        selector = args[0]
         remaining = max(0.0, BATTERY_CAPACITY_MAH - self.used_mah)
         if selector == 0:
             return "v," + _fixed(self.battery_voltage - 1.6 * self.used_mah / BATTERY_CAPACITY_MAH)
         if selector in (1, 2):
             return "v," + _fixed(self.battery_current())
         if selector == 3:
-            return f"v,{int(remaining)}"
+            return f"v,{int(remaining):03d}"  # kh3server prints it %3.3u
         if selector == 4:
             return "v," + _fixed(31.5)
         return f"v,{int(100 * remaining / BATTERY_CAPACITY_MAH)}"
@@ -387,11 +401,12 @@ class Khepera3Firmware:
         robot = self.world.robots[self.robot_id]
         faults = robot.faults_active(now)
         blocked = faults.blocked if faults else ""
-        if self.braitenberg:
+        if self.braitenberg and now >= self._braitenberg_due - 1e-9:
             self._braitenberg_step()
-        lag = self._lag.get(dt)
-        if lag is None:
-            lag = self._lag[dt] = 1.0 - math.exp(-dt / MOTOR_TIME_CONSTANT)
+            self._braitenberg_due = now + BRAITENBERG_PERIOD
+        if dt != self._lag_dt:
+            self._lag_dt, self._lag = dt, 1.0 - math.exp(-dt / MOTOR_TIME_CONSTANT)
+        lag = self._lag
         pulses_per_unit_second = self._pulses_per_unit_second
         surface = []
         for side, wheel in zip(("left", "right"), self.wheels, strict=True):
@@ -406,6 +421,22 @@ class Khepera3Firmware:
             surface.append(self.profile.speed_to_mps(wheel.speed))
         self.used_mah += -self.battery_current() * 1000.0 * dt / 3600.0
         return surface[0], surface[1]
+
+    def settled(self, blocked: str = "") -> bool:
+        """True when nothing changes in the motors until the next command: the wheels are at their
+        set-point (within :data:`SETTLED`) or their target, or held by a ``blocked`` fault, and the
+        Braitenberg mode is off. A settled robot drives on exact arcs over any time step."""
+        if self.braitenberg:
+            return False
+        for side, wheel in zip(("left", "right"), self.wheels, strict=True):
+            if blocked in (side, "both"):
+                continue
+            if wheel.mode in ("speed", "open_loop"):
+                if abs(wheel.setpoint - wheel.speed) > SETTLED:
+                    return False
+            elif wheel.speed != 0.0 or wheel.position != wheel.target:
+                return False
+        return True
 
     def _position_step(self, wheel: _Wheel, dt: float, pulses_per_unit_second: float) -> None:
         max_speed, acceleration_arg = self.speed_profile

@@ -1,11 +1,24 @@
-"""The serial line of one emulated robot: byte times, line framing and link faults.
+"""The serial line of one emulated robot: byte times, line framing, bounded buffers and link faults.
 
 Host bytes arrive one byte time apart (10 bits per byte: 86.8 µs at 115200
-baud). A command is executed when its line end arrives; each answer byte
+baud). A command is executed when its line end arrives (where a line ends is the
+robot's rule set and the port's ``icrnl`` flag: :mod:`sim.rules`); each answer byte
 becomes readable one byte time after the previous one, plus the firmware's
 processing time and any injected delay. Like kh3server, the robot discards
 input that arrives between a line end and the start of its answer (kh3server
 flushes its input before it writes), so hosts must not pipeline.
+
+A UART, not a pipe: the robot never waits for the host.
+
+* Output: at most :data:`TX_BUFFER` answer bytes wait for a host to read them;
+  an answer that does not fit is lost whole (counted in :attr:`LinkEndpoint.output_dropped`,
+  logged), and the robot goes on executing commands.
+* Input: a host can be at most :data:`RX_BACKLOG` bytes ahead of the wire (its serial
+  driver's transmit buffer); bytes written beyond that are lost (counted in
+  :attr:`LinkEndpoint.input_dropped`, logged). A real host's ``write`` would block there
+  instead; dropping keeps a flood from making the robot deaf for longer than the
+  backlog's byte time (0.36 s at 115200 baud). A line longer than the firmware's buffer
+  is cut there (:mod:`sim.rules`). Memory stays flat whatever the host sends.
 
 The endpoint only computes *when* bytes exist; the exposures decide how to wait
 for them: the URL handler charges a virtual link clock or sleeps, the pty and
@@ -14,11 +27,30 @@ TCP servers sleep in real time.
 
 from __future__ import annotations
 
+import logging
 import random
 from collections import deque
 
-from .firmware import MAX_LINE
+from .rules import StrictFramer, TtyFramer, framer_for
 from .world import EmulatedRobot, World
+
+log = logging.getLogger(__name__)
+
+TX_BUFFER = 4096
+"""Answer bytes the robot holds for a host that does not read them (a serial driver's receive buffer)."""
+RX_BACKLOG = 4096
+"""Bytes a host can have written ahead of the wire before more are lost."""
+
+
+class _Answer:
+    """One answer on its way: byte ``k`` of ``data`` is readable at ``start + (k + 1) · byte_time``."""
+
+    __slots__ = ("data", "start", "taken")
+
+    def __init__(self, start: float, data: bytes) -> None:
+        self.start = start
+        self.data = data
+        self.taken = 0
 
 
 class LinkEndpoint:
@@ -30,10 +62,20 @@ class LinkEndpoint:
         baudrate: bits per second; 10 bits per byte (8N1).
         processing: seconds the firmware takes between a line end and its answer.
         seed: seed of the fault injection's randomness.
+        icrnl: the robot's port translates a received CR to LF, so ``\\r`` ends a
+            command too (a freshly opened tty, as kh3server leaves it); ``False``
+            models a port left raw, where only ``\\n`` does.
     """
 
     def __init__(
-        self, world: World, robot: EmulatedRobot, *, baudrate: int = 115200, processing: float = 0.0, seed: int = 0
+        self,
+        world: World,
+        robot: EmulatedRobot,
+        *,
+        baudrate: int = 115200,
+        processing: float = 0.0,
+        seed: int = 0,
+        icrnl: bool = True,
     ) -> None:
         if baudrate <= 0:
             raise ValueError(f"baudrate must be > 0, got {baudrate!r}")
@@ -42,23 +84,54 @@ class LinkEndpoint:
         self.byte_time = 10.0 / baudrate
         self.processing = processing
         self._rng = random.Random(seed)
-        self._line = bytearray()
-        self._overlong = False
+        self._framer: StrictFramer | TtyFramer = framer_for(robot.firmware.rules, icrnl=icrnl)
         self._rx_free = -1.0
         self._busy_until = -1.0
-        self._out: deque[tuple[float, int]] = deque()
+        self._tx_free = -1.0
+        self._out: deque[_Answer] = deque()
+        self._pending = 0
+        self._input_lost_since_logged = 0
+        self._output_lost_since_logged = 0
         self.discarded = 0
         """Input bytes thrown away because they arrived while the robot was busy with a command."""
+        self.input_dropped = 0
+        """Input bytes lost because the host wrote more than :data:`RX_BACKLOG` ahead of the wire."""
+        self.output_dropped = 0
+        """Answer bytes lost because :data:`TX_BUFFER` was full (the host did not read)."""
+
+    @property
+    def icrnl(self) -> bool:
+        """Whether a ``\\r`` from the host ends a command line (see the class)."""
+        return self._framer.icrnl
+
+    @property
+    def buffered_input(self) -> int:
+        """Bytes of an unfinished command line held (bounded by the firmware's line buffer)."""
+        return self._framer.buffered
+
+    @property
+    def pending_output(self) -> int:
+        """Answer bytes not yet taken by the host (at most :data:`TX_BUFFER`)."""
+        return self._pending
 
     def disconnected(self, now: float) -> bool:
         """True while a disconnect fault is active."""
         faults = self.robot.faults_active(now)
         return bool(faults and faults.disconnect)
 
+    # ------------------------------------------------------------------ input
+
     def feed(self, data: bytes, t: float) -> None:
         """Host bytes written at time ``t`` (they then take their byte times to arrive)."""
         byte_time = self.byte_time
         first = max(t, self._rx_free)  # the first byte starts arriving here
+        ahead = int((first - t) / byte_time + 1e-9)  # bytes the host has queued before these
+        room = max(0, RX_BACKLOG - ahead)
+        if len(data) > room:
+            self._lose_input(len(data) - room)
+            data = data[:room]
+        if not data:
+            return
         self._rx_free = first + len(data) * byte_time
         i, n = 0, len(data)
         while i < n:
@@ -69,24 +142,20 @@ class LinkEndpoint:
                 self.discarded += busy - i
                 i = busy
                 continue
-            ends = [k for k in (data.find(b"\r", i), data.find(b"\n", i)) if k >= 0]
-            j = min(ends) if ends else n
-            chunk = data[i:j]
-            if len(self._line) + len(chunk) <= MAX_LINE:
-                self._line += chunk
-            else:
-                self._line.clear()
-                self._overlong = True
-            if j < n:  # a line end arrived
-                arrival = first + (j + 1) * byte_time
-                if self._overlong:
-                    self._overlong = False
-                    self._execute(b"\x00" * (MAX_LINE + 1), arrival)
-                elif self._line:
-                    line = bytes(self._line)
-                    self._line.clear()
-                    self._execute(line, arrival)
-            i = j + 1
+            i, line = self._framer.push(data, i)
+            if line is not None:
+                self._execute(line, first + i * byte_time)
+
+    def _lose_input(self, count: int) -> None:
+        if not self._input_lost_since_logged:
+            log.warning(
+                "robot %s: the host writes faster than %d baud can carry: input lost past %d bytes ahead",
+                self.robot.robot_id,
+                round(10.0 / self.byte_time),
+                RX_BACKLOG,
+            )
+        self.input_dropped += count
+        self._input_lost_since_logged += count
 
     def _execute(self, line: bytes, t: float) -> None:
         faults = self.robot.faults_active(t)
@@ -94,46 +163,100 @@ class LinkEndpoint:
             return
         answer = self.robot.firmware.handle(line)
         start = t + self.processing + (faults.delay if faults else 0.0)
-        ready = max(start, self._out[-1][0] if self._out else start)
-        for byte in answer:
-            if faults and faults.drop and self._rng.random() < faults.drop:
-                continue
-            if faults and faults.corrupt and self._rng.random() < faults.corrupt:
-                byte = self._rng.randrange(256)
-            ready += self.byte_time
-            self._out.append((ready, byte))
         self._busy_until = max(self._busy_until, start)
+        if faults and (faults.drop or faults.corrupt):
+            answer = self._damage(answer, faults.drop, faults.corrupt)
+        if answer:
+            self._send(answer, start)
+
+    def _damage(self, answer: bytes, drop: float, corrupt: float) -> bytes:
+        out = bytearray()
+        for byte in answer:
+            if drop and self._rng.random() < drop:
+                continue
+            if corrupt and self._rng.random() < corrupt:
+                byte = self._rng.randrange(256)
+            out.append(byte)
+        return bytes(out)
+
+    # ------------------------------------------------------------------ output
+
+    def _send(self, answer: bytes, start: float) -> None:
+        if self._pending + len(answer) > TX_BUFFER:
+            if not self._output_lost_since_logged:
+                log.warning(
+                    "robot %s: the host is not reading: answers lost past %d unread bytes (the robot goes on)",
+                    self.robot.robot_id,
+                    TX_BUFFER,
+                )
+            self.output_dropped += len(answer)
+            self._output_lost_since_logged += len(answer)
+            return
+        if self._output_lost_since_logged:
+            robot_id = self.robot.robot_id
+            log.info("robot %s: the host reads again; %d answer bytes were lost", robot_id, self.output_dropped)
+            self._output_lost_since_logged = 0
+        begin = max(start, self._tx_free)
+        self._out.append(_Answer(begin, answer))
+        self._pending += len(answer)
+        self._tx_free = begin + len(answer) * self.byte_time
+
+    def _ready(self, answer: _Answer, t: float) -> int:
+        """How many bytes of ``answer`` are readable at ``t`` (taken ones included)."""
+        elapsed = (t - answer.start) / self.byte_time + 1e-9
+        return len(answer.data) if elapsed >= len(answer.data) else max(0, int(elapsed))
 
     def next_ready(self) -> float | None:
         """When the next answer byte becomes readable, or ``None`` if none is pending."""
-        return self._out[0][0] if self._out else None
+        if not self._out:
+            return None
+        answer = self._out[0]
+        return answer.start + (answer.taken + 1) * self.byte_time
 
     def next_flush(self) -> float | None:
-        """When the pending output up to its next line end is readable, or ``None``.
+        """When the first pending answer is readable whole, or ``None``.
 
-        A server that writes at these times hands the host each answer line the
-        moment its line end would have arrived on the wire.
+        A server that writes at these times hands the host each answer in one piece the
+        moment its last byte would have arrived on the wire.
         """
-        for ready, byte in self._out:
-            if byte in (0x0D, 0x0A):
-                return ready
-        return self._out[-1][0] if self._out else None
+        if not self._out:
+            return None
+        answer = self._out[0]
+        return answer.start + len(answer.data) * self.byte_time
 
     def ready_count(self, t: float) -> int:
         """How many answer bytes are readable at time ``t``."""
         count = 0
-        for ready, _ in self._out:
-            if ready > t:
+        for answer in self._out:
+            ready = self._ready(answer, t)
+            count += ready - answer.taken
+            if ready < len(answer.data):
                 break
-            count += 1
         return count
 
     def take(self, t: float, size: int | None = None) -> bytes:
         """Remove and return the answer bytes readable at ``t`` (at most ``size``)."""
         out = bytearray()
-        while self._out and self._out[0][0] <= t and (size is None or len(out) < size):
-            out.append(self._out.popleft()[1])
+        while self._out and (size is None or len(out) < size):
+            answer = self._out[0]
+            ready = self._ready(answer, t)
+            end = ready if size is None else min(ready, answer.taken + size - len(out))
+            out += answer.data[answer.taken : end]
+            self._pending -= end - answer.taken
+            answer.taken = end
+            if answer.taken < len(answer.data):
+                break
+            self._out.popleft()
         return bytes(out)
+
+    def take_answers(self, t: float) -> list[bytes]:
+        """Remove and return the answers readable whole at ``t``, each in one piece."""
+        answers = []
+        while self._out and self._ready(self._out[0], t) == len(self._out[0].data):
+            answer = self._out.popleft()
+            answers.append(answer.data[answer.taken :])
+            self._pending -= len(answer.data) - answer.taken
+        return answers
 
     def discard_ready(self, t: float) -> None:
         """Drop the bytes already readable at ``t`` (the host flushed its input buffer)."""

@@ -14,6 +14,10 @@ Options:
 * ``firmware=<version>[.<revision>]``: firmware answered to ``B`` (default 3.0;
   2.x uses the old units);
 * ``battery=<volts>``: initial battery voltage of a created robot;
+* ``parser=strict|kh3server``: the parser rule set of a created robot (default ``strict``,
+  :mod:`sim.rules`); naming another rule set than an existing robot's is an error;
+* ``icrnl=1|0``: whether the robot's port translates CR to LF, so that ``\\r`` ends a
+  command too (default 1, a freshly opened tty; 0: a port left raw, only ``\\n`` does);
 * ``processing=<seconds>``: firmware time between a command and its answer;
 * ``seed=<int>``: seed of the fault injection and sensor noise;
 * fault options (:class:`~sim.faults.FaultPlan`): ``drop``, ``corrupt``,
@@ -38,12 +42,15 @@ from khepera.clock import LinkClock, RealClock, VirtualClock
 from .errors import SimError
 from .faults import FAULT_OPTIONS, FaultPlan
 from .link import LinkEndpoint
+from .rules import RULE_SETS
 from .world import World, get_world
 
 URL_FORM = (
-    "kh3sim://<robot-id>[?world=NAME&x=M&y=M&theta=RAD&firmware=V.R&battery=VOLTS&processing=S&seed=N&<fault>=...]"
+    "kh3sim://<robot-id>[?world=NAME&x=M&y=M&theta=RAD&firmware=V.R&battery=VOLTS&parser=strict|kh3server"
+    "&icrnl=1|0&processing=S&seed=N&<fault>=...]"
 )
-ROBOT_OPTIONS = ("world", "x", "y", "theta", "firmware", "battery", "processing", "seed")
+ROBOT_OPTIONS = ("world", "x", "y", "theta", "firmware", "battery", "parser", "icrnl", "processing", "seed")
+SWITCHES = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
 
 
 class Serial(SerialBase):
@@ -97,9 +104,19 @@ class Serial(SerialBase):
         where = f"URL {self.portstr!r}"
         seed = int(options.get("seed", zlib.crc32(robot_id.encode())))
         world = get_world(options["world"]) if "world" in options else World(RealClock())
+        rules = options.get("parser")
+        if rules is not None and rules not in RULE_SETS:
+            raise SimError(f"option parser={rules!r}: expected one of {', '.join(RULE_SETS)}")
+        icrnl = SWITCHES.get(options.get("icrnl", "1").lower())
+        if icrnl is None:
+            raise SimError(f"option icrnl={options['icrnl']!r}: expected 1 or 0")
         with world.lock:
             if robot_id in world.robots:
                 robot = world.robots[robot_id]
+                if rules is not None and rules != robot.firmware.rules:
+                    raise SimError(
+                        f"robot {robot_id!r} already runs the {robot.firmware.rules!r} parser, not {rules!r}"
+                    )
             else:
                 version, _, revision = options.get("firmware", "3.0").partition(".")
                 robot = world.add_robot(
@@ -110,6 +127,7 @@ class Serial(SerialBase):
                     firmware_version=(int(version), int(revision or 0)),
                     battery_voltage=float(options.get("battery", 7.9)),
                     seed=seed,
+                    rules=rules or "strict",
                 )
             fault_options = {k: v for k, v in options.items() if k in FAULT_OPTIONS}
             if fault_options:
@@ -123,8 +141,9 @@ class Serial(SerialBase):
             if robot.faults_active(world.clock.now()) and robot.faults.disconnect:
                 raise SimError(f"robot {robot_id!r} is disconnected (fault injected)")
             self._world = world
+            processing = float(options.get("processing", 0.0))
             self._link = LinkEndpoint(
-                world, robot, baudrate=self._baudrate, processing=float(options.get("processing", 0.0)), seed=seed
+                world, robot, baudrate=self._baudrate, processing=processing, seed=seed, icrnl=icrnl
             )
 
     def close(self) -> None:

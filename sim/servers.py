@@ -2,20 +2,35 @@
 
 Each robot gets one thread that moves bytes between its OS endpoint (the
 master side of a pty, or an accepted TCP connection) and its
-:class:`~sim.link.LinkEndpoint`, writing every answer when its last byte would
-have arrived at the modelled baud rate. With ``spin`` a thread polls instead of
+:class:`~sim.link.LinkEndpoint`, writing every answer in one ``write`` when its last
+byte would have arrived at the modelled baud rate, so that a host reading once per
+command gets the whole answer. With ``spin`` a thread polls instead of
 sleeping: it costs a core per robot but removes the operating system's wake-up
 latency (~0.1 ms), for timing measurements. A disconnect fault closes the TCP
 connection (the server accepts again once the fault is over) and makes a pty
-swallow traffic.
+swallow traffic. While its host is quiet a thread still brings the world up to date
+every :data:`WORLD_TICK` seconds, so the robots move on their own in real time.
+
+A UART, not a pipe: a server never blocks in ``write``. When its host does not read,
+answers past :data:`PTY_UNREAD_LIMIT` unread bytes on a pty (past
+:data:`TCP_UNSENT_LIMIT` bytes queued in the kernel on TCP) are lost whole, counted in
+:attr:`RobotServer.output_dropped` and logged, and the robot goes on executing commands.
+
+A pty cannot carry modem lines: Linux's pty driver answers ``ENOTTY`` to the modem-control
+ioctls (``TIOCMGET``, ``TIOCMSET``, ``TIOCMBIS``), so a client that sets DTR or RTS (.NET's
+``SerialPort`` with ``DtrEnable``/``RtsEnable``) fails on it; such a client needs the TCP
+exposure or a null-modem driver (tty0tty) instead.
 """
 
 from __future__ import annotations
 
+import array
+import fcntl
 import logging
 import os
 import select
 import socket
+import termios
 import threading
 import time
 import tty
@@ -30,18 +45,37 @@ SPIN = 0.0004
 """Seconds before an answer is due when the server stops sleeping and spins, for exact byte times."""
 IDLE_WAKE = 0.05
 """Longest sleep of a server thread with nothing to do, seconds."""
+WORLD_TICK = 0.1
+"""Seconds: a quiet server brings the world up to date at least this often."""
+PTY_UNREAD_LIMIT = 2048
+"""Unread bytes on a pty past which answers are lost (the kernel would block the writer at ~20 KiB)."""
+TCP_UNSENT_LIMIT = 16384
+"""Bytes queued in the kernel for a TCP host past which answers are lost."""
+TCP_SEND_BUFFER = 65536
+"""Send buffer asked of the kernel for each TCP host: well above :data:`TCP_UNSENT_LIMIT`, so a write never blocks."""
 
 
 class RobotServer(ABC):
     """Moves one robot's bytes between an OS endpoint and its emulated line."""
 
     def __init__(
-        self, world: World, robot: EmulatedRobot, *, baudrate: int, processing: float, seed: int, spin: bool = False
+        self,
+        world: World,
+        robot: EmulatedRobot,
+        *,
+        baudrate: int,
+        processing: float,
+        seed: int,
+        spin: bool = False,
+        icrnl: bool = True,
     ) -> None:
         self.world = world
         self.spin = spin
         self.robot = robot
-        self.link = LinkEndpoint(world, robot, baudrate=baudrate, processing=processing, seed=seed)
+        self.link = LinkEndpoint(world, robot, baudrate=baudrate, processing=processing, seed=seed, icrnl=icrnl)
+        self.output_dropped = 0
+        """Answer bytes lost because the host did not read them (on top of the link's own)."""
+        self._dropping = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, name=f"khepera-sim {robot.robot_id}", daemon=True)
 
@@ -71,6 +105,10 @@ class RobotServer(ABC):
     def _lost(self) -> None:
         """The peer went away or a disconnect fault is active."""
 
+    @abstractmethod
+    def _room(self, fd: int) -> int:
+        """How many more bytes the host can be sent before answers are lost."""
+
     def _serve(self) -> None:
         clock = self.world.clock
         while not self._stop.is_set():
@@ -83,6 +121,8 @@ class RobotServer(ABC):
                 continue
             with self.world.lock:
                 due = self.link.next_flush()
+                if now - self.world.time >= WORLD_TICK:
+                    self.world.sync()  # the robots move on their own, not only when commanded
             wait = 0.0 if self.spin else IDLE_WAKE if due is None else max(0.0, due - now - SPIN)
             try:
                 readable, _, _ = select.select([fd], [], [], wait)
@@ -109,21 +149,48 @@ class RobotServer(ABC):
         while clock.now() < due:
             pass  # the last few hundred microseconds: spin for an exact byte time
         with self.world.lock:
-            out = self.link.take(clock.now())
-        if out:
-            os.write(fd, out)
+            answers = self.link.take_answers(clock.now())
+        for answer in answers:
+            self._write(fd, answer)
+
+    def _write(self, fd: int, answer: bytes) -> None:
+        """Hand ``answer`` to the host in one write, or lose it whole if the host is not reading."""
+        if len(answer) <= self._room(fd):
+            try:
+                written = os.write(fd, answer)
+            except BlockingIOError:
+                written = 0
+            if written == len(answer):
+                if self._dropping:
+                    log.info("robot %s: the host reads again (%d bytes lost)", self.robot.robot_id, self.output_dropped)
+                    self._dropping = False
+                return
+            answer = answer[written:]  # only when the kernel's buffer ran out despite the limit
+        if not self._dropping:
+            log.warning("robot %s: the host is not reading: answers are lost (the robot goes on)", self.robot.robot_id)
+            self._dropping = True
+        self.output_dropped += len(answer)
 
 
 class PtyServer(RobotServer):
     """One robot behind a pseudo-terminal: hosts open ``address`` as a serial port."""
 
     def __init__(
-        self, world: World, robot: EmulatedRobot, *, baudrate: int, processing: float, seed: int, spin: bool = False
+        self,
+        world: World,
+        robot: EmulatedRobot,
+        *,
+        baudrate: int,
+        processing: float,
+        seed: int,
+        spin: bool = False,
+        icrnl: bool = True,
     ) -> None:
-        super().__init__(world, robot, baudrate=baudrate, processing=processing, seed=seed, spin=spin)
+        super().__init__(world, robot, baudrate=baudrate, processing=processing, seed=seed, spin=spin, icrnl=icrnl)
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         tty.setraw(self._master)
+        os.set_blocking(self._master, False)
         self._path = os.ttyname(self._slave)
 
     @property
@@ -132,6 +199,11 @@ class PtyServer(RobotServer):
 
     def _endpoint(self) -> int | None:
         return self._master
+
+    def _room(self, fd: int) -> int:
+        unread = array.array("i", [0])
+        fcntl.ioctl(self._slave, termios.FIONREAD, unread)  # what the host has not read yet
+        return PTY_UNREAD_LIMIT - unread[0]
 
     def _lost(self) -> None:
         # a pty cannot be unplugged; while disconnected it swallows what comes
@@ -166,8 +238,9 @@ class TcpServer(RobotServer):
         processing: float,
         seed: int,
         spin: bool = False,
+        icrnl: bool = True,
     ) -> None:
-        super().__init__(world, robot, baudrate=baudrate, processing=processing, seed=seed, spin=spin)
+        super().__init__(world, robot, baudrate=baudrate, processing=processing, seed=seed, spin=spin, icrnl=icrnl)
         self._listener = socket.create_server((host, port))
         self._listener.settimeout(IDLE_WAKE)
         self._client: socket.socket | None = None
@@ -189,9 +262,16 @@ class TcpServer(RobotServer):
         except TimeoutError:
             return None
         client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        client.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, TCP_SEND_BUFFER)
+        client.setblocking(False)
         log.info("robot %s: host connected from %s", self.robot.robot_id, peer)
         self._client = client
         return client.fileno()
+
+    def _room(self, fd: int) -> int:
+        queued = array.array("i", [0])
+        fcntl.ioctl(fd, termios.TIOCOUTQ, queued)  # SIOCOUTQ: bytes not yet acknowledged by the host
+        return TCP_UNSENT_LIMIT - queued[0]
 
     def _lost(self) -> None:
         if self._client is not None:

@@ -5,7 +5,14 @@ Robots are unicycles driven by the wheel speeds of their emulated firmware
 ``physics_dt`` seconds. The world is integrated lazily: anything that reads or
 commands a robot first brings the world up to ``clock.now()``. On a
 :class:`~khepera.clock.VirtualClock` the owner advances the clock; on a
-:class:`~khepera.clock.RealClock` the world follows wall time.
+:class:`~khepera.clock.RealClock` the world follows wall time (the pty and TCP servers
+also bring it up to date while their hosts are quiet).
+
+Physics does not wait for a command: over a gap longer than :data:`LONG_GAP` in which
+every robot is settled (wheels at their set-points or targets, no Braitenberg mode, no
+fault starting or ending), the wheel speeds are constant, so the world advances in one
+exact arc per robot instead of ``gap / physics_dt`` steps, and an answer after any idle
+time costs its byte time, not the idle time.
 
 Not modelled: collisions (bodies pass through each other and through obstacles;
 contacts are counted by whoever checks clearances), wheel slip, floor friction,
@@ -28,6 +35,9 @@ from khepera.units import DEFAULT_GEOMETRY, Geometry, wrap_angle
 from .errors import SimError
 from .faults import FaultPlan
 from .firmware import Khepera3Firmware
+
+LONG_GAP = 1.0
+"""Seconds: a gap at least this long in which every robot is settled is integrated in one step."""
 
 
 @dataclass(frozen=True)
@@ -140,8 +150,9 @@ class World:
         geometry: Geometry = DEFAULT_GEOMETRY,
         battery_voltage: float = 7.9,
         seed: int = 0,
+        rules: str = "strict",
     ) -> EmulatedRobot:
-        """Put a robot with a fresh firmware on the floor."""
+        """Put a robot with a fresh firmware on the floor; ``rules`` is its parser rule set (:mod:`sim.rules`)."""
         with self.lock:
             if robot_id in self.robots:
                 raise SimError(f"robot {robot_id!r} is already in this world")
@@ -150,7 +161,7 @@ class World:
                     raise SimError(f"robot {robot_id!r}: {label} must be finite, got {value!r}")
             self.sync()
             firmware = Khepera3Firmware(
-                self, robot_id, version=firmware_version, battery_voltage=battery_voltage, seed=seed
+                self, robot_id, version=firmware_version, battery_voltage=battery_voltage, seed=seed, rules=rules
             )
             robot = EmulatedRobot(robot_id, Pose(float(x), float(y), float(theta)), geometry, firmware)
             self.robots[robot_id] = robot
@@ -176,9 +187,25 @@ class World:
         with self.lock:
             target = self.clock.now()
             while self._t < target - 1e-12:
-                dt = min(self.physics_dt, target - self._t)
+                remaining = target - self._t
+                if remaining >= LONG_GAP and self._settled(self._t, target):
+                    self._step(remaining)  # constant wheel speeds: the arcs are exact over any step
+                    self._t = target
+                    break
+                dt = min(self.physics_dt, remaining)
                 self._step(dt)
                 self._t += dt
+
+    def _settled(self, start: float, end: float) -> bool:
+        """True when no robot's motion changes between world times ``start`` and ``end``."""
+        for robot in self.robots.values():
+            plan = robot.faults
+            if start < plan.start <= end or start < plan.stop <= end:
+                return False
+            faults = robot.faults_active(start)
+            if not robot.firmware.settled(faults.blocked if faults else ""):
+                return False
+        return True
 
     def _step(self, dt: float) -> None:
         for robot in self.robots.values():

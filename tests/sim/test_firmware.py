@@ -30,10 +30,11 @@ def test_line_ends_and_answers_end_in_crlf(fw, end):
     assert fw.handle(b"B" + end) == b"b,3,0\r\n"
 
 
-def test_prefixes_are_optional(fw):
+def test_the_manuals_prefixed_forms_are_accepted(fw):
     assert fw.handle(b"D,l1000,l-1000") == b"d\r\n"
-    assert fw.handle(b"D,1000,-1000") == b"d\r\n"
     assert [w.setpoint for w in fw.wheels] == [1000, -1000]
+    assert fw.handle(b"C,0,d31") == b"c\r\n" and fw.config[0] == 31
+    assert fw.handle(b"H,d1,d200,d5,d10") == b"h\r\n" and fw.pid[1] == (200, 5, 10)
 
 
 @pytest.mark.parametrize(

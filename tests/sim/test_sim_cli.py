@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import select
 import signal
 import time
+import tty
 
 import pytest
 
@@ -66,6 +68,35 @@ def test_fault_window_counts_from_the_emulators_start():
         with Khepera3(port, timeout=0.3, deadman=None) as robot:
             assert robot.version() == (3, 0)  # after --stop
     finally:
+        stop_process(process)
+
+
+def read_answer(fd: int, timeout: float = 1.0) -> bytes:
+    """Bytes up to the next ``\\r\\n`` from ``fd``, or what came before ``timeout``."""
+    out = b""
+    deadline = time.monotonic() + timeout
+    while not out.endswith(b"\r\n") and select.select([fd], [], [], max(0.0, deadline - time.monotonic()))[0]:
+        out += os.read(fd, 100)
+    return out
+
+
+def test_parser_and_icrnl_options_reach_the_robots():
+    process, robots = start_khepera_sim("--pty", "--parser", "kh3server", "--icrnl", "off")
+    fd = os.open(robots[0][1], os.O_RDWR | os.O_NOCTTY)
+    try:
+        tty.setraw(fd)
+        os.write(fd, b"B\r")
+        assert read_answer(fd, 0.3) == b""  # a port left raw: a bare \r ends no command
+        os.write(fd, b"\n")
+        assert read_answer(fd) == b"b,3,0\r\n"
+        os.write(fd, b"D,-5000,-5000\n")  # kh3server drops the '-'
+        assert read_answer(fd) == b"d\r\n"
+        time.sleep(0.3)
+        os.write(fd, b"E\n")
+        left, right = (int(v) for v in read_answer(fd).strip().split(b",")[1:])
+        assert left > 4000 and right > 4000  # forward, not reverse
+    finally:
+        os.close(fd)
         stop_process(process)
 
 

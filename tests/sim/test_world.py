@@ -55,6 +55,24 @@ def test_url_options_are_checked():
         serial.serial_for_url("kh3sim://")
 
 
+def test_parser_and_icrnl_url_options():
+    with sim.World(VirtualClock(), name="rules") as world:
+        port = serial.serial_for_url("kh3sim://1?world=rules&parser=kh3server&icrnl=0", baudrate=115200, timeout=0)
+        assert world.robot("1").firmware.rules == "kh3server"
+        port.write(b"D,-5000,-5000\r")
+        assert port.read(10) == b""  # a bare \r ends no command on a port left raw
+        port.write(b"\n")
+        port.link_clock.wait_until(port.link_clock.now() + 0.01)
+        assert port.read(10) == b"d\r\n"
+        assert [w.setpoint for w in world.robot("1").firmware.wheels] == [5000, 5000]
+        with pytest.raises(serial.SerialException, match="already runs the 'kh3server' parser, not 'strict'"):
+            serial.serial_for_url("kh3sim://1?world=rules&parser=strict")
+    with pytest.raises(serial.SerialException, match="parser='lenient': expected one of strict, kh3server"):
+        serial.serial_for_url("kh3sim://1?parser=lenient")
+    with pytest.raises(serial.SerialException, match="icrnl='maybe': expected 1 or 0"):
+        serial.serial_for_url("kh3sim://1?icrnl=maybe")
+
+
 def test_virtual_reads_charge_byte_times_to_the_link_clock():
     with sim.World(VirtualClock(), name="bytes") as world:
         port = serial.serial_for_url("kh3sim://1?world=bytes", baudrate=115200, timeout=0.5)
