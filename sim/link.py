@@ -130,6 +130,10 @@ class LinkEndpoint:
         if len(data) > room:
             self._lose_input(len(data) - room)
             data = data[:room]
+        elif self._input_lost_since_logged:
+            robot_id = self.robot.robot_id
+            log.info("robot %s: the host writes at the line rate again; %d bytes lost", robot_id, self.input_dropped)
+            self._input_lost_since_logged = 0
         if not data:
             return
         self._rx_free = first + len(data) * byte_time

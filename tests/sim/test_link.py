@@ -231,6 +231,28 @@ def test_tcp_loses_answers_whole_when_the_kernel_holds_too_many(monkeypatch):
         server.stop()
 
 
+def test_a_pty_flood_leaves_the_emulator_bounded_and_answering():
+    server, _ = serve("pty", baudrate=115200)
+    fd, close = open_host(server)
+    try:
+        flood = random.Random(2).randbytes(1_000_000)
+        for start in range(0, len(flood), 65536):
+            os.write(fd, flood[start : start + 65536])  # the server reads as fast as the host writes
+        link = server.link
+        assert link.input_dropped > 900_000
+        assert link.buffered_input <= MAX_LINE + 1 and link.pending_output <= TX_BUFFER
+        time.sleep(RX_BACKLOG * link.byte_time + 0.1)  # the backlog's byte time
+        termios.tcflush(fd, termios.TCIFLUSH)  # the host drops the answers to the garbage
+        os.write(fd, b"\nB\n")
+        answer = b""
+        while not answer.endswith(b"b,3,0\r\n") and select.select([fd], [], [], 1.0)[0]:
+            answer += os.read(fd, 100)
+        assert answer.endswith(b"b,3,0\r\n")  # before: deaf for the flood's 87 s of byte time
+    finally:
+        close()
+        server.stop()
+
+
 def test_the_world_moves_on_its_own_while_the_host_is_quiet():
     server, world = serve("pty")
     fd, close = open_host(server)
