@@ -105,7 +105,7 @@ def check_round_trip(robot: Khepera3) -> str:
         start = time.perf_counter()
         robot.set_speed(0, 0)
         times.append(time.perf_counter() - start)
-    limit = len(b"D,l0,l0\r") * BYTE_TIME_115200 + 3 * BYTE_TIME_115200
+    limit = len(b"D,l0,l0\n") * BYTE_TIME_115200 + 3 * BYTE_TIME_115200
     mean = statistics.fmean(times)
     _expect(max(times) < robot.timeout, f"a round trip took {max(times) * 1000:.1f} ms")
     return (

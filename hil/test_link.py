@@ -100,10 +100,10 @@ def test_check_link_on_a_robot_that_does_not_answer_prints_the_table_and_what_to
     text = capsys.readouterr().out
     assert code == 1
     assert elapsed < 1.5  # the first timeout skips the rest: one timeout for B, one for the final stop
-    assert re.search(r"\[FAIL\] version: LinkTimeout: .*no answer to b'B\\r'", text), text
+    assert re.search(r"\[FAIL\] version: LinkTimeout: .*no answer to b'B\\n'", text), text
     for check in CHECKS[1:]:
         assert f"[SKIP] {check.name}: not run: the link failed at 'version'\n" in text
-    assert re.search(r"\[FAIL\] final stop: LinkTimeout: .*no answer to b'D,l0,l0\\r'", text), text
+    assert re.search(r"\[FAIL\] final stop: LinkTimeout: .*no answer to b'D,l0,l0\\n'", text), text
     assert "summary: 1 ok, 2 failing, 8 skipped" in text
     assert re.search(r"^first failure: version: LinkTimeout", text, re.M), text
     assert_hints(text)
@@ -137,7 +137,7 @@ def test_garbled_answers_point_at_the_baud_rate_first():
 def test_a_timeout_after_the_robot_answered_does_not_skip_the_other_checks(monkeypatch, capsys):
     # one command that times out on a robot that answers the others (say, a firmware without R)
     def silent(robot):
-        raise LinkTimeout("no answer to b'R\\r' within 1 s")
+        raise LinkTimeout("no answer to b'R\\n' within 1 s")
 
     checks = (CHECKS[0], Check("encoders", False, silent), *CHECKS[3:5])
     monkeypatch.setattr(check_link_module, "CHECKS", checks)
@@ -146,7 +146,7 @@ def test_a_timeout_after_the_robot_answered_does_not_skip_the_other_checks(monke
     report = check_link("kh3sim://hil-silent-r")
     assert [r.status for r in report.checks] == [OK, FAIL, OK, OK]
     assert report.first_failure is report.checks[1] and report.final_stop.status == OK
-    assert "first failure: encoders: LinkTimeout: no answer to b'R\\r'" in capsys.readouterr().out
+    assert "first failure: encoders: LinkTimeout: no answer to b'R\\n'" in capsys.readouterr().out
 
 
 def test_a_real_port_run_collects_only_the_port_tests():

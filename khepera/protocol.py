@@ -5,7 +5,8 @@ with the width prefix the K-Team manual uses: ``l`` for 32-bit values, ``d`` for
 16-bit values, nothing for 8-bit values (``D,l20000,l20000``, ``C,0,d3``,
 ``G,3``). The answer starts with the same letter in lower case, followed by
 comma-separated decimal values, and ends in ``\\r\\n`` (``\\r`` or ``\\n`` alone are
-accepted too). ``$`` means the firmware rejected the command.
+accepted too). ``$`` means the firmware rejected the command. Encoded commands end in
+:data:`LINE_END` (``\\n``: the one line end every server reads, docs/protocol.md §1).
 
 Encoders check every argument's range and raise :class:`ValueError` naming the
 value and the range before anything could be sent. Parsers raise
@@ -22,15 +23,22 @@ from typing import NamedTuple
 
 from .errors import CommandRejected, ProtocolError
 
-LINE_END = b"\r"
-"""What the driver sends after a command (any of ``\\r``, ``\\n``, ``\\r\\n`` works)."""
+LINE_END = b"\n"
+"""What ends an encoded command. ``\\n`` ends a line on every server: kh3server reads a canonical
+tty, where ``\\r`` ends a line only if the port translates CR to LF (``ICRNL``), and ``\\r\\n``
+through such a port is two lines, the second one empty (docs/protocol.md §1)."""
 
 REJECTED = "$"
 
 INT32 = (-(2**31), 2**31 - 1)
 INT16 = (-(2**15), 2**15 - 1)
+UINT32 = (0, 2**32 - 1)
 UINT16 = (0, 2**16 - 1)
 UINT8 = (0, 255)
+MAGNITUDE15 = (-(2**15 - 1), 2**15 - 1)
+"""A sign-magnitude 16-bit word as kh3server prints it (bit 15 is the sign): the battery's first field."""
+MAX_FIELD = 11
+"""Longest numeric answer field accepted (``-2147483648``); longer is garbage, not a number."""
 
 SPEED_LIMIT_REGULATED = 43000
 """Largest speed set-point (raw units) for ``D``, the regulated speed mode."""
@@ -279,58 +287,72 @@ def split_answer(line: bytes, command: str) -> list[str]:
     return fields[1:]
 
 
-def _ints(fields: list[str], command: str, line: bytes, counts: tuple[int, ...]) -> list[int]:
+def _ints(
+    fields: list[str], command: str, line: bytes, counts: tuple[int, ...], bounds: tuple[tuple[int, int], ...]
+) -> list[int]:
+    """The decimal fields of an answer, each within its firmware range (``bounds`` per field, the last repeats)."""
     if len(fields) not in counts:
         wanted = " or ".join(str(c) for c in counts)
         raise ProtocolError(f"answer to {command!r} should have {wanted} values, has {len(fields)}", line)
     values = []
-    for field in fields:
+    for index, field in enumerate(fields):
         body = field[1:] if field[:1] == "-" else field
         if not body.isdigit() or not body.isascii():
             raise ProtocolError(f"non-numeric field {field!r} in answer to {command!r}", line)
-        values.append(int(field))
+        if len(field) > MAX_FIELD:
+            raise ProtocolError(f"field {index + 1} of the answer to {command!r} has {len(field)} digits", line)
+        value = int(field)
+        lo, hi = bounds[min(index, len(bounds) - 1)]
+        if not lo <= value <= hi:
+            raise ProtocolError(
+                f"field {index + 1} of the answer to {command!r} is {value}, outside the firmware's range [{lo}, {hi}]",
+                line,
+            )
+        values.append(value)
     return values
 
 
 def parse_ack(line: bytes, command: str) -> None:
     """Parse the bare acknowledgement of a command that returns no values (``d``, ``c`` …)."""
-    _ints(split_answer(line, command), command, line, (0,))
+    _ints(split_answer(line, command), command, line, (0,), ())
 
 
 def parse_version(line: bytes) -> Version:
-    """Parse ``b,<version>,<revision>``."""
-    return Version(*_ints(split_answer(line, "B"), "B", line, (2,)))
+    """Parse ``b,<version>,<revision>`` (16-bit words, libkorebot)."""
+    return Version(*_ints(split_answer(line, "B"), "B", line, (2,), (UINT16,)))
 
 
 def parse_wheel_pair(line: bytes, command: str) -> WheelPair:
-    """Parse ``e,<left>,<right>`` or ``r,<left>,<right>``."""
-    return WheelPair(*_ints(split_answer(line, command), command, line, (2,)))
+    """Parse ``e,<left>,<right>`` or ``r,<left>,<right>`` (32-bit motor-controller registers)."""
+    return WheelPair(*_ints(split_answer(line, command), command, line, (2,), (INT32,)))
 
 
 def parse_infrared(line: bytes, command: str) -> InfraRed:
-    """Parse an ``n`` or ``o`` answer: 11 sensors then the timestamp."""
-    return InfraRed(*_ints(split_answer(line, command), command, line, (12,)))
+    """Parse an ``n`` or ``o`` answer: 11 sensors (16-bit) then the timestamp (32-bit)."""
+    bounds = (UINT16,) * len(IR_SENSOR_NAMES) + (UINT32,)
+    return InfraRed(*_ints(split_answer(line, command), command, line, (12,), bounds))
 
 
 def parse_ultrasound(line: bytes, sensor: int) -> Ultrasound:
-    """Parse ``g,<count>,<d1>,<a1>,<t1>,…,<d5>,<a5>,<t5>,<noise>`` (17 values)."""
-    values = _ints(split_answer(line, "G"), "G", line, (17,))
+    """Parse ``g,<count>,<d1>,<a1>,<t1>,…,<d5>,<a5>,<t5>,<noise>`` (17 values).
+
+    Widths as libkorebot's frame: 16-bit count, distance, amplitude and noise, 32-bit time.
+    """
+    bounds = ((0, 5), *((UINT16, UINT16, UINT32) * 5), UINT16)
+    values = _ints(split_answer(line, "G"), "G", line, (17,), bounds)
     count = values[0]
-    if not 0 <= count <= 5:
-        raise ProtocolError(f"ultrasound echo count {count} is outside 0-5", line)
     echoes = tuple(Echo(*values[1 + 3 * i : 4 + 3 * i]) for i in range(count))
     return Ultrasound(sensor, echoes, values[16])
 
 
 def parse_battery(line: bytes, selector: int) -> BatteryValue:
-    """Parse ``v,<a>,<b>`` (integer and 1e-4 fraction) or ``v,<a>``."""
+    """Parse ``v,<a>,<b>`` (sign-magnitude integer and 1e-4 fraction) or ``v,<a>`` (16-bit)."""
     fields = split_answer(line, "V")
-    raw = tuple(_ints(fields, "V", line, (1, 2)))
+    bounds = (UINT16,) if len(fields) == 1 else (MAGNITUDE15, (0, 9999))
+    raw = tuple(_ints(fields, "V", line, (1, 2), bounds))
     if len(raw) == 1:
         return BatteryValue(selector, float(raw[0]), raw)
     whole, fraction = raw
-    if not 0 <= fraction <= 9999:
-        raise ProtocolError(f"battery fraction {fraction} is outside 0-9999", line)
     negative = fields[0].startswith("-")
     value = abs(whole) + fraction * 1e-4
     return BatteryValue(selector, -value if negative else value, raw)

@@ -75,7 +75,7 @@ def test_old_firmware_changes_the_units(world):
 def test_a_mute_robot_times_out_within_the_timeout(world, robot):
     world.robot("1").faults = sim.FaultPlan(mute=True)
     start = robot.clock.now()
-    with pytest.raises(LinkTimeout, match="no answer to b'E\\\\r' within 1 s \\(3 attempt") as info:
+    with pytest.raises(LinkTimeout, match="no answer to b'E\\\\n' within 1 s \\(3 attempt") as info:
         robot.read_speed()
     assert isinstance(info.value, TimeoutError)
     assert robot.clock.now() - start <= 1.0 + 0.02

@@ -13,17 +13,17 @@ REGULATED = st.integers(-p.SPEED_LIMIT_REGULATED, p.SPEED_LIMIT_REGULATED)
 
 
 def test_commands_as_the_manual_writes_them():
-    assert p.encode_set_speed(20000, -20000) == b"D,l20000,l-20000\r"
-    assert p.encode_configure(0, 3) == b"C,0,d3\r"
-    assert p.encode_pid(1, 200, 5, 10) == b"H,d1,d200,d5,d10\r"
-    assert p.encode_braitenberg(0) == b"A,0\r"
-    assert p.encode_ultrasound(3) == b"G,3\r"
-    assert p.encode_move_profile(1000, 1000) == b"F,l1000,l1000\r"
-    assert p.encode_set_position(1000, 1000) == b"I,l1000,l1000\r"
-    assert p.encode_move_direct(1000, -5) == b"P,l1000,l-5\r"
-    assert p.encode_open_loop(48000, 0) == b"L,l48000,l0\r"
-    assert p.encode_led(1, 0) == b"K,1,0\r"
-    assert p.encode_speed_profile(15000, 10) == b"J,l15000,l10\r"
+    assert p.encode_set_speed(20000, -20000) == b"D,l20000,l-20000\n"
+    assert p.encode_configure(0, 3) == b"C,0,d3\n"
+    assert p.encode_pid(1, 200, 5, 10) == b"H,d1,d200,d5,d10\n"
+    assert p.encode_braitenberg(0) == b"A,0\n"
+    assert p.encode_ultrasound(3) == b"G,3\n"
+    assert p.encode_move_profile(1000, 1000) == b"F,l1000,l1000\n"
+    assert p.encode_set_position(1000, 1000) == b"I,l1000,l1000\n"
+    assert p.encode_move_direct(1000, -5) == b"P,l1000,l-5\n"
+    assert p.encode_open_loop(48000, 0) == b"L,l48000,l0\n"
+    assert p.encode_led(1, 0) == b"K,1,0\n"
+    assert p.encode_speed_profile(15000, 10) == b"J,l15000,l10\n"
     for encode, letter in [
         (p.encode_version, "B"),
         (p.encode_read_speed, "E"),
@@ -33,8 +33,8 @@ def test_commands_as_the_manual_writes_them():
         (p.encode_read_position, "R"),
         (p.encode_reset_timestamp, "Z"),
     ]:
-        assert encode() == letter.encode() + b"\r"
-    assert p.encode_battery(5) == b"V,5\r"
+        assert encode() == letter.encode() + b"\n"
+    assert p.encode_battery(5) == b"V,5\n"
 
 
 @pytest.mark.parametrize(
@@ -100,13 +100,41 @@ def test_battery_fixed_point_and_sign_magnitude():
     assert p.parse_battery(b"v,7,8123", 0).value == pytest.approx(7.8123)
     assert p.parse_battery(b"v,-0,1500", 1).value == pytest.approx(-0.15)
     assert p.parse_battery(b"v,87", 5).value == 87.0
-    with pytest.raises(ProtocolError, match="fraction"):
+    with pytest.raises(ProtocolError, match=r"field 2 .* is 10000, outside the firmware's range \[0, 9999\]"):
         p.parse_battery(b"v,7,10000", 0)
+    assert p.parse_battery(b"v,050", 3).value == 50.0  # kh3server prints V,3 zero-padded (%3.3u)
+
+
+@pytest.mark.parametrize(
+    ("parse", "line", "fragment"),
+    [
+        (lambda b: p.parse_wheel_pair(b, "E"), b"e,99999999999999999999,0", "answer to 'E' has 20 digits"),
+        (lambda b: p.parse_wheel_pair(b, "R"), b"r,0,2147483648", "is 2147483648, outside the firmware's range"),
+        (p.parse_version, b"b,65536,0", "field 1 of the answer to 'B' is 65536"),
+        (lambda b: p.parse_infrared(b, "N"), b"n," + b"0," * 10 + b"65536,0", "field 11 of the answer to 'N' is 65536"),
+        (lambda b: p.parse_infrared(b, "O"), b"o," + b"0," * 11 + b"4294967296", "field 12 of the answer to 'O'"),
+        (lambda b: p.parse_ultrasound(b, 1), b"g,6" + b",0" * 16, "field 1 of the answer to 'G' is 6"),
+        (lambda b: p.parse_ultrasound(b, 1), b"g,1,70000" + b",0" * 15, "field 2 of the answer to 'G' is 70000"),
+        (lambda b: p.parse_battery(b, 0), b"v,-32768,0", "field 1 of the answer to 'V' is -32768"),
+        (lambda b: p.parse_battery(b, 3), b"v,65536", "field 1 of the answer to 'V' is 65536"),
+    ],
+)
+def test_values_outside_the_firmware_range_are_protocol_errors(parse, line, fragment):
+    with pytest.raises(ProtocolError, match=r"outside the firmware's range|digits") as info:
+        parse(line)
+    assert fragment in str(info.value) and info.value.received == line
+
+
+def test_values_at_the_ends_of_the_firmware_range_are_accepted():
+    assert p.parse_wheel_pair(b"e,-2147483648,2147483647", "E") == (-(2**31), 2**31 - 1)
+    assert p.parse_version(b"b,65535,0") == (65535, 0)
+    assert p.parse_infrared(b"n," + b"65535," * 11 + b"4294967295", "N").timestamp == 2**32 - 1
+    assert p.parse_battery(b"v,-32767,9999", 1).value == pytest.approx(-32767.9999)
 
 
 @given(REGULATED, REGULATED)
 def test_set_speed_round_trips_through_the_emulated_grammar(left, right):
-    command = p.encode_set_speed(left, right).rstrip(b"\r").decode()
+    command = p.encode_set_speed(left, right).removesuffix(p.LINE_END).decode()
     letter, *fields = command.split(",")
     assert letter == "D"
     assert [int(f[1:]) for f in fields] == [left, right]
