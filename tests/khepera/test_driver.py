@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import gc
+import time
+
 import pytest
 import serial
 
@@ -147,6 +150,62 @@ def test_dead_man_stops_a_robot_whose_host_went_silent(world, robot):
     assert robot.deadman_stops == 1  # once stopped, it stays quiet
 
 
+def setpoints(world: sim.World, robot_id: str = "1") -> list[float]:
+    return [w.setpoint for w in world.robot(robot_id).firmware.wheels]
+
+
+def test_dead_man_stops_a_set_point_whose_answer_was_lost(world, robot):
+    # the firmware executes the command, the answer is lost: the dead-man must still cover it
+    robot.profile  # noqa: B018  (read before the answers are lost)
+    world.robot("1").faults = sim.FaultPlan(drop=1.0)
+    with pytest.raises(LinkTimeout):
+        robot.set_velocity(0.1, 0.0)
+    assert setpoints(world)[0] > 0
+    world.robot("1").faults = sim.FaultPlan()
+    advance(world, 0.35)
+    assert robot.deadman_stops == 1
+    assert setpoints(world) == [0, 0]
+
+
+def test_dead_man_stops_the_braitenberg_mode(world, robot):
+    robot.braitenberg(0)
+    firmware = world.robot("1").firmware
+    advance(world, 0.2)
+    robot.keep_moving()  # the caller is alive: the mode goes on
+    advance(world, 0.2)
+    assert firmware.braitenberg and robot.deadman_stops == 0
+    advance(world, 0.2)
+    assert robot.deadman_stops == 1
+    assert not firmware.braitenberg and setpoints(world) == [0, 0]
+
+
+@pytest.mark.parametrize("profile", [True, False], ids=["F", "P"])
+def test_dead_man_covers_position_moves_unless_kept_moving(world, robot, profile):
+    robot.move_to(20000, 20000, profile=profile)
+    for _ in range(5):
+        advance(world, 0.1)
+        robot.keep_moving()
+    assert robot.deadman_stops == 0 and world.robot("1").firmware.wheels[0].mode != "speed"
+    advance(world, 0.35)
+    assert robot.deadman_stops == 1
+    assert [w.mode for w in world.robot("1").firmware.wheels] == ["speed", "speed"]
+    assert setpoints(world) == [0, 0]
+
+
+def test_dead_man_covers_open_loop(world, robot):
+    robot.set_open_loop(5000, 5000)
+    advance(world, 0.35)
+    assert robot.deadman_stops == 1 and setpoints(world) == [0, 0]
+
+
+def test_a_driver_dropped_while_open_stops_the_robot(world):
+    robot = open_robot(world)
+    robot.set_velocity(0.1, 0.0)
+    del robot  # no close(), no with: the finaliser stops the motors
+    gc.collect()
+    assert setpoints(world) == [0, 0]
+
+
 def test_dead_man_can_be_switched_off(world):
     with open_robot(world, deadman=None) as robot:
         robot.set_velocity(0.1, 0.0)
@@ -185,10 +244,12 @@ def test_bad_driver_arguments():
         Khepera3("loop://", deadman=0)
 
 
-def test_a_loopback_echo_is_a_protocol_error_not_a_hang():
-    # loop:// echoes the command: "D,..." is not an answer starting with "d"
-    with Khepera3("loop://", timeout=0.2, deadman=None) as robot, pytest.raises(ProtocolError, match="'d'"):
+def test_a_loopback_echo_is_skipped_and_ends_in_a_timeout_not_a_hang():
+    # loop:// echoes the command and never answers: the echo is not mistaken for a garbled answer
+    start = time.monotonic()
+    with Khepera3("loop://", timeout=0.2, deadman=None) as robot, pytest.raises(LinkTimeout, match="'d'"):
         robot.set_speed(100, 100)
+    assert time.monotonic() - start < 0.2 + 0.2 + 0.1  # the call, then the unconfirmed stop of close()
 
 
 def test_rejected_command(world, robot):
