@@ -451,10 +451,17 @@ class Khepera3:
 
     # ------------------------------------------------------------------ motion
 
-    def _drive(self, command: bytes, *, moving: bool, idempotent: bool) -> None:
-        """Send a motion command; the dead-man is armed before one that moves is sent. Call with the lock held."""
-        if self._braitenberg and not command.startswith(b"A"):
-            self._leave_braitenberg()  # kh3server leaves the mode only on A,2: a set-point inside it is overwritten
+    def _drive(self, command: bytes, *, moving: bool, idempotent: bool, braitenberg: bool = False) -> None:
+        """Send a motion command; the dead-man is armed before one that moves is sent. Call with the lock held.
+
+        The Braitenberg mode is left first: kh3server leaves it only on ``A,2``, overwrites a
+        set-point sent inside it, and nests a second ``A,0`` (one ``A,2`` then leaves one level).
+        ``braitenberg`` marks the command that starts the mode.
+        """
+        if self._braitenberg:
+            self._leave_braitenberg()
+        if braitenberg:
+            self._braitenberg = True  # before sending: the mode may start although its answer is lost
         if moving:
             self._moving = True  # armed first: the firmware may execute a command whose answer is lost
             self._last_motion = self._clock.now()
@@ -519,8 +526,7 @@ class Khepera3:
                 self._moving = False  # leaving the mode stops the motors (kh3server, the emulator)
                 self.setpoint = p.WheelPair(0, 0)
                 return
-            self._braitenberg = True
-            self._drive(command, moving=True, idempotent=False)
+            self._drive(command, moving=True, idempotent=False, braitenberg=True)
 
     # ------------------------------------------------------------------ reads
 
@@ -642,6 +648,8 @@ class Khepera3:
     def reset_motors(self) -> None:
         """Re-initialise both motor controllers (``M``)."""
         with self._call("M"):
+            if self._braitenberg:
+                self._leave_braitenberg()
             self._ack(p.encode_reset_motors(), idempotent=False)
             self._moving = False
             self.setpoint = p.WheelPair(0, 0)

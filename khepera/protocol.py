@@ -25,8 +25,8 @@ from .errors import CommandRejected, ProtocolError
 
 LINE_END = b"\n"
 """What ends an encoded command. ``\\n`` ends a line on every server: kh3server reads a canonical
-tty, where ``\\r`` ends a line only if the port translates CR to LF (``ICRNL``), and ``\\r\\n``
-through such a port is two lines, the second one empty (docs/protocol.md §1)."""
+tty, where ``\\r`` alone ends a line only if the port translates CR to LF (``ICRNL``), which a
+port left raw does not (docs/protocol.md §1)."""
 
 REJECTED = "$"
 

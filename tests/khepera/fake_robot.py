@@ -35,6 +35,7 @@ def kh3server(line: bytes) -> Answer:
         b"E": b"e,0,0\r\n",
         b"F": b"f\r\n",
         b"L": b"l\r\n",
+        b"M": b"m\r\n",
         b"N": b"n" + IR_ANSWER,
         b"O": b"o" + IR_ANSWER,
         b"P": b"p\r\n",

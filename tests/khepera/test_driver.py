@@ -252,6 +252,35 @@ def test_a_loopback_echo_is_skipped_and_ends_in_a_timeout_not_a_hang():
     assert time.monotonic() - start < 0.2 + 0.2 + 0.1  # the call, then the unconfirmed stop of close()
 
 
+@pytest.mark.parametrize("icrnl", ["1", "0"], ids=["cr-translated", "raw-tty"])
+@pytest.mark.parametrize("rules", ["strict", "kh3server"])
+def test_every_command_works_under_both_rule_sets_and_tty_settings(world, rules, icrnl):
+    pytest.importorskip("sim.rules", reason="needs the emulator's parser rule sets (issue 11, emulator side)")
+    with open_robot(world, query=f"parser={rules}&icrnl={icrnl}", deadman=None) as robot:
+        assert robot.version() == (3, 0) and robot.profile.name == "firmware >= 3.0"
+        robot.set_velocity(0.05, 0.0)
+        robot.set_encoders(1000, -1000)
+        assert robot.read_encoders() == (1000, -1000)
+        robot.reset_encoders()
+        robot.read_speed(), robot.proximity(), robot.ambient(), robot.ultrasound(3), robot.battery()
+        robot.configure(0, 31)
+        robot.set_pid(0, 620, 10, 3)
+        robot.set_speed_profile(15000, 10)
+        robot.set_led(0, 1)
+        robot.move_to(-500, -500)
+        robot.set_open_loop(-3000, 3000)
+        firmware = world.robot("1").firmware
+        robot.braitenberg(0)
+        robot.braitenberg(1)  # kh3server would nest a second A,0: one A,2 would leave only one level
+        robot.stop()
+        assert not firmware.braitenberg and [w.setpoint for w in firmware.wheels] == [0, 0]
+        robot.braitenberg(0)
+        robot.reset_motors()  # strict answers $ to M inside the mode
+        assert not firmware.braitenberg
+        robot.reset_timestamp()
+        assert robot.raw_command("Q") == b"$"
+
+
 def test_rejected_command(world, robot):
     world.robot("1").firmware._handlers.pop("Z")  # a firmware without Z answers '$'
     with pytest.raises(CommandRejected, match="rejected command 'Z'"):

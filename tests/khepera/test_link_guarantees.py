@@ -140,14 +140,31 @@ def test_a_link_owing_every_resynchronising_answer_recovers_when_the_robot_answe
 
 
 def test_leaving_the_braitenberg_mode_takes_a2_before_any_other_motion():
-    # kh3server leaves the mode only on A,2: a D inside it is overwritten 20 ms later
+    # kh3server leaves the mode only on A,2: a D inside it is overwritten 20 ms later, an A,0 nests
     with FakeRobot() as fake, Khepera3(fake.path, timeout=TIMEOUT, deadman=None) as robot:
         robot.braitenberg(0)
         robot.stop()
         robot.braitenberg(1)
+        robot.braitenberg(0)
         robot.set_speed(1000, 1000)
+        robot.braitenberg(0)
+        robot.reset_motors()
         robot.set_speed(0, 0)
-    assert fake.lines == [b"A,0", b"A,2", b"D,l0,l0", b"A,1", b"A,2", b"D,l1000,l1000", b"D,l0,l0", b"D,l0,l0"]
+    assert fake.lines == [
+        *(b"A,0", b"A,2", b"D,l0,l0"),
+        *(b"A,1", b"A,2", b"A,0", b"A,2", b"D,l1000,l1000"),
+        *(b"A,0", b"A,2", b"M", b"D,l0,l0"),
+        b"D,l0,l0",  # close()
+    ]
+
+
+def test_a_braitenberg_mode_whose_answer_was_lost_is_still_left_by_stop():
+    with FakeRobot(scripted({b"A,0": [None]})) as fake, Khepera3(fake.path, timeout=TIMEOUT, deadman=None) as robot:
+        with pytest.raises(LinkTimeout):
+            robot.braitenberg(0)
+        robot.stop()
+        robot.close(stop=False)
+    assert fake.lines == [b"A,0", b"B", b"A,2", b"D,l0,l0"]  # B: the a owed to A,0 might still come
 
 
 # --------------------------------------------------------------------------- the unit profile
