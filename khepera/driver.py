@@ -73,10 +73,12 @@ EOLS = ("\n", "\r", "\r\n")
 SYNC_QUERIES = (b"B", b"E", b"R", b"N", b"O")
 """Read-only commands the driver resynchronises with: the first whose answer letter is not owed."""
 REJECTED = p.REJECTED.encode("ascii")
+"""The whole answer line of a command the firmware did not accept."""
 PROFILE_READS = 3
 """At most this many ``B`` answers are read to find two that agree."""
 SERIAL_ERRORS = (serial.SerialException, OSError, AttributeError, TypeError, ValueError)
-"""What a pyserial port raises when its device went away (a closed port raises the last three)."""
+"""What pyserial raises for a port that cannot be opened or whose device went away (a port closed
+under the driver raises AttributeError or TypeError from inside pyserial)."""
 
 
 class Battery(NamedTuple):
