@@ -6,21 +6,38 @@ its port is released, its node is freed for the others, and its link is reopened
 with exponential backoff. A reopened link must answer ``B`` (the firmware
 profile the agent needs) and a stop promptly before the robot rejoins, with the
 lowest priority, like the paper's fourth robot.
+
+The last stop, the release and every reconnect attempt are jobs on the robot's own link
+(:meth:`bridge.platform.Platform.submit`): on real hardware they run on its worker, so a dead robot's
+timeouts never hold up the control loop; an attempt's outcome is taken at the first step after it
+ended. On a synchronous platform they end before the call returns, as they always did.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from khepera import KheperaError, LinkTimeout
 
 from .platform import Platform
+from .workers import Pending
 
 log = logging.getLogger(__name__)
 
 RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
 """Seconds between attempts to reopen a failed link (the last one repeats)."""
+
+
+@dataclass
+class _Retry:
+    """When to try a failed link again, how often it was tried, and the attempt under way."""
+
+    due: float
+    attempts: int = 0
+    attempt: Pending[None] | None = None
 
 
 class LinkSupervisor:
@@ -38,7 +55,7 @@ class LinkSupervisor:
         self.event = event
         self.failed: dict[str, str] = {}
         """Robot id → why its link failed, while it is down."""
-        self._retry: dict[str, tuple[float, int]] = {}
+        self._retry: dict[str, _Retry] = {}
 
     def fail(self, robot_id: str, t: float, error: Exception) -> None:
         """The robot's link failed at ``t`` (s): a last stop, release the port, retry from ``t`` + backoff."""
@@ -46,33 +63,48 @@ class LinkSupervisor:
             return
         self.failed[robot_id] = str(error)
         self.event(t, robot_id, f"link failed, leaving the formation: {error}")
+        self.platform.submit(robot_id, functools.partial(self._release, robot_id))
+        self._retry[robot_id] = _Retry(t + RECONNECT_BACKOFF[0])
+
+    def _release(self, robot_id: str) -> None:
+        """A last stop (best effort) and the port released, on the robot's link."""
         try:
             self.platform.driver(robot_id).stop()
         except KheperaError as stop_error:
             log.error("robot %s: could not send stop: %s", robot_id, stop_error)
         self.platform.drop(robot_id)
-        self._retry[robot_id] = (t + RECONNECT_BACKOFF[0], 0)
 
     def retry_due(self, t: float) -> list[tuple[str, int]]:
-        """Reopen every link whose retry is due at ``t``; the (robot id, attempts) that are back."""
+        """Start every reconnect attempt due at ``t``, take those that ended; the (robot id, attempts) back."""
         back = []
-        for robot_id, (due, attempt) in list(self._retry.items()):
-            if t < due:
+        for robot_id, retry in list(self._retry.items()):
+            if retry.attempt is None:
+                if t < retry.due:
+                    continue
+                retry.attempt = self.platform.submit(robot_id, functools.partial(self._reopen, robot_id))
+            if not retry.attempt.done():
                 continue
+            attempt, retry.attempt = retry.attempt, None
+            retry.attempts += 1
             try:
-                self._reopen(robot_id)
+                attempt.result()
             except KheperaError as error:
-                backoff = RECONNECT_BACKOFF[min(attempt + 1, len(RECONNECT_BACKOFF) - 1)]
-                self._retry[robot_id] = (t + backoff, attempt + 1)
+                backoff = RECONNECT_BACKOFF[min(retry.attempts, len(RECONNECT_BACKOFF) - 1)]
+                retry.due = t + backoff
                 log.info(
-                    "robot %s: reconnect attempt %d failed (%s); next in %.1f s", robot_id, attempt + 1, error, backoff
+                    "robot %s: reconnect attempt %d failed (%s); next in %.1f s",
+                    robot_id,
+                    retry.attempts,
+                    error,
+                    backoff,
                 )
                 continue
             del self._retry[robot_id], self.failed[robot_id]
-            back.append((robot_id, attempt + 1))
+            back.append((robot_id, retry.attempts))
         return back
 
     def _reopen(self, robot_id: str) -> None:
+        """One reconnect attempt, on the robot's link: open, ``B``, a stop, all within ``max_lag``."""
         driver = self.platform.reopen(robot_id)
         try:  # prompt answers to B (the firmware profile the agent needs) and a stop: the link is back
             started = driver.clock.now()

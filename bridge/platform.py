@@ -10,16 +10,24 @@ Bluetooth or TCP ports; poses from the ceiling camera or wheel odometry) and
 :class:`bridge.mock.MockPlatform` (a ``sim.World`` on a virtual clock, emulated
 links, ground truth, the synthetic camera). The runtime never asks which one it
 has.
+
+The runtime gives its per-step link traffic to :meth:`Platform.submit` (a job for one robot's
+link) and waits for the answers with :meth:`Platform.wait_for` up to a deadline. The base class runs
+each job inline, so the emulator on its virtual clock stays synchronous and deterministic;
+:class:`RealPlatform` hands each job to its robot's :class:`bridge.workers.LinkWorker` and returns at
+once, so a link that hangs for its driver's timeout holds up that robot alone.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
+import threading
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Protocol
+from typing import Any, Protocol, TypeVar
 
 from khepera import Khepera3, KheperaError, LinkClosed
 from khepera.clock import Clock, RealClock
@@ -28,10 +36,21 @@ from .config import Config, ConfigError
 from .control.avoidance import Circle
 from .control.pose import Pose
 from .signals import shielded
+from .workers import LinkWorker, Pending, WorkerPoses, wait_all
 
-__all__ = ["Platform", "Pose", "PoseSource", "RealPlatform", "resolve_ports"]
+__all__ = ["Pending", "Platform", "Pose", "PoseSource", "RealPlatform", "resolve_ports"]
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+STOP_WAIT = 3.0
+"""s: how long :meth:`Platform.stop_all` waits for the robots' stops (a link's worker may first have to
+finish a call to a dead robot, up to its driver's timeout, or a reconnect attempt)."""
+WORKER_EXIT_WAIT = 1.0
+"""s: how long closing a :class:`RealPlatform` waits, in all, for its link workers' threads to end."""
+ODOMETRY_WAIT = 0.5
+"""Part of the control period that reading wheel odometry may wait for the robots' encoders."""
 
 
 class PoseSource(Protocol):
@@ -61,6 +80,9 @@ class Platform(ABC):
     def __init__(self) -> None:
         self._drivers: dict[str, Khepera3] = {}
         self._closed = False
+        self._links = threading.Lock()
+        """Guards :attr:`_drivers` and :attr:`_closed` (links are dropped and reopened on worker threads)."""
+        self._stops: dict[str, Pending[bool]] = {}
 
     # ------------------------------------------------------------------ robots and links
 
@@ -78,16 +100,42 @@ class Platform(ABC):
 
     def drop(self, robot_id: str) -> None:
         """Give up a failed link: release its port without waiting on a dead robot (no stop sent)."""
-        driver = self._drivers.pop(robot_id, None)
+        with self._links:
+            driver = self._drivers.pop(robot_id, None)
         if driver is not None:
             driver.close(stop=False)
 
     def reopen(self, robot_id: str) -> Khepera3:
-        """Open a fresh link to ``robot_id`` and make it the robot's driver; raises KheperaError while it cannot."""
+        """Open a fresh link to ``robot_id`` and make it the robot's driver; raises KheperaError while it cannot.
+
+        A platform that is closing opens nothing (a reconnect attempt on a worker may end after
+        :meth:`close` began: the link it opened is stopped and closed again, and it raises LinkClosed).
+        """
         self.drop(robot_id)
+        if self._closed:
+            raise LinkClosed(f"robot {robot_id}: the platform is closed")
         driver = self._open(robot_id)
-        self._drivers[robot_id] = driver
+        with self._links:
+            late = self._closed
+            if not late:
+                self._drivers[robot_id] = driver
+        if late:
+            driver.close()
+            raise LinkClosed(f"robot {robot_id}: the platform closed while its link was reopened")
         return driver
+
+    def submit(self, robot_id: str, job: Callable[[], T]) -> Pending[T]:
+        """Run ``job`` (calls on ``robot_id``'s link) where that link is driven; its :class:`Pending` outcome.
+
+        Jobs for one robot run one at a time, in submission order. Here they run inline (the pending is
+        done on return: synchronous platforms stay deterministic); :class:`RealPlatform` runs them on
+        the robot's own worker thread and returns at once.
+        """
+        return Pending.run(job)
+
+    def wait_for(self, pendings: Iterable[Pending[Any]], deadline: float) -> bool:
+        """Wait until every pending is done or the run's clock reaches ``deadline`` (s); whether all are."""
+        return wait_all(pendings, deadline, self.clock)
 
     def link_lag(self, robot_id: str, since: float) -> float:
         """Seconds by which the robot's link is behind the loop, for commands begun at ``since`` (s).
@@ -142,20 +190,37 @@ class Platform(ABC):
         return self._closed
 
     def stop_all(self) -> dict[str, bool]:
-        """Send a stop to every robot whose link is open; robot id → whether it was acknowledged."""
-        stopped = {}
+        """Send a stop to every robot whose link is open, all links at once; robot id → whether it was acknowledged.
+
+        Waits at most :data:`STOP_WAIT` s; a robot whose link is still busy then (a call to a dead robot)
+        counts as not stopped, and a later call waits for that same stop instead of queueing another.
+        """
         for robot_id in self.robot_ids:
-            driver = self._drivers.get(robot_id)
-            if driver is None or driver.closed:
-                stopped[robot_id] = False
-                continue
-            try:
-                driver.stop()
-                stopped[robot_id] = True
-            except KheperaError as error:
-                log.error("robot %s (%s): could not send stop: %s", robot_id, self.ports.get(robot_id), error)
+            if robot_id not in self._stops:
+                self._stops[robot_id] = self.submit(robot_id, functools.partial(self._stop, robot_id))
+        pendings = dict(self._stops)
+        self.wait_for(pendings.values(), self.now() + STOP_WAIT)
+        stopped = {}
+        for robot_id, pending in pendings.items():
+            if pending.done():
+                del self._stops[robot_id]
+                stopped[robot_id] = pending.result()
+            else:
+                log.error("robot %s (%s): could not send stop: its link is busy", robot_id, self.ports.get(robot_id))
                 stopped[robot_id] = False
         return stopped
+
+    def _stop(self, robot_id: str) -> bool:
+        """Stop one robot if its link is open (on its link's worker); whether the stop was acknowledged."""
+        driver = self._drivers.get(robot_id)
+        if driver is None or driver.closed:
+            return False
+        try:
+            driver.stop()
+        except KheperaError as error:
+            log.error("robot %s (%s): could not send stop: %s", robot_id, self.ports.get(robot_id), error)
+            return False
+        return True
 
     def close(self) -> None:
         """Stop every robot it can reach, close every link and source; safe to call twice."""
@@ -166,8 +231,10 @@ class Platform(ABC):
             try:
                 self.stop_all()
             finally:
-                for robot_id in list(self._drivers):
-                    self._drivers.pop(robot_id).close(stop=False)
+                with self._links:
+                    drivers, self._drivers = list(self._drivers.values()), {}
+                for driver in drivers:
+                    driver.close(stop=False)
                 self._release()
 
     @abstractmethod
@@ -235,6 +302,7 @@ class RealPlatform(Platform):
         self.clock = clock or RealClock()
         self.ports = dict(ports)
         self._source: PoseSource | None = None
+        self._workers = {rid: LinkWorker(f"link worker of robot {rid}") for rid in self.robot_ids}
         self._open_all(on_open)
         try:
             self._source = self._pose_source(camera_source, pace)
@@ -255,9 +323,16 @@ class RealPlatform(Platform):
     def _pose_source(self, camera_source: str | None, pace: bool) -> PoseSource:
         from .poses import OdometryPoses
 
-        if self.config.pose_source == "odometry":
-            return OdometryPoses(self, self.config)
+        if self.config.pose_source == "odometry":  # encoders read on each robot's worker: a mute link holds up no one
+            odometry = OdometryPoses(self, self.config)
+            wait = ODOMETRY_WAIT * self.config.control_period
+            first = odometry.poses(self.clock.now())  # at start-up, in turn: every link has just answered
+            return WorkerPoses(odometry, self._workers, self.clock, wait, first)
         return _camera_source(self.config, camera_source, self.clock, pace)
+
+    def submit(self, robot_id: str, job: Callable[[], T]) -> Pending[T]:
+        """Hand ``job`` to ``robot_id``'s link worker and return at once (see :meth:`Platform.submit`)."""
+        return self._workers[robot_id].submit(job)
 
     def poses(self) -> dict[str, Pose]:
         assert self._source is not None
@@ -270,8 +345,14 @@ class RealPlatform(Platform):
         return max(0.0, lateness)
 
     def _release(self) -> None:
-        if self._source is not None:
-            self._source.close()
+        try:
+            if self._source is not None:
+                self._source.close()
+        finally:
+            until = self.clock.now() + WORKER_EXIT_WAIT
+            for worker in self._workers.values():
+                if not worker.close(until - self.clock.now()):
+                    log.warning("%s is still in a call to its robot; left to its driver's timeout", worker.name)
 
 
 def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace: bool) -> PoseSource:

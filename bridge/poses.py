@@ -104,21 +104,29 @@ class OdometryPoses:
     def poses(self, now: float) -> dict[str, Pose]:
         out = {}
         for robot_id in self._pose:
-            try:
-                driver = self.platform.driver(robot_id)
-                encoders = driver.read_encoders()
-                stamp = driver.clock.now()
-            except KheperaError as error:
-                log.debug("robot %s: no odometry this period: %s", robot_id, error)
-                continue
-            last = self._last[robot_id]
-            self._last[robot_id] = (encoders.left, encoders.right)
-            left = driver.profile.pulses_to_m(encoders.left - last[0])
-            right = driver.profile.pulses_to_m(encoders.right - last[1])
-            out[robot_id] = self._pose[robot_id] = _dead_reckon(
-                self._pose[robot_id], left, right, self.geometry.axle_track, stamp
-            )
+            pose = self.read(robot_id)
+            if pose is not None:
+                out[robot_id] = pose
         return out
+
+    def read(self, robot_id: str) -> Pose | None:
+        """One robot's pose from its encoders now, or None while its link is down.
+
+        Touches that robot's state only, so robots may be read on their own links' threads.
+        """
+        try:
+            driver = self.platform.driver(robot_id)
+            encoders = driver.read_encoders()
+            stamp = driver.clock.now()
+        except KheperaError as error:
+            log.debug("robot %s: no odometry this period: %s", robot_id, error)
+            return None
+        last = self._last[robot_id]
+        self._last[robot_id] = (encoders.left, encoders.right)
+        left = driver.profile.pulses_to_m(encoders.left - last[0])
+        right = driver.profile.pulses_to_m(encoders.right - last[1])
+        self._pose[robot_id] = _dead_reckon(self._pose[robot_id], left, right, self.geometry.axle_track, stamp)
+        return self._pose[robot_id]
 
     def close(self) -> None:
         """Nothing to release (the drivers belong to the platform)."""

@@ -14,6 +14,7 @@ from .control.avoidance import Circle
 
 COLUMNS = (
     "t",
+    "t_actual",
     "robot",
     "x",
     "y",

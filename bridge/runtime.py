@@ -5,7 +5,18 @@ broadcast its claim, run every agent on the same claims (a synchronous radio
 round), send each robot's (v, ω) through its own :class:`khepera.Khepera3`, log
 one row per robot. Each link has its own byte-time budget in a period (links run
 in parallel); a period whose computation or whose traffic on any link overruns
-T_e is counted and reported, never silently stretched.
+T_e is counted and reported, never silently stretched. Each row has the step's
+nominal time ``t`` (step × T_e) and its actual time ``t_actual`` on the run's
+clock, so a late step shows.
+
+Each robot's traffic of a step (its set-point, then the battery and wheel-speed
+readings that are due) is one job given to the platform for that robot's link
+(:meth:`bridge.platform.Platform.submit`); the loop waits for the answers until
+the next period begins, never longer. An exchange still unanswered then is
+taken in at a later step (the robot is sent nothing new meanwhile: one command
+in flight), counted as a link overrun, and fails the link once it lags more than
+``safety.max_link_lag``: a dead link is that robot's failure alone. On the
+emulator the job ends before ``submit`` returns, so mock runs are unchanged.
 
 The safety supervisor (:mod:`bridge.safety`) overrides the controller: stale
 poses, leaving the arena, bodies about to touch, a low battery or a blocked
@@ -21,11 +32,14 @@ whether the robots are real.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
+from dataclasses import dataclass
 from typing import Any
 
 from khepera import KheperaError, LinkTimeout
+from khepera.protocol import WheelPair
 
 from .config import Config
 from .control.agent import AgentOutput, PerceivedRobot, RobotAgent
@@ -37,10 +51,60 @@ from .platform import Platform
 from .runlog import RunLog, SummaryBuilder
 from .safety import SafetySupervisor
 from .signals import RunInterrupted, shielded
+from .workers import Pending
 
 __all__ = ["RunInterrupted", "Runtime", "scale_speeds"]
 
 log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Exchange:
+    """What one robot's link did for one step: set-point acknowledged, readings, time taken, failure."""
+
+    raw: WheelPair | None = None
+    """The raw set-point the robot acknowledged (None: it did not)."""
+    voltage: float | None = None
+    """V, when the battery reading was due and came."""
+    speeds: tuple[WheelPair, WheelPair] | None = None
+    """(set-point, measured wheel speeds), raw units, when the speed check was due and came."""
+    lag: float = 0.0
+    """s by which the link was behind the loop once done (:meth:`Platform.link_lag`)."""
+    error: KheperaError | None = None
+    """Why the link failed during the exchange."""
+
+
+def _exchange(
+    platform: Platform, robot_id: str, v: float, omega: float, battery: bool, speed: bool, since: float
+) -> _Exchange:
+    """One step's traffic on a robot's link (run where the platform drives that link): set-point, then readings."""
+    result = _Exchange()
+    try:
+        driver = platform.driver(robot_id)
+        result.raw = driver.set_velocity(v, omega)
+        if battery:
+            result.voltage = driver.battery_reading("voltage")
+        if speed:
+            result.speeds = (driver.setpoint, driver.read_speed())
+        result.lag = platform.link_lag(robot_id, since)
+    except KheperaError as error:
+        result.error = error
+    return result
+
+
+@dataclass
+class _Flight:
+    """A robot's exchange handed to its link and not yet taken into the run."""
+
+    t: float
+    """s, nominal time of the step that sent it."""
+    since: float
+    """s on the run's clock, when it was handed over."""
+    pending: Pending[_Exchange]
+    row: dict[str, Any] | None
+    """Its step's log row, until that row is written."""
+    late: bool = False
+    """Counted as a link overrun already."""
 
 
 def scale_speeds(config: Config, factor: float) -> Config:
@@ -81,7 +145,10 @@ class Runtime:
         """The error that ended the run, if one did (its reason is in the summary's ``end_reason``)."""
         self._next_battery: dict[str, float] = {}
         self._next_speed: dict[str, float] = {}
+        self._flights: dict[str, _Flight] = {}
         self.t = 0.0
+        self.t_actual = 0.0
+        """s since the run's start on the run's clock, at the current step's start."""
 
     @property
     def failed(self) -> dict[str, str]:
@@ -115,7 +182,8 @@ class Runtime:
                 self.t = step * period
                 if self.platform.wait_until(start + self.t) > period:
                     self.summary.overruns["compute"] += 1
-                self._step(self.t)
+                self.t_actual = self.platform.now() - start
+                self._step(self.t, start + self.t + period)
                 step += 1
         except RunInterrupted as interruption:
             reason = str(interruption)
@@ -125,6 +193,7 @@ class Runtime:
             self.error = error
             reason = f"error: {type(error).__name__}: {error}"
         with shielded():
+            self.t_actual = self.platform.now() - start
             self._stop_all()
             self.summary_result = self.summary.build(
                 self.t, reason, {"failed_robots": self.failed, "events": self.events}
@@ -142,8 +211,10 @@ class Runtime:
             self.agents[rid] = self._agent(rid, priority)
             self._event(t, rid, f"link back after {attempts} attempt(s); rejoining with priority {priority}")
 
-    def _step(self, t: float) -> None:
+    def _step(self, t: float, deadline: float) -> None:
+        """One control step at nominal time ``t`` (s); waits for the links until ``deadline`` (s, run's clock)."""
         self._rejoin(t)
+        self._collect(None)
         poses = self.platform.poses()
         now = self.platform.now()
         nodes = self.formation.active_nodes(t)
@@ -159,6 +230,11 @@ class Runtime:
                 rows.append(_with_truth(row, truth, rid))
                 continue
             rows.append(self._control(rid, t, now, poses, nodes, claims, truth))
+        self._collect(deadline)
+        for flight in self._flights.values():
+            flight.row = None  # written below, without the answer
+        for row in rows:
+            row["t_actual"] = self.t_actual
         positions = truth if truth is not None else poses
         self.summary.record_clearances(
             {rid: (positions[rid].x, positions[rid].y) for rid in active if rid in positions},
@@ -213,61 +289,93 @@ class Runtime:
             if not reason:
                 fields.update(mode=out.mode, obstacle=out.obstacle)
                 v, omega = out.v, out.omega
-        started = self.platform.now()
-        row = self._send(rid, t, poses.get(rid), v, omega, fields, truth)
-        if rid not in self.failed:
-            self._monitor(rid, t)
-        if rid not in self.failed:
-            lag = self.platform.link_lag(rid, started)
-            if lag > period:
-                self.summary.overruns["link"] += 1
-            if lag > self.config.safety.max_link_lag:
-                self.links.fail(
-                    rid, t, LinkTimeout(f"robot {rid}: link lags {lag * 1000:.0f} ms behind the control loop")
-                )
+        row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
+        if rid in poses:
+            row.update(x=poses[rid].x, y=poses[rid].y, theta=poses[rid].theta)
+        row = _with_truth(row, truth, rid)
+        busy = self._flights.get(rid)
+        if busy is not None:  # one command in flight: nothing new until the link has answered
+            waited = self.platform.now() - busy.since
+            row.update(v=math.nan, omega=math.nan, safety=reason or f"link busy ({waited * 1000:.0f} ms): not sent")
+            return row
+        self._send(rid, t, v, omega, row)
         return row
 
-    def _monitor(self, rid: str, t: float) -> None:
-        """Battery and blocked-motor checks, at their own periods, on the robot's own link."""
+    def _send(self, rid: str, t: float, v: float, omega: float, row: dict[str, Any]) -> None:
+        """Hand the robot's set-point and the readings due to its link; take the answer in if it is there."""
         limits = self.config.safety
-        try:
-            driver = self.platform.driver(rid)
-            if t >= self._next_battery.get(rid, 0.0):
-                before = self.safety.latched(rid)
-                if self.safety.record_battery(rid, driver.battery_reading("voltage")) and not before:
-                    self._event(t, rid, self.safety.latched(rid))
-                suspect = self.safety.battery_suspect(rid)
-                self._next_battery[rid] = t + (self.config.control_period if suspect else limits.battery_period)
-            if t >= self._next_speed.get(rid, 0.0):
-                self._next_speed[rid] = t + limits.speed_check_period
-                before = self.safety.latched(rid)
-                if self.safety.record_speed(rid, t, driver.setpoint, driver.read_speed()) and not before:
-                    self._event(t, rid, self.safety.latched(rid))
-        except KheperaError as error:
-            self.links.fail(rid, t, error)
+        battery = t >= self._next_battery.get(rid, 0.0)
+        speed = t >= self._next_speed.get(rid, 0.0)
+        if speed:
+            self._next_speed[rid] = t + limits.speed_check_period
+        since = self.platform.now()
+        job = functools.partial(_exchange, self.platform, rid, v, omega, battery, speed, since)
+        flight = _Flight(t, since, self.platform.submit(rid, job), row)
+        if flight.pending.done():
+            self._land(rid, flight)
+        else:
+            self._flights[rid] = flight
 
-    def _send(
-        self,
-        rid: str,
-        t: float,
-        pose: Pose | None,
-        v: float,
-        omega: float,
-        fields: dict[str, Any],
-        truth: dict[str, Pose] | None,
-    ) -> dict[str, Any]:
-        try:
-            raw = self.platform.driver(rid).set_velocity(v, omega)
-        except KheperaError as error:
-            self.links.fail(rid, t, error)
-            raw, v, omega = None, 0.0, 0.0
-            fields = {**fields, "mode": "stopped", "safety": f"link failed: {error}"}
-        row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
-        if pose is not None:
-            row.update(x=pose.x, y=pose.y, theta=pose.theta)
-        if raw is not None:
-            row.update(left=raw.left, right=raw.right)
-        return _with_truth(row, truth, rid)
+    def _collect(self, deadline: float | None) -> None:
+        """Take in the exchanges that have ended (waiting for them up to ``deadline`` s); fail those that lag."""
+        if not self._flights:
+            return
+        if deadline is not None:
+            self.platform.wait_for([f.pending for f in self._flights.values()], deadline)
+        period, limit = self.config.control_period, self.config.safety.max_link_lag
+        now = self.platform.now()
+        for rid, flight in list(self._flights.items()):
+            if flight.pending.done():
+                del self._flights[rid]
+                self._land(rid, flight)
+                continue
+            lag = now - flight.since
+            if lag > period and not flight.late:
+                flight.late = True
+                self.summary.overruns["link"] += 1
+            if lag > limit:
+                del self._flights[rid]
+                error = LinkTimeout(f"robot {rid}: no answer for {lag * 1000:.0f} ms (more than max_link_lag)")
+                self._link_failed(rid, error, flight.row)
+
+    def _land(self, rid: str, flight: _Flight) -> None:
+        """Take a finished exchange into the run: the row's wheels, the safety readings, the link's health."""
+        result = flight.pending.result()  # the job catches link errors: anything raised here is a bug
+        row = flight.row
+        if result.raw is None:
+            assert result.error is not None
+            self._link_failed(rid, result.error, row)
+            return
+        if row is not None:
+            row.update(left=result.raw.left, right=result.raw.right)
+        self._monitor(rid, flight.t, result)
+        if result.error is not None:
+            self._link_failed(rid, result.error, None)
+            return
+        if result.lag > self.config.control_period and not flight.late:
+            self.summary.overruns["link"] += 1
+        if result.lag > self.config.safety.max_link_lag:
+            lagging = LinkTimeout(f"robot {rid}: link lags {result.lag * 1000:.0f} ms behind the control loop")
+            self._link_failed(rid, lagging, None)
+
+    def _link_failed(self, rid: str, error: KheperaError, row: dict[str, Any] | None) -> None:
+        """The robot's link failed at this step: it leaves the formation; its row (if not yet written) says so."""
+        self.links.fail(rid, self.t, error)
+        if row is not None:
+            row.update(v=0.0, omega=0.0, mode="stopped", safety=f"link failed: {error}")
+
+    def _monitor(self, rid: str, t: float, result: _Exchange) -> None:
+        """Battery and blocked-motor checks on the readings of an exchange sent at ``t`` (s)."""
+        if result.voltage is not None:
+            before = self.safety.latched(rid)
+            if self.safety.record_battery(rid, result.voltage) and not before:
+                self._event(self.t, rid, self.safety.latched(rid))
+            suspect = self.safety.battery_suspect(rid)
+            self._next_battery[rid] = t + (self.config.control_period if suspect else self.config.safety.battery_period)
+        if result.speeds is not None:
+            before = self.safety.latched(rid)
+            if self.safety.record_speed(rid, t, *result.speeds) and not before:
+                self._event(self.t, rid, self.safety.latched(rid))
 
     def _stop_all(self) -> None:
         stopped = self.platform.stop_all()
@@ -276,7 +384,8 @@ class Runtime:
         for rid, robot in self.robots.items():
             if self.t < robot.start_time:
                 continue
-            row: dict[str, Any] = {"t": self.t, "robot": rid, "mode": "stopped", "v": 0.0, "omega": 0.0, "d": math.nan}
+            row: dict[str, Any] = {"t": self.t, "t_actual": self.t_actual, "robot": rid, "mode": "stopped"}
+            row.update(v=0.0, omega=0.0, d=math.nan)
             if stopped.get(rid):
                 row.update(left=0, right=0)
             rows.append(_with_truth(row, truth, rid))

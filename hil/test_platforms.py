@@ -7,6 +7,8 @@ Runs over :class:`bridge.mock.MockPlatform` (a scenario's emulated world on a vi
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -122,6 +124,24 @@ def test_a_dropped_link_is_closed_for_that_robot_alone_and_reopens(case):
     driver.stop()
 
 
+def test_a_job_on_a_robots_link_answers_through_its_pending(case):
+    platform = case.platform
+    asked = platform.submit("1", lambda: platform.driver("1").version())
+    assert platform.wait_for([asked], platform.now() + 1.0)
+    assert asked.result().version >= 1
+    platform.drop("2")
+    failed = platform.submit("2", lambda: platform.driver("2").version())
+    assert platform.wait_for([failed], platform.now() + 1.0)
+    assert isinstance(failed.error(), LinkClosed)  # a link failure is the pending's, not raised at submit
+
+
+def test_a_closed_platform_reopens_nothing(case):
+    platform = case.platform
+    platform.close()
+    with pytest.raises(LinkClosed, match="closed"):
+        platform.reopen("1")
+
+
 def test_close_stops_every_robot_and_is_idempotent(case):
     platform = case.platform
     for robot_id in platform.robot_ids:
@@ -153,3 +173,30 @@ def test_a_port_that_fails_to_open_stops_and_closes_the_robots_already_open():
             assert probe.read_speed() == (0, 0)
     finally:
         stop_process(process)
+
+
+def test_a_mute_link_holds_up_neither_the_other_robots_nor_their_poses_nor_their_stop(monkeypatch):
+    """Robot 1's emulator is frozen (SIGSTOP): its calls hang for the driver's timeout, on its worker only."""
+    import bridge.platform
+
+    monkeypatch.setattr(bridge.platform, "STOP_WAIT", 0.3)
+    processes = [start_khepera_sim("--pty") for _ in range(2)]
+    mute = processes[0][0]
+    try:
+        config = parse_config(yaml.safe_load(LAB), "lab.yaml")
+        platform = RealPlatform(config, {"1": processes[0][1][0][1], "2": processes[1][1][0][1]})
+        with platform:
+            os.kill(mute.pid, signal.SIGSTOP)
+            started = time.monotonic()
+            hung = platform.submit("1", lambda: platform.driver("1").set_speed(3000, 3000))
+            answered = platform.submit("2", lambda: platform.driver("2").set_speed(3000, 3000))
+            assert platform.wait_for([answered], platform.now() + 0.5) and answered.error() is None
+            poses = platform.poses()
+            assert time.monotonic() - started < 0.3 and not hung.done()
+            assert poses["2"].age(platform.now()) < 0.1  # robot 1 keeps its last pose (older), robot 2 is read
+            assert platform.stop_all() == {"1": False, "2": True}
+            assert time.monotonic() - started < 1.0  # robot 1's stop waits behind its hung call, not the others
+    finally:
+        os.kill(mute.pid, signal.SIGCONT)
+        for process, _ in processes:
+            stop_process(process)

@@ -14,6 +14,7 @@ from bridge.control.pose import Pose
 from bridge.platform import Platform
 from bridge.runlog import RunLog
 from bridge.runtime import RunInterrupted, Runtime, scale_speeds
+from bridge.workers import Pending
 from khepera import KheperaError, LinkTimeout, VirtualClock
 from khepera.protocol import WheelPair
 from khepera.units import profile_for_version, wheel_speeds
@@ -253,3 +254,95 @@ def test_a_full_disk_mid_run_is_an_orderly_stop_with_its_reason(tmp_path):
     assert summary["end_reason"] == "error: OSError: [Errno 28] No space left on device"
     assert summary["end_time"] == pytest.approx(0.2)
     assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))
+
+
+class _Later:
+    """A job on a hung link: done once the link answers again (a worker stuck in a call, in virtual time)."""
+
+    def __init__(self, job: Callable[[], object]) -> None:
+        self.job = job
+        self.outcome: Pending[object] | None = None
+
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    def result(self) -> object:
+        assert self.outcome is not None
+        return self.outcome.result()
+
+
+class HungLink(FakePlatform):
+    """Robot 1's link hangs while ``hung(t)``: its jobs wait, in order, as they would on its worker thread."""
+
+    def __init__(self, config: Config, hung: Callable[[float], bool]) -> None:
+        self.hung = hung
+        self.queue: list[_Later] = []
+        self.waits: list[float] = []
+        self.stopping = False
+        super().__init__(config)
+
+    def submit(self, robot_id, job):
+        if robot_id != "1" or not (self.queue or self.hung(self.clock.now())):
+            return Pending.run(job)
+        later = _Later(job)
+        self.queue.append(later)
+        return later
+
+    def wait_for(self, pendings, deadline):
+        if not self.stopping:
+            self.waits.append(deadline - self.clock.now())
+        return all(p.done() for p in pendings)  # time does not pass while the loop waits
+
+    def stop_all(self):
+        self.stopping = True  # the end of the run: waiting up to STOP_WAIT for the stops is allowed
+        return super().stop_all()
+
+    def wait_until(self, t: float) -> float:
+        while self.queue and not self.hung(t):
+            later = self.queue.pop(0)
+            later.outcome = Pending.run(later.job)
+        return super().wait_until(t)
+
+
+def test_a_hung_link_is_that_robots_failure_alone_and_the_loop_never_waits_on_it(tmp_path):
+    data = yaml.safe_load(SCENE)
+    data["safety"] = {"max_link_lag": 0.09}
+    config = parse_config(data, "scene.yaml")
+    platform = HungLink(config, hung=lambda t: 0.21 <= t < 0.6)
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(config, platform, log).run(1.2)
+    log.close()
+    rows = _rows(tmp_path / "run.csv")[:-2]
+    assert all(w <= config.control_period + 1e-9 for w in platform.waits)  # never longer than a period
+    assert all(r["mode"] == "attract" and r["left"] for r in rows if r["robot"] == "2")  # robot 2 never noticed
+    one = {round(float(r["t"]), 2): r for r in rows if r["robot"] == "1"}
+    assert one[0.22]["left"] == "" and one[0.22]["mode"] == "attract"  # sent, not answered within its step
+    assert one[0.24]["safety"] == "link busy (20 ms): not sent" and one[0.24]["v"] == ""
+    assert one[0.3]["safety"] == "link busy (80 ms): not sent"
+    assert one[0.34]["mode"] == "stopped" and one[0.34]["safety"].startswith("link failed")
+    events = [(e["t"], e["robot"], e["event"]) for e in summary["events"]]
+    failure = "link failed, leaving the formation: robot 1: no answer for 100 ms (more than max_link_lag)"
+    assert events[0] == (0.32, "1", failure)
+    # the last stop, the release and the reconnect queue behind the hung call; back at the first retry
+    assert events[1][:2] == (0.82, "1") and "link back after 1 attempt(s)" in events[1][2]
+    assert summary["overruns"] == {"compute": 0, "link": 1}
+    assert summary["failed_robots"] == {}
+    assert one[0.9]["mode"] == "attract" and one[0.9]["left"]
+
+
+def test_every_row_has_its_actual_time_beside_the_nominal_one(tmp_path):
+    class Late(FakePlatform):
+        def wait_until(self, t: float) -> float:
+            lateness = max(0.0, self.clock.now() - t)
+            super().wait_until(max(t, self.clock.now(), 0.35 if t >= 0.3 else 0.0))  # the wait for 0.3 overshoots
+            return lateness
+
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(_config(), Late(_config()), log).run(0.5)
+    log.close()
+    rows = _rows(tmp_path / "run.csv")
+    for row in rows[:-2]:
+        t = float(row["t"])
+        assert float(row["t_actual"]) == pytest.approx(max(t, 0.35) if t >= 0.3 else t), row  # late, then catching up
+    assert [float(r["t_actual"]) for r in rows[-2:]] == pytest.approx([0.5, 0.5])  # the stop rows: when they stopped
+    assert summary["overruns"]["compute"] == 1  # the step at 0.32 began more than a period late
