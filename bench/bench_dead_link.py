@@ -128,7 +128,11 @@ def run_once(fault: str, period: float, duration: float, at: float, folder: Path
             if process.poll() is None:
                 os.kill(process.pid, signal.SIGCONT)
                 process.terminate()
-            process.wait(timeout=10)
+            try:
+                process.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # an emulator blocked writing answers no one reads
+                process.kill()
+                process.wait()
             if process.stdout is not None:
                 process.stdout.close()
     return figures(path, stamps, summary, deadman, period)

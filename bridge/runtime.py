@@ -13,10 +13,12 @@ Each robot's traffic of a step (its set-point, then the battery and wheel-speed
 readings that are due) is one job given to the platform for that robot's link
 (:meth:`bridge.platform.Platform.submit`); the loop waits for the answers until
 the next period begins, never longer. An exchange still unanswered then is
-taken in at a later step (the robot is sent nothing new meanwhile: one command
-in flight), counted as a link overrun, and fails the link once it lags more than
-``safety.max_link_lag``: a dead link is that robot's failure alone. On the
-emulator the job ends before ``submit`` returns, so mock runs are unchanged.
+taken in at a later step (the next step's exchange waits behind it on the link,
+sent the moment it is answered; beyond those two the robot is sent nothing new),
+counted as a link overrun once it takes longer than a period, and fails the link
+once it lags more than ``safety.max_link_lag``: a dead link is that robot's
+failure alone. On the emulator the job ends before ``submit`` returns, so mock
+runs are unchanged.
 
 The safety supervisor (:mod:`bridge.safety`) overrides the controller: stale
 poses, leaving the arena, bodies about to touch, a low battery or a blocked
@@ -33,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import logging
 import math
 from dataclasses import dataclass
@@ -53,9 +56,13 @@ from .safety import SafetySupervisor
 from .signals import RunInterrupted, shielded
 from .workers import Pending
 
-__all__ = ["RunInterrupted", "Runtime", "scale_speeds"]
+__all__ = ["EXCHANGES_PER_LINK", "RunInterrupted", "Runtime", "scale_speeds"]
 
 log = logging.getLogger(__name__)
+
+EXCHANGES_PER_LINK = 2
+"""Exchanges a robot's link may hold at once: one in flight, and the next step's, sent the moment the
+first is answered (an answer a little late costs no step); beyond that the robot is sent nothing new."""
 
 
 @dataclass
@@ -145,7 +152,8 @@ class Runtime:
         """The error that ended the run, if one did (its reason is in the summary's ``end_reason``)."""
         self._next_battery: dict[str, float] = {}
         self._next_speed: dict[str, float] = {}
-        self._flights: dict[str, _Flight] = {}
+        self._flights: dict[str, list[_Flight]] = {}
+        """Robot id → its exchanges handed to its link and not yet taken in, oldest first."""
         self.t = 0.0
         self.t_actual = 0.0
         """s since the run's start on the run's clock, at the current step's start."""
@@ -231,7 +239,7 @@ class Runtime:
                 continue
             rows.append(self._control(rid, t, now, poses, nodes, claims, truth))
         self._collect(deadline)
-        for flight in self._flights.values():
+        for flight in itertools.chain.from_iterable(self._flights.values()):
             flight.row = None  # written below, without the answer
         for row in rows:
             row["t_actual"] = self.t_actual
@@ -293,9 +301,9 @@ class Runtime:
         if rid in poses:
             row.update(x=poses[rid].x, y=poses[rid].y, theta=poses[rid].theta)
         row = _with_truth(row, truth, rid)
-        busy = self._flights.get(rid)
-        if busy is not None:  # one command in flight: nothing new until the link has answered
-            waited = self.platform.now() - busy.since
+        queued = self._flights.get(rid, [])
+        if len(queued) >= EXCHANGES_PER_LINK:  # the link is that far behind: nothing more until it answers
+            waited = self.platform.now() - queued[0].since
             row.update(v=math.nan, omega=math.nan, safety=reason or f"link busy ({waited * 1000:.0f} ms): not sent")
             return row
         self._send(rid, t, v, omega, row)
@@ -314,29 +322,37 @@ class Runtime:
         if flight.pending.done():
             self._land(rid, flight)
         else:
-            self._flights[rid] = flight
+            self._flights.setdefault(rid, []).append(flight)
 
     def _collect(self, deadline: float | None) -> None:
         """Take in the exchanges that have ended (waiting for them up to ``deadline`` s); fail those that lag."""
-        if not self._flights:
-            return
-        if deadline is not None:
-            self.platform.wait_for([f.pending for f in self._flights.values()], deadline)
-        period, limit = self.config.control_period, self.config.safety.max_link_lag
-        now = self.platform.now()
-        for rid, flight in list(self._flights.items()):
-            if flight.pending.done():
-                del self._flights[rid]
-                self._land(rid, flight)
-                continue
-            lag = now - flight.since
-            if lag > period and not flight.late:
-                flight.late = True
-                self.summary.overruns["link"] += 1
+        if deadline is not None and self._flights:
+            pendings = [f.pending for f in itertools.chain.from_iterable(self._flights.values())]
+            self.platform.wait_for(pendings, deadline)
+        for rid in list(self._flights):
+            self._collect_robot(rid)
+
+    def _collect_robot(self, rid: str) -> None:
+        """Take in the robot's exchanges that have ended, in order; count and fail the oldest if it lags."""
+        queued = self._flights[rid]
+        while queued and queued[0].pending.done():
+            self._land(rid, queued.pop(0))
+            if rid in self.failed:  # the exchanges behind it are void: their robot has left
+                _void(queued, self.failed[rid])
+        if queued:
+            period, limit = self.config.control_period, self.config.safety.max_link_lag
+            now = self.platform.now()
+            for flight in queued:
+                if now - flight.since > period and not flight.late:
+                    flight.late = True
+                    self.summary.overruns["link"] += 1
+            lag = now - queued[0].since
             if lag > limit:
-                del self._flights[rid]
                 error = LinkTimeout(f"robot {rid}: no answer for {lag * 1000:.0f} ms (more than max_link_lag)")
-                self._link_failed(rid, error, flight.row)
+                self.links.fail(rid, self.t, error)
+                _void(queued, str(error))
+        if not queued:
+            del self._flights[rid]
 
     def _land(self, rid: str, flight: _Flight) -> None:
         """Take a finished exchange into the run: the row's wheels, the safety readings, the link's health."""
@@ -344,25 +360,20 @@ class Runtime:
         row = flight.row
         if result.raw is None:
             assert result.error is not None
-            self._link_failed(rid, result.error, row)
+            self.links.fail(rid, self.t, result.error)
+            _mark_failed(row, str(result.error))
             return
         if row is not None:
             row.update(left=result.raw.left, right=result.raw.right)
         self._monitor(rid, flight.t, result)
         if result.error is not None:
-            self._link_failed(rid, result.error, None)
+            self.links.fail(rid, self.t, result.error)
             return
         if result.lag > self.config.control_period and not flight.late:
             self.summary.overruns["link"] += 1
         if result.lag > self.config.safety.max_link_lag:
             lagging = LinkTimeout(f"robot {rid}: link lags {result.lag * 1000:.0f} ms behind the control loop")
-            self._link_failed(rid, lagging, None)
-
-    def _link_failed(self, rid: str, error: KheperaError, row: dict[str, Any] | None) -> None:
-        """The robot's link failed at this step: it leaves the formation; its row (if not yet written) says so."""
-        self.links.fail(rid, self.t, error)
-        if row is not None:
-            row.update(v=0.0, omega=0.0, mode="stopped", safety=f"link failed: {error}")
+            self.links.fail(rid, self.t, lagging)
 
     def _monitor(self, rid: str, t: float, result: _Exchange) -> None:
         """Battery and blocked-motor checks on the readings of an exchange sent at ``t`` (s)."""
@@ -393,6 +404,20 @@ class Runtime:
             self.run_log.write_step(rows)
         except OSError as error:  # a full disk: the robots are stopped all the same
             log.error("the last rows (robots stopped) could not be written: %s", error)
+
+
+def _mark_failed(row: dict[str, Any] | None, why: str) -> None:
+    """A row not yet written (not None) of a robot whose link failed: stopped, and why."""
+    if row is not None:
+        row.update(v=0.0, omega=0.0, mode="stopped", safety=f"link failed: {why}")
+
+
+def _void(flights: list[_Flight], why: str) -> None:
+    """Drop a failed robot's exchanges: those not started are never sent, their rows say why."""
+    for flight in flights:
+        flight.pending.cancel()
+        _mark_failed(flight.row, why)
+    flights.clear()
 
 
 def _with_truth(row: dict[str, Any], truth: dict[str, Pose] | None, rid: str) -> dict[str, Any]:

@@ -41,6 +41,7 @@ class Pending(Generic[T]):
         self._done = threading.Event()
         self._value: T | None = None
         self._error: BaseException | None = None
+        self._cancelled = False
 
     @classmethod
     def run(cls, job: Callable[[], T]) -> Pending[T]:
@@ -80,6 +81,10 @@ class Pending(Generic[T]):
     def done(self) -> bool:
         """Whether the job has finished (with a value or an error)."""
         return self._done.is_set()
+
+    def cancel(self) -> None:
+        """Skip the job if it has not started yet (it then ends with a LinkClosed); no effect once it has."""
+        self._cancelled = True
 
     def wait(self, timeout: float) -> bool:
         """Wait up to ``timeout`` s (real time) for the job; whether it is done."""
@@ -150,7 +155,11 @@ class LinkWorker:
                 return
             pending, job = item
             try:
-                pending._execute(job)
+                if pending._cancelled:
+                    pending._error = LinkClosed(f"{self.name}: the job was cancelled before it started")
+                    pending._done.set()
+                else:
+                    pending._execute(job)
             finally:
                 with self._lock:
                     self._unfinished -= 1

@@ -15,7 +15,7 @@ from bridge.platform import Platform
 from bridge.runlog import RunLog
 from bridge.runtime import RunInterrupted, Runtime, scale_speeds
 from bridge.workers import Pending
-from khepera import KheperaError, LinkTimeout, VirtualClock
+from khepera import KheperaError, LinkClosed, LinkTimeout, VirtualClock
 from khepera.protocol import WheelPair
 from khepera.units import profile_for_version, wheel_speeds
 
@@ -262,6 +262,11 @@ class _Later:
     def __init__(self, job: Callable[[], object]) -> None:
         self.job = job
         self.outcome: Pending[object] | None = None
+        self.started = False
+        self.cancelled = False
+
+    def cancel(self) -> None:
+        self.cancelled = not self.started  # a call under way cannot be taken back
 
     def done(self) -> bool:
         return self.outcome is not None
@@ -279,12 +284,14 @@ class HungLink(FakePlatform):
         self.queue: list[_Later] = []
         self.waits: list[float] = []
         self.stopping = False
+        self.skipped = 0
         super().__init__(config)
 
     def submit(self, robot_id, job):
         if robot_id != "1" or not (self.queue or self.hung(self.clock.now())):
             return Pending.run(job)
         later = _Later(job)
+        later.started = not self.queue  # the first in line is the call the worker is stuck in
         self.queue.append(later)
         return later
 
@@ -300,7 +307,11 @@ class HungLink(FakePlatform):
     def wait_until(self, t: float) -> float:
         while self.queue and not self.hung(t):
             later = self.queue.pop(0)
-            later.outcome = Pending.run(later.job)
+            if later.cancelled:
+                self.skipped += 1
+                later.outcome = Pending.failed(LinkClosed("cancelled"))
+            else:
+                later.outcome = Pending.run(later.job)
         return super().wait_until(t)
 
 
@@ -308,7 +319,7 @@ def test_a_hung_link_is_that_robots_failure_alone_and_the_loop_never_waits_on_it
     data = yaml.safe_load(SCENE)
     data["safety"] = {"max_link_lag": 0.09}
     config = parse_config(data, "scene.yaml")
-    platform = HungLink(config, hung=lambda t: 0.21 <= t < 0.6)
+    platform = HungLink(config, hung=lambda t: 0.21 <= t < 0.89)
     log = RunLog(tmp_path / "run.csv")
     summary = Runtime(config, platform, log).run(1.2)
     log.close()
@@ -317,17 +328,20 @@ def test_a_hung_link_is_that_robots_failure_alone_and_the_loop_never_waits_on_it
     assert all(r["mode"] == "attract" and r["left"] for r in rows if r["robot"] == "2")  # robot 2 never noticed
     one = {round(float(r["t"]), 2): r for r in rows if r["robot"] == "1"}
     assert one[0.22]["left"] == "" and one[0.22]["mode"] == "attract"  # sent, not answered within its step
-    assert one[0.24]["safety"] == "link busy (20 ms): not sent" and one[0.24]["v"] == ""
+    assert one[0.24]["left"] == "" and one[0.24]["safety"] == ""  # queued behind it
+    assert one[0.26]["safety"] == "link busy (40 ms): not sent" and one[0.26]["v"] == ""  # two on the link: no more
     assert one[0.3]["safety"] == "link busy (80 ms): not sent"
     assert one[0.34]["mode"] == "stopped" and one[0.34]["safety"].startswith("link failed")
     events = [(e["t"], e["robot"], e["event"]) for e in summary["events"]]
     failure = "link failed, leaving the formation: robot 1: no answer for 100 ms (more than max_link_lag)"
     assert events[0] == (0.32, "1", failure)
-    # the last stop, the release and the reconnect queue behind the hung call; back at the first retry
-    assert events[1][:2] == (0.82, "1") and "link back after 1 attempt(s)" in events[1][2]
-    assert summary["overruns"] == {"compute": 0, "link": 1}
+    # the last stop, the release and the reconnect attempt (due at 0.82) queue behind the hung call;
+    # the loop polls the attempt and takes robot 1 back at the first step after it ended
+    assert events[1][:2] == (0.9, "1") and "link back after 1 attempt(s)" in events[1][2]
+    assert platform.skipped == 1  # the set-point queued behind the hung one was never sent
+    assert summary["overruns"] == {"compute": 0, "link": 2}  # each exchange that took more than a period
     assert summary["failed_robots"] == {}
-    assert one[0.9]["mode"] == "attract" and one[0.9]["left"]
+    assert one[0.88]["mode"] == "stopped" and one[0.92]["mode"] == "attract" and one[0.92]["left"]
 
 
 def test_every_row_has_its_actual_time_beside_the_nominal_one(tmp_path):
@@ -346,3 +360,15 @@ def test_every_row_has_its_actual_time_beside_the_nominal_one(tmp_path):
         assert float(row["t_actual"]) == pytest.approx(max(t, 0.35) if t >= 0.3 else t), row  # late, then catching up
     assert [float(r["t_actual"]) for r in rows[-2:]] == pytest.approx([0.5, 0.5])  # the stop rows: when they stopped
     assert summary["overruns"]["compute"] == 1  # the step at 0.32 began more than a period late
+
+
+def test_an_answer_a_step_late_costs_no_step_the_next_set_point_waits_behind_it(tmp_path):
+    platform = HungLink(_config(), hung=lambda t: 0.21 <= t < 0.25)  # robot 1 answers the 0.22 set-point at 0.26
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(_config(), platform, log).run(0.5)
+    log.close()
+    one = {round(float(r["t"]), 2): r for r in _rows(tmp_path / "run.csv")[:-2] if r["robot"] == "1"}
+    assert one[0.24]["mode"] == "attract" and one[0.24]["safety"] == ""  # sent, behind the late one: not skipped
+    assert one[0.24]["left"] == "" and one[0.26]["left"]
+    assert not [r for r in one.values() if "busy" in r["safety"] or r["mode"] == "stopped"]
+    assert summary["events"] == []

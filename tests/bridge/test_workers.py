@@ -56,6 +56,25 @@ def test_a_worker_runs_jobs_in_order_on_its_own_thread_and_submit_returns_at_onc
     assert worker.idle
 
 
+def test_a_job_cancelled_before_it_starts_is_skipped(worker):
+    gate, started = threading.Event(), threading.Event()
+    ran: list[str] = []
+
+    def hung() -> bool:
+        started.set()
+        return gate.wait(2.0)
+
+    first = worker.submit(hung)
+    second = worker.submit(lambda: ran.append("second"))
+    assert started.wait(2.0)
+    first.cancel()  # running already: no effect
+    second.cancel()
+    gate.set()
+    assert wait_all([first, second], time.monotonic() + 2.0, RealClock())
+    assert first.result() is True
+    assert isinstance(second.error(), LinkClosed) and ran == []
+
+
 def test_wait_all_gives_up_at_its_deadline(worker):
     gate = threading.Event()
     hung = worker.submit(lambda: gate.wait(2.0))
