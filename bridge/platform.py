@@ -204,7 +204,10 @@ class Platform(ABC):
         for robot_id, pending in pendings.items():
             if pending.done():
                 del self._stops[robot_id]
-                stopped[robot_id] = pending.result()
+                error = pending.error()  # _stop says a link failure itself: this is a closed worker
+                if error is not None:
+                    log.error("robot %s (%s): could not send stop: %s", robot_id, self.ports.get(robot_id), error)
+                stopped[robot_id] = error is None and pending.result()
             else:
                 log.error("robot %s (%s): could not send stop: its link is busy", robot_id, self.ports.get(robot_id))
                 stopped[robot_id] = False

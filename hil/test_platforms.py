@@ -135,11 +135,12 @@ def test_a_job_on_a_robots_link_answers_through_its_pending(case):
     assert isinstance(failed.error(), LinkClosed)  # a link failure is the pending's, not raised at submit
 
 
-def test_a_closed_platform_reopens_nothing(case):
+def test_a_closed_platform_reopens_nothing_and_stops_nothing(case):
     platform = case.platform
     platform.close()
     with pytest.raises(LinkClosed, match="closed"):
         platform.reopen("1")
+    assert platform.stop_all() == {rid: False for rid in platform.robot_ids}
 
 
 def test_close_stops_every_robot_and_is_idempotent(case):
