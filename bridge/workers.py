@@ -66,9 +66,11 @@ class Pending(Generic[T]):
         pending._done.set()
         return pending
 
-    def _execute(self, job: Callable[[], T]) -> None:
-        """Run ``job`` on a worker thread: whatever it raises is kept for the caller."""
+    def _execute(self, job: Callable[[], T], where: str) -> None:
+        """Run ``job`` on the worker thread ``where`` (unless cancelled): whatever it raises is kept for the caller."""
         try:
+            if self._cancelled:
+                raise LinkClosed(f"{where}: the job was cancelled before it started")
             self._value = job()
         except KheperaError as error:
             self._error = error
@@ -155,11 +157,7 @@ class LinkWorker:
                 return
             pending, job = item
             try:
-                if pending._cancelled:
-                    pending._error = LinkClosed(f"{self.name}: the job was cancelled before it started")
-                    pending._done.set()
-                else:
-                    pending._execute(job)
+                pending._execute(job, self.name)
             finally:
                 with self._lock:
                     self._unfinished -= 1
