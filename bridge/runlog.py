@@ -16,6 +16,7 @@ from .control.avoidance import Circle
 
 COLUMNS = (
     "t",
+    "t_actual",
     "robot",
     "x",
     "y",
