@@ -63,7 +63,7 @@ LAB = {
             {"distance": 0.25, "angle": -2.094},
         ]
     },
-    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03},
+    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03, "stop_time": 20.0},
     "controller": {"v_max": 0.12},
 }
 
