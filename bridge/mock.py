@@ -26,6 +26,38 @@ if TYPE_CHECKING:
 _worlds = itertools.count()
 
 
+def populate(
+    world: sim.World, config: Config, poses: dict[str, tuple[float, float, float]], *, fault_origin: float = 0.0
+) -> dict[str, sim.EmulatedRobot]:
+    """Put the configuration's obstacles and robots (at ``poses``: x, y m, θ rad) into ``world``.
+
+    Firmware, battery, noise seed and injected faults come from ``config.simulation`` when the file has
+    one; fault times count from ``fault_origin`` (s on the world's clock).
+    """
+    simulation = config.simulation or SimulationConfig()
+    for obstacle in config.obstacles:
+        world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
+    robots = {}
+    for index, robot in enumerate(config.robots):
+        emulated = robots[robot.robot_id] = world.add_robot(
+            robot.robot_id,
+            *poses[robot.robot_id],
+            firmware_version=simulation.firmware,
+            geometry=config.geometry,
+            battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
+            seed=simulation.seed + index,
+        )
+        faults = simulation.faults.get(robot.robot_id)
+        if faults:
+            where = f"{config.source}: simulation.faults.{robot.robot_id}"
+            try:
+                plan = sim.FaultPlan.from_options({k: str(v) for k, v in faults.items()}, where)
+            except sim.SimError as error:
+                raise ConfigError(config.source, [str(error)]) from error
+            emulated.faults = plan.counted_from(fault_origin)
+    return robots
+
+
 class MockPlatform(Platform):
     """The robots of ``config.simulation`` in one :class:`sim.World`, each behind its own ``kh3sim://`` link.
 
@@ -60,30 +92,9 @@ class MockPlatform(Platform):
             raise
 
     def _populate(self) -> None:
-        config, simulation = self.config, self.config.simulation
+        simulation = self.config.simulation
         assert simulation is not None
-        for obstacle in config.obstacles:
-            self.world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
-        for index, robot in enumerate(config.robots):
-            x, y, theta = simulation.initial_poses[robot.robot_id]
-            self.world.add_robot(
-                robot.robot_id,
-                x,
-                y,
-                theta,
-                firmware_version=simulation.firmware,
-                geometry=config.geometry,
-                battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
-                seed=simulation.seed + index,
-            )
-            faults = simulation.faults.get(robot.robot_id)
-            if faults:
-                try:
-                    self.world.robot(robot.robot_id).faults = sim.FaultPlan.from_options(
-                        {k: str(v) for k, v in faults.items()}, f"{config.source}: simulation.faults.{robot.robot_id}"
-                    )
-                except sim.SimError as error:
-                    raise ConfigError(config.source, [str(error)]) from error
+        populate(self.world, self.config, simulation.initial_poses)
 
     def _open(self, robot_id: str) -> Khepera3:
         try:

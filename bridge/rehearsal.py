@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING
 
 from khepera.clock import RealClock
 
-from .config import Config, ConfigError, SimulationConfig, load_config
+from .config import Config, ConfigError, load_config
 from .signals import RunInterrupted, received, shielded
 
 if TYPE_CHECKING:
@@ -137,29 +137,9 @@ class RehearsalWorld:
             raise
 
     def _populate(self, poses: dict[str, Placement]) -> None:
-        import sim
+        from .mock import populate
 
-        config = self.config
-        simulation = config.simulation or SimulationConfig()
-        for obstacle in config.obstacles:
-            self.world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
-        for index, robot in enumerate(config.robots):
-            emulated = self.world.add_robot(
-                robot.robot_id,
-                *poses[robot.robot_id],
-                firmware_version=simulation.firmware,
-                geometry=config.geometry,
-                battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
-                seed=simulation.seed + index,
-            )
-            faults = simulation.faults.get(robot.robot_id)
-            if faults:
-                where = f"{config.source}: simulation.faults.{robot.robot_id}"
-                try:
-                    plan = sim.FaultPlan.from_options({k: str(v) for k, v in faults.items()}, where)
-                except sim.SimError as error:
-                    raise ConfigError(config.source, [str(error)]) from error
-                emulated.faults = plan.counted_from(self.origin)
+        populate(self.world, self.config, poses, fault_origin=self.origin)
 
     def _serve_camera(self, folder: Path, host: str, port: int) -> None:
         """The synthetic camera over the arena as an MJPEG stream, and its calibration file."""

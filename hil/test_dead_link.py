@@ -24,29 +24,12 @@ from bridge.config import parse_config
 from bridge.platform import RealPlatform
 from bridge.runlog import RunLog
 from bridge.runtime import Runtime
+from hil.labs import odometry_table
 from tests.helpers import start_khepera_sim, stop_process
 
 PERIOD = 0.05
 """s: long enough that a loaded CI machine's scheduling does not count, short against a driver timeout (1 s)."""
-LAB = {
-    "control_period": PERIOD,
-    "arena": {"x_min": 0.0, "x_max": 1.6, "y_min": 0.0, "y_max": 1.2},
-    "pose_source": "odometry",
-    "robots": [
-        {"id": "1", "initial_pose": [0.3, 0.3, 0.0]},
-        {"id": "2", "initial_pose": [0.3, 0.9, 0.0]},
-        {"id": "3", "initial_pose": [0.15, 0.6, 0.0]},
-    ],
-    "formation": {
-        "nodes": [
-            {"distance": 0.25, "angle": 0.0},
-            {"distance": 0.25, "angle": 2.094},
-            {"distance": 0.25, "angle": -2.094},
-        ]
-    },
-    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03, "stop_time": 20.0},
-    "controller": {"v_max": 0.12},
-}
+LAB = odometry_table(control_period=PERIOD)
 
 
 @pytest.mark.parametrize("fault", [signal.SIGSTOP, signal.SIGKILL], ids=["mute", "killed"])

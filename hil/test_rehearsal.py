@@ -30,6 +30,7 @@ import cv2
 import pytest
 import yaml
 
+from hil.labs import camera_table
 from khepera import Khepera3, VirtualClock
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,28 +41,7 @@ STOPPED = 200
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 PHASES = ("opening", "pairing", "running", "plotting")
 
-LAB: dict[str, Any] = {
-    "control_period": 0.02,
-    "duration": 7.0,
-    "arena": {"x_min": 0.0, "x_max": 1.6, "y_min": 0.0, "y_max": 1.2},
-    "pose_source": "camera",
-    "camera": {"rate": 15, "marker_size": 0.08, "synthetic": {"width": 640, "height": 480}},
-    "robots": [
-        {"id": "1", "marker": 1, "initial_pose": [0.3, 0.3, 0.0]},
-        {"id": "2", "marker": 2, "initial_pose": [0.3, 0.9, 0.0]},
-        {"id": "3", "marker": 3, "initial_pose": [0.15, 0.6, 0.0]},
-    ],
-    "obstacles": [{"x": 1.2, "y": 0.85, "radius": 0.05}],
-    "formation": {
-        "nodes": [
-            {"distance": 0.25, "angle": 0.0},
-            {"distance": 0.25, "angle": 2.094},
-            {"distance": 0.25, "angle": -2.094},
-        ]
-    },
-    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03, "stop_time": 20.0},
-    "controller": {"v_max": 0.12},
-}
+LAB: dict[str, Any] = camera_table(control_period=0.02, duration=7.0)
 """Three robots under a 640x480 camera over a 1.6 m x 1.2 m table (small frames: CI has two cores)."""
 
 

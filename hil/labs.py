@@ -1,0 +1,51 @@
+"""The small lab the real-time suites and benchmarks run: three robots on a 1.6 m x 1.2 m table.
+
+A triangle of 0.25 m around a main target that crosses the table at 3 cm/s and stops at 20 s (so the
+structure stays on the table however long a run lasts). ``table()`` gives a fresh copy to change.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+TABLE: dict[str, Any] = {
+    "arena": {"x_min": 0.0, "x_max": 1.6, "y_min": 0.0, "y_max": 1.2},
+    "robots": [
+        {"id": "1", "initial_pose": [0.3, 0.3, 0.0]},
+        {"id": "2", "initial_pose": [0.3, 0.9, 0.0]},
+        {"id": "3", "initial_pose": [0.15, 0.6, 0.0]},
+    ],
+    "formation": {
+        "nodes": [
+            {"distance": 0.25, "angle": 0.0},
+            {"distance": 0.25, "angle": 2.094},
+            {"distance": 0.25, "angle": -2.094},
+        ]
+    },
+    "trajectory": {"type": "line", "start": [0.5, 0.6], "heading": 0.0, "speed": 0.03, "stop_time": 20.0},
+    "controller": {"v_max": 0.12},
+}
+
+
+def table(**changes: Any) -> dict[str, Any]:
+    """A copy of :data:`TABLE` with top-level ``changes`` applied."""
+    return {**copy.deepcopy(TABLE), **changes}
+
+
+def odometry_table(**changes: Any) -> dict[str, Any]:
+    """The table on wheel odometry (no camera)."""
+    return table(pose_source="odometry", **changes)
+
+
+def camera_table(**changes: Any) -> dict[str, Any]:
+    """The table under a 640x480 ceiling camera (small frames: CI has two cores), one obstacle, markers 1-3."""
+    data = table(
+        pose_source="camera",
+        camera={"rate": 15, "marker_size": 0.08, "synthetic": {"width": 640, "height": 480}},
+        obstacles=[{"x": 1.2, "y": 0.85, "radius": 0.05}],
+        **changes,
+    )
+    for robot in data["robots"]:
+        robot["marker"] = int(robot["id"])
+    return data
