@@ -6,6 +6,10 @@ tracker-calibrate markers --charuco --output sheets/   (7x5 squares of 36 mm on 
 tracker-calibrate intrinsics --images calib_images/ --output camera.yaml
 tracker-calibrate floor --image FRAME --intrinsics camera.yaml --reference refs.yaml --output calib.yaml
 tracker-calibrate check --image FRAME --calibration calib.yaml [--config lab.yaml | --height 0.07] [--json]
+tracker-calibrate rehearse --output DIR   (practice images, refs.yaml, lab.yaml and truth.yaml)
+
+``intrinsics``, ``floor`` and ``check`` take ``--truth DIR/truth.yaml`` after a rehearsal and print
+their errors against the true values.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -45,6 +50,7 @@ from .markers import (
 from .pipeline import MarkerTracker
 from .sources import IMAGE_SUFFIXES
 from .tracks import Tracker
+from .truth import Truth, intrinsics_report, load_truth, marker_error
 
 
 def _ids(text: str) -> list[int]:
@@ -136,13 +142,29 @@ def build_parser() -> argparse.ArgumentParser:
     heights.add_argument("--height", type=float, help="put every non-reference marker at this height, metres")
     c.add_argument("--output", help="annotated PNG to write")
     c.add_argument("--json", action="store_true", help="print one JSON object per marker: id, kind, x, y, theta")
+
+    r = sub.add_parser(
+        "rehearse",
+        help="render a practice calibration (ChArUco views, a ceiling frame, refs.yaml, lab.yaml, truth.yaml)",
+        description="Render everything needed to practise intrinsics, floor and check without a camera, "
+        "with the true values in truth.yaml; give --truth DIR/truth.yaml to those commands to read their errors.",
+    )
+    r.add_argument("--output", required=True, help="folder to write (created)")
+    r.add_argument("--views", type=int, default=15, help="ChArUco views to render (default 15)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the board poses, the scene and the noise")
+    r.add_argument("--force", action="store_true", help="replace a rehearsal already in --output")
+    for command in (i, f, c):
+        command.add_argument("--truth", help="truth.yaml of a rehearsal: print the errors against it")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"markers": _markers, "intrinsics": _intrinsics, "floor": _floor, "check": _check}[args.command](args)
+        # a wrong truth file is refused before any work is done
+        args.truth = load_truth(args.truth) if getattr(args, "truth", None) else None
+        commands = {"markers": _markers, "intrinsics": _intrinsics, "floor": _floor, "check": _check}
+        return {**commands, "rehearse": _rehearse}[args.command](args)
     except TrackerError as error:
         print(f"tracker-calibrate {args.command}: {error}", file=sys.stderr)
         return 2
@@ -244,6 +266,8 @@ def _intrinsics(args: argparse.Namespace) -> int:
         f"fx {k[0, 0]:.1f} fy {k[1, 1]:.1f} cx {k[0, 2]:.1f} cy {k[1, 2]:.1f}, "
         f"distortion {np.round(result.intrinsics.distortion, 4).tolist()}"
     )
+    if args.truth:
+        print(f"  {intrinsics_report(result.intrinsics, args.truth.intrinsics)}")
     return 0
 
 
@@ -263,6 +287,12 @@ def _floor(args: argparse.Namespace) -> int:
     print(f"{args.output}: camera at x {centre[0]:.3f} y {centre[1]:.3f} z {centre[2]:.3f} m")
     for marker_id, residual in sorted(calibration.residuals.items()):
         print(f"  reference {marker_id}: residual {residual * 1000:.2f} mm")
+    if args.truth:
+        error = centre - args.truth.centre
+        print(
+            f"  against truth: camera centre off by {np.linalg.norm(error) * 1000:.1f} mm "
+            f"(x {error[0] * 1000:+.1f}, y {error[1] * 1000:+.1f}, z {error[2] * 1000:+.1f} mm)"
+        )
     return 0
 
 
@@ -280,6 +310,7 @@ def _check(args: argparse.Namespace) -> int:
         height = 0.0 if args.height is None else args.height
         for d in detections:
             specs.setdefault(d.marker_id, MarkerSpec(d.marker_id, "marker", size, height))
+    truth: Truth | None = args.truth
     pipeline = MarkerTracker(calibration.camera, specs, detector, Tracker())
     poses = pipeline.poses(detections)
     annotated = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
@@ -292,18 +323,12 @@ def _check(args: argparse.Namespace) -> int:
     for marker_id, found in sorted(poses.items()):
         spec = specs[marker_id]
         for x, y, theta in found:
+            seen = {"id": marker_id, "kind": spec.kind, "x": round(x, 5), "y": round(y, 5), "theta": round(theta, 5)}
+            seen.update(_truth_errors(truth, marker_id, x, y, theta))
             if args.json:
-                print(
-                    json.dumps(
-                        {
-                            "id": marker_id,
-                            "kind": spec.kind,
-                            "x": round(x, 5),
-                            "y": round(y, 5),
-                            "theta": round(theta, 5),
-                        }
-                    )
-                )
+                print(json.dumps(seen))
+            elif truth is not None:
+                print(_truth_line(seen))
             tip = calibration.camera.project(
                 np.array([[x, y, spec.height], [x + 0.1 * math.cos(theta), y + 0.1 * math.sin(theta), spec.height]])
             )
@@ -332,6 +357,50 @@ def _check(args: argparse.Namespace) -> int:
             f"{len(detections)} marker(s) seen, {sum(len(v) for v in poses.values())} located"
             + (f"; annotated image: {args.output}" if args.output else "")
         )
+    return 0
+
+
+def _truth_errors(truth: Truth | None, marker_id: int, x: float, y: float, theta: float) -> dict[str, Any]:
+    """The position (m) and heading (rad) errors of one located marker against a rehearsal's truth."""
+    if truth is None:
+        return {}
+    if marker_id not in truth.markers:
+        return {"error": "not in the truth file"}
+    position, heading = marker_error(truth.markers[marker_id], x, y, theta)
+    return {"position_error": round(position, 6), "heading_error": None if heading is None else round(heading, 6)}
+
+
+def _truth_line(seen: dict[str, Any]) -> str:
+    """``  robot 1: 0.4 mm, 0.1 deg from truth`` for the text output of check --truth."""
+    if "position_error" not in seen:
+        return f"  {seen['kind']} {seen['id']}: {seen.get('error')}"
+    heading = seen["heading_error"]
+    turn = "" if heading is None else f", {math.degrees(heading):.2f} deg"
+    return f"  {seen['kind']} {seen['id']}: {seen['position_error'] * 1000:.2f} mm{turn} from truth"
+
+
+def _rehearse(args: argparse.Namespace) -> int:
+    # the one place tracker reaches into sim: the rehearsal renders with the emulator's camera, and
+    # only this command needs it (the tracker library never imports sim)
+    from sim.calibration import RehearsalScene, write_rehearsal
+
+    out = Path(args.output)
+    if args.views < 1:
+        raise TrackerError(f"--views: expected at least 1 view, got {args.views}")
+    _refuse_overwrite([out / "truth.yaml", out / "charuco"], args.force)
+    files = write_rehearsal(out, RehearsalScene(views=args.views, seed=args.seed))
+    print(f"{out}: {args.views} ChArUco views in {out / 'charuco'}, {', '.join(p.name for p in files[args.views :])}")
+    print("practise, in order (each prints its errors against truth.yaml):")
+    truth = out / "truth.yaml"
+    steps = (
+        f"intrinsics --images {out / 'charuco'} --output {out / 'camera.yaml'}",
+        f"floor --image {out / 'ceiling.png'} --intrinsics {out / 'camera.yaml'} --reference {out / 'refs.yaml'} "
+        f"--output {out / 'calib.yaml'}",
+        f"check --image {out / 'ceiling.png'} --calibration {out / 'calib.yaml'} --config {out / 'lab.yaml'} "
+        f"--output {out / 'annotated.png'}",
+    )
+    for step in steps:
+        print(f"  tracker-calibrate {step} --truth {truth}")
     return 0
 
 
