@@ -361,6 +361,10 @@ def _describe(summary: dict[str, Any], out: RunFolder, *, summary_written: bool 
     return "\n".join(lines)
 
 
+POSE_ERROR_SHOWN = 0.01
+"""m: a measured pose this far off the truth (odometry drift, a camera error) is worth a word."""
+
+
 def _describe_robot(stats: dict[str, Any]) -> str:
     holds = {True: "holds its node", False: "NOT on its node", None: "no node at the end"}[stats["holds_node"]]
     settle = stats["settle_time_after_start"]
@@ -376,6 +380,11 @@ def _describe_robot(stats: dict[str, Any]) -> str:
         text += f", safety-stopped {stats['stopped_time']:.1f} s ({reasons})"
     if stats["stuck_time"]:
         text += f", stuck {stats['stuck_time']:.1f} s"
+    drift = stats.get("pose_error")
+    if drift and drift["max"] >= POSE_ERROR_SHOWN:
+        text += (
+            f", measured pose {drift['final'] * 100:.1f} cm off the truth at the end (max {drift['max'] * 100:.1f} cm)"
+        )
     return text
 
 

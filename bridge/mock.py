@@ -10,6 +10,7 @@ import dataclasses
 import itertools
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import serial
 
 import sim
@@ -17,13 +18,15 @@ from khepera import Khepera3, LinkClosed, VirtualClock
 
 from .config import CameraConfig, Config, ConfigError, SimulationConfig
 from .platform import Platform, Pose, PoseSource
-from .poses import TruthPoses, camera_poses, marker_table
+from .poses import OdometryPoses, TruthPoses, camera_poses, marker_table
 from .runlog import RunLog
 
 if TYPE_CHECKING:
     from sim.camera import SyntheticCamera
 
 _worlds = itertools.count()
+WHEELS_STREAM = 0x57
+"""Seeds the wheels' true sizes apart from every other random stream of a scenario."""
 
 
 def populate(
@@ -31,22 +34,27 @@ def populate(
 ) -> dict[str, sim.EmulatedRobot]:
     """Put the configuration's obstacles and robots (at ``poses``: x, y m, θ rad) into ``world``.
 
-    Firmware, battery, noise seed and injected faults come from ``config.simulation`` when the file has
-    one; fault times count from ``fault_origin`` (s on the world's clock).
+    Firmware, battery, noise seed, injected faults and the wheels' true sizes (seeded per robot, about
+    the nominal geometry) come from ``config.simulation`` when the file has one; fault times count
+    from ``fault_origin`` (s on the world's clock).
     """
     simulation = config.simulation or SimulationConfig()
     for obstacle in config.obstacles:
         world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
     robots = {}
     for index, robot in enumerate(config.robots):
+        wheels = np.random.default_rng([simulation.seed, index, WHEELS_STREAM])
+        diameters = 1.0 + simulation.diameter_error * wheels.standard_normal(2)
+        track = config.geometry.axle_track * (1.0 + simulation.track_error * wheels.standard_normal())
         emulated = robots[robot.robot_id] = world.add_robot(
             robot.robot_id,
             *poses[robot.robot_id],
             firmware_version=simulation.firmware,
-            geometry=config.geometry,
+            geometry=dataclasses.replace(config.geometry, axle_track=float(track)),
             battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
             seed=simulation.seed + index,
         )
+        emulated.wheel_scale = (float(diameters[0]), float(diameters[1]))
         faults = simulation.faults.get(robot.robot_id)
         if faults:
             where = f"{config.source}: simulation.faults.{robot.robot_id}"
@@ -64,9 +72,17 @@ class MockPlatform(Platform):
     Time is virtual: :meth:`wait_until` advances it and integrates the world. Each link charges its
     byte time to its own :class:`khepera.clock.LinkClock`. Ground truth is offered for clearances.
 
+    Poses come from the configuration's ``pose_source``, as they would on real robots:
+
+    * ``sim`` (the default): ground truth plus the scenario's pose noise;
+    * ``camera`` (or ``camera=True``): the synthetic ceiling camera read by the tracker;
+    * ``odometry``: each robot's encoders read through its driver and dead-reckoned from its
+      ``initial_pose`` (else from where the scenario puts it), drift included: the emulated wheels
+      slip and are noisy as the firmware models them, and the start may be measured wrong.
+
     Args:
         config: a scenario (configuration plus ``simulation`` section).
-        camera: poses only through the synthetic ceiling camera and the tracker (else truth + noise).
+        camera: poses through the synthetic camera whatever ``pose_source`` says (``--camera``).
     """
 
     def __init__(self, config: Config, *, camera: bool = False) -> None:
@@ -85,8 +101,10 @@ class MockPlatform(Platform):
         try:
             self._populate()
             self._open_all()
-            if camera:
+            if camera or config.pose_source == "camera":
                 self._source = _synthetic_camera_poses(config, self.world)
+            elif config.pose_source == "odometry":
+                self._source = OdometryPoses(self, _with_start_poses(config, simulation.initial_poses))
         except BaseException:
             self.close()
             raise
@@ -123,6 +141,16 @@ class MockPlatform(Platform):
             self.world.close()
 
 
+def _with_start_poses(config: Config, poses: dict[str, tuple[float, float, float]]) -> Config:
+    """``config`` with each robot's ``initial_pose`` (where odometry starts) defaulting to where the
+    scenario puts it in the world (x, y m, θ rad)."""
+    robots = tuple(
+        r if r.initial_pose is not None else dataclasses.replace(r, initial_pose=poses[r.robot_id])
+        for r in config.robots
+    )
+    return dataclasses.replace(config, robots=robots)
+
+
 def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     synthetic = synthetic_camera(config, world)
@@ -137,7 +165,6 @@ def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -
     ``simulation`` section the camera renders the markers the robots physically wear
     (``simulation.markers``) and its ``camera_faults``, whose times count from world time ``origin`` (s).
     """
-    import numpy as np
 
     from sim.camera import CameraFault, Exposure, SyntheticCamera
     from tracker.camera import CameraModel, Intrinsics, look_down_pose

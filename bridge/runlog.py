@@ -143,6 +143,9 @@ class RobotStats:
     switches: int = 0
     in_obstacle_contact: bool = False
     in_robot_contact: set[str] = field(default_factory=set)
+    pose_error: float = math.nan
+    """m, the last distance between the pose the controller used and the ground truth (mock only)."""
+    max_pose_error: float = 0.0
 
 
 class SummaryBuilder:
@@ -175,6 +178,9 @@ class SummaryBuilder:
                 stats.node = row.get("node")
             else:
                 stats.last_above = row["t"]
+            if "x_true" in row and row.get("x") not in (None, ""):
+                stats.pose_error = math.hypot(row["x"] - row["x_true"], row["y"] - row["y_true"])
+                stats.max_pose_error = max(stats.max_pose_error, stats.pose_error)
             reason = row.get("safety") or ""
             stats.last_stop = stop_kind(reason) if row["mode"] == "stopped" and reason else ""
             if stats.last_stop:
@@ -258,6 +264,9 @@ class SummaryBuilder:
             "min_obstacle_clearance": _finite(stats.min_obstacle_clearance),
             "min_robot_clearance": _finite(stats.min_robot_clearance),
             "switches": stats.switches,
+            "pose_error": None
+            if math.isnan(stats.pose_error)
+            else {"final": round(stats.pose_error, 4), "max": round(stats.max_pose_error, 4)},
         }
 
 

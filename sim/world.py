@@ -16,8 +16,9 @@ time costs its byte time, not the idle time.
 
 Not modelled: collisions (bodies pass through each other and through obstacles;
 contacts are counted by whoever checks clearances), wheel slip, floor friction,
-arena walls. Worlds never share state; a world created with a ``name`` is
-registered so that ``kh3sim://<robot>?world=<name>`` links attach to it.
+arena walls. Modelled for odometry: each wheel's true diameter (``wheel_scale``) and the true axle
+track (the robot's ``geometry``) may differ from what the host assumes. Worlds never share state;
+a world created with a ``name`` is registered so that ``kh3sim://<robot>?world=<name>`` links attach to it.
 
 Units: metres, radians, seconds.
 """
@@ -75,6 +76,9 @@ class EmulatedRobot:
     firmware: Khepera3Firmware
     faults: FaultPlan = field(default_factory=FaultPlan)
     distance_travelled: float = 0.0
+    wheel_scale: tuple[float, float] = (1.0, 1.0)
+    """Ground travel per unit of wheel travel the encoders count, (left, right): real wheels differ
+    from their nominal diameter (manufacturing, tyre wear), which is what makes odometry drift."""
 
     def faults_active(self, now: float) -> FaultPlan | None:
         """The robot's fault plan if it is active at ``now``, else ``None``."""
@@ -210,6 +214,7 @@ class World:
     def _step(self, dt: float) -> None:
         for robot in self.robots.values():
             left, right = robot.firmware.step(dt, self._t)
+            left, right = left * robot.wheel_scale[0], right * robot.wheel_scale[1]
             v = (left + right) / 2.0
             omega = (right - left) / robot.geometry.axle_track
             pose = robot.pose

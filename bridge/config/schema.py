@@ -53,6 +53,12 @@ class SimulationConfig:
     """robot id → the marker it physically wears, when it differs from the configuration (tests)."""
     battery: dict[str, float] = field(default_factory=dict)
     """robot id → initial battery voltage of the emulated robot, volts."""
+    diameter_error: float = 0.003
+    """ratio, σ of each emulated wheel's true diameter about the nominal one (seeded per robot): 0.3 %
+    is a new tyre's tolerance; it makes odometry drift about 0.1 rad in heading per 3 m driven."""
+    track_error: float = 0.01
+    """ratio, σ of each emulated robot's true axle track about ``robot_geometry.axle_track`` (the
+    wheels' contact patches are 8 mm wide on an 88.5 mm track)."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import re
 from dataclasses import fields
 from typing import Any
 
-from .checker import Checker, join
+from .checker import Bound, Checker, join
 from .schema import SimulationConfig, default
 
 SIMULATION_KEYS = (
@@ -20,6 +20,7 @@ SIMULATION_KEYS = (
     "camera_faults",
     "markers",
     "battery",
+    "wheels",
 )
 FIRMWARE = re.compile(r"([0-9]{1,3})(?:\.([0-9]{1,3}))?")
 KNOWN_FIRMWARE = (2, 3)
@@ -29,6 +30,8 @@ CAMERA_FAULT_KINDS = ("drop", "occlude", "duplicate")
 CAMERA_FAULT_KEYS = ("kind", "start", "stop", "marker", "x", "y")
 MIN_SEPARATION = 0.3
 """m: the default distance between randomly placed robots."""
+WHEEL_ERROR = Bound(0.0, 0.2, "ratio", "a ratio: 0.003 is 0.3 %, not 0.3")
+"""σ of a wheel's or an axle track's true size about the nominal one."""
 PLACEMENT_TRIES = 10_000
 """Random draws per robot before a random placement is declared impossible."""
 
@@ -54,6 +57,10 @@ def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationC
     values["markers"] = {k: c.integer(v, f"simulation.markers.{k}", 0) for k, v in markers.items()}
     battery = c.by_robot(s.get("battery"), "simulation.battery", robot_ids)
     values["battery"] = {k: c.number(v, f"simulation.battery.{k}", positive=True) for k, v in battery.items()}
+    wheels = c.section(s.get("wheels"), "simulation.wheels", ("diameter_error", "track_error"))
+    for key in ("diameter_error", "track_error"):
+        if key in wheels:
+            values[key] = c.bounded(wheels[key], f"simulation.wheels.{key}", WHEEL_ERROR)
     return SimulationConfig(**values)
 
 
