@@ -27,9 +27,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from khepera import Khepera3, KheperaError
 
 from .config import Config, ConfigError, check_duration, load_config
+from .config.loader import load_yaml, read_text
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
@@ -107,6 +110,16 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="real robots: skip turning each robot to check its marker (not recommended)",
     )
+    parser.add_argument(
+        "--identify",
+        action="store_true",
+        help="turn each robot in turn and print which marker it wears (no run); robots may have no marker yet",
+    )
+    parser.add_argument(
+        "--write",
+        metavar="FILE.yaml",
+        help="--identify: write the configuration with the markers found to this new file",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every event and reconnect attempt to stderr")
     return parser
 
@@ -176,6 +189,8 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--rehearse is the real path against an emulated lab; --mock is the virtual-clock one: choose one"
     if args.rehearse and args.port:
         return "--port is for real robots; --rehearse opens the emulated robots' ptys itself"
+    if args.write and not args.identify:
+        return "--write is for --identify (it writes the markers found into a new configuration file)"
     return ""
 
 
@@ -193,12 +208,14 @@ def _scenario(name: str) -> Path:
 def _run(args: argparse.Namespace, argv: list[str]) -> int:
     if args.mock:
         source = _scenario(args.scenario) if args.scenario else Path(args.config or default_scenario())
-        config = load_config(source, require_simulation=True)
+        config = load_config(source, require_simulation=True, identify=args.identify)
         ports: dict[str, str] = {}
     else:
         source = Path(args.config)
-        config = load_config(source)
+        config = load_config(source, identify=args.identify)
         ports = {} if args.rehearse else resolve_ports(config, args.port)
+    if args.identify:
+        return _identify(args, source, config, ports)
     duration = args.duration or config.duration
     if duration != config.duration:
         check_duration(config, duration)
@@ -230,6 +247,39 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         finally:
             run_log.close()
     return _finish(config, out, summary)
+
+
+def _identify(args: argparse.Namespace, source: Path, config: Config, ports: dict[str, str]) -> int:
+    """``--identify``: turn each robot, print robot → port → marker, optionally write the configuration."""
+    from . import identify
+
+    with contextlib.ExitStack() as stack:  # a rehearsal ends after the platform has stopped its robots
+        if args.rehearse:
+            config, ports = _rehearse(stack, source, config)
+        platform = stack.enter_context(_open_platform(args, config, ports, identify=True))
+        for robot_id in platform.robot_ids:
+            print(describe_robot(platform, robot_id, seen=None), flush=True)
+        try:
+            table = identify.identify_robots(platform)
+        except identify.IdentifyError as error:
+            print(f"formation-bridge: {error}", file=sys.stderr)
+            return 1
+        ports = dict(platform.ports)
+    print(identify.describe(table, ports, {r.robot_id: r.marker for r in config.robots}))
+    if args.rehearse or args.mock:
+        ports = {}  # an emulated lab's ptys and links are gone with it: not for the file
+    data = identify.with_markers(load_yaml(read_text(source, str(source)), str(source)), str(source), table, ports)
+    if args.write:
+        try:
+            identify.write_config(Path(args.write), data, str(source))
+        except identify.IdentifyError as error:
+            print(f"formation-bridge: {error}", file=sys.stderr)
+            return 2
+        print(f"written: {args.write} (run with --{'scenario' if args.mock else 'config'} {args.write})")
+    else:
+        robots = yaml.safe_dump({"robots": data["robots"]}, sort_keys=False)
+        print("for the configuration (or pass --write FILE.yaml):\n" + robots, end="")
+    return 0
 
 
 def _not_started(out: RunFolder, reason: str) -> None:
@@ -317,13 +367,18 @@ def _plots(out: RunFolder, config: Config) -> int:
     return 0
 
 
-def _open_platform(args: argparse.Namespace, config: Config, ports: dict[str, str]) -> Platform:
-    """The emulated platform of a scenario (``--mock``) or the real robots on their ports."""
+def _open_platform(
+    args: argparse.Namespace, config: Config, ports: dict[str, str], *, identify: bool = False
+) -> Platform:
+    """The emulated platform of a scenario (``--mock``) or the real robots on their ports; ``identify``:
+    the camera watches every marker of its dictionary, not only the configured ones."""
     if args.mock:
         from .mock import MockPlatform
 
-        return MockPlatform(config, camera=args.camera)
-    return RealPlatform(config, ports, camera_source=args.camera_source, pace=not args.as_fast_as_possible)
+        return MockPlatform(config, camera=args.camera, identify=identify)
+    return RealPlatform(
+        config, ports, camera_source=args.camera_source, pace=not args.as_fast_as_possible, identify=identify
+    )
 
 
 def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:

@@ -83,14 +83,15 @@ class MockPlatform(Platform):
     Args:
         config: a scenario (configuration plus ``simulation`` section).
         camera: poses through the synthetic camera whatever ``pose_source`` says (``--camera``).
+        identify: the camera also tracks markers no robot is configured with (``--identify``).
     """
 
-    def __init__(self, config: Config, *, camera: bool = False) -> None:
+    def __init__(self, config: Config, *, camera: bool = False, identify: bool = False) -> None:
         super().__init__()
         simulation = config.simulation
         if simulation is None:
             raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
-        if camera and config.camera is None:
+        if (camera or identify) and config.camera is None:
             config = dataclasses.replace(config, camera=CameraConfig())
         self.config = config
         self.clock = self.virtual_clock = VirtualClock()
@@ -101,8 +102,8 @@ class MockPlatform(Platform):
         try:
             self._populate()
             self._open_all()
-            if camera or config.pose_source == "camera":
-                self._source = _synthetic_camera_poses(config, self.world)
+            if camera or identify or config.pose_source == "camera":
+                self._source = _synthetic_camera_poses(config, self.world, identify)
             elif config.pose_source == "odometry":
                 self._source = OdometryPoses(self, _with_start_poses(config, simulation.initial_poses))
         except BaseException:
@@ -151,10 +152,10 @@ def _with_start_poses(config: Config, poses: dict[str, tuple[float, float, float
     return dataclasses.replace(config, robots=robots)
 
 
-def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
+def _synthetic_camera_poses(config: Config, world: sim.World, unassigned: bool = False) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     synthetic = synthetic_camera(config, world)
-    return camera_poses(config, synthetic.camera, synthetic)
+    return camera_poses(config, synthetic.camera, synthetic, unassigned=unassigned)
 
 
 def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -> SyntheticCamera:

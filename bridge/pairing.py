@@ -1,12 +1,17 @@
-"""Start-up check that every robot's port drives the robot wearing its configured marker.
+"""Which robot wears which marker: the start-up pairing check and ``--identify``, one routine.
 
-Each robot in turn turns on the spot for a moment; the camera must see *its*
-marker turn and no other. Otherwise the run refuses to start and says which
-pairing is wrong: a swapped cable or Bluetooth binding, or markers swapped
-between robots, would otherwise send one robot's commands to another.
+Each robot in turn turns on the spot for a moment (:func:`turn_and_watch`) while the camera
+watches every marker. The check (:func:`check_pairing`) needs the camera to see *its* configured
+marker turn and no other; otherwise the run refuses to start and says which pairing is wrong: a
+swapped cable or Bluetooth binding, or markers swapped between robots, would otherwise send one
+robot's commands to another. :func:`identify` records which marker turned for each robot, for a
+configuration that does not know yet (or knows wrong).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TypeVar
 
 from khepera import KheperaError
 from khepera.units import wrap_angle
@@ -20,6 +25,10 @@ TURN_TIME = 0.75
 """s of the test turn (about 35 degrees)."""
 MIN_TURN = 0.25
 """rad: a marker turned if its heading changed more than this."""
+SETTLE_TIME = 0.3
+"""s the turned robot is given to stop before the next one turns."""
+
+K = TypeVar("K")
 
 
 def check_pairing(platform: Platform, period: float) -> list[str]:
@@ -31,12 +40,11 @@ def check_pairing(platform: Platform, period: float) -> list[str]:
     problems = []
     for robot_id in platform.robot_ids:
         port = platform.ports.get(robot_id)
-        before = platform.poses()
-        if robot_id not in before:
+        if robot_id not in platform.poses():
             problems.append(f"robot {robot_id} (port {port}): its marker is not seen by the camera")
             continue
         try:
-            turned = _turn(platform, robot_id, period, before)
+            turned = turn_and_watch(platform, robot_id, period, platform.poses)
         except KheperaError as error:
             problems.append(f"robot {robot_id} (port {port}): link failed during the check: {error}")
             continue
@@ -46,27 +54,30 @@ def check_pairing(platform: Platform, period: float) -> list[str]:
     return problems
 
 
-def _turn(platform: Platform, robot_id: str, period: float, before: dict[str, Pose]) -> dict[str, float]:
-    """Turn one robot on the spot, then stop it and let it settle; robot id → how far each marker turned (rad)."""
+def turn_and_watch(
+    platform: Platform, robot_id: str, period: float, read: Callable[[], dict[K, Pose]]
+) -> dict[K, float]:
+    """Turn ``robot_id`` on the spot, then stop it and let it settle; how far (rad) each pose that
+    ``read`` returns (by robot id or by marker id) turned meanwhile. The robot is stopped on every exit."""
     driver = platform.driver(robot_id)
-    turned = {rid: 0.0 for rid in before}
-    last = dict(before)
+    last = read()
+    turned = dict.fromkeys(last, 0.0)
     elapsed = 0.0
     try:
         while elapsed < TURN_TIME:
             driver.set_velocity(0.0, TURN_RATE)
             platform.wait_until(platform.now() + period)
             elapsed += period
-            now = platform.poses()
-            for rid, pose in now.items():
-                if rid in last:
-                    turned[rid] = turned.get(rid, 0.0) + abs(wrap_angle(pose.theta - last[rid].theta))
+            now = read()
+            for key, pose in now.items():
+                if key in last:
+                    turned[key] = turned.get(key, 0.0) + abs(wrap_angle(pose.theta - last[key].theta))
             last.update(now)
     finally:
         driver.stop()
-    for _ in range(int(0.3 / period)):
+    for _ in range(int(SETTLE_TIME / period)):
         platform.wait_until(platform.now() + period)
-        platform.poses()
+        read()
     return turned
 
 
@@ -86,3 +97,39 @@ def _judge(robot_id: str, port: str | None, turned: dict[str, float]) -> str:
             "ports or markers are swapped"
         )
     return f"robot {robot_id}: other markers turned too ({', '.join(m for m in movers if m != robot_id)})"
+
+
+def identify(platform: Platform, period: float) -> tuple[dict[str, int], list[str]]:
+    """Robot id → the marker that turned when that robot was told to, and the problems found.
+
+    Needs a platform whose camera tracks every marker (``identify=True``): each robot turns in turn
+    (:func:`turn_and_watch` over :meth:`Platform.markers`); exactly one marker must turn for each
+    robot, and no marker for two robots.
+    """
+    table: dict[str, int] = {}
+    problems: list[str] = []
+    for robot_id in platform.robot_ids:
+        port = platform.ports.get(robot_id)
+        try:
+            turned = turn_and_watch(platform, robot_id, period, lambda: platform.markers() or {})
+        except KheperaError as error:
+            problems.append(f"robot {robot_id} (port {port}): link failed while it turned: {error}")
+            continue
+        movers = sorted(marker for marker, amount in turned.items() if amount > MIN_TURN)
+        if len(movers) == 1:
+            table[robot_id] = movers[0]
+        elif not movers:
+            problems.append(
+                f"robot {robot_id} (port {port}) was told to turn but no marker turned: "
+                "wrong port, motors off, or its marker out of view"
+            )
+        else:
+            problems.append(
+                f"robot {robot_id} (port {port}): markers {', '.join(map(str, movers))} turned together; "
+                "turn it again with the other robots still"
+            )
+    for robot_id, marker in table.items():
+        others = [rid for rid, m in table.items() if m == marker and rid != robot_id]
+        if others and robot_id < others[0]:
+            problems.append(f"marker {marker} turned for robots {robot_id} and {', '.join(others)}: ports swapped?")
+    return table, problems

@@ -175,6 +175,16 @@ class Platform(ABC):
         """Ground-truth poses where the platform knows them (emulated worlds); None on real robots."""
         return None
 
+    def markers(self) -> dict[int, Pose] | None:
+        """Marker id → pose of every robot marker the camera tracks now; None without a camera.
+
+        With ``identify`` the camera also tracks markers no robot is configured with.
+        """
+        source = getattr(self, "_source", None)
+        if not hasattr(source, "markers"):
+            return None
+        return source.markers(self.now())  # type: ignore[union-attr]
+
     def now(self) -> float:
         """The run's clock, s."""
         return self.clock.now()
@@ -295,6 +305,7 @@ class RealPlatform(Platform):
         pace: replay ``camera_source`` at its recorded rate (False: as fast as it decodes, offline).
         on_open: called with (robot id, driver) after each link opens and answers (start-up lines).
         clock: the run's clock (real time; injectable for tests).
+        identify: the camera also tracks markers no robot is configured with (``--identify``).
     """
 
     def __init__(
@@ -306,6 +317,7 @@ class RealPlatform(Platform):
         pace: bool = True,
         on_open: Callable[[str, Khepera3], None] | None = None,
         clock: Clock | None = None,
+        identify: bool = False,
     ) -> None:
         super().__init__()
         if config.pose_source not in ("camera", "odometry"):
@@ -323,7 +335,7 @@ class RealPlatform(Platform):
         self._workers = {rid: LinkWorker(f"link worker of robot {rid}") for rid in self.robot_ids}
         self._open_all(on_open)
         try:
-            self._source = self._pose_source(camera_source, pace)
+            self._source = self._pose_source(camera_source, pace, identify)
         except BaseException:
             self.close()
             raise
@@ -338,7 +350,7 @@ class RealPlatform(Platform):
             raise
         return driver
 
-    def _pose_source(self, camera_source: str | None, pace: bool) -> PoseSource:
+    def _pose_source(self, camera_source: str | None, pace: bool, identify: bool) -> PoseSource:
         from .poses import OdometryPoses
 
         if self.config.pose_source == "odometry":  # encoders read on each robot's worker: a mute link holds up no one
@@ -346,7 +358,7 @@ class RealPlatform(Platform):
             wait = ODOMETRY_WAIT * self.config.control_period
             first = odometry.poses(self.clock.now())  # at start-up, in turn: every link has just answered
             return WorkerPoses(odometry, self._workers, self.clock, wait, first)
-        return _camera_source(self.config, camera_source, self.clock, pace)
+        return _camera_source(self.config, camera_source, self.clock, pace, identify)
 
     def submit(self, robot_id: str, job: Callable[[], T]) -> Pending[T]:
         """Hand ``job`` to ``robot_id``'s link worker and return at once (see :meth:`Platform.submit`)."""
@@ -373,7 +385,9 @@ class RealPlatform(Platform):
                     log.warning("%s is still in a call to its robot; left to its driver's timeout", worker.name)
 
 
-def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace: bool) -> PoseSource:
+def _camera_source(
+    config: Config, camera_source: str | None, clock: Clock, pace: bool, identify: bool = False
+) -> PoseSource:
     """Poses from the live ceiling camera (or a recorded video) through the tracker."""
     from tracker.calibration import Calibration
     from tracker.errors import TrackerError
@@ -397,4 +411,4 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace
             frames = LatestFrameGrabber(device, cam.latency, clock=clock)
     except TrackerError as error:
         raise ConfigError(config.source, [f"camera: {error}"]) from error
-    return camera_poses(config, calibration.camera, frames)
+    return camera_poses(config, calibration.camera, frames, unassigned=identify)

@@ -165,18 +165,33 @@ class CameraPoses:
         self.period = 1.0 / rate
         self._next = -float("inf")
 
-    def poses(self, now: float) -> dict[str, Pose]:
+    def _take_frame(self, now: float) -> None:
+        """Process a frame if one is due at ``now`` (s): one every period, whatever the loop's rounding."""
         if now + 1e-9 >= self._next:
             frame = self.frames.read()
             if frame is not None:
                 self.pipeline.process(frame.image, frame.stamp)
-            self._next = now + self.period - 1e-6  # a frame every period, whatever the loop's rounding
+            self._next = now + self.period - 1e-6
+
+    def poses(self, now: float) -> dict[str, Pose]:
+        self._take_frame(now)
         tracker = self.pipeline.tracker
         predicted = tracker.predicted(now)
         return {
             robot: Pose(*predicted[mid], stamp=tracker.tracks[mid].stamp)
             for mid, robot in self.robot_markers.items()
             if mid in predicted
+        }
+
+    def markers(self, now: float) -> dict[int, Pose]:
+        """Every tracked marker's pose predicted to ``now`` (s), by marker id: the robots' and, when the
+        pipeline watches them (``camera_poses(unassigned=True)``), markers no robot is configured with."""
+        self._take_frame(now)
+        tracker = self.pipeline.tracker
+        return {
+            mid: Pose(*pose, stamp=tracker.tracks[mid].stamp)
+            for mid, pose in tracker.predicted(now).items()
+            if self.pipeline.markers[mid].kind == "robot"
         }
 
     def close(self) -> None:
@@ -193,7 +208,12 @@ def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int
 
     cam = config.camera
     assert cam is not None
-    robots = {r.robot_id: (worn or {}).get(r.robot_id, r.marker) for r in config.robots if r.marker is not None}
+    worn = worn or {}
+    robots: dict[str, int] = {}
+    for r in config.robots:  # a robot the configuration gives no marker may still wear one (--identify)
+        marker = worn.get(r.robot_id, r.marker)
+        if marker is not None:
+            robots[r.robot_id] = marker
     obstacles = {
         config.obstacles[i].key: (marker, config.obstacles[i].radius) for i, marker in cam.obstacle_markers.items()
     }
@@ -206,8 +226,14 @@ def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int
     )
 
 
-def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource) -> CameraPoses:
-    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``frames``."""
+def camera_poses(
+    config: Config, camera_model: CameraModel, frames: FrameSource, *, unassigned: bool = False
+) -> CameraPoses:
+    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``frames``.
+
+    ``unassigned``: also track every other marker of the dictionary as a robot marker (at the robots'
+    marker height), for ``--identify``, which finds out which marker each robot wears.
+    """
     from tracker.detect import MarkerDetector
     from tracker.pipeline import MarkerTracker, expected_marker_pixels
     from tracker.tracks import Tracker
@@ -215,6 +241,8 @@ def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource)
     cam = config.camera
     assert cam is not None
     specs = marker_table(config)
+    if unassigned:
+        specs = {**unassigned_markers(config, set(specs)), **specs}
     detector = MarkerDetector(
         cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(camera_model, specs)
     )
@@ -222,3 +250,17 @@ def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource)
     pipeline = MarkerTracker(camera_model, specs, detector, tracker)
     robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
     return CameraPoses(frames, pipeline, robots, cam.rate)
+
+
+def unassigned_markers(config: Config, taken: set[int]) -> dict[int, MarkerSpec]:
+    """A robot-marker spec for every id of the camera's dictionary not in ``taken``."""
+    from tracker.markers import MarkerSpec, get_dictionary
+
+    cam = config.camera
+    assert cam is not None
+    count = get_dictionary(cam.dictionary).bytesList.shape[0]
+    return {
+        mid: MarkerSpec(mid, "robot", cam.marker_size, cam.robot_marker_height, name=f"marker {mid}")
+        for mid in range(count)
+        if mid not in taken
+    }

@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     from sim.errors import SimError
 
     try:
-        config = load_config(args.config)
+        config = load_config(args.config, identify=True)  # robots may wear markers --identify finds
         with tempfile.TemporaryDirectory(prefix="khepera-rehearsal-") as folder:
             world = RehearsalWorld(config, Path(folder), host=args.host, port=args.camera_port)
             try:

@@ -699,3 +699,23 @@ def test_a_signal_while_the_summary_is_written_leaves_it_whole(tmp_path, monkeyp
     monkeypatch.undo()
     assert status == 128 + signal.SIGTERM
     assert summary(tmp_path / "run") == result
+
+
+def test_rehearse_identify_finds_swapped_markers_and_writes_a_configuration_that_passes_the_pairing_check(tmp_path):
+    """robots 1 and 2 wear each other's marker: --identify says so and writes the file that fixes it."""
+    starts = {r["id"]: r["initial_pose"] for r in LAB["robots"]}
+    simulation = {"initial_poses": starts, "markers": {"1": 2, "2": 1}}
+    config = write(tmp_path / "lab.yaml", lab(duration=1.0, simulation=simulation))
+    fixed = tmp_path / "fixed.yaml"
+    bridge = Bridge("--rehearse", "--identify", "--config", str(config), "--write", str(fixed))
+    assert bridge.finish() == 0, bridge.err
+    assert "wears marker 2 (configured: 1)" in bridge.out and "wears marker 1 (configured: 2)" in bridge.out
+    assert "wears marker 3\n" in bridge.out
+    written = yaml.safe_load(fixed.read_text())
+    assert [r["marker"] for r in written["robots"]] == [2, 1, 3]
+    assert all("port" not in r for r in written["robots"])  # the rehearsal's ptys are gone with it
+    assert "Traceback" not in bridge.err
+    run = Bridge("--rehearse", "--config", str(fixed), "--out", str(tmp_path / "run"))
+    run.finish()
+    assert "pairing check: every robot turned its own marker (3 robots)" in run.out, run.err
+    assert_log_ends_with_every_robot_stopped(tmp_path / "run", ["1", "2", "3"])

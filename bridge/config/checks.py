@@ -15,12 +15,13 @@ HEADING_LOOP_LIMIT = 2.0
 period, so from 2 on it grows instead of shrinking (eq. 20b at the control period)."""
 
 
-def check_setup(c: Checker, config: Config) -> None:
-    """Add a problem for every impossible combination of sections in ``config``."""
+def check_setup(c: Checker, config: Config, *, identify: bool = False) -> None:
+    """Add a problem for every impossible combination of sections in ``config``; with ``identify``
+    (``--identify`` finds out which marker each robot wears) robots may have no marker yet."""
     _check_controller(c, config)
     check_structure_in_arena(c, config, config.duration)
     _check_ports(c, config)
-    _check_markers(c, config)
+    _check_markers(c, config, identify)
     _check_camera_faults(c, config)
     for starts in _start_pose_sets(config):
         _check_start_poses(c, config, starts)
@@ -119,7 +120,7 @@ def _check_ports(c: Checker, config: Config) -> None:
             seen[robot.port] = f"robots[{i}]"
 
 
-def _check_markers(c: Checker, config: Config) -> None:
+def _check_markers(c: Checker, config: Config, identify: bool) -> None:
     camera = config.camera
     if config.pose_source == "camera" and camera is None:
         c.problem("camera", "missing; pose_source 'camera' needs a camera section")
@@ -133,7 +134,8 @@ def _check_markers(c: Checker, config: Config) -> None:
     seen: dict[int, str] = {}
     for path, marker in named:
         if marker is None:
-            c.problem(path, "missing; the camera identifies robots by their marker")
+            if not identify:
+                c.problem(path, "missing; the camera identifies robots by their marker (--identify finds it)")
         elif marker >= size:
             c.problem(path, f"expected a marker id of {camera.dictionary} (0 to {size - 1}), got {marker}")
         elif marker in seen:

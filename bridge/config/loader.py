@@ -171,7 +171,9 @@ def _yaml_problem(error: yaml.YAMLError) -> str:
     return f"{where}not valid YAML ({getattr(error, 'problem', None) or error})"
 
 
-def load_config(path: str | Path, *, require_simulation: bool = False) -> Config:
-    """Read and validate a configuration (or, with ``require_simulation``, a scenario) file."""
+def load_config(path: str | Path, *, require_simulation: bool = False, identify: bool = False) -> Config:
+    """Read and validate a configuration (or, with ``require_simulation``, a scenario) file; ``identify``:
+    robots may have no marker yet (``--identify``)."""
     source = str(path)
-    return parse_config(load_yaml(read_text(path, source), source), source, require_simulation=require_simulation)
+    data = load_yaml(read_text(path, source), source)
+    return parse_config(data, source, require_simulation=require_simulation, identify=identify)

@@ -41,8 +41,10 @@ CONTROL_PERIOD = Bound(0.001, 1.0, "s", "seconds, not milliseconds")
 """The paper's T_e is 0.02 s; a period over a second is a unit slip (20 typed for 20 ms)."""
 
 
-def parse_config(data: Any, source: str, *, require_simulation: bool = False) -> Config:
+def parse_config(data: Any, source: str, *, require_simulation: bool = False, identify: bool = False) -> Config:
     """Validate parsed YAML; raise :class:`ConfigError` listing every problem.
+
+    ``identify``: for ``--identify``, robots may have no ``marker`` yet.
 
     Each section is checked first, every problem collected; once all are valid, the checks
     across sections (:mod:`bridge.config.checks`) run on the result.
@@ -75,7 +77,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     if c.problems:
         raise ConfigError(source, c.problems)
     config = Config(**values)
-    check_setup(c, config)
+    check_setup(c, config, identify=identify)
     if c.problems:
         raise ConfigError(source, c.problems)
     return config
