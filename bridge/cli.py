@@ -321,11 +321,43 @@ def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
             f"not seen within {FIRST_POSES_TIMEOUT:.0f} s: {names}; check that each marker is on its robot and in "
             "view, camera.source and the calibration; no robot was moved"
         )
+    refusal = _check_obstacles(platform)
+    if refusal:
+        return refusal
     if _wants_pairing_check(args, config):
         problems = check_pairing(platform, config.control_period)
         if problems:
             return "the pairing check failed, no run started:\n  " + "\n  ".join(problems)
         print(f"pairing check: every robot turned its own marker ({len(platform.robot_ids)} robots)", flush=True)
+    return ""
+
+
+OBSTACLE_MOVED = 0.1
+"""m: a tracked obstacle this far from where the configuration expects it is worth a word at start-up."""
+
+
+def _check_obstacles(platform: Platform) -> str:
+    """Every marked obstacle seen by the camera (why not to start, or ''); a word on those far from
+    where the configuration expects them (the camera's place is the one used)."""
+    ages = platform.obstacle_ages()
+    markers = {
+        f"obstacle {i}": m
+        for i, m in (platform.config.camera.obstacle_markers if platform.config.camera else {}).items()
+    }
+    unseen = [f"{key} (marker {markers.get(key)})" for key, age in ages.items() if math.isinf(age)]
+    if unseen:
+        return (
+            f"not seen by the camera: {', '.join(unseen)}; an obstacle the robots cannot see is not avoided: "
+            "check its marker is on top and in view, or remove its marker from the configuration; no robot was moved"
+        )
+    for seen, expected in zip(platform.obstacles(), platform.config.obstacles, strict=True):
+        off = math.hypot(seen.x - expected.x, seen.y - expected.y)
+        if seen.key in ages and off > OBSTACLE_MOVED:
+            print(
+                f"{seen.key} is at ({seen.x:.2f}, {seen.y:.2f}) m, {off:.2f} m from where the configuration "
+                "expects it: the camera's place is used",
+                flush=True,
+            )
     return ""
 
 
@@ -402,7 +434,9 @@ def _describe(summary: dict[str, Any], out: RunFolder, *, summary_written: bool 
         f"collisions: {summary['collisions']['total']}; overruns: {summary['overruns']}"
     ]
     lines.extend(f"  robot {robot_id}: {_describe_robot(stats)}" for robot_id, stats in summary["robots"].items())
-    lines.extend(f"  t={e['t']:.2f} s robot {e['robot']}: {e['event']}" for e in summary["events"])
+    lines.extend(
+        f"  t={e['t']:.2f} s{' robot ' + e['robot'] if e['robot'] else ''}: {e['event']}" for e in summary["events"]
+    )
     lines.append(f"run folder: {out.folder}")
     lines.append(f"log: {out.log}")
     lines.append(f"summary: {out.summary}" if summary_written else f"summary: not written ({out.summary})")

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -17,6 +19,8 @@ import sim
 from khepera import Khepera3, LinkClosed, VirtualClock
 
 from .config import CameraConfig, Config, ConfigError, SimulationConfig
+from .control.avoidance import Circle
+from .control.formation import Trajectory
 from .platform import Platform, Pose, PoseSource
 from .poses import OdometryPoses, TruthPoses, camera_poses, marker_table
 from .runlog import RunLog
@@ -39,8 +43,11 @@ def populate(
     from ``fault_origin`` (s on the world's clock).
     """
     simulation = config.simulation or SimulationConfig()
-    for obstacle in config.obstacles:
-        world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
+    for index, obstacle in enumerate(config.obstacles):
+        path = config.obstacle_paths.get(obstacle.key)
+        motion = None if path is None else _along(path, fault_origin)
+        x, y = simulation.obstacle_places.get(index, (obstacle.x, obstacle.y))
+        world.add_obstacle(x, y, obstacle.radius, name=obstacle.key, motion=motion)
     robots = {}
     for index, robot in enumerate(config.robots):
         wheels = np.random.default_rng([simulation.seed, index, WHEELS_STREAM])
@@ -64,6 +71,16 @@ def populate(
                 raise ConfigError(config.source, [str(error)]) from error
             emulated.faults = plan.counted_from(fault_origin)
     return robots
+
+
+def _along(path: Trajectory, origin: float) -> Callable[[float], tuple[float, float]]:
+    """World time (s) → where an obstacle moving along ``path`` from world time ``origin`` is (m)."""
+
+    def position(t: float) -> tuple[float, float]:
+        state = path.state(t - origin)
+        return state.x, state.y
+
+    return position
 
 
 class MockPlatform(Platform):
@@ -127,6 +144,23 @@ class MockPlatform(Platform):
 
     def truth(self) -> dict[str, Pose]:
         return self._truth.truth()
+
+    def obstacle_truth(self) -> list[Circle]:
+        """The world's obstacles where they are now, with the velocity (m/s) of those on a path."""
+        now, out = self.world.time, []
+        for o in self.world.obstacles:
+            path = self.config.obstacle_paths.get(o.name)
+            state = None if path is None else path.state(now)
+            vx, vy = (0.0, 0.0) if state is None else (state.v * math.cos(state.theta), state.v * math.sin(state.theta))
+            out.append(Circle(o.name, o.x, o.y, o.radius, vx, vy))
+        return out
+
+    def obstacles(self) -> list[Circle]:
+        """As the pose source would know them: with the camera where it sees them, with odometry where
+        the configuration says (as on real robots), with ``sim`` where they really are."""
+        if hasattr(self._source, "obstacles") or self.config.pose_source == "odometry":
+            return super().obstacles()
+        return self.obstacle_truth()
 
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""

@@ -168,8 +168,28 @@ class Platform(ABC):
         """Robot id → stamped pose, for the robots seen now."""
 
     def obstacles(self) -> list[Circle]:
-        """The obstacles the robots must avoid, where they are now (from the configuration today)."""
+        """The obstacles the robots must avoid, where they are now, with their velocity (m/s) where known.
+
+        With the camera, marked obstacles are where the tracker sees them (a stale one is kept at its
+        last place: :meth:`obstacle_ages` says how old each place is); otherwise where the
+        configuration puts them.
+        """
+        source = getattr(self, "_source", None)
+        if hasattr(source, "obstacles"):
+            return source.obstacles(self.now(), self.config.obstacles)[0]  # type: ignore[union-attr]
         return list(self.config.obstacles)
+
+    def obstacle_ages(self) -> dict[str, float]:
+        """Obstacle key → age (s) of the camera's latest sight of its marker (inf: never seen), for the
+        marked obstacles under a camera; empty otherwise."""
+        source = getattr(self, "_source", None)
+        if hasattr(source, "obstacles"):
+            return source.obstacles(self.now(), self.config.obstacles)[1]  # type: ignore[union-attr]
+        return {}
+
+    def obstacle_truth(self) -> list[Circle] | None:
+        """Where the obstacles really are (emulated worlds), for clearances; None on real robots."""
+        return None
 
     def truth(self) -> dict[str, Pose] | None:
         """Ground-truth poses where the platform knows them (emulated worlds); None on real robots."""

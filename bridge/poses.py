@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from tracker.pipeline import MarkerTracker
     from tracker.sources import FrameSource
 
+    from .control.avoidance import Circle
     from .platform import Platform
 
 log = logging.getLogger(__name__)
@@ -154,6 +155,9 @@ class CameraPoses:
         pipeline: a :class:`tracker.pipeline.MarkerTracker`.
         robot_markers: marker id → robot id.
         rate: frames per second.
+
+    Obstacles wearing a marker are tracked too (:meth:`obstacles`): the paper's camera gives "the
+    positions and orientation of the robots and the obstacles to avoid".
     """
 
     def __init__(
@@ -162,6 +166,8 @@ class CameraPoses:
         self.frames = frames
         self.pipeline = pipeline
         self.robot_markers = robot_markers
+        self.obstacle_markers = {s.name: mid for mid, s in pipeline.markers.items() if s.kind == "obstacle"}
+        """obstacle key → its marker id."""
         self.period = 1.0 / rate
         self._next = -float("inf")
 
@@ -193,6 +199,30 @@ class CameraPoses:
             for mid, pose in tracker.predicted(now).items()
             if self.pipeline.markers[mid].kind == "robot"
         }
+
+    def obstacles(self, now: float, configured: tuple[Circle, ...]) -> tuple[list[Circle], dict[str, float]]:
+        """The ``configured`` obstacles where the camera sees them at ``now`` (s), with their tracked
+        velocity (m/s), and the age (s) of each marked one's position (inf: never seen).
+
+        An obstacle with no marker stays where the configuration puts it; one whose marker has not
+        been seen lately is kept at its last place, standing still.
+        """
+        self._take_frame(now)
+        tracks = self.pipeline.tracker.tracks
+        placed, ages = [], {}
+        for circle in configured:
+            marker = self.obstacle_markers.get(circle.key)
+            track = None if marker is None else tracks.get(marker)
+            if marker is not None:
+                ages[circle.key] = math.inf if track is None else track.age(now)
+            if track is None:
+                placed.append(circle)
+            elif track.age(now) <= self.pipeline.tracker.lost_after:
+                x, y, _ = track.predict(now, self.pipeline.tracker.prediction_horizon)
+                placed.append(circle._replace(x=x, y=y, vx=track.vx, vy=track.vy))
+            else:
+                placed.append(circle._replace(x=track.x, y=track.y, vx=0.0, vy=0.0))
+        return placed, ages
 
     def close(self) -> None:
         self.frames.close()

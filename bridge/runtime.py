@@ -47,7 +47,9 @@ from khepera.protocol import WheelPair
 
 from .config import Config
 from .control.agent import AgentOutput, PerceivedRobot, RobotAgent
+from .control.avoidance import Circle
 from .control.formation import Formation, TargetState
+from .control.moving import swept
 from .control.params import ControllerParams
 from .control.pose import Pose
 from .links import LinkSupervisor
@@ -157,6 +159,9 @@ class Runtime:
         self._next_speed: dict[str, float] = {}
         self._flights: dict[str, list[_Flight]] = {}
         """Robot id → its exchanges handed to its link and not yet taken in, oldest first."""
+        self._avoided: list[Circle] = list(config.obstacles)
+        """This step's obstacles as the agents avoid them (moving ones swept)."""
+        self._stale_obstacles: set[str] = set()
         self.t = 0.0
         self.t_actual = 0.0
         """s since the run's start on the run's clock, at the current step's start."""
@@ -213,7 +218,8 @@ class Runtime:
         return self.summary_result
 
     def _event(self, t: float, robot: str, what: str) -> None:
-        log.warning("t=%.2f s robot %s: %s", t, robot, what)
+        """Log and keep an event of ``robot`` ('' for one of the run's, e.g. an obstacle's)."""
+        log.warning("t=%.2f s%s: %s", t, f" robot {robot}" if robot else "", what)
         self.events.append({"t": round(t, 3), "robot": robot, "event": what})
 
     def _rejoin(self, t: float) -> None:
@@ -229,6 +235,7 @@ class Runtime:
         self._collect(None)
         poses = self.platform.poses()
         now = self.platform.now()
+        obstacles = self._obstacles(t)
         nodes = self.formation.active_nodes(t)
         active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]
         seen = [rid for rid in active if rid not in self.failed and rid in poses]
@@ -248,15 +255,31 @@ class Runtime:
         for row in rows:
             row["t_actual"] = self.t_actual
         positions = truth if truth is not None else poses
+        really = self.platform.obstacle_truth()
         self.summary.record_clearances(
             {rid: (positions[rid].x, positions[rid].y) for rid in active if rid in positions},
-            self.platform.obstacles(),
+            obstacles if really is None else really,
             self.params.robot_radius,
         )
         self.summary.steps += 1
         self.summary.record_rows(rows, self.config.control_period)
         self._watch(t, rows)
         self.run_log.write_step(rows)
+
+    def _obstacles(self, t: float) -> list[Circle]:
+        """The obstacles where the platform says they are now, for this step's safety and agents (the
+        agents avoid moving ones swept: :mod:`bridge.control.moving`); an event when a tracked one's
+        place goes stale (older than ``safety.max_pose_age``: kept at its last place) or comes back."""
+        obstacles = self.platform.obstacles()
+        self.safety.obstacles = obstacles
+        self._avoided = [swept(o, self.params.reaction_time) for o in obstacles]
+        for key, age in self.platform.obstacle_ages().items():
+            stale = age > self.config.safety.max_pose_age
+            if stale != (key in self._stale_obstacles):
+                self._stale_obstacles ^= {key}
+                what = "not seen by the camera: kept at its last place" if stale else "seen by the camera again"
+                self._event(t, "", f"{key} {what}")  # no robot's event
+        return obstacles
 
     def _watch(self, t: float, rows: list[dict[str, Any]]) -> None:
         """Report robots that stop making progress toward their node, or keep switching (:mod:`bridge.watch`)."""
@@ -283,7 +306,7 @@ class Runtime:
             if o != rid and o in self.robots
         ]
         agent = self.agents[rid]
-        out = agent.step((pose.x, pose.y, pose.theta), nodes, self.platform.obstacles(), others, claims)
+        out = agent.step((pose.x, pose.y, pose.theta), nodes, self._avoided, others, claims)
         self.summary.robots[rid].switches = agent.switches
         return out
 

@@ -6,8 +6,11 @@ node followed, the distance d (m) to it, the mode and the body avoided.
 * **stuck**: the robot's distance to its node has not fallen ``min_progress`` m below where it was
   at its last progress for ``stuck_time`` s. Not counted: time on its node (d under the settle
   tolerance), time without a node or without a distance (not seen, link down), time before its
-  start (it is not fed then). A new node starts afresh. A safety-stopped robot is counted: a robot
-  stopped for good next to an obstacle is exactly the deadlock this is for.
+  start (it is not fed then). A new node starts afresh, and so does the end of an avoidance: the
+  paper's detour takes a robot away from its node, and its way back is measured from where the
+  detour ended (a detour itself counts: one that holds a robot where it is for good is stuck). A
+  safety-stopped robot is counted: a robot stopped for good next to an obstacle is exactly the
+  deadlock this is for.
 * **oscillating**: more than ``oscillation_switches`` changes of mode or of the body avoided
   (``attract`` → ``avoid-attractive``, ``stopped`` → ``attract``, obstacle 1 → obstacle 2 …)
   within ``oscillation_time`` s. It ends once the window holds half as many.
@@ -94,7 +97,14 @@ class Watch:
         """Update the no-progress stretch; the stuck event text when one begins now ('' otherwise)."""
         counted = node is not None and not math.isnan(d) and d >= self.tolerance
         since = track.since
-        if not counted or since is None or node != track.node or d < track.reference - self.limits.min_progress:
+        detour_ended = track.state is not None and track.state[0].startswith("avoid") and mode == "attract"
+        if (
+            since is None
+            or not counted
+            or node != track.node
+            or detour_ended
+            or d < track.reference - self.limits.min_progress
+        ):
             self._end_stuck(track, t)  # progress, or a fresh start
             track.node, track.reference = node, d
             track.since = t if counted else None

@@ -230,7 +230,8 @@ class SyntheticCamera(ClosesOnExit):
             if spec.kind == "obstacle" and spec.name in obstacles:
                 o = obstacles[spec.name]
                 self._disc(image, o.x, o.y, o.radius, spec.height, 60.0)
-                self._marker(image, spec, o.x, o.y, 0.0)
+                if spec.marker_id not in hidden:
+                    self._marker(image, spec, o.x, o.y, 0.0)
         for spec in self.markers.values():
             robot = world.robots.get(spec.name) if spec.kind == "robot" else None
             if robot is not None and spec.marker_id not in hidden:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from khepera.clock import Clock
@@ -41,9 +42,13 @@ LONG_GAP = 1.0
 """Seconds: a gap at least this long in which every robot is settled is integrated in one step."""
 
 
-@dataclass(frozen=True)
+@dataclass
 class Obstacle:
-    """A circular obstacle: centre (m), radius (m), marker height above the floor (m)."""
+    """A circular obstacle: centre (m), radius (m), marker height above the floor (m).
+
+    ``motion`` (world time s → centre (x, y) m) makes it move: a box carried across the arena, a
+    robot that does not cooperate. The world moves it whenever it is brought up to date.
+    """
 
     x: float
     y: float
@@ -51,6 +56,7 @@ class Obstacle:
     height: float = 0.10
     name: str = ""
     """What the configuration calls it (a marker's ``name`` in the synthetic camera's table)."""
+    motion: Callable[[float], tuple[float, float]] | None = None
 
     def __post_init__(self) -> None:
         if not self.radius > 0:
@@ -179,9 +185,22 @@ class World:
             known = ", ".join(sorted(self.robots)) or "none"
             raise SimError(f"no robot {robot_id!r} in this world (robots: {known})") from None
 
-    def add_obstacle(self, x: float, y: float, radius: float, height: float = 0.10, name: str = "") -> Obstacle:
-        """Put a circular obstacle on the floor (centre and radius m, marker height m)."""
-        obstacle = Obstacle(float(x), float(y), float(radius), float(height), name or f"obstacle {len(self.obstacles)}")
+    def add_obstacle(
+        self,
+        x: float,
+        y: float,
+        radius: float,
+        height: float = 0.10,
+        name: str = "",
+        motion: Callable[[float], tuple[float, float]] | None = None,
+    ) -> Obstacle:
+        """Put a circular obstacle on the floor (centre and radius m, marker height m); with ``motion``
+        (world time s → centre m) it moves, and starts where ``motion`` puts it now."""
+        obstacle = Obstacle(
+            float(x), float(y), float(radius), float(height), name or f"obstacle {len(self.obstacles)}", motion
+        )
+        if motion is not None:
+            obstacle.x, obstacle.y = motion(self._t)
         with self.lock:
             self.obstacles.append(obstacle)
         return obstacle
@@ -199,6 +218,9 @@ class World:
                 dt = min(self.physics_dt, remaining)
                 self._step(dt)
                 self._t += dt
+            for obstacle in self.obstacles:
+                if obstacle.motion is not None:
+                    obstacle.x, obstacle.y = obstacle.motion(self._t)
 
     def _settled(self, start: float, end: float) -> bool:
         """True when no robot's motion changes between world times ``start`` and ``end``."""

@@ -23,6 +23,7 @@ def check_setup(c: Checker, config: Config, *, identify: bool = False) -> None:
     _check_ports(c, config)
     _check_markers(c, config, identify)
     _check_camera_faults(c, config)
+    _check_obstacle_paths(c, config)
     for starts in _start_pose_sets(config):
         _check_start_poses(c, config, starts)
 
@@ -189,3 +190,22 @@ def _check_start_poses(c: Checker, config: Config, starts: list[tuple[str, str, 
                     path,
                     f"{at}: its body (radius {r:g} m) overlaps robot {other}'s ({other_path}) by {-gap * 100:.1f} cm",
                 )
+
+
+PATH_START_TOLERANCE = 0.01
+"""m: how far a moving obstacle's path may start from the obstacle's ``x, y``."""
+
+
+def _check_obstacle_paths(c: Checker, config: Config) -> None:
+    """A moving obstacle's path starts where the obstacle is (its ``x, y`` is what start-up checks use)."""
+    for index, obstacle in enumerate(config.obstacles):
+        path = config.obstacle_paths.get(obstacle.key)
+        if path is None:
+            continue
+        start = path.state(0.0)
+        if math.hypot(start.x - obstacle.x, start.y - obstacle.y) > PATH_START_TOLERANCE:
+            c.problem(
+                f"obstacles[{index}].path",
+                f"starts at ({start.x:.3f}, {start.y:.3f}) m, not at the obstacle's x, y "
+                f"({obstacle.x:.3f}, {obstacle.y:.3f}); make them agree",
+            )

@@ -54,73 +54,74 @@ def _node(c: Checker, item: Any, index: int) -> Node:
     return node
 
 
-def parse_trajectory(c: Checker, data: Any) -> Trajectory:
-    """The main target: its path (m, rad), speed v_T (m/s), pauses and stop time (s)."""
+def parse_trajectory(c: Checker, data: Any, where: str = "trajectory") -> Trajectory:
+    """The main target (or a moving obstacle, at key path ``where``): its path (m, rad), speed v_T (m/s),
+    pauses and stop time (s)."""
     every_key = {key for keys, _ in TRAJECTORY_KEYS.values() for key in keys}
     given = data.get("type") if isinstance(data, dict) else None
     kind = given if isinstance(given, str) and given in TRAJECTORY_KEYS else ""
     own, required = TRAJECTORY_KEYS[kind] if kind else ((), ())
-    t = c.mapping(data, "trajectory", (*COMMON_TRAJECTORY_KEYS, *every_key), ("type", "speed", *required))
+    t = c.mapping(data, where, (*COMMON_TRAJECTORY_KEYS, *every_key), ("type", "speed", *required))
     if "type" in t and not kind:
-        c.fail("trajectory.type", f"one of {list(TRAJECTORY_KEYS)}", given)
+        c.fail(f"{where}.type", f"one of {list(TRAJECTORY_KEYS)}", given)
     for key in sorted(every_key - set(own)) if kind else ():
         if key in t:
-            c.problem(f"trajectory.{key}", f"not used by a {kind} trajectory (it uses {', '.join(own)})")
-    speed = c.number_in(t, "speed", "trajectory", minimum=0.0)
+            c.problem(f"{where}.{key}", f"not used by a {kind} trajectory (it uses {', '.join(own)})")
+    speed = c.number_in(t, "speed", where, minimum=0.0)
     values: dict[str, Any] = {}
     if t.get("pauses") is not None:
-        values["pauses"] = _pauses(c, t["pauses"])
+        values["pauses"] = _pauses(c, t["pauses"], where)
     if "stop_time" in t:
-        values["stop_time"] = c.number(t["stop_time"], "trajectory.stop_time", minimum=0.0)
-    return Trajectory(_path(c, kind or "line", t), speed, **values)
+        values["stop_time"] = c.number(t["stop_time"], f"{where}.stop_time", minimum=0.0)
+    return Trajectory(_path(c, kind or "line", t, where), speed, **values)
 
 
-def _pauses(c: Checker, data: Any) -> tuple[tuple[float, float], ...]:
+def _pauses(c: Checker, data: Any, where: str) -> tuple[tuple[float, float], ...]:
     """Windows [start, end] (s) in which the main target stands still."""
     pauses = []
-    for i, window in enumerate(c.items(data, "trajectory.pauses", "a list of [start, end] windows (s)")):
-        start, end = c.point(window, f"trajectory.pauses[{i}]")
+    for i, window in enumerate(c.items(data, f"{where}.pauses", "a list of [start, end] windows (s)")):
+        start, end = c.point(window, f"{where}.pauses[{i}]")
         if not end > start:
-            c.problem(f"trajectory.pauses[{i}]", "expected [start, end] with end > start")
+            c.problem(f"{where}.pauses[{i}]", "expected [start, end] with end > start")
         pauses.append((start, end))
     return tuple(pauses)
 
 
-def _path(c: Checker, kind: str, t: dict[Any, Any]) -> Path:
+def _path(c: Checker, kind: str, t: dict[Any, Any], where: str) -> Path:
     if kind == "circle":
-        return _circle(c, t)
+        return _circle(c, t, where)
     if kind == "polyline":
-        return _polyline(c, t)
-    x, y = c.point(t["start"], "trajectory.start") if "start" in t else LINE_START
-    heading = c.number(t["heading"], "trajectory.heading") if "heading" in t else LINE_HEADING
+        return _polyline(c, t, where)
+    x, y = c.point(t["start"], f"{where}.start") if "start" in t else LINE_START
+    heading = c.number(t["heading"], f"{where}.heading") if "heading" in t else LINE_HEADING
     return LinePath(x, y, heading)
 
 
-def _circle(c: Checker, t: dict[Any, Any]) -> CirclePath:
-    cx, cy = c.point(t["center"], "trajectory.center") if "center" in t else (math.nan, math.nan)
-    radius = c.number_in(t, "radius", "trajectory", positive=True)
+def _circle(c: Checker, t: dict[Any, Any], where: str) -> CirclePath:
+    cx, cy = c.point(t["center"], f"{where}.center") if "center" in t else (math.nan, math.nan)
+    radius = c.number_in(t, "radius", where, positive=True)
     values: dict[str, Any] = {}
     if "start_angle" in t:
-        values["start_angle"] = c.number(t["start_angle"], "trajectory.start_angle")
+        values["start_angle"] = c.number(t["start_angle"], f"{where}.start_angle")
     if "clockwise" in t:
-        values["clockwise"] = c.boolean(t["clockwise"], "trajectory.clockwise")
+        values["clockwise"] = c.boolean(t["clockwise"], f"{where}.clockwise")
     return CirclePath(cx, cy, radius if radius > 0 else 1.0, **values)
 
 
-def _polyline(c: Checker, t: dict[Any, Any]) -> Path:
+def _polyline(c: Checker, t: dict[Any, Any], where: str) -> Path:
     """The waypoints' polyline; a line placeholder when they are wrong (and reported)."""
     placeholder = LinePath(*LINE_START, LINE_HEADING)
     points = t.get("waypoints")
     if not isinstance(points, list) or len(points) < 2:
         if "waypoints" in t:
-            c.fail("trajectory.waypoints", "a list of at least two [x, y] points", points)
+            c.fail(f"{where}.waypoints", "a list of at least two [x, y] points", points)
         return placeholder
     before = c.count
-    parsed = [c.point(p, f"trajectory.waypoints[{i}]") for i, p in enumerate(points)]
+    parsed = [c.point(p, f"{where}.waypoints[{i}]") for i, p in enumerate(points)]
     if c.count > before:
         return placeholder
     try:
         return PolylinePath(parsed)  # type: ignore[arg-type]
     except ValueError as error:
-        c.problem("trajectory.waypoints", str(error))
+        c.problem(f"{where}.waypoints", str(error))
         return placeholder

@@ -58,7 +58,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False, id
         values["duration"] = c.number(top["duration"], "duration", positive=True)
     values["arena"] = _arena(c, top.get("arena", {}))
     values["robots"] = parse_robots(c, top.get("robots", []))
-    values["obstacles"], obstacle_markers = parse_obstacles(c, top.get("obstacles"))
+    values["obstacles"], obstacle_markers, values["obstacle_paths"] = parse_obstacles(c, top.get("obstacles"))
     values["formation"], values["assignment"] = parse_formation(c, top.get("formation", {}), top.get("trajectory", {}))
     values["controller"] = parse_controller(c, top.get("controller"))
     values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
@@ -71,7 +71,8 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False, id
     elif obstacle_markers:
         values["camera"] = CameraConfig(obstacle_markers=obstacle_markers)
     if "simulation" in top:
-        values["simulation"] = parse_simulation(c, top["simulation"], [r.robot_id for r in values["robots"]])
+        robot_ids = [r.robot_id for r in values["robots"]]
+        values["simulation"] = parse_simulation(c, top["simulation"], robot_ids, len(values["obstacles"]))
     elif require_simulation:
         c.problem("simulation", "missing (a scenario is a configuration plus its simulation section)")
     if c.problems:

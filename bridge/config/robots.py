@@ -5,11 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 from ..control.avoidance import Circle
+from ..control.formation import Trajectory
 from .checker import Checker
+from .formation import parse_trajectory
 from .schema import RobotConfig
 
 ROBOT_KEYS = ("id", "port", "priority", "marker", "start_time", "initial_pose")
-OBSTACLE_KEYS = ("x", "y", "radius", "marker")
+OBSTACLE_KEYS = ("x", "y", "radius", "marker", "path")
 ID_FORBIDDEN = "/?#="
 """Characters a robot id may not hold: it is written into ``kh3sim://<id>?…`` URLs and ``--port ID=DEVICE``."""
 
@@ -67,15 +69,20 @@ def _robot(c: Checker, item: Any, path: str, index: int) -> RobotConfig:
     return RobotConfig(robot_id, priority, **values)
 
 
-def parse_obstacles(c: Checker, data: Any) -> tuple[tuple[Circle, ...], dict[int, int]]:
-    """The ``obstacles`` list (circles, m, keyed ``obstacle <index>``) and obstacle index → marker id."""
+def parse_obstacles(c: Checker, data: Any) -> tuple[tuple[Circle, ...], dict[int, int], dict[str, Trajectory]]:
+    """The ``obstacles`` list (circles, m, keyed ``obstacle <index>``), obstacle index → marker id, and
+    obstacle key → the trajectory it moves along (``path``: the main target's trajectory schema; the
+    emulated world moves it, a camera tracks it, ``x, y`` is where it starts)."""
     obstacles: list[Circle] = []
     markers: dict[int, int] = {}
+    paths: dict[str, Trajectory] = {}
     for i, item in enumerate(c.items(data, "obstacles", "a list of {x, y, radius} mappings")):
         path = f"obstacles[{i}]"
         o = c.mapping(item, path, OBSTACLE_KEYS, ("x", "y", "radius"))
         if "marker" in o:
             markers[i] = c.integer(o["marker"], f"{path}.marker", 0)
+        if "path" in o:
+            paths[f"obstacle {i}"] = parse_trajectory(c, o["path"], f"{path}.path")
         obstacles.append(
             Circle(
                 f"obstacle {i}",
@@ -84,4 +91,4 @@ def parse_obstacles(c: Checker, data: Any) -> tuple[tuple[Circle, ...], dict[int
                 c.number_in(o, "radius", path, positive=True),
             )
         )
-    return tuple(obstacles), markers
+    return tuple(obstacles), markers, paths

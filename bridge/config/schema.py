@@ -16,7 +16,7 @@ from typing import Any
 from khepera.units import Geometry
 
 from ..control.avoidance import Circle
-from ..control.formation import Formation
+from ..control.formation import Formation, Trajectory
 from ..control.params import ControllerParams
 from ..safety import Arena, SafetyLimits
 from ..watch import WatchLimits
@@ -56,6 +56,9 @@ class SimulationConfig:
     diameter_error: float = 0.003
     """ratio, σ of each emulated wheel's true diameter about the nominal one (seeded per robot): 0.3 %
     is a new tyre's tolerance; it makes odometry drift about 0.1 rad in heading per 3 m driven."""
+    obstacle_places: dict[int, tuple[float, float]] = field(default_factory=dict)
+    """obstacle index → where the emulated world puts it (m), unknown to the bridge (which expects the
+    configured ``x, y``): what a camera must find out."""
     track_error: float = 0.01
     """ratio, σ of each emulated robot's true axle track about ``robot_geometry.axle_track`` (the
     wheels' contact patches are 8 mm wide on an 88.5 mm track)."""
@@ -94,7 +97,10 @@ class Config:
     control_period: float = 0.02
     duration: float = 60.0
     obstacles: tuple[Circle, ...] = ()
-    """The obstacles, one type from configuration to controller to log (key ``obstacle <index>``)."""
+    """The obstacles, one type from configuration to controller to log (key ``obstacle <index>``);
+    where they are at the start (a camera tracks the marked ones)."""
+    obstacle_paths: dict[str, Trajectory] = field(default_factory=dict)
+    """obstacle key → the trajectory it moves along in the emulated world (``obstacles[].path``)."""
     assignment: str = "greedy"
     controller: ControllerParams = field(default_factory=ControllerParams)
     geometry: Geometry = field(default_factory=Geometry)

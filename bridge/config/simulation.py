@@ -21,6 +21,7 @@ SIMULATION_KEYS = (
     "markers",
     "battery",
     "wheels",
+    "obstacle_places",
 )
 FIRMWARE = re.compile(r"([0-9]{1,3})(?:\.([0-9]{1,3}))?")
 KNOWN_FIRMWARE = (2, 3)
@@ -36,8 +37,9 @@ PLACEMENT_TRIES = 10_000
 """Random draws per robot before a random placement is declared impossible."""
 
 
-def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationConfig:
-    """The emulated world; absent keys keep the :class:`SimulationConfig` defaults."""
+def parse_simulation(c: Checker, data: Any, robot_ids: list[str], obstacles: int = 0) -> SimulationConfig:
+    """The emulated world (``obstacles``: how many the configuration has); absent keys keep the
+    :class:`SimulationConfig` defaults."""
     s = c.mapping(data, "simulation", SIMULATION_KEYS)
     values: dict[str, Any] = {}
     if "seed" in s:
@@ -61,7 +63,26 @@ def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationC
     for key in ("diameter_error", "track_error"):
         if key in wheels:
             values[key] = c.bounded(wheels[key], f"simulation.wheels.{key}", WHEEL_ERROR)
+    values["obstacle_places"] = _obstacle_places(c, s.get("obstacle_places"), obstacles)
     return SimulationConfig(**values)
+
+
+def _obstacle_places(c: Checker, data: Any, count: int) -> dict[int, tuple[float, float]]:
+    """Obstacle index → where the emulated world puts it (m), when that is not its configured ``x, y``."""
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        c.fail("simulation.obstacle_places", "a mapping obstacle index → [x, y]", data)
+        return {}
+    places = {}
+    for key, value in data.items():
+        path = f"simulation.obstacle_places.{key}"
+        if isinstance(key, bool) or not isinstance(key, int) or not 0 <= key < count:
+            c.problem(path, f"expected the index of one of the {count} obstacles (0 to {count - 1})")
+            continue
+        x, y = c.point(value, path)
+        places[key] = (x, y)
+    return places
 
 
 def _initial_poses(

@@ -37,12 +37,15 @@ robot tracking its node within it (pose noise, lag) never drops into avoidance o
 
 
 class Circle(NamedTuple):
-    """Something round to avoid: a key naming it, centre (m), radius (m)."""
+    """Something round to avoid: a key naming it, centre (m), radius (m), and its velocity (m/s) where
+    it is known to move (a tracked or scripted obstacle; 0 for a fixed one)."""
 
     key: str
     x: float
     y: float
     radius: float
+    vx: float = 0.0
+    vy: float = 0.0
 
 
 @dataclass

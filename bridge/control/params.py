@@ -26,6 +26,10 @@ class ControllerParams:
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
         perception_range: m, obstacles and robots whose surface is farther than this are ignored
             (about five influence radii; keeps a robot's step O(N) in a large flotilla).
+        reaction_time: s, a moving obstacle (tracked or scripted velocity) is avoided as the circle
+            around where it is now, its radius grown by the distance it covers in this time
+            (:func:`bridge.control.moving.swept`): the time a robot needs to leave the obstacle's way
+            at the paper's speeds, so one crossing the formation's path at 5 cm/s does not reach it.
     """
 
     v_max: float = 0.15
@@ -41,6 +45,7 @@ class ControllerParams:
     target_margin: float = 0.01
     exit_margin: float = 0.01
     perception_range: float = 1.0
+    reaction_time: float = 2.0
 
     def __post_init__(self) -> None:
         for field in fields(self):

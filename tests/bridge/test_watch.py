@@ -35,6 +35,16 @@ def test_a_robot_closing_in_slowly_is_not_stuck():
     assert feed(watch, [(t, 0, 1.0 - 0.0015 * t, "attract") for t in times(0.0, 60.0)]) == []  # 1.5 mm/s
 
 
+def test_the_way_back_after_a_detour_is_measured_from_where_the_detour_ended():
+    """On its node (1.7 cm), a 6 s avoidance takes the robot 30 cm away; back in attraction it closes
+    in from 12 cm to 2.4 cm over 4 s: progress, although never below where it left its node."""
+    watch = Watch(WatchLimits())
+    samples = [(t, 0, 0.017, "attract") for t in times(0.0, 13.0)]
+    samples += [(t, 0, 0.017 + 0.05 * (t - 13.0), "avoid-repulsive") for t in times(13.02, 19.0)]
+    samples += [(t, 0, max(0.024, 0.12 - 0.025 * (t - 19.0)), "attract") for t in times(19.02, 24.0)]
+    assert feed(watch, samples) == []
+
+
 def test_noise_is_not_progress():
     watch = Watch(WatchLimits())
     samples = [(t, 0, 0.5 + 0.004 * math.sin(7 * t), "avoid-repulsive") for t in times(0.0, 12.0)]
