@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -719,3 +720,21 @@ def test_rehearse_identify_finds_swapped_markers_and_writes_a_configuration_that
     run.finish()
     assert "pairing check: every robot turned its own marker (3 robots)" in run.out, run.err
     assert_log_ends_with_every_robot_stopped(tmp_path / "run", ["1", "2", "3"])
+
+
+def test_a_moving_obstacle_is_tracked_by_the_camera_stream_and_avoided(tmp_path):
+    """An obstacle wearing marker 20 crosses the table at 3 cm/s across the formation's path; the bridge
+    knows it only from the camera stream (the file says where it starts) and avoids it."""
+    path = {"type": "line", "start": [0.95, 0.05], "heading": 1.5707963, "speed": 0.03, "stop_time": 40.0}
+    obstacle = {"x": 0.95, "y": 0.05, "radius": 0.05, "marker": 20, "path": path}
+    config = write(tmp_path / "lab.yaml", lab(duration=16.0, obstacles=[obstacle]))
+    run = tmp_path / "run"
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run), "--skip-pairing-check")
+    bridge.finish()
+    assert "Traceback" not in bridge.err, bridge.err
+    avoiding = [r for r in rows(run) if r["mode"].startswith("avoid") and r["obstacle"] == "obstacle 0"]
+    # where they avoided it is far from where the file puts it: they avoided where the camera saw it
+    far = [r for r in avoiding if math.hypot(float(r["x"]) - 0.95, float(r["y"]) - 0.05) > 0.3]
+    assert far, bridge.out
+    assert summary(run)["collisions"]["robot_obstacle"] == 0
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
