@@ -31,7 +31,7 @@ CONTROLLER_BOUNDS: dict[str, Bound] = {
     "target_margin": Bound(0.0001, 1.0, "m", METRES),
     "exit_margin": Bound(0.0001, 1.0, "m", METRES),
     "perception_range": Bound(0.01, 100.0, "m", METRES),
-    "reaction_time": Bound(None, 30.0, "s", MILLISECONDS),
+    "reaction_time": Bound(0.001, 30.0, "s", MILLISECONDS),
 }
 """The accepted range of every numeric controller parameter (SI units)."""
 
