@@ -4,10 +4,13 @@ formation-bridge --mock                                  # the default scenario 
 formation-bridge --mock --scenario fig7_obstacles --plot # a shipped scenario, with the figure panels
 formation-bridge --config lab.yaml --port 1=/dev/ttyUSB0 --port 2=/dev/rfcomm0
 formation-bridge --config lab.yaml --rehearse            # the same real run against the lab, emulated
-formation-bridge plot runs/20261214-101500-lab/
+formation-bridge --mock --realtime --live                # watch a simulated run in Foxglove (ws://127.0.0.1:8765)
+formation-bridge plot runs/20261214-101500-lab/          # or plot runs/…/run.mcap; --animate run.gif
+formation-bridge replay runs/20261214-101500-lab/run.mcap --speed 4
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
 
-Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``). The last
+Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``), with its
+recording ``run.mcap`` (Foxglove's schemas; ``--no-record`` to leave it out). The last
 line printed is the summary's verdict: ``OK``, or ``FAILED:`` and what failed. Exit status: 0 when
 the run reached its duration and the verdict is OK; 1 when it is not (a collision, a robot stuck,
 a robot not on its node at the end, a robot whose link is down) or an error ended the run; 128 +
@@ -31,10 +34,12 @@ from khepera import Khepera3, KheperaError
 
 from .config import Config, ConfigError, check_duration, load_config
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
+from .live import DEFAULT_ADDRESS, LiveError, LiveView, parse_address
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
+from .record import Recorder
 from .rehearsal import RehearsalError
-from .runfolder import OutputError, RunFolder
+from .runfolder import OutputError, RunFolder, version
 from .runlog import RunLog, write_summary
 from .runtime import Runtime, scale_speeds
 from .scenarios import names as scenario_names
@@ -48,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="formation-bridge",
         description="Formation navigation of Khepera III robots (Benzerrouk et al., IROS 2010).",
-        epilog="Sub-commands: 'formation-bridge plot RUNDIR|LOG.csv [--out DIR]', 'formation-bridge stop PORT...'. "
+        epilog="Sub-commands: 'formation-bridge plot RUNDIR|LOG.csv|RUN.mcap [--out DIR] [--animate FILE]', "
+        "'formation-bridge replay RUN.mcap [--live HOST:PORT] [--speed X]', 'formation-bridge stop PORT...'. "
         "Exit status: 0 duration reached and verdict OK; 1 verdict FAILED (a collision, a robot stuck or not on "
         "its node at the end) or an error; 128+signal when interrupted; 2 bad input.",
     )
@@ -72,7 +78,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="real run against the configuration's lab emulated in real time (robots on ptys, an MJPEG camera)",
     )
     parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
-    parser.add_argument("--camera-source", metavar="FILE", help="recorded video standing in for the camera")
+    parser.add_argument(
+        "--camera-source",
+        metavar="FILE",
+        help="recorded video (or a run's run.mcap: its /camera/image) standing in for the camera; "
+        "with --mock: re-track a recording offline, the controller open-loop on the recorded poses",
+    )
+    parser.add_argument(
+        "--realtime", action="store_true", help="mock: pace the virtual clock at real time (to watch it --live)"
+    )
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_ADDRESS,
+        metavar="HOST:PORT",
+        help=f"serve the run's channels to Foxglove while it runs (default {DEFAULT_ADDRESS})",
+    )
+    parser.add_argument("--no-record", action="store_true", help="do not write run.mcap into the run folder")
     parser.add_argument(
         "--as-fast-as-possible",
         action="store_true",
@@ -122,6 +144,8 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         return _plot_main(argv[1:])
     if argv and argv[0] == "stop":
         return _stop_main(argv[1:])
+    if argv and argv[0] == "replay":
+        return _replay_main(argv[1:])
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
@@ -148,7 +172,7 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
         print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
         return exit_status(interruption.signum)
-    except (ConfigError, OutputError) as error:
+    except (ConfigError, OutputError, LiveError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2
     except (KheperaError, RehearsalError) as error:
@@ -158,6 +182,13 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
 
 def _check_arguments(args: argparse.Namespace) -> str:
     """What is wrong with the command line before anything is read or opened ('' if nothing)."""
+    if args.realtime and not args.mock:
+        return "--realtime is for --mock (real robots run at real time already)"
+    if args.live is not None:
+        try:
+            parse_address(args.live)
+        except LiveError as error:
+            return str(error)
     if args.camera and not args.mock:
         return "--camera is for --mock; on real robots set pose_source: camera"
     if not 0 < args.speed_scale <= 1:
@@ -220,16 +251,52 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             return 2
         out.write_config(source, {"duration": duration, "ports": ports}, argv)
         run_log = RunLog(out.log)
+        live: LiveView | None = None
         try:
             runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
+            recorder = _recorder(args, runtime.config, out, platform)
+            if recorder is not None:
+                run_log.listeners.append(recorder)
+                runtime.event_listeners.append(recorder.event)
+                if args.live is not None:
+                    live = LiveView(recorder.context, *parse_address(args.live))
+                    print(f"live view: {live.url} (Foxglove: Open connection → Foxglove WebSocket)", flush=True)
             if sys.stdout.isatty():
                 run_log.listeners.append(Progress(duration, sys.stdout))
             summary = runtime.run(duration)
+            if recorder is not None:
+                recorder.finish(summary)
             if runtime.error is not None:
                 log.info("the error that ended the run", exc_info=runtime.error)
         finally:
-            run_log.close()
-    return _finish(config, out, summary)
+            run_log.close()  # and the recording: the MCAP file is whole on every way out
+            if live is not None:
+                live.close()
+    return _finish(config, out, summary, recorded=recording_path(out) if not args.no_record else None)
+
+
+def recording_path(out: RunFolder) -> Path:
+    """Where a run's recording goes: ``run.mcap`` in its run folder."""
+    return out.folder / "run.mcap"
+
+
+def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform: Platform) -> Recorder | None:
+    """The run's recording (unless ``--no-record``) and the channels ``--live`` serves; None for neither."""
+    if args.no_record and args.live is None:
+        return None
+    metadata = {"configuration": {"source": str(out.folder / "config.yaml")}, "run": {}}
+    for name, file in (("configuration", "config.yaml"), ("run", "run.json")):
+        with contextlib.suppress(OSError):
+            metadata[name]["yaml" if name == "configuration" else "json"] = (out.folder / file).read_text("utf-8")
+    metadata["run"]["version"] = version()
+    return Recorder(
+        config,
+        None if args.no_record else recording_path(out),
+        now=platform.now,
+        camera=platform.camera_view,
+        truth=platform.truth() is not None,
+        metadata=metadata,
+    )
 
 
 def _not_started(out: RunFolder, reason: str) -> None:
@@ -279,7 +346,7 @@ def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
     return ""
 
 
-def _finish(config: Config, out: RunFolder, summary: dict[str, Any]) -> int:
+def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: Path | None = None) -> int:
     """Summary file, plots and the closing lines; the exit status says how the run ended."""
     status, written = 0, True
     try:
@@ -291,7 +358,7 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any]) -> int:
     if out.plots is not None:
         status = max(status, _plots(out, config))
     try:
-        print(_describe(summary, out, summary_written=written), flush=True)
+        print(_describe(summary, out, summary_written=written, recorded=recorded), flush=True)
     except OSError as error:  # a terminal closed (SIGHUP) or a reader gone: the summary file has it all
         if error.errno not in (errno.EPIPE, errno.EIO):
             raise
@@ -322,7 +389,7 @@ def _open_platform(args: argparse.Namespace, config: Config, ports: dict[str, st
     if args.mock:
         from .mock import MockPlatform
 
-        return MockPlatform(config, camera=args.camera)
+        return MockPlatform(config, camera=args.camera, realtime=args.realtime)
     return RealPlatform(config, ports, camera_source=args.camera_source, pace=not args.as_fast_as_possible)
 
 
@@ -340,7 +407,9 @@ def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
     return True
 
 
-def _describe(summary: dict[str, Any], out: RunFolder, *, summary_written: bool = True) -> str:
+def _describe(
+    summary: dict[str, Any], out: RunFolder, *, summary_written: bool = True, recorded: Path | None = None
+) -> str:
     """The closing lines: how the run ended, each robot, the events, the outputs; last the verdict."""
     lines = [
         f"run ended at t={summary['end_time']:.2f} s: {summary['end_reason']}; "
@@ -351,6 +420,8 @@ def _describe(summary: dict[str, Any], out: RunFolder, *, summary_written: bool 
     lines.append(f"run folder: {out.folder}")
     lines.append(f"log: {out.log}")
     lines.append(f"summary: {out.summary}" if summary_written else f"summary: not written ({out.summary})")
+    if recorded is not None:
+        lines.append(f"recording: {recorded} (open it in Foxglove, or 'formation-bridge replay {recorded}')")
     late, steps = summary["overruns"].get("compute", 0), summary.get("steps", 0)
     if late > 0.1 * max(1, steps):
         lines.append(
@@ -419,6 +490,48 @@ def _plot_main(argv: list[str]) -> int:
         print(f"formation-bridge plot: {error}", file=sys.stderr)
         return 2
     print(f"plots: {', '.join(str(p) for p in written)}")
+    return 0
+
+
+def _replay_main(argv: list[str]) -> int:
+    """``formation-bridge replay RUN.mcap [--live HOST:PORT] [--speed X] [--now]``; the exit status."""
+    parser = argparse.ArgumentParser(
+        prog="formation-bridge replay", description="Play a run's recording into the live view (Foxglove)."
+    )
+    parser.add_argument("recording", metavar="RUN.mcap|RUNDIR", help="a run's run.mcap, or its run folder")
+    parser.add_argument("--live", default=DEFAULT_ADDRESS, metavar="HOST:PORT", help=f"default {DEFAULT_ADDRESS}")
+    parser.add_argument("--speed", type=float, default=1.0, metavar="X", help="X times the recorded speed (default 1)")
+    parser.add_argument("--now", action="store_true", help="start at once, not when the first client subscribes")
+    args = parser.parse_args(argv)
+    path = Path(args.recording)
+    if path.is_dir():
+        path = path / "run.mcap"
+    if not args.speed > 0:
+        print(f"formation-bridge replay: --speed must be > 0, got {args.speed}", file=sys.stderr)
+        return 2
+    import foxglove
+
+    from .replay import Replay, ReplayError
+
+    context = foxglove.Context()
+    try:
+        replay = Replay(path, context)
+        with LiveView(context, *parse_address(args.live)) as live:
+            print(f"replaying {path} ({replay.duration:.1f} s) on {live.url}", flush=True)
+            if not args.now:
+                print("waiting for a client (Foxglove: Open connection → Foxglove WebSocket)…", flush=True)
+                live.wait_for_client()
+            try:
+                count = replay.play(args.speed)
+            finally:
+                replay.close()
+    except (ReplayError, LiveError) as error:
+        print(f"formation-bridge replay: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("formation-bridge replay: interrupted", file=sys.stderr)
+        return 130
+    print(f"replayed {count} messages")
     return 0
 
 

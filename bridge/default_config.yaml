@@ -94,3 +94,6 @@ watch:                        # when a robot is reported stuck (the run FAILS) o
   min_progress: 0.01          # m
   oscillation_switches: 20    # changes of mode or of the body avoided ...
   oscillation_time: 10.0      # s ... within this window
+
+recording:                    # what run.mcap and the live view (--live) carry
+  camera_rate: 5.0            # Hz, camera images recorded (0: none); only with a camera

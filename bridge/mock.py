@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import time
 from typing import TYPE_CHECKING, Any
 
 import serial
@@ -67,9 +68,10 @@ class MockPlatform(Platform):
     Args:
         config: a scenario (configuration plus ``simulation`` section).
         camera: poses only through the synthetic ceiling camera and the tracker (else truth + noise).
+        realtime: pace the virtual clock at real time (a run to watch live); the world stays virtual.
     """
 
-    def __init__(self, config: Config, *, camera: bool = False) -> None:
+    def __init__(self, config: Config, *, camera: bool = False, realtime: bool = False) -> None:
         super().__init__()
         simulation = config.simulation
         if simulation is None:
@@ -79,6 +81,8 @@ class MockPlatform(Platform):
         self.config = config
         self.clock = self.virtual_clock = VirtualClock()
         self.world = sim.World(self.clock, name=f"bridge-mock-{next(_worlds)}")
+        self._pace: tuple[float, float] | None = (time.monotonic(), self.clock.now()) if realtime else None
+        """(real s, virtual s) at the start, when paced at real time."""
         self.ports = {r.robot_id: f"kh3sim://{r.robot_id}?world={self.world.name}" for r in config.robots}
         self._truth = TruthPoses(self.world, simulation.position_noise, simulation.heading_noise, simulation.seed)
         self._source: PoseSource = self._truth
@@ -112,6 +116,12 @@ class MockPlatform(Platform):
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""
         lateness = self.clock.now() - t
+        if self._pace is not None:
+            real, virtual = self._pace
+            ahead = real + (t - virtual) - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+            lateness = max(lateness, -ahead)
         self.virtual_clock.advance_to(t)
         self.world.sync()
         return max(0.0, lateness)

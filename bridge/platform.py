@@ -175,6 +175,11 @@ class Platform(ABC):
         """Ground-truth poses where the platform knows them (emulated worlds); None on real robots."""
         return None
 
+    def camera_view(self) -> Any:
+        """The newest camera frame and the markers found in it (a :class:`bridge.poses.CameraView`), for the
+        recording; None without a camera or before its first frame."""
+        return getattr(getattr(self, "_source", None), "latest", None)
+
     def now(self) -> float:
         """The run's clock, s."""
         return self.clock.now()

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import random
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from khepera import KheperaError
 from khepera.units import wrap_angle
@@ -21,9 +21,10 @@ from .platform import Pose
 if TYPE_CHECKING:
     import sim
     from tracker.camera import CameraModel
+    from tracker.detect import Detection
     from tracker.markers import MarkerSpec
     from tracker.pipeline import MarkerTracker
-    from tracker.sources import FrameSource
+    from tracker.sources import Frame, FrameSource
 
     from .platform import Platform
 
@@ -141,6 +142,14 @@ def _dead_reckon(pose: Pose, left: float, right: float, axle_track: float, stamp
     )
 
 
+class CameraView(NamedTuple):
+    """The newest frame the tracker read, the markers it detected in it and their floor poses (m, m, rad)."""
+
+    frame: Frame
+    detections: list[Detection]
+    observations: dict[int, list[tuple[float, float, float]]]
+
+
 class CameraPoses:
     """Poses only through the ceiling camera and the tracker.
 
@@ -164,12 +173,15 @@ class CameraPoses:
         self.robot_markers = robot_markers
         self.period = 1.0 / rate
         self._next = -float("inf")
+        self.latest: CameraView | None = None
+        """The newest frame read and what the tracker found in it (None before the first)."""
 
     def poses(self, now: float) -> dict[str, Pose]:
         if now + 1e-9 >= self._next:
             frame = self.frames.read()
             if frame is not None:
-                self.pipeline.process(frame.image, frame.stamp)
+                observations = self.pipeline.process(frame.image, frame.stamp)
+                self.latest = CameraView(frame, self.pipeline.last_detections, observations)
             self._next = now + self.period - 1e-6  # a frame every period, whatever the loop's rounding
         tracker = self.pipeline.tracker
         predicted = tracker.predicted(now)

@@ -39,6 +39,7 @@ import functools
 import itertools
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -146,6 +147,8 @@ class Runtime:
         self.priorities = {r.robot_id: r.priority for r in config.robots}
         self.agents = {r.robot_id: self._agent(r.robot_id, r.priority) for r in config.robots}
         self.events: list[dict[str, Any]] = []
+        self.event_listeners: list[Callable[[float, str, str], None]] = []
+        """Called with (t s, robot id, what) for every event as it happens (the recording)."""
         self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._event)
         self.summary = SummaryBuilder()
         self.watch = Watch(config.watch)
@@ -215,6 +218,8 @@ class Runtime:
     def _event(self, t: float, robot: str, what: str) -> None:
         log.warning("t=%.2f s robot %s: %s", t, robot, what)
         self.events.append({"t": round(t, 3), "robot": robot, "event": what})
+        for listener in self.event_listeners:
+            listener(t, robot, what)
 
     def _rejoin(self, t: float) -> None:
         for rid, attempts in self.links.retry_due(t):
@@ -308,7 +313,7 @@ class Runtime:
         if out is not None:
             fields.update(node=out.node, node_x=out.node_x, node_y=out.node_y, d=out.d, V=out.lyapunov)
             if not reason:
-                fields.update(mode=out.mode, obstacle=out.obstacle)
+                fields.update(mode=out.mode, obstacle=out.obstacle, cycle=out.cycle)  # cycle: not a CSV column
                 v, omega = out.v, out.omega
         row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
         if rid in poses:

@@ -38,6 +38,8 @@ class MarkerTracker:
         self.detector = detector
         self.tracker = tracker
         self.frames = 0
+        self.last_detections: list[Detection] = []
+        """Every marker the detector found in the last frame processed (for drawing it on the frame)."""
 
     def poses(self, detections: list[Detection]) -> dict[int, list[tuple[float, float, float]]]:
         """Floor poses (x m, y m, θ rad) of the known markers among ``detections``."""
@@ -54,7 +56,8 @@ class MarkerTracker:
 
     def process(self, frame: np.ndarray, stamp: float) -> dict[int, list[tuple[float, float, float]]]:
         """Detect, locate and track the markers of one frame captured at ``stamp`` (s)."""
-        observations = self.poses(self.detector.detect(frame))
+        self.last_detections = self.detector.detect(frame)
+        observations = self.poses(self.last_detections)
         self.tracker.update(observations, stamp)
         self.frames += 1
         return observations

@@ -14,7 +14,7 @@ from .formation import parse_formation
 from .robots import parse_obstacles, parse_robots
 from .schema import CameraConfig, Config
 from .simulation import parse_simulation
-from .tuning import parse_controller, parse_geometry, parse_safety, parse_watch
+from .tuning import parse_controller, parse_geometry, parse_recording, parse_safety, parse_watch
 
 TOP_KEYS = (
     "control_period",
@@ -31,6 +31,7 @@ TOP_KEYS = (
     "camera",
     "safety",
     "watch",
+    "recording",
 )
 REQUIRED_KEYS = ("robots", "formation", "trajectory", "arena")
 ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
@@ -62,6 +63,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
     values["safety"] = parse_safety(c, top.get("safety"))
     values["watch"] = parse_watch(c, top.get("watch"))
+    values["recording"] = parse_recording(c, top.get("recording"))
     if "pose_source" in top:
         values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
     if "camera" in top:

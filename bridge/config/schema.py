@@ -77,6 +77,13 @@ class CameraConfig:
     synthetic_noise: float = 2.0
 
 
+@dataclass(frozen=True)
+class RecordingConfig:
+    """What a run's recording (``run.mcap``) and its live view carry: camera images at ``camera_rate`` Hz (0: none)."""
+
+    camera_rate: float = 5.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class Config:
     """A whole configuration; ``control_period`` and ``duration`` in s, everything else as its type says."""
@@ -98,6 +105,8 @@ class Config:
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     watch: WatchLimits = field(default_factory=WatchLimits)
     """When the runtime reports a robot stuck or oscillating."""
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    """What the recording and the live view carry (:mod:`bridge.record`)."""
 
 
 def default(cls: type, name: str) -> Any:

@@ -1,6 +1,6 @@
-"""The ``controller``, ``robot_geometry``, ``safety`` and ``watch`` sections: numbers with ranges that catch unit slips.
+"""The ``controller``, ``robot_geometry``, ``safety``, ``watch`` and ``recording`` sections: numbers with ranges.
 
-Every range is documented in docs/configuration.md (a test holds the two together).
+Each range catches a unit slip. Every range is documented in docs/configuration.md (a test holds the two together).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from ..control.params import ControllerParams
 from ..safety import SafetyLimits
 from ..watch import WatchLimits
 from .checker import Bound, Checker, join
+from .schema import RecordingConfig
 
 MILLISECONDS = "seconds, not milliseconds"
 METRES = "metres, not centimetres or millimetres"
@@ -63,6 +64,11 @@ WATCH_BOUNDS: dict[str, Bound] = {
 OSCILLATION_SWITCHES_MAX = 100_000
 """The largest ``watch.oscillation_switches``."""
 
+RECORDING_BOUNDS: dict[str, Bound] = {
+    "camera_rate": Bound(0.0, 60.0, "Hz", "images per second"),
+}
+"""The accepted range of every recording setting (0 Hz: no camera images in the recording)."""
+
 
 def _bounded_values(c: Checker, data: dict[Any, Any], path: str, bounds: dict[str, Bound]) -> dict[str, float]:
     """The keys of ``data`` that have a bound, read within it; a wrong one is left out (and reported)."""
@@ -111,3 +117,9 @@ def parse_watch(c: Checker, data: Any) -> WatchLimits:
             d["oscillation_switches"], "watch.oscillation_switches", 1, OSCILLATION_SWITCHES_MAX
         )
     return WatchLimits(**values)
+
+
+def parse_recording(c: Checker, data: Any) -> RecordingConfig:
+    """What the recording carries; absent keys keep the :class:`RecordingConfig` defaults."""
+    d = c.section(data, "recording", [f.name for f in fields(RecordingConfig)])
+    return RecordingConfig(**_bounded_values(c, d, "recording", RECORDING_BOUNDS))

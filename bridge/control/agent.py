@@ -44,6 +44,7 @@ class AgentOutput(NamedTuple):
         obstacle: key of the circle avoided (``""`` while attracting).
         d: m, distance to the node (NaN when stopped).
         lyapunov: rad², V = ½ θ̃² of eq. (23).
+        cycle: the limit cycle followed while avoiding: the avoided circle's key and centre (m), R_c (m).
     """
 
     v: float
@@ -55,6 +56,7 @@ class AgentOutput(NamedTuple):
     obstacle: str
     d: float
     lyapunov: float
+    cycle: Circle | None = None
 
 
 class _Setpoint(NamedTuple):
@@ -154,14 +156,19 @@ class RobotAgent:
         node = nodes[node_id]
         perception = perceive(x, y, self.priority, (node.x, node.y), obstacles, others, self.params)
         self._update_avoidance(x, y, node, perception)
+        cycle = None
         if memory.avoidance is not None:
             setpoint = self._avoidance_setpoint(x, y, theta, node, memory.avoidance, perception)
+            centre = perception.circle(memory.avoidance.key)
+            cycle = Circle(memory.avoidance.key, centre.x, centre.y, memory.avoidance.rc)
         else:
             setpoint = self._attraction_setpoint(x, y, theta, node)
         command = self._command(theta, setpoint, node_changed)
         d = math.hypot(node.x - x, node.y - y)
         mode, obstacle = setpoint.mode, setpoint.obstacle
-        return AgentOutput(command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov)
+        return AgentOutput(
+            command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov, cycle
+        )
 
     def _assigned_node(self, claims: list[Claim], nodes: dict[int, TargetState]) -> int | None:
         """The node this robot follows this period (Algorithm 1 or the optimum), None if none is active."""

@@ -250,7 +250,7 @@ def test_a_run_leaves_one_complete_run_folder_that_plot_needs_nothing_else_for(t
         main(["--mock", "--scenario", "fig7_obstacles", "--duration", "3", "--out", str(tmp_path / "run")]) == TOO_SHORT
     )
     run = tmp_path / "run"
-    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "run.mcap", "summary.json"]
     from bridge.config import load_config
 
     recorded = load_config(run / "config.yaml", require_simulation=True)

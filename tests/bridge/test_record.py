@@ -1,0 +1,269 @@
+"""The run's recording: run.mcap in Foxglove's schemas, read back with the ``mcap`` reader."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+
+from bridge.cli import main
+from bridge.config import ConfigError, load_config, parse_config
+from bridge.control.avoidance import Circle
+from bridge.control.formation import Formation
+from bridge.record import Recorder, arena_scene, control_message, nanoseconds
+from bridge.runfolder import OutputError
+from bridge.scenarios import scenario_path
+from tracker.mcap_source import compressed_image, double, protobuf_fields
+
+ROOT = Path(__file__).parents[2]
+FIG7 = scenario_path("fig7_obstacles")
+
+
+def read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]], dict[str, dict[str, str]]]:
+    """(topic → schema name, topic → [(log time ns, data)], metadata name → record) of an MCAP file."""
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        assert summary is not None, f"{path}: no summary section (the file was not closed)"
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        messages: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in schemas}
+        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            messages[channel.topic].append((message.log_time, message.data))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return schemas, messages, metadata
+
+
+def pose_xy_theta(data: bytes) -> tuple[float, float, float]:
+    """(x m, y m, θ rad) of an encoded foxglove.PoseInFrame."""
+    pose = protobuf_fields(bytes(protobuf_fields(data)[3][0]))  # type: ignore[arg-type]
+    position = protobuf_fields(bytes(pose[1][0]))  # type: ignore[arg-type]
+    x, y = (double(position[k][0]) if k in position else 0.0 for k in (1, 2))
+    quaternion = protobuf_fields(bytes(pose[2][0]))  # type: ignore[arg-type]
+    z, w = (double(quaternion[k][0]) if k in quaternion else 0.0 for k in (3, 4))
+    return x, y, 2 * math.atan2(z, w)
+
+
+def log_rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "run.csv", newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.fixture(scope="module")
+def mock_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 2 s mock run of Fig. 7 (three robots, two obstacles) through the command line, recorded."""
+    folder = tmp_path_factory.mktemp("fig7") / "run"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "2", "--out", str(folder)])
+    return folder
+
+
+def test_a_mock_run_records_every_channel_in_foxglove_schemas(mock_run):
+    schemas, _, _ = read(mock_run / "run.mcap")
+    expected = {"/tf": "foxglove.FrameTransforms", "/arena": "foxglove.SceneUpdate", "/events": "foxglove.Log"}
+    for rid in ("1", "2", "3"):
+        expected[f"/robot/{rid}/pose"] = "foxglove.PoseInFrame"
+        expected[f"/robot/{rid}/truth"] = "foxglove.PoseInFrame"
+        expected[f"/robot/{rid}/control"] = "formation.Control"
+    assert schemas == expected  # no camera: no image channels
+
+
+def test_message_counts_match_the_steps_and_the_log(mock_run):
+    _, messages, _ = read(mock_run / "run.mcap")
+    summary = json.loads((mock_run / "summary.json").read_text())
+    rows = log_rows(mock_run)
+    steps = summary["steps"] + 1  # and the last step, every robot stopped
+    assert len(messages["/arena"]) == len(messages["/tf"]) == steps
+    per_robot = Counter(row["robot"] for row in rows)
+    with_pose = Counter(row["robot"] for row in rows if row["x"])
+    for rid, count in per_robot.items():
+        assert len(messages[f"/robot/{rid}/control"]) == count == steps
+        assert len(messages[f"/robot/{rid}/pose"]) == with_pose[rid]
+        assert len(messages[f"/robot/{rid}/truth"]) == count
+
+
+def test_timestamps_are_the_virtual_clock_and_contents_the_log(mock_run):
+    _, messages, _ = read(mock_run / "run.mcap")
+    rows = [row for row in log_rows(mock_run) if row["robot"] == "2"]
+    controls = messages["/robot/2/control"]
+    for row, (log_time, data) in zip(rows, controls, strict=True):
+        message = json.loads(data)
+        assert log_time == nanoseconds(float(row["t_actual"]))  # the mock's clock starts at 0
+        assert message["t"] == pytest.approx(float(row["t"]))
+        assert message["mode"] == row["mode"]
+        if row["d"]:
+            assert message["d"] == pytest.approx(float(row["d"]), rel=1e-5)
+    assert [t for t, _ in controls] == sorted(t for t, _ in controls)
+    assert controls[-1][0] == pytest.approx(2.0e9, abs=0.03e9)  # 2 s of virtual time, not the wall clock's
+    poses = messages["/robot/2/pose"]
+    for row, (_, data) in zip([r for r in rows if r["x"]], poses, strict=True):
+        x, y, theta = pose_xy_theta(data)
+        assert (x, y, theta) == pytest.approx((float(row["x"]), float(row["y"]), float(row["theta"])), abs=1e-5)
+
+
+def test_the_configuration_and_the_version_are_metadata(mock_run):
+    _, _, metadata = read(mock_run / "run.mcap")
+    recorded = yaml.safe_load(metadata["configuration"]["yaml"])
+    config = parse_config(recorded, "run.mcap", require_simulation=True)
+    assert config.formation == load_config(FIG7).formation
+    assert config.duration == 2.0
+    assert "version" in metadata["run"] and json.loads(metadata["run"]["json"])["argv"][0] == "--mock"
+
+
+def test_events_say_start_and_end(mock_run):
+    _, messages, _ = read(mock_run / "run.mcap")
+    texts = [bytes(protobuf_fields(data)[3][0]).decode() for _, data in messages["/events"]]  # type: ignore[arg-type]
+    assert "run started" in texts[0]
+    assert "run ended: duration reached" in texts[-1]
+
+
+def test_the_scene_draws_each_robot_and_the_limit_cycle_it_follows():
+    config = load_config(FIG7)
+    formation = Formation(config.formation.trajectory, config.formation.nodes)
+    row = {"robot": "1", "x": 0.5, "y": 0.6, "theta": 0.3, "mode": "avoid-attractive", "node_x": 1.0, "node_y": 1.3}
+    plain = arena_scene(config, formation, 1.0, 1.0, [row])
+    avoiding = arena_scene(config, formation, 1.0, 1.0, [{**row, "cycle": Circle("obstacle 0", 1.05, 0.55, 0.15)}])
+
+    def robot_entity(update):
+        for entity in protobuf_fields(update.encode())[2]:
+            fields = protobuf_fields(bytes(entity))  # type: ignore[arg-type]
+            if fields[3] == [b"robot 1"]:
+                return fields
+        raise AssertionError("no robot entity")
+
+    assert len(robot_entity(plain)[10]) == 1  # its body
+    assert len(robot_entity(plain)[11]) == 1  # its line to its node
+    assert len(robot_entity(avoiding)[11]) == 2  # and its limit cycle
+    ids = {bytes(protobuf_fields(bytes(e))[3][0]) for e in protobuf_fields(plain.encode())[2]}  # type: ignore[arg-type]
+    assert ids == {b"arena", b"obstacle 0", b"obstacle 1", b"structure", b"robot 1"}
+
+
+def test_an_avoiding_robot_records_its_limit_cycle(tmp_path):
+    folder = tmp_path / "run"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "8", "--out", str(folder)])
+    _, messages, _ = read(folder / "run.mcap")
+    controls = [json.loads(d) for rid in "123" for _, d in messages[f"/robot/{rid}/control"]]
+    avoiding = [m for m in controls if m["mode"].startswith("avoid")]
+    assert avoiding, "fig. 7 has robots avoiding within 8 s"
+    for message in avoiding:
+        off_cycle = math.hypot(message["cycle_x"] - message["x"], message["cycle_y"] - message["y"])
+        assert 0 < message["cycle_radius"] < 0.5 and off_cycle < 0.5
+    assert all("cycle_x" not in m for m in controls if not m["mode"].startswith("avoid"))
+
+
+def test_no_record_writes_no_recording(tmp_path):
+    folder = tmp_path / "run"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "0.2", "--out", str(folder), "--no-record"])
+    assert (folder / "run.csv").exists() and not (folder / "run.mcap").exists()
+
+
+def test_a_camera_run_records_jpeg_images_and_the_markers_on_them(tmp_path):
+    folder = tmp_path / "run"
+    main(["--mock", "--camera", "--scenario", str(FIG7), "--duration", "1", "--out", str(folder)])
+    schemas, messages, _ = read(folder / "run.mcap")
+    assert schemas["/camera/image"] == "foxglove.CompressedImage"
+    assert schemas["/camera/annotations"] == "foxglove.ImageAnnotations"
+    images = messages["/camera/image"]
+    assert len(images) == len(messages["/camera/annotations"]) == 6  # 5 Hz over 1 s, both ends
+    stamp, jpeg, fmt = compressed_image(images[-1][1])
+    assert fmt == "jpeg" and stamp == pytest.approx(images[-1][0] * 1e-9)
+    image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert image.shape[:2] == (960, 1280)
+    texts = [bytes(t) for t in protobuf_fields(messages["/camera/annotations"][-1][1])[3]]  # type: ignore[arg-type]
+    assert len(texts) == 5  # three robots, two obstacles
+    assert any(b"(robot 2) x=" in t for t in texts)
+
+
+def test_camera_rate_zero_records_no_images(tmp_path):
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["recording"] = {"camera_rate": 0}
+    path = tmp_path / "fig7.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    main(["--mock", "--camera", "--scenario", str(path), "--duration", "0.5", "--out", str(tmp_path / "run")])
+    schemas, _, _ = read(tmp_path / "run" / "run.mcap")
+    assert "/camera/image" not in schemas
+
+
+@pytest.mark.parametrize(
+    ("value", "problem"),
+    [
+        (-1, "recording.camera_rate: expected a number from 0 to 60 (Hz), got -1"),
+        (500, "recording.camera_rate: expected a number from 0 to 60 (Hz), got 500; images per second"),
+        ("fast", "recording.camera_rate: expected a finite number, got 'fast'"),
+    ],
+)
+def test_a_bad_camera_rate_is_refused_with_its_key_path(value, problem):
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["recording"] = {"camera_rate": value}
+    with pytest.raises(ConfigError) as error:
+        parse_config(scenario, "fig7.yaml")
+    assert problem in str(error.value)
+
+
+def test_an_unknown_recording_key_is_refused():
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["recording"] = {"camera_fps": 5}
+    with pytest.raises(ConfigError, match=r"recording.camera_fps: unknown key; expected one of \['camera_rate'\]"):
+        parse_config(scenario, "fig7.yaml")
+
+
+def test_the_documentation_states_the_recording_range():
+    from bridge.config.tuning import RECORDING_BOUNDS
+
+    doc = (ROOT / "docs" / "configuration.md").read_text()
+    for key, bound in RECORDING_BOUNDS.items():
+        row = next(line for line in doc.splitlines() if line.startswith(f"| `recording.{key}`"))
+        assert f"[{bound.minimum:g}, {bound.maximum:g}]" in row
+
+
+def test_an_existing_recording_is_never_overwritten(tmp_path):
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(OutputError, match="exists already"):
+        Recorder(load_config(FIG7), path, now=lambda: 0.0)
+    assert path.read_bytes() == b"precious"
+
+
+def test_control_messages_have_no_nan():
+    message = control_message({"robot": "1", "t": 0.0, "d": math.nan, "mode": "stopped", "left": 0})
+    assert message == {"t": 0.0, "d": None, "mode": "stopped", "left": 0}
+    json.dumps(message, allow_nan=False)
+
+
+def test_closing_twice_is_harmless_and_later_steps_are_ignored(tmp_path):
+    recorder = Recorder(load_config(FIG7), tmp_path / "run.mcap", now=lambda: 1.0)
+    recorder.step([{"robot": "1", "t": 0.0, "mode": "stopped"}])
+    recorder.close()
+    recorder.close()
+    recorder.step([{"robot": "1", "t": 0.02, "mode": "stopped"}])
+    _, messages, _ = read(tmp_path / "run.mcap")
+    assert len(messages["/arena"]) == 1
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_run_leaves_a_readable_recording(tmp_path, signum):
+    folder = tmp_path / "run"
+    command = [sys.executable, "-m", "bridge", "--mock", "--realtime", "--scenario", str(FIG7), "--out", str(folder)]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 10
+    while not (folder / "run.mcap").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # some steps recorded
+    os.kill(process.pid, signum)
+    _, err = process.communicate(timeout=10)
+    assert process.returncode == 128 + signum, err
+    _, messages, _ = read(folder / "run.mcap")
+    assert len(messages["/arena"]) > 5
+    last = bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()  # type: ignore[arg-type]
+    assert f"run ended: interrupted ({signal.Signals(signum).name})" in last
