@@ -81,8 +81,9 @@ class MockPlatform(Platform):
         self.config = config
         self.clock = self.virtual_clock = VirtualClock()
         self.world = sim.World(self.clock, name=f"bridge-mock-{next(_worlds)}")
-        self._pace: tuple[float, float] | None = (time.monotonic(), self.clock.now()) if realtime else None
-        """(real s, virtual s) at the start, when paced at real time."""
+        self._realtime = realtime
+        self._pace: tuple[float, float] | None = None
+        """(real s, virtual s) at the first wait, when paced at real time."""
         self.ports = {r.robot_id: f"kh3sim://{r.robot_id}?world={self.world.name}" for r in config.robots}
         self._truth = TruthPoses(self.world, simulation.position_noise, simulation.heading_noise, simulation.seed)
         self._source: PoseSource = self._truth
@@ -116,7 +117,9 @@ class MockPlatform(Platform):
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""
         lateness = self.clock.now() - t
-        if self._pace is not None:
+        if self._realtime:
+            if self._pace is None:
+                self._pace = (time.monotonic(), t)
             real, virtual = self._pace
             ahead = real + (t - virtual) - time.monotonic()
             if ahead > 0:

@@ -1,0 +1,94 @@
+"""Replay: a recording played back gives the same messages, at the recorded pace or faster, live."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import foxglove
+import pytest
+from mcap.reader import make_reader
+
+from bridge.cli import main
+from bridge.live import LiveView
+from bridge.replay import Replay, ReplayError
+from bridge.scenarios import scenario_path
+from tests.foxglove_client import Client, wait_for
+
+FIG7 = scenario_path("fig7_obstacles")
+
+
+def messages(path: Path, topic: str) -> list[tuple[int, bytes]]:
+    with open(path, "rb") as handle:
+        return [(m.log_time, m.data) for _, _, m in make_reader(handle).iter_messages(topics=[topic])]
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("fig7") / "run"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "1", "--out", str(folder)])
+    return folder / "run.mcap"
+
+
+def test_a_replay_reproduces_the_same_arena_messages(recording, tmp_path):
+    context = foxglove.Context()
+    replay = Replay(recording, context)
+    writer = foxglove.open_mcap(tmp_path / "again.mcap", context=context)
+    count = replay.play(float("inf"))
+    replay.close()
+    writer.close()
+    arena = messages(recording, "/arena")
+    assert len(arena) == 52  # 51 steps in 1 s, and the last one (stopped)
+    assert messages(tmp_path / "again.mcap", "/arena") == arena
+    assert messages(tmp_path / "again.mcap", "/robot/2/pose") == messages(recording, "/robot/2/pose")
+    with open(recording, "rb") as handle:
+        stats = make_reader(handle).get_summary().statistics  # type: ignore[union-attr]
+    assert count == stats.message_count
+
+
+def test_a_replay_goes_at_the_recorded_pace_divided_by_the_speed(recording):
+    now = [0.0]
+
+    def sleep(seconds: float) -> None:
+        now[0] += seconds
+
+    replay = Replay(recording, foxglove.Context())
+    replay.play(4.0, sleep=sleep, clock=lambda: now[0])
+    replay.close()
+    assert replay.duration == pytest.approx(1.0)
+    assert now[0] == pytest.approx(0.25)
+
+
+def test_a_replay_serves_a_live_client(recording):
+    context = foxglove.Context()
+    replay = Replay(recording, context)
+    with LiveView(context, "127.0.0.1", 0) as live:
+        client = Client(live.url)
+        assert {"/arena", "/robot/1/pose", "/events"} <= set(client.channels)
+        assert client.channels["/arena"]["schemaName"] == "foxglove.SceneUpdate"
+        client.subscribe("/arena")
+        assert live.wait_for_client(5)
+        client.listen()
+        replay.play(50.0)
+        wait_for(lambda: len(client.received.get("/arena", [])) == 52)
+        client.close()
+    replay.close()
+    assert client.received["/arena"] == messages(recording, "/arena")
+
+
+def test_what_cannot_be_replayed_is_refused(tmp_path, capsys):
+    with pytest.raises(ReplayError, match="cannot open the recording"):
+        Replay(tmp_path / "none.mcap", foxglove.Context())
+    (tmp_path / "run.csv").write_text("t,robot\n")
+    with pytest.raises(ReplayError, match="not a readable MCAP recording"):
+        Replay(tmp_path / "run.csv", foxglove.Context())
+    assert main(["replay", str(tmp_path / "run.csv"), "--live", "127.0.0.1:0", "--now"]) == 2
+    assert "formation-bridge replay: " in capsys.readouterr().err
+    assert main(["replay", str(tmp_path / "run.csv"), "--speed", "0"]) == 2
+    assert "--speed must be > 0" in capsys.readouterr().err
+
+
+def test_the_command_line_replays_a_run_folder(recording, capsys):
+    assert main(["replay", str(recording.parent), "--live", "127.0.0.1:0", "--now", "--speed", "100"]) == 0
+    out = capsys.readouterr().out
+    assert f"replaying {recording} (1.0 s) on ws://127.0.0.1:" in out
+    assert "replayed " in out
