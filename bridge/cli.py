@@ -452,21 +452,34 @@ def _describe_robot(stats: dict[str, Any]) -> str:
 
 def _plot_main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
-        prog="formation-bridge plot", description="Draw the paper's panels from a run folder or a log."
+        prog="formation-bridge plot",
+        description="Draw the paper's panels (and an animation) from a run folder, a log or a recording.",
     )
-    parser.add_argument("run", metavar="RUNDIR|LOG.csv", help="a run folder, or a run log CSV")
+    parser.add_argument("run", metavar="RUNDIR|LOG.csv|RUN.mcap", help="a run folder, a run log CSV or a run.mcap")
     parser.add_argument("--out", help="output folder (default: the run's folder)")
-    parser.add_argument("--config", help="configuration the run used (default: the run folder's config.yaml)")
+    parser.add_argument(
+        "--config", help="configuration the run used (default: the run folder's config.yaml, or the recording's)"
+    )
     parser.add_argument("--force", action="store_true", help="replace panels already in the output folder")
+    parser.add_argument(
+        "--animate",
+        metavar="FILE.gif|FILE.mp4",
+        help="also one animated view of the run (GIF through Pillow, MP4 through ffmpeg), for talks",
+    )
     args = parser.parse_args(argv)
     run = Path(args.run)
     log_path = run / "run.csv" if run.is_dir() else run
-    recorded = log_path.parent / "config.yaml"
+    if run.is_dir() and not log_path.exists() and (run / "run.mcap").exists():
+        log_path = run / "run.mcap"
+    from .replay import ReplayError
+
     try:
-        from .plot import PANELS, plot_run
+        from .plot import PANELS, animate_run, plot_run
 
         out = Path(args.out or log_path.parent)
         existing = [name for name in PANELS if (out / name).exists()]
+        if args.animate and Path(args.animate).exists():
+            existing.append(args.animate)
         if existing and not args.force:
             print(
                 f"formation-bridge plot: {out} already has {', '.join(existing)}; nothing is overwritten "
@@ -474,23 +487,35 @@ def _plot_main(argv: list[str]) -> int:
                 file=sys.stderr,
             )
             return 2
-
-        if args.config:
-            config = load_config(args.config)
-        elif recorded.exists():
-            config = load_config(recorded)
-        else:
-            config = None
-            print(f"formation-bridge plot: no {recorded}: obstacles are not drawn (give --config)", file=sys.stderr)
+        config = _plot_config(args.config, log_path)
         written = plot_run(log_path, out, config)
+        if args.animate:
+            written.append(animate_run(log_path, args.animate, config))
     except ImportError:
         print("formation-bridge plot: needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
         return 2
-    except (ConfigError, OSError, ValueError) as error:
+    except (ConfigError, OSError, ValueError, ReplayError) as error:
         print(f"formation-bridge plot: {error}", file=sys.stderr)
         return 2
     print(f"plots: {', '.join(str(p) for p in written)}")
     return 0
+
+
+def _plot_config(explicit: str | None, log_path: Path) -> Config | None:
+    """The configuration to plot with: ``--config``, else the run folder's config.yaml, else the recording's."""
+    if explicit:
+        return load_config(explicit)
+    recorded = log_path.parent / "config.yaml"
+    if recorded.exists():
+        return load_config(recorded)
+    if log_path.suffix == ".mcap":
+        from .replay import recorded_config
+
+        config = recorded_config(log_path)
+        if config is not None:
+            return config
+    print(f"formation-bridge plot: no {recorded}: obstacles are not drawn (give --config)", file=sys.stderr)
+    return None
 
 
 def _replay_main(argv: list[str]) -> int:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import math
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -50,15 +51,29 @@ COLUMNS = ("t", "x", "y", "theta", "node_x", "node_y", "d", "V")
 
 
 def _read(log_path: str | Path) -> dict[str, dict[str, list[Any]]]:
-    """Robot id → column → values (floats, NaN when empty; ``node``, ``mode`` and ``safety`` as text)."""
-    series: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
+    """Robot id → column → values (floats, NaN when empty; ``node``, ``mode`` and ``safety`` as text).
+
+    From a run log (CSV) or a recording (``.mcap``: its ``/robot/<id>/control`` messages, the same rows).
+    """
+    if Path(log_path).suffix == ".mcap":
+        from .replay import recorded_rows
+
+        return _series(recorded_rows(log_path), log_path)
     with open(log_path, newline="", encoding="utf-8") as handle:
-        for row in csv.DictReader(handle):
-            robot = series[row["robot"]]
-            for key in COLUMNS:
-                robot[key].append(float(row[key]) if row[key] else math.nan)
-            for key in ("node", "mode", "safety"):
-                robot[key].append(row[key])
+        return _series(csv.DictReader(handle), log_path)
+
+
+def _series(rows: Iterable[dict[str, Any]], log_path: str | Path) -> dict[str, dict[str, list[Any]]]:
+    """:func:`_read`'s series from rows whose values are text (a CSV's) or numbers (a recording's, None for none)."""
+    series: dict[str, dict[str, list[Any]]] = defaultdict(lambda: defaultdict(list))
+    for row in rows:
+        robot = series[str(row["robot"])]
+        for key in COLUMNS:
+            value = row.get(key)
+            robot[key].append(math.nan if value is None or value == "" else float(value))
+        for key in ("node", "mode", "safety"):
+            value = row.get(key)
+            robot[key].append("" if value is None else str(value))
     if not any(not math.isnan(x) for s in series.values() for x in s["x"]):
         raise ValueError(f"{log_path}: no row with a pose to plot")
     return series
@@ -88,7 +103,9 @@ PANELS = ("formation.png", "trajectories.png", "distance.png", "lyapunov.png")
 
 
 def plot_run(log_path: str | Path, out_dir: str | Path, config: Config | None = None) -> list[Path]:
-    """Write the :data:`PANELS` (formation.png, trajectories.png, distance.png, lyapunov.png) into ``out_dir``."""
+    """Write the :data:`PANELS` (formation.png, trajectories.png, distance.png, lyapunov.png) into ``out_dir``.
+
+    ``log_path`` is a run log (CSV) or a recording (``run.mcap``)."""
     series = _read(log_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -268,3 +285,83 @@ def _save(fig: Any, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+ANIMATION_FRAMES = 150
+"""The most frames an animation has (a long run is sampled: its frames stay seconds apart)."""
+ANIMATION_FPS = 15
+TRAIL = 10.0
+"""s of trajectory drawn behind each robot in an animation."""
+
+
+def animate_run(
+    log_path: str | Path,
+    out_path: str | Path,
+    config: Config | None = None,
+    *,
+    frames: int = ANIMATION_FRAMES,
+    fps: int = ANIMATION_FPS,
+) -> Path:
+    """One animated view of a run (a log or a recording) into ``out_path``: ``.gif`` (Pillow) or ``.mp4`` (ffmpeg).
+
+    Each frame is the arena at one time: robots as bodies with heading (red edge: safety-stopped) and
+    their last :data:`TRAIL` s, the structure's nodes, polygon and main target, the obstacles with
+    their influence circles. At most ``frames`` frames, ``fps`` per second.
+
+    Raises ValueError for another suffix, or MP4 without ffmpeg (GIF needs nothing more).
+    """
+    from matplotlib import animation
+
+    out = Path(out_path)
+    writers = {".gif": "pillow", ".mp4": "ffmpeg"}
+    if out.suffix.lower() not in writers:
+        raise ValueError(f"--animate {out}: expected a .gif or .mp4 file name")
+    writer = writers[out.suffix.lower()]
+    if not animation.writers.is_available(writer):
+        raise ValueError(f"--animate {out}: writing MP4 needs ffmpeg on PATH; install it, or write a .gif")
+    series = _read(log_path)
+    times = sorted({t for s in series.values() for t in s["t"]})
+    count = max(1, min(frames, len(times)))
+    shown = [times[round(k * (len(times) - 1) / max(1, count - 1))] for k in range(count)]
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    colours = {robot: f"C{i % 10}" for i, robot in enumerate(sorted(series))}
+    formation = Formation(config.formation.trajectory, config.formation.nodes) if config is not None else None
+    radius = config.geometry.body_radius if config is not None else BODY_RADIUS
+    limits = _extent(series, config, radius)
+
+    def draw(t: float) -> None:
+        ax.clear()
+        ax.set(xlim=limits[:2], ylim=limits[2:], xlabel="x (m)", ylabel="y (m)", title=f"t = {t:5.1f} s")
+        ax.set_aspect("equal")
+        _obstacles(ax, config)
+        snaps = _snapshot(series, t)
+        _structure(ax, snaps, formation, t, labelled=False)
+        for robot, s in sorted(series.items()):
+            trail = [i for i, ti in enumerate(s["t"]) if t - TRAIL <= ti <= t]
+            ax.plot([s["x"][i] for i in trail], [s["y"][i] for i in trail], color=colours[robot], linewidth=1)
+        for robot, snap in sorted(snaps.items()):
+            edge = "tab:red" if snap.stopped else colours[robot]
+            ax.add_patch(Disc((snap.x, snap.y), radius, facecolor=colours[robot], alpha=0.4, edgecolor=edge, lw=1.5))
+            if not math.isnan(snap.theta):
+                tip = (snap.x + radius * math.cos(snap.theta), snap.y + radius * math.sin(snap.theta))
+                ax.plot([snap.x, tip[0]], [snap.y, tip[1]], color=edge, linewidth=1.2)
+            ax.annotate(robot, (snap.x, snap.y), ha="center", va="center", fontsize=8)
+
+    movie = animation.FuncAnimation(fig, draw, frames=shown, interval=1000 / fps)
+    try:
+        movie.save(str(out), writer=writer, fps=fps, dpi=80)
+    finally:
+        plt.close(fig)
+    return out
+
+
+def _extent(
+    series: dict[str, dict[str, list[Any]]], config: Config | None, margin: float
+) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) m: the arena when known, else what the robots covered, with ``margin`` m."""
+    if config is not None:
+        a = config.arena
+        return a.x_min - margin, a.x_max + margin, a.y_min - margin, a.y_max + margin
+    xs = [x for s in series.values() for x in s["x"] if not math.isnan(x)]
+    ys = [y for s in series.values() for y in s["y"] if not math.isnan(y)]
+    return min(xs) - margin, max(xs) + margin, min(ys) - margin, max(ys) + margin

@@ -1,4 +1,5 @@
-"""``formation-bridge replay RUN.mcap``: a recording played into the live view, at recorded speed or faster.
+"""Reading recordings back: ``formation-bridge replay RUN.mcap`` (into the live view), and the rows and
+configuration of a recording (``formation-bridge plot RUN.mcap``).
 
 Every channel of the recording is advertised again with its own schema and encoding, and every
 message is sent as it was recorded (same bytes, same log time), paced by its log time divided by
@@ -8,14 +9,18 @@ start is not lost; ``--now`` to begin at once) and ends after the last message.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import foxglove
 
-__all__ = ["Replay", "ReplayError"]
+from .config import Config, parse_config
+from .config.loader import load_yaml
+
+__all__ = ["Replay", "ReplayError", "recorded_config", "recorded_rows"]
 
 
 class ReplayError(Exception):
@@ -94,3 +99,44 @@ class Replay:
             channel.close()
         self.channels.clear()
         self._file.close()
+
+
+def recorded_rows(path: str | Path) -> list[dict[str, Any]]:
+    """The log rows of a recording, from its ``/robot/<id>/control`` messages (with ``robot``), in log-time order.
+
+    Raises :class:`ReplayError` when the file is not a readable recording or has no control messages.
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    rows = []
+    try:
+        with open(path, "rb") as handle:
+            reader = make_reader(handle)
+            for _schema, channel, message in reader.iter_messages(log_time_order=True):
+                topic = channel.topic
+                if topic.startswith("/robot/") and topic.endswith("/control"):
+                    rows.append({"robot": topic[len("/robot/") : -len("/control")], **json.loads(message.data)})
+    except OSError as error:
+        raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
+    except (McapError, ValueError, EOFError) as error:
+        raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
+    if not rows:
+        raise ReplayError(f"{path}: no /robot/<id>/control messages to plot")
+    return rows
+
+
+def recorded_config(path: str | Path) -> Config | None:
+    """The configuration a recording ran with (its ``configuration`` metadata), or None when it has none.
+
+    Raises :class:`bridge.config.ConfigError` when the recorded configuration no longer loads.
+    """
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as handle:
+        records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
+    text = records.get("configuration", {}).get("yaml")
+    if text is None:
+        return None
+    source = f"{path} (its configuration)"
+    return parse_config(load_yaml(text, source), source)

@@ -1,0 +1,74 @@
+"""Plots from a recording (``formation-bridge plot RUN.mcap``) and the animated view (``--animate``)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from matplotlib import animation
+from PIL import Image
+
+from bridge import plot
+from bridge.cli import main
+from bridge.scenarios import scenario_path
+
+FIG7 = scenario_path("fig7_obstacles")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("fig7") / "run"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "2", "--out", str(folder)])
+    return folder
+
+
+def test_a_recording_gives_the_logs_series(run):
+    from_log, from_recording = plot._read(run / "run.csv"), plot._read(run / "run.mcap")
+    assert sorted(from_recording) == sorted(from_log) == ["1", "2", "3"]
+    for robot, series in from_log.items():
+        for key in ("node", "mode", "safety"):
+            assert from_recording[robot][key] == series[key], key
+        for key in plot.COLUMNS:
+            recorded = from_recording[robot][key]
+            assert [math.isnan(v) for v in recorded] == [math.isnan(v) for v in series[key]], key
+            finite = [(a, b) for a, b in zip(recorded, series[key], strict=True) if not math.isnan(b)]
+            assert all(a == pytest.approx(b, rel=1e-5, abs=1e-9) for a, b in finite), key
+
+
+def test_plot_draws_the_panels_from_a_recording_alone(run, tmp_path, capsys):
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    (alone / "run.mcap").write_bytes((run / "run.mcap").read_bytes())  # no run.csv, no config.yaml beside it
+    assert main(["plot", str(alone / "run.mcap")]) == 0
+    assert sorted(p.name for p in alone.glob("*.png")) == sorted(plot.PANELS)
+    assert "obstacles are not drawn" not in capsys.readouterr().err  # the configuration came from the recording
+    assert main(["plot", str(alone)]) == 2  # a folder with only a recording: plotted from it, nothing overwritten
+    assert "nothing is overwritten" in capsys.readouterr().err
+
+
+def test_animate_writes_a_gif_of_the_run(run, tmp_path, capsys):
+    gif = tmp_path / "run.gif"
+    written = plot.animate_run(run / "run.mcap", gif, None, frames=4)
+    assert written == gif
+    with Image.open(gif) as image:
+        assert image.n_frames == 4
+    assert main(["plot", str(run), "--out", str(tmp_path / "panels"), "--animate", str(gif)]) == 2
+    assert "run.gif" in capsys.readouterr().err  # an existing animation is not overwritten either
+
+
+def test_animate_refuses_what_it_cannot_write(run, tmp_path):
+    with pytest.raises(ValueError, match=r"expected a \.gif or \.mp4 file name"):
+        plot.animate_run(run / "run.csv", tmp_path / "run.avi")
+    if not animation.writers.is_available("ffmpeg"):
+        with pytest.raises(ValueError, match=r"MP4 needs ffmpeg on PATH; install it, or write a \.gif"):
+            plot.animate_run(run / "run.csv", tmp_path / "run.mp4")
+
+
+def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "run.mcap").write_bytes(b"not an mcap")
+    assert main(["plot", str(tmp_path / "run.mcap"), "--config", str(FIG7)]) == 2
+    assert "not a readable MCAP recording" in capsys.readouterr().err
