@@ -389,7 +389,7 @@ def _open_platform(args: argparse.Namespace, config: Config, ports: dict[str, st
     if args.mock:
         from .mock import MockPlatform
 
-        return MockPlatform(config, camera=args.camera, realtime=args.realtime)
+        return MockPlatform(config, camera=args.camera, realtime=args.realtime, camera_source=args.camera_source)
     return RealPlatform(config, ports, camera_source=args.camera_source, pace=not args.as_fast_as_possible)
 
 

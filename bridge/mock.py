@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import time
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import serial
@@ -69,13 +70,19 @@ class MockPlatform(Platform):
         config: a scenario (configuration plus ``simulation`` section).
         camera: poses only through the synthetic ceiling camera and the tracker (else truth + noise).
         realtime: pace the virtual clock at real time (a run to watch live); the world stays virtual.
+        camera_source: a recording (``run.mcap`` or a video) whose frames the tracker reads instead of the
+            synthetic camera's, on the same camera model (or ``camera.calibration``'s): the controller runs
+            open-loop on the recorded poses, the emulated robots only take its commands (no ground truth).
     """
 
-    def __init__(self, config: Config, *, camera: bool = False, realtime: bool = False) -> None:
+    def __init__(
+        self, config: Config, *, camera: bool = False, realtime: bool = False, camera_source: str | None = None
+    ) -> None:
         super().__init__()
         simulation = config.simulation
         if simulation is None:
             raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
+        camera = camera or camera_source is not None
         if camera and config.camera is None:
             config = dataclasses.replace(config, camera=CameraConfig())
         self.config = config
@@ -87,10 +94,13 @@ class MockPlatform(Platform):
         self.ports = {r.robot_id: f"kh3sim://{r.robot_id}?world={self.world.name}" for r in config.robots}
         self._truth = TruthPoses(self.world, simulation.position_noise, simulation.heading_noise, simulation.seed)
         self._source: PoseSource = self._truth
+        self._replayed = camera_source is not None
         try:
             self._populate()
             self._open_all()
-            if camera:
+            if camera_source is not None:
+                self._source = _recorded_camera_poses(config, self.world, camera_source, self.clock)
+            elif camera:
                 self._source = _synthetic_camera_poses(config, self.world)
         except BaseException:
             self.close()
@@ -111,8 +121,9 @@ class MockPlatform(Platform):
     def poses(self) -> dict[str, Pose]:
         return self._source.poses(self.clock.now())
 
-    def truth(self) -> dict[str, Pose]:
-        return self._truth.truth()
+    def truth(self) -> dict[str, Pose] | None:
+        """The emulated world's poses (None when the poses come from a recording: it is not that world)."""
+        return None if self._replayed else self._truth.truth()
 
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""
@@ -140,6 +151,29 @@ def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     synthetic = synthetic_camera(config, world)
     return camera_poses(config, synthetic.camera, synthetic)
+
+
+def _recorded_camera_poses(config: Config, world: sim.World, path: str, clock: VirtualClock) -> PoseSource:
+    """The tracker reading a recording's frames paced on the virtual clock, on the camera that took them:
+    ``camera.calibration`` when the configuration has one, else the synthetic camera's model."""
+    from tracker.calibration import Calibration
+    from tracker.errors import TrackerError
+
+    from .platform import recorded_frames
+
+    cam = config.camera
+    assert cam is not None
+    try:
+        if cam.calibration:
+            model = Calibration.load(Path(config.source).parent / cam.calibration).camera
+        else:
+            synthetic = synthetic_camera(config, world)
+            model = synthetic.camera
+            synthetic.close()
+        frames = recorded_frames(path, clock, pace=True)
+    except TrackerError as error:
+        raise ConfigError(config.source, [f"--camera-source {path}: {error}"]) from error
+    return camera_poses(config, model, frames)
 
 
 def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -> SyntheticCamera:

@@ -382,7 +382,7 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace
     """Poses from the live ceiling camera (or a recorded video) through the tracker."""
     from tracker.calibration import Calibration
     from tracker.errors import TrackerError
-    from tracker.sources import FrameSource, LatestFrameGrabber, VideoReplay
+    from tracker.sources import FrameSource, LatestFrameGrabber
 
     from .poses import camera_poses
 
@@ -394,7 +394,7 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace
     try:
         calibration = Calibration.load(Path(config.source).parent / cam.calibration)
         if camera_source:
-            frames: FrameSource = VideoReplay(camera_source, clock=clock, pace=pace)
+            frames: FrameSource = recorded_frames(camera_source, clock, pace)
         else:
             if cam.source is None:
                 raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
@@ -403,3 +403,16 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace
     except TrackerError as error:
         raise ConfigError(config.source, [f"camera: {error}"]) from error
     return camera_poses(config, calibration.camera, frames)
+
+
+def recorded_frames(path: str, clock: Clock, pace: bool) -> Any:
+    """A recording standing in for the camera: a run's ``run.mcap`` (its ``/camera/image``) or a video file.
+
+    Raises :class:`tracker.errors.TrackerError` when it cannot be read.
+    """
+    from tracker.mcap_source import McapFrames
+    from tracker.sources import VideoReplay
+
+    if Path(path).suffix == ".mcap":
+        return McapFrames(path, clock=clock, pace=pace)
+    return VideoReplay(path, clock=clock, pace=pace)

@@ -10,6 +10,7 @@ start is not lost; ``--now`` to begin at once) and ends after the last message.
 from __future__ import annotations
 
 import json
+import struct
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -45,7 +46,7 @@ class Replay:
         try:
             self._reader = make_reader(self._file)
             summary = self._reader.get_summary()
-        except (McapError, ValueError, EOFError) as error:
+        except (McapError, ValueError, EOFError, struct.error) as error:
             self._file.close()
             raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
         if summary is None or not summary.channels:
@@ -119,7 +120,7 @@ def recorded_rows(path: str | Path) -> list[dict[str, Any]]:
                     rows.append({"robot": topic[len("/robot/") : -len("/control")], **json.loads(message.data)})
     except OSError as error:
         raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
-    except (McapError, ValueError, EOFError) as error:
+    except (McapError, ValueError, EOFError, struct.error) as error:
         raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
     if not rows:
         raise ReplayError(f"{path}: no /robot/<id>/control messages to plot")

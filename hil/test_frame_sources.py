@@ -1,7 +1,8 @@
 """Frame-source conformance: every FrameSource passes the same checks.
 
 The sources under test are the live grabber (on a video file, through ``cv2.VideoCapture``), an
-image folder, a video replayed paced and unpaced, and the synthetic camera. The recordings are
+image folder, a video replayed paced and unpaced, a run's recording (``/camera/image`` of an MCAP,
+as ``bridge.record`` writes it) paced and unpaced, and the synthetic camera. The recordings are
 rendered by the synthetic camera, so their markers are real: the tracker finds them in every
 source's frames. Recorded and synthetic sources run on a virtual clock that starts at 100 s (a
 stamp counted from zero is not on that clock); the grabber runs in real time.
@@ -25,6 +26,7 @@ from sim.camera import SyntheticCamera
 from tracker.camera import CameraModel, Intrinsics, look_down_pose
 from tracker.detect import MarkerDetector
 from tracker.markers import marker_table
+from tracker.mcap_source import McapFrames
 from tracker.sources import Frame, FrameSource, ImageFolder, LatestFrameGrabber, VideoReplay
 
 FRAMES = 6
@@ -35,7 +37,7 @@ LATENCY = 0.03
 K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
 CAMERA = CameraModel(Intrinsics(K, np.array([-0.1, 0.02, 0, 0, 0]), 640, 480), *look_down_pose(0.6, 0.45, 1.5))
 MARKERS = marker_table({"1": 1, "2": 2}, {"post": (7, 0.05)}, size=0.1, robot_height=0.07, obstacle_height=0.1)
-SOURCES = ("grabber", "folder", "video", "video-unpaced", "synthetic")
+SOURCES = ("grabber", "folder", "video", "video-unpaced", "mcap", "mcap-unpaced", "synthetic")
 
 
 def scene() -> tuple[VirtualClock, SyntheticCamera]:
@@ -53,17 +55,29 @@ def scene() -> tuple[VirtualClock, SyntheticCamera]:
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """FRAMES rendered frames at FPS, as PNGs in ``frames/`` and as ``run.avi`` (MJPG)."""
+    """FRAMES rendered frames at FPS, as PNGs in ``frames/``, as ``run.avi`` (MJPG) and as ``run.mcap``
+    (``/camera/image`` JPEG messages stamped with their capture time, as a run records them)."""
+    import foxglove
+    from foxglove.channels import CompressedImageChannel
+    from foxglove.messages import CompressedImage, Timestamp
+
     folder = tmp_path_factory.mktemp("recording")
     (folder / "frames").mkdir()
     clock, camera = scene()
     writer = cv2.VideoWriter(str(folder / "run.avi"), cv2.VideoWriter.fourcc(*"MJPG"), FPS, (640, 480), False)
-    for k in range(FRAMES):
-        frame = camera.read()
-        assert frame is not None
-        cv2.imwrite(str(folder / "frames" / f"{k:03d}.png"), frame.image)
-        writer.write(frame.image)
-        clock.advance(1 / FPS)
+    context = foxglove.Context()
+    with foxglove.open_mcap(folder / "run.mcap", context=context):
+        images = CompressedImageChannel("/camera/image", context=context)
+        for k in range(FRAMES):
+            frame = camera.read()
+            assert frame is not None
+            cv2.imwrite(str(folder / "frames" / f"{k:03d}.png"), frame.image)
+            writer.write(frame.image)
+            jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
+            ns = round(frame.stamp * 1e9)
+            stamp = Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+            images.log(CompressedImage(timestamp=stamp, data=jpeg, format="jpeg"), log_time=ns)
+            clock.advance(1 / FPS)
     writer.release()
     return folder
 
@@ -111,6 +125,14 @@ def open_subject(kind: str, recording: Path) -> Subject:
             return video.closed and not video._capture.isOpened()
 
         return Subject(video, clock, clock.advance, video_released, FRAMES, ahead=0.0 if paced else FRAMES / FPS)
+    if kind.startswith("mcap"):
+        paced = kind == "mcap"
+        mcap = McapFrames(recording / "run.mcap", clock=clock, pace=paced)
+
+        def mcap_released() -> bool:
+            return mcap.closed and mcap._file is None
+
+        return Subject(mcap, clock, clock.advance, mcap_released, FRAMES, ahead=0.0 if paced else FRAMES / FPS)
     synthetic_clock, camera = scene()
     return Subject(camera, synthetic_clock, synthetic_clock.advance, lambda: camera.closed, None)
 

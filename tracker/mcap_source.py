@@ -129,7 +129,7 @@ class McapFrames(_Recording):
             if topic not in topics:
                 raise TrackerError(f"{path}: no {topic} channel (recorded without a camera, or camera_rate 0?)")
             self._messages = reader.iter_messages(topics=[topic], log_time_order=True)
-        except (McapError, ValueError, EOFError) as error:
+        except (McapError, ValueError, EOFError, struct.error) as error:
             self.close()
             raise TrackerError(f"{path}: not a readable MCAP recording ({error})") from error
         except TrackerError:

@@ -185,6 +185,35 @@ def test_a_camera_run_records_jpeg_images_and_the_markers_on_them(tmp_path):
     assert any(b"(robot 2) x=" in t for t in texts)
 
 
+def test_camera_source_re_tracks_a_recording_with_the_controller_open_loop(tmp_path):
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["recording"] = {"camera_rate": 25}  # every frame the tracker read (camera.rate)
+    path = tmp_path / "fig7.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    main(["--mock", "--camera", "--scenario", str(path), "--duration", "1", "--out", str(tmp_path / "recorded")])
+    recording = tmp_path / "recorded" / "run.mcap"
+    command = ["--mock", "--scenario", str(path), "--duration", "1", "--camera-source", str(recording)]
+    main([*command, "--out", str(tmp_path / "again")])
+    recorded, again = log_rows(tmp_path / "recorded"), log_rows(tmp_path / "again")
+    assert len(again) == len(recorded)
+    seen = 0
+    for before, after in zip(recorded, again, strict=True):
+        assert after["x_true"] == ""  # the emulated world is not where the recorded poses are
+        if before["x"] and after["x"]:
+            seen += 1
+            assert math.hypot(float(after["x"]) - float(before["x"]), float(after["y"]) - float(before["y"])) < 0.005
+    assert seen > 0.9 * len(again)
+    schemas, _, _ = read(tmp_path / "again" / "run.mcap")
+    assert "/robot/1/truth" not in schemas and "/camera/image" in schemas
+
+
+def test_a_camera_source_that_is_not_a_recording_is_refused(tmp_path, capsys):
+    (tmp_path / "run.mcap").write_bytes(b"nothing")
+    command = ["--mock", "--scenario", str(FIG7), "--camera-source", str(tmp_path / "run.mcap")]
+    assert main([*command, "--out", str(tmp_path / "run")]) == 2
+    assert "--camera-source " in capsys.readouterr().err
+
+
 def test_camera_rate_zero_records_no_images(tmp_path):
     scenario = yaml.safe_load(FIG7.read_text())
     scenario["recording"] = {"camera_rate": 0}

@@ -78,6 +78,9 @@ def test_a_replay_serves_a_live_client(recording):
 def test_what_cannot_be_replayed_is_refused(tmp_path, capsys):
     with pytest.raises(ReplayError, match="cannot open the recording"):
         Replay(tmp_path / "none.mcap", foxglove.Context())
+    (tmp_path / "short.mcap").write_bytes(b"\x89MC")
+    with pytest.raises(ReplayError, match="not a readable MCAP recording"):
+        Replay(tmp_path / "short.mcap", foxglove.Context())
     (tmp_path / "run.csv").write_text("t,robot\n")
     with pytest.raises(ReplayError, match="not a readable MCAP recording"):
         Replay(tmp_path / "run.csv", foxglove.Context())
