@@ -1,0 +1,81 @@
+"""Recordings on the lab path: ``formation-bridge --rehearse`` (ptys, real time, the MJPEG camera through the
+tracker) leaves a readable run.mcap with the camera's images, serves it live, and an interrupted run
+(SIGINT, SIGTERM) still leaves a readable file. About 20 s.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from hil.test_rehearsal import Bridge, data_rows, lab, wait_for, write
+from tests.foxglove_client import Client
+from tracker.mcap_source import compressed_image, protobuf_fields
+
+
+def read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]]]:
+    """(topic → schema name, topic → [(log time ns, data)]) of a closed MCAP file."""
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        assert summary is not None, f"{path}: no summary (not closed)"
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        messages: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in schemas}
+        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            messages[channel.topic].append((message.log_time, message.data))
+    return schemas, messages
+
+
+def last_event(messages: dict[str, list[tuple[int, bytes]]]) -> str:
+    return bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()  # type: ignore[arg-type]
+
+
+def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
+    config = write(tmp_path / "lab.yaml", lab(duration=4.0))
+    run = tmp_path / "run"
+    before = time.monotonic()
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run), "--live", "127.0.0.1:0")
+    wait_for(lambda: bridge.said("live view: ws://"), "the live view")
+    url = next(line for line in bridge.output.out if line.startswith("live view: ")).split()[2]
+    client = Client(url)
+    assert {"/camera/image", "/camera/annotations", "/arena", "/robot/3/pose"} <= set(client.channels)
+    assert "/robot/1/truth" not in client.channels  # a real path has no ground truth
+    client.subscribe("/camera/image", "/arena")
+    client.listen()
+    assert bridge.finish() == 1, bridge.err  # 4 s are too short for robot 3: FAILED, but a whole run
+    after = time.monotonic()
+    client.close()
+    assert client.received["/camera/image"] and client.received["/arena"]
+    schemas, messages = read(run / "run.mcap")
+    assert schemas["/camera/image"] == "foxglove.CompressedImage"
+    images = messages["/camera/image"]
+    assert 10 <= len(images) <= 22  # recording.camera_rate 5 Hz over 4 s (and the start-up frames)
+    stamp, jpeg, fmt = compressed_image(images[-1][1])
+    assert fmt == "jpeg" and jpeg.startswith(b"\xff\xd8") and before <= stamp <= after  # capture time
+    annotations = protobuf_fields(messages["/camera/annotations"][-1][1])
+    texts = b"".join(bytes(t) for t in annotations.get(3, []))  # type: ignore[arg-type]
+    assert b"(robot 1)" in texts and b"(robot 3)" in texts
+    for log_time, _ in messages["/arena"]:  # the run's clock on the lab path: the real (monotonic) one
+        assert before <= log_time * 1e-9 <= after
+    controls = [json.loads(d) for _, d in messages["/robot/2/control"]]
+    assert len(controls) == len(messages["/arena"]) and controls[-1]["mode"] == "stopped"
+    assert "run ended: duration reached" in last_event(messages)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_rehearsal_leaves_a_readable_recording(tmp_path, signum):
+    config = write(tmp_path / "lab.yaml", lab(duration=30.0))
+    run = tmp_path / "run"
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run), "--skip-pairing-check")
+    wait_for(lambda: data_rows(run) >= 60, "log rows")
+    bridge.signal(signum)
+    assert bridge.finish() == 128 + signum, bridge.err
+    assert "Traceback" not in bridge.err
+    _, messages = read(run / "run.mcap")
+    assert len(messages["/arena"]) >= 20 and messages["/camera/image"]
+    assert f"run ended: interrupted ({signal.Signals(signum).name})" in last_event(messages)
