@@ -32,7 +32,7 @@ def read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]]
 
 
 def last_event(messages: dict[str, list[tuple[int, bytes]]]) -> str:
-    return bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()  # type: ignore[arg-type]
+    return bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()
 
 
 def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
@@ -58,7 +58,7 @@ def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
     stamp, jpeg, fmt = compressed_image(images[-1][1])
     assert fmt == "jpeg" and jpeg.startswith(b"\xff\xd8") and before <= stamp <= after  # capture time
     annotations = protobuf_fields(messages["/camera/annotations"][-1][1])
-    texts = b"".join(bytes(t) for t in annotations.get(3, []))  # type: ignore[arg-type]
+    texts = b"".join(bytes(t) for t in annotations.get(3, []))
     assert b"(robot 1)" in texts and b"(robot 3)" in texts
     for log_time, _ in messages["/arena"]:  # the run's clock on the lab path: the real (monotonic) one
         assert before <= log_time * 1e-9 <= after

@@ -10,6 +10,7 @@ from typing import Any
 
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 from tracker.mcap_source import double, protobuf_fields
 
@@ -23,7 +24,7 @@ class Client:
     """A Foxglove WebSocket client: the server's info and channels, subscriptions, decoded message data."""
 
     def __init__(self, url: str) -> None:
-        self._connection = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5)
+        self._connection = connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=5)
         self.socket: ClientConnection = self._connection.__enter__()  # websockets >= 17.1: as a context manager
         assert self.socket.subprotocol == SUBPROTOCOL
         self.info: dict[str, Any] = {}
@@ -74,8 +75,8 @@ class Client:
 
 def pose_xy(data: bytes) -> tuple[float, float]:
     """(x, y) m of an encoded foxglove.PoseInFrame."""
-    pose = protobuf_fields(bytes(protobuf_fields(data)[3][0]))  # type: ignore[arg-type]
-    position = protobuf_fields(bytes(pose[1][0]))  # type: ignore[arg-type]
+    pose = protobuf_fields(bytes(protobuf_fields(data)[3][0]))
+    position = protobuf_fields(bytes(pose[1][0]))
     return tuple(double(position[k][0]) if k in position else 0.0 for k in (1, 2))  # type: ignore[return-value]
 
 

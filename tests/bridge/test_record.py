@@ -48,10 +48,10 @@ def read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]]
 
 def pose_xy_theta(data: bytes) -> tuple[float, float, float]:
     """(x m, y m, θ rad) of an encoded foxglove.PoseInFrame."""
-    pose = protobuf_fields(bytes(protobuf_fields(data)[3][0]))  # type: ignore[arg-type]
-    position = protobuf_fields(bytes(pose[1][0]))  # type: ignore[arg-type]
+    pose = protobuf_fields(bytes(protobuf_fields(data)[3][0]))
+    position = protobuf_fields(bytes(pose[1][0]))
     x, y = (double(position[k][0]) if k in position else 0.0 for k in (1, 2))
-    quaternion = protobuf_fields(bytes(pose[2][0]))  # type: ignore[arg-type]
+    quaternion = protobuf_fields(bytes(pose[2][0]))
     z, w = (double(quaternion[k][0]) if k in quaternion else 0.0 for k in (3, 4))
     return x, y, 2 * math.atan2(z, w)
 
@@ -123,7 +123,7 @@ def test_the_configuration_and_the_version_are_metadata(mock_run):
 
 def test_events_say_start_and_end(mock_run):
     _, messages, _ = read(mock_run / "run.mcap")
-    texts = [bytes(protobuf_fields(data)[3][0]).decode() for _, data in messages["/events"]]  # type: ignore[arg-type]
+    texts = [bytes(protobuf_fields(data)[3][0]).decode() for _, data in messages["/events"]]
     assert "run started" in texts[0]
     assert "run ended: duration reached" in texts[-1]
 
@@ -137,7 +137,7 @@ def test_the_scene_draws_each_robot_and_the_limit_cycle_it_follows():
 
     def robot_entity(update):
         for entity in protobuf_fields(update.encode())[2]:
-            fields = protobuf_fields(bytes(entity))  # type: ignore[arg-type]
+            fields = protobuf_fields(bytes(entity))
             if fields[3] == [b"robot 1"]:
                 return fields
         raise AssertionError("no robot entity")
@@ -145,7 +145,7 @@ def test_the_scene_draws_each_robot_and_the_limit_cycle_it_follows():
     assert len(robot_entity(plain)[10]) == 1  # its body
     assert len(robot_entity(plain)[11]) == 1  # its line to its node
     assert len(robot_entity(avoiding)[11]) == 2  # and its limit cycle
-    ids = {bytes(protobuf_fields(bytes(e))[3][0]) for e in protobuf_fields(plain.encode())[2]}  # type: ignore[arg-type]
+    ids = {bytes(protobuf_fields(bytes(e))[3][0]) for e in protobuf_fields(plain.encode())[2]}
     assert ids == {b"arena", b"obstacle 0", b"obstacle 1", b"structure", b"robot 1"}
 
 
@@ -180,7 +180,7 @@ def test_a_camera_run_records_jpeg_images_and_the_markers_on_them(tmp_path):
     assert fmt == "jpeg" and stamp == pytest.approx(images[-1][0] * 1e-9)
     image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
     assert image.shape[:2] == (960, 1280)
-    texts = [bytes(t) for t in protobuf_fields(messages["/camera/annotations"][-1][1])[3]]  # type: ignore[arg-type]
+    texts = [bytes(t) for t in protobuf_fields(messages["/camera/annotations"][-1][1])[3]]
     assert len(texts) == 5  # three robots, two obstacles
     assert any(b"(robot 2) x=" in t for t in texts)
 
@@ -294,5 +294,5 @@ def test_an_interrupted_run_leaves_a_readable_recording(tmp_path, signum):
     assert process.returncode == 128 + signum, err
     _, messages, _ = read(folder / "run.mcap")
     assert len(messages["/arena"]) > 5
-    last = bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()  # type: ignore[arg-type]
+    last = bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()
     assert f"run ended: interrupted ({signal.Signals(signum).name})" in last
