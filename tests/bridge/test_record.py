@@ -23,7 +23,7 @@ from bridge.cli import main
 from bridge.config import ConfigError, load_config, parse_config
 from bridge.control.avoidance import Circle
 from bridge.control.formation import Formation
-from bridge.record import Recorder, arena_scene, control_message, nanoseconds
+from bridge.record import CONTROL_FIELDS, Recorder, arena_scene, control_message, nanoseconds
 from bridge.runfolder import OutputError
 from bridge.scenarios import scenario_path
 from tracker.mcap_source import compressed_image, double, protobuf_fields
@@ -168,10 +168,16 @@ def test_no_record_writes_no_recording(tmp_path):
     assert (folder / "run.csv").exists() and not (folder / "run.mcap").exists()
 
 
-def test_a_camera_run_records_jpeg_images_and_the_markers_on_them(tmp_path):
-    folder = tmp_path / "run"
+@pytest.fixture(scope="module")
+def camera_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 1 s mock run of Fig. 7 seen through the synthetic camera and the tracker, recorded."""
+    folder = tmp_path_factory.mktemp("fig7-camera") / "run"
     main(["--mock", "--camera", "--scenario", str(FIG7), "--duration", "1", "--out", str(folder)])
-    schemas, messages, _ = read(folder / "run.mcap")
+    return folder
+
+
+def test_a_camera_run_records_jpeg_images_and_the_markers_on_them(camera_run):
+    schemas, messages, _ = read(camera_run / "run.mcap")
     assert schemas["/camera/image"] == "foxglove.CompressedImage"
     assert schemas["/camera/annotations"] == "foxglove.ImageAnnotations"
     images = messages["/camera/image"]
@@ -212,6 +218,23 @@ def test_a_camera_source_that_is_not_a_recording_is_refused(tmp_path, capsys):
     command = ["--mock", "--scenario", str(FIG7), "--camera-source", str(tmp_path / "run.mcap")]
     assert main([*command, "--out", str(tmp_path / "run")]) == 2
     assert "--camera-source " in capsys.readouterr().err
+
+
+def test_the_shipped_layout_shows_channels_a_run_has(camera_run):
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text(encoding="utf-8"))
+    schemas, _, _ = read(camera_run / "run.mcap")
+    panels = layout["configById"]
+    topics = {path["value"].split(".")[0] for panel in panels.values() for path in panel.get("paths", [])}
+    topics |= set(panels["3D!arena"]["topics"]) | {panels["Image!camera"]["imageMode"]["imageTopic"]}
+    topics |= set(panels["Image!camera"]["imageMode"]["annotations"]) | {panels["RosOut!events"]["topicToRender"]}
+    assert topics <= set(schemas), topics - set(schemas)
+    fields = {path["value"].split(".")[1] for panel in panels.values() for path in panel.get("paths", [])}
+    assert fields <= set(CONTROL_FIELDS)
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
 
 
 def test_camera_rate_zero_records_no_images(tmp_path):
