@@ -20,8 +20,9 @@ Channels (docs/recording.md):
 * ``/camera/image`` ``foxglove.CompressedImage`` (JPEG, at ``recording.camera_rate`` Hz) and
   ``/camera/annotations`` ``foxglove.ImageAnnotations`` (marker outlines, ids and floor poses),
   with a camera only;
-* ``/events`` ``foxglove.Log``: run start and end, safety stops, link failures and rejoins, stuck
-  or oscillating robots.
+* ``/events`` ``foxglove.Log``: run start and end, the runtime's events (latched safety stops, link
+  failures and rejoins, stuck or oscillating robots) and every safety stop as it begins (once per
+  kind) and ends.
 
 The configuration and the run's facts (version, command line) are MCAP metadata records.
 """
@@ -77,6 +78,7 @@ from .config import Config
 from .control.avoidance import Circle
 from .control.formation import Formation
 from .runfolder import OutputError
+from .runlog import stop_kind
 from .signals import shielded
 
 __all__ = [
@@ -426,6 +428,8 @@ class Recorder:
         self._markers = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
         self._writer: Any = None
         self.steps = 0
+        self._stops: dict[str, str] = {}
+        """Robot id → the kind of safety stop it is in (:func:`bridge.runlog.stop_kind`), while stopped."""
         self.closed = False
         if self.path is not None:
             if self.path.exists():
@@ -470,12 +474,27 @@ class Recorder:
         if rid not in self.control:
             return
         self.control[rid].log(control_message(row), log_time=ns)
+        self._stop_event(rid, row)
         for channel, keys in ((self.poses, ("x", "y", "theta")), (self.truth, ("x_true", "y_true", "theta_true"))):
             values = _numbers(row, keys)
             if rid in channel and values is not None:
                 x, y, theta = values
                 pose = PoseInFrame(timestamp=time, frame_id=ARENA_FRAME, pose=_pose(x, y, 0.0, theta))
                 channel[rid].log(pose, log_time=ns)
+
+    def _stop_event(self, rid: str, row: dict[str, Any]) -> None:
+        """An event when the safety stops a robot (once per kind of stop) and when it lets it go again."""
+        reason = row.get("safety") or ""
+        kind = stop_kind(reason) if row.get("mode") == "stopped" and reason else ""
+        before = self._stops.get(rid, "")
+        if kind == before:
+            return
+        if kind:
+            self._stops[rid] = kind
+            self.event(row["t"], rid, f"safety stop: {reason}")
+        else:
+            del self._stops[rid]
+            self.event(row["t"], rid, f"safety stop over ({before})", LogLevel.Info)
 
     def _image(self) -> None:
         """The newest camera frame as JPEG with its markers, if one came since and it is due."""

@@ -33,9 +33,9 @@ def test_a_client_gets_every_channel_and_the_runs_messages(tmp_path):
         with LiveView(recorder.context, "127.0.0.1", 0) as live:
             client = Client(live.url)
             assert client.info["name"] == "formation-bridge"
-            assert {"/arena", "/tf", "/events", "/robot/1/pose", "/robot/3/truth", "/robot/2/control"} <= set(
-                client.channels
-            )
+            kinds = ("pose", "truth", "control")
+            expected = {"/arena", "/tf", "/events"} | {f"/robot/{r}/{kind}" for r in "123" for kind in kinds}
+            assert set(client.channels) == expected  # every channel of the recording, advertised before the run
             assert client.channels["/arena"]["schemaName"] == "foxglove.SceneUpdate"
             assert client.channels["/robot/1/pose"]["encoding"] == "protobuf"
             assert client.channels["/robot/1/control"]["encoding"] == "json"

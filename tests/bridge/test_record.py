@@ -128,6 +128,22 @@ def test_events_say_start_and_end(mock_run):
     assert "run ended: duration reached" in texts[-1]
 
 
+def test_safety_stops_are_events_once_per_kind_and_when_they_end(tmp_path):
+    recorder = Recorder(load_config(FIG7), tmp_path / "run.mcap", now=lambda: 1.0)
+    safety = ["", "pose 300 ms old", "pose 320 ms old", "0.004 m from a robot body", "", ""]
+    for k, reason in enumerate(safety):
+        recorder.step([{"robot": "1", "t": 0.02 * k, "mode": "stopped" if reason else "attract", "safety": reason}])
+    recorder.close()
+    _, messages, _ = read(tmp_path / "run.mcap")
+    texts = [bytes(protobuf_fields(data)[3][0]).decode() for _, data in messages["/events"]]
+    assert texts == [
+        "t=0.00 s: run started",
+        "t=0.02 s robot 1: safety stop: pose 300 ms old",
+        "t=0.06 s robot 1: safety stop: 0.004 m from a robot body",
+        "t=0.08 s robot 1: safety stop over (next to a robot)",
+    ]
+
+
 def test_the_scene_draws_each_robot_and_the_limit_cycle_it_follows():
     config = load_config(FIG7)
     formation = Formation(config.formation.trajectory, config.formation.nodes)
@@ -162,10 +178,15 @@ def test_an_avoiding_robot_records_its_limit_cycle(tmp_path):
     assert all("cycle_x" not in m for m in controls if not m["mode"].startswith("avoid"))
 
 
-def test_no_record_writes_no_recording(tmp_path):
+def test_no_record_writes_no_recording_even_live(tmp_path, capsys):
     folder = tmp_path / "run"
     main(["--mock", "--scenario", str(FIG7), "--duration", "0.2", "--out", str(folder), "--no-record"])
     assert (folder / "run.csv").exists() and not (folder / "run.mcap").exists()
+    assert "recording:" not in capsys.readouterr().out
+    folder = tmp_path / "live"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "0.2", "--out", str(folder), "--no-record", "--live", ":0"])
+    assert "live view: ws://127.0.0.1:" in capsys.readouterr().out
+    assert not (folder / "run.mcap").exists()
 
 
 @pytest.fixture(scope="module")
