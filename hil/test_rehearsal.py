@@ -298,7 +298,7 @@ def test_a_complete_run_checks_pairing_runs_the_formation_and_stops_every_robot(
     assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
     for rid, port in rehearsal.ports.items():
         assert f"robot {rid} on {port}: firmware 3.0, battery 7.90 V, marker {rid} seen" in bridge.out
-    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "run.mcap", "summary.json"]
     result = summary(run)
     assert result["end_reason"] == "duration reached" and result["end_time"] == pytest.approx(7.0)
     assert all(stats["holds_node"] for stats in result["robots"].values()), result["robots"]
