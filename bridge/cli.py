@@ -524,7 +524,14 @@ def _replay_main(argv: list[str]) -> int:
         prog="formation-bridge replay", description="Play a run's recording into the live view (Foxglove)."
     )
     parser.add_argument("recording", metavar="RUN.mcap|RUNDIR", help="a run's run.mcap, or its run folder")
-    parser.add_argument("--live", default=DEFAULT_ADDRESS, metavar="HOST:PORT", help=f"default {DEFAULT_ADDRESS}")
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        default=DEFAULT_ADDRESS,
+        const=DEFAULT_ADDRESS,
+        metavar="HOST:PORT",
+        help=f"where to serve it (default {DEFAULT_ADDRESS})",
+    )
     parser.add_argument("--speed", type=float, default=1.0, metavar="X", help="X times the recorded speed (default 1)")
     parser.add_argument("--now", action="store_true", help="start at once, not when the first client subscribes")
     args = parser.parse_args(argv)

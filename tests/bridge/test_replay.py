@@ -86,7 +86,7 @@ def test_what_cannot_be_replayed_is_refused(tmp_path, capsys):
         Replay(tmp_path / "run.csv", foxglove.Context())
     assert main(["replay", str(tmp_path / "run.csv"), "--live", "127.0.0.1:0", "--now"]) == 2
     assert "formation-bridge replay: " in capsys.readouterr().err
-    assert main(["replay", str(tmp_path / "run.csv"), "--speed", "0"]) == 2
+    assert main(["replay", str(tmp_path / "run.csv"), "--live", "--speed", "0"]) == 2  # --live alone: the default
     assert "--speed must be > 0" in capsys.readouterr().err
 
 
