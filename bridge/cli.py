@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import errno
 import logging
 import math
@@ -254,7 +255,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         live: LiveView | None = None
         try:
             runtime = Runtime(scale_speeds(config, args.speed_scale), platform, run_log)
-            recorder = _recorder(args, runtime.config, out, platform)
+            recorder = _recorder(args, dataclasses.replace(runtime.config, duration=duration), out, platform)
             if recorder is not None:
                 run_log.listeners.append(recorder)
                 runtime.event_listeners.append(recorder.event)

@@ -164,6 +164,22 @@ def test_truth_is_optional_but_stamped_where_offered(case):
         assert truth is None
 
 
+def test_camera_view_is_none_without_a_camera(case):
+    case.platform.poses()
+    assert case.platform.camera_view() is None
+
+
+def test_a_camera_platform_shows_its_newest_frame_and_the_markers_found_in_it():
+    with MockPlatform(parse_config(yaml.safe_load(scenario_path().read_text()), "fig6.yaml"), camera=True) as mock:
+        assert mock.camera_view() is None  # no frame read yet
+        poses = mock.poses()
+        view = mock.camera_view()
+    assert view is not None and view.frame.stamp == pytest.approx(mock.now())
+    markers = {r.marker for r in mock.config.robots}
+    assert {d.marker_id for d in view.detections} == markers == set(view.observations)
+    assert len(poses) == len(markers)
+
+
 def test_a_port_that_fails_to_open_stops_and_closes_the_robots_already_open():
     process, robots = start_khepera_sim("--pty")
     try:
