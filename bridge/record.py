@@ -29,7 +29,10 @@ The configuration and the run's facts (version, command line) are MCAP metadata 
 
 from __future__ import annotations
 
+import logging
 import math
+import queue
+import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -90,10 +93,16 @@ __all__ = [
     "nanoseconds",
 ]
 
+log = logging.getLogger(__name__)
+
 ARENA_FRAME = "arena"
 """The frame every scene entity and pose is in: the arena's floor, x and y in m, z up."""
 WORLD_FRAME = "world"
 CAMERA_FRAME = "camera"
+ENCODER_BACKLOG = 8
+"""Camera frames handed to the image encoder and not yet written, at most (the loop waits beyond)."""
+ENCODER_WAIT = 5.0
+"""s: how long closing the recording waits for the image encoder's last frames."""
 JPEG_QUALITY = 80
 """Of the recorded camera images (0-100): markers stay readable (``--camera-source RUN.mcap`` re-tracks them)."""
 PATH_STEP = 0.5
@@ -387,6 +396,58 @@ def image_annotations(view: Any, stamp: float, robot_markers: dict[int, str]) ->
     return ImageAnnotations(timestamp=time, circles=list[CircleAnnotation](), points=points, texts=texts)
 
 
+class _ImageEncoder:
+    """JPEG-encodes and logs camera frames on a thread of its own: the loop only hands them over.
+
+    An image costs milliseconds to encode (OpenCV releases the GIL meanwhile, so the second core
+    does it); frames are kept in order, :data:`ENCODER_BACKLOG` at most: the loop waits only when
+    the encoder is that many images behind (a machine far too busy).
+    """
+
+    def __init__(self, images: Any, annotations: Any, markers: dict[int, str]) -> None:
+        self.images = images
+        self.annotations = annotations
+        self.markers = markers
+        self.failed: str | None = None
+        """Why an image could not be written (the first time), for the log."""
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=ENCODER_BACKLOG)
+        self._thread = threading.Thread(target=self._run, name="recording: camera images", daemon=True)
+        self._thread.start()
+
+    def put(self, view: Any) -> None:
+        """Record a :class:`bridge.poses.CameraView`'s frame and markers (soon, on the encoder's thread)."""
+        self._queue.put(view)
+
+    def _run(self) -> None:
+        while (view := self._queue.get()) is not None:
+            try:
+                self._write(view)
+            except Exception as error:  # a bad frame must not end the thread: the next ones are recorded
+                if self.failed is None:
+                    self.failed = f"camera image at {view.frame.stamp:.3f} s not recorded: {error}"
+                    log.error("%s", self.failed)
+
+    def _write(self, view: Any) -> None:
+        import cv2
+
+        ok, jpeg = cv2.imencode(".jpg", view.frame.image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if not ok:
+            raise ValueError("JPEG encoding failed")
+        stamp = view.frame.stamp
+        ns = nanoseconds(stamp)
+        image = CompressedImage(timestamp=_stamp(stamp), frame_id=CAMERA_FRAME, data=jpeg.tobytes(), format="jpeg")
+        self.images.log(image, log_time=ns)
+        self.annotations.log(image_annotations(view, stamp, self.markers), log_time=ns)
+
+    def close(self) -> None:
+        """Write the frames handed over, then end the thread (waiting :data:`ENCODER_WAIT` s at most)."""
+        try:
+            self._queue.put(None, timeout=ENCODER_WAIT)
+        except queue.Full:
+            log.error("the camera images still queued are not recorded (the encoder is stuck)")
+        self._thread.join(timeout=ENCODER_WAIT)
+
+
 class Recorder:
     """The run's channels in one foxglove-sdk context, written to ``path`` (MCAP) when one is given.
 
@@ -447,6 +508,7 @@ class Recorder:
         self.control = {rid: Channel(f"/robot/{rid}/control", schema=CONTROL_SCHEMA, context=ctx) for rid in ids}
         self.image = CompressedImageChannel("/camera/image", context=ctx) if self._camera else None
         self.annotations = ImageAnnotationsChannel("/camera/annotations", context=ctx) if self._camera else None
+        self._encoder = _ImageEncoder(self.image, self.annotations, self._markers) if self._camera else None
 
     def step(self, rows: list[dict[str, Any]]) -> None:
         """One step's rows, as logged: the scene, each robot's pose and control row, a camera image when due."""
@@ -497,24 +559,16 @@ class Recorder:
             self.event(row["t"], rid, f"safety stop over ({before})", LogLevel.Info)
 
     def _image(self) -> None:
-        """The newest camera frame as JPEG with its markers, if one came since and it is due."""
-        assert self._camera is not None and self.image is not None and self.annotations is not None
+        """Hand the newest camera frame to the image encoder, if one came since and it is due."""
+        assert self._camera is not None and self._encoder is not None
         view = self._camera()
         if view is None:
             return
         stamp = view.frame.stamp
         if self._last_image is not None and stamp < self._last_image + self._image_period - 1e-6:
             return
-        import cv2
-
-        ok, jpeg = cv2.imencode(".jpg", view.frame.image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-        if not ok:
-            return
         self._last_image = stamp
-        ns = nanoseconds(stamp)
-        image = CompressedImage(timestamp=_stamp(stamp), frame_id=CAMERA_FRAME, data=jpeg.tobytes(), format="jpeg")
-        self.image.log(image, log_time=ns)
-        self.annotations.log(image_annotations(view, stamp, self._markers), log_time=ns)
+        self._encoder.put(view)
 
     def event(self, t: float, robot: str, what: str, level: LogLevel = LogLevel.Warning) -> None:
         """One event of the run at nominal time ``t`` (s), stamped on the run's clock."""
@@ -522,8 +576,8 @@ class Recorder:
             return
         stamp = self.now()
         text = f"t={t:.2f} s robot {robot}: {what}" if robot else f"t={t:.2f} s: {what}"
-        log = Log(timestamp=_stamp(stamp), level=level, message=text, name="formation-bridge")
-        self.events.log(log, log_time=nanoseconds(stamp))
+        entry = Log(timestamp=_stamp(stamp), level=level, message=text, name="formation-bridge")
+        self.events.log(entry, log_time=nanoseconds(stamp))
 
     def finish(self, summary: dict[str, Any]) -> None:
         """The run's end: its reason and verdict as the last event."""
@@ -536,6 +590,8 @@ class Recorder:
             return
         self.closed = True
         with shielded():
+            if self._encoder is not None:
+                self._encoder.close()  # its last images go in before the file ends
             if self._writer is not None:
                 self._writer.close()
             channels: list[Any] = [self.tf, self.arena, self.events, self.image, self.annotations]

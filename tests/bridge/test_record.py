@@ -258,6 +258,22 @@ def test_the_shipped_layout_shows_channels_a_run_has(camera_run):
     assert sorted(leaves(layout["layout"])) == sorted(panels)
 
 
+def test_a_frame_that_cannot_be_encoded_is_reported_and_the_next_ones_recorded(tmp_path, caplog):
+    from bridge.poses import CameraView
+    from tracker.sources import Frame
+
+    views = [CameraView(Frame(np.zeros((0, 0), np.uint8), 0.0), [], {})]  # nothing to encode
+    views += [CameraView(Frame(np.full((48, 64), 128, np.uint8), 0.2 * k), [], {}) for k in (1, 2)]
+    shown = iter(views)
+    recorder = Recorder(load_config(FIG7), tmp_path / "run.mcap", now=lambda: 0.0, camera=lambda: next(shown))
+    for k in range(3):
+        recorder.step([{"robot": "1", "t": 0.2 * k, "mode": "stopped"}])
+    recorder.close()
+    _, messages, _ = read(tmp_path / "run.mcap")
+    assert [t for t, _ in messages["/camera/image"]] == [200_000_000, 400_000_000]
+    assert "camera image at 0.000 s not recorded" in caplog.text
+
+
 def test_camera_rate_zero_records_no_images(tmp_path):
     scenario = yaml.safe_load(FIG7.read_text())
     scenario["recording"] = {"camera_rate": 0}
