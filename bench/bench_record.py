@@ -13,7 +13,8 @@ interleaved in one session (a busy machine slows them alike):
 * with ``--camera``: the same with the synthetic camera and the tracker in the loop, off and on
   (JPEG images at recording.camera_rate 5 Hz and the marker annotations).
 
-Prints the median and 99th percentile step (ms), and each set-up's ratio to ``off``.
+Prints the median, mean and 99th percentile step (ms), and each set-up's ratio to ``off`` (of the
+medians; the mean also counts the few steps that record a camera image).
 
 Usage: python bench/bench_record.py [--seconds 20] [--repeat 3]
 """
@@ -147,7 +148,7 @@ def main() -> None:
                 intervals[case] += steps
                 received[case] = max(received.get(case, 0), count)
     print(f"fig7, 3 robots, {args.seconds:.0f} s simulated (20 ms period), {args.repeat} interleaved rounds")
-    print(f"{'set-up':<28}{'median ms':>10}{'p99 ms':>9}{'ratio':>8}")
+    print(f"{'set-up':<28}{'median ms':>10}{'mean ms':>9}{'p99 ms':>9}{'ratio':>8}")
     for camera in (False, True):
         base = statistics.median(intervals[("off", camera)])
         for setup in SETUPS if not camera else ("off", "mcap"):
@@ -157,7 +158,8 @@ def main() -> None:
             median = statistics.median(steps)
             name = f"{setup}{' (camera)' if camera else ''}"
             extra = f"  client got {received[(setup, camera)]} messages" if received.get((setup, camera)) else ""
-            print(f"{name:<28}{median * 1e3:>10.3f}{percentile(steps, 0.99) * 1e3:>9.3f}{median / base:>8.2f}{extra}")
+            mean, p99 = statistics.fmean(steps), percentile(steps, 0.99)
+            print(f"{name:<28}{median * 1e3:>10.3f}{mean * 1e3:>9.3f}{p99 * 1e3:>9.3f}{median / base:>8.2f}{extra}")
 
 
 if __name__ == "__main__":

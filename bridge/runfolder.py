@@ -7,6 +7,7 @@
 * ``config.yaml``: the configuration as it ran (``--port`` overrides, ``--duration`` and
   ``--speed-scale`` applied), loadable as it is, so ``formation-bridge plot RUNDIR`` needs nothing else;
 * ``run.json``: the project version, the command line, the start time and the host;
+* ``run.mcap``: the recording (:mod:`bridge.record`; not with ``--no-record``);
 * ``*.png``: the figure panels, with ``--plot``.
 
 Every path is checked writable before the platform opens a port, and nothing is overwritten

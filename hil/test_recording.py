@@ -52,6 +52,7 @@ def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
     client.close()
     assert client.received["/camera/image"] and client.received["/arena"]
     schemas, messages = read(run / "run.mcap")
+    assert set(client.channels) == set(schemas)  # the live view served every channel the file has
     assert schemas["/camera/image"] == "foxglove.CompressedImage"
     images = messages["/camera/image"]
     assert 10 <= len(images) <= 22  # recording.camera_rate 5 Hz over 4 s (and the start-up frames)
