@@ -485,7 +485,8 @@ class Recorder:
         self._static = _StaticScene(config, self.formation)
         self._camera = camera if config.recording.camera_rate > 0 else None
         self._image_period = 1.0 / config.recording.camera_rate if config.recording.camera_rate > 0 else math.inf
-        self._last_image: float | None = None
+        self._next_image: float | None = None
+        """s, when the next camera image is due (on the frames' clock)."""
         self._markers = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
         self._writer: Any = None
         self.steps = 0
@@ -564,10 +565,11 @@ class Recorder:
         view = self._camera()
         if view is None:
             return
-        stamp = view.frame.stamp
-        if self._last_image is not None and stamp < self._last_image + self._image_period - 1e-6:
-            return
-        self._last_image = stamp
+        stamp, period = view.frame.stamp, self._image_period
+        if self._next_image is not None and stamp < self._next_image - period / 4:
+            return  # not due yet (a quarter period early still is: frames come with jitter)
+        due = stamp if self._next_image is None else self._next_image
+        self._next_image = max(due + period, stamp + 0.75 * period)  # on schedule, no burst after a gap
         self._encoder.put(view)
 
     def event(self, t: float, robot: str, what: str, level: LogLevel = LogLevel.Warning) -> None:

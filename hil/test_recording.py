@@ -1,6 +1,7 @@
 """Recordings on the lab path: ``formation-bridge --rehearse`` (ptys, real time, the MJPEG camera through the
 tracker) leaves a readable run.mcap with the camera's images, serves it live, and an interrupted run
-(SIGINT, SIGTERM) still leaves a readable file. About 20 s.
+(SIGINT, SIGTERM) still leaves a readable file; a lab recording stands in for the camera
+(``--camera-source RUN.mcap``). About 35 s.
 """
 
 from __future__ import annotations
@@ -8,12 +9,13 @@ from __future__ import annotations
 import json
 import signal
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from hil.test_rehearsal import Bridge, data_rows, lab, wait_for, write
+from hil.test_rehearsal import Bridge, Rehearsal, data_rows, lab, rows, wait_for, write
 from tests.foxglove_client import Client
 from tracker.mcap_source import compressed_image, protobuf_fields
 
@@ -80,3 +82,33 @@ def test_an_interrupted_rehearsal_leaves_a_readable_recording(tmp_path, signum):
     _, messages = read(run / "run.mcap")
     assert len(messages["/arena"]) >= 20 and messages["/camera/image"]
     assert f"run ended: interrupted ({signal.Signals(signum).name})" in last_event(messages)
+
+
+@pytest.fixture
+def rehearsal(tmp_path: Path) -> Iterator[Rehearsal]:
+    """The lab, emulated in real time (robots on ptys, the camera as MJPEG) by ``python -m bridge.rehearsal``."""
+    started = Rehearsal(write(tmp_path / "rehearsal.yaml", lab()))
+    yield started
+    err = started.stop()
+    assert "Traceback" not in err, err
+
+
+def test_a_lab_recording_stands_in_for_the_camera(rehearsal, tmp_path):
+    recording_lab = {**lab(duration=4.0), "recording": {"camera_rate": 15}}  # every frame the tracker reads
+    first = tmp_path / "first"
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", recording_lab)
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(first), "--skip-pairing-check")
+    bridge.finish()
+    again = tmp_path / "again"
+    replayed = ["--camera-source", str(first / "run.mcap"), "--duration", "2", "--out", str(again)]
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), *replayed)
+    bridge.finish()
+    assert "Traceback" not in bridge.err and "the pairing check is skipped" in bridge.err, bridge.err
+    log = rows(again)
+    assert not [row for row in log if "ms old" in row["safety"] and 0.5 < float(row["t"]) < 2.0]
+    recorded = {row["robot"]: row for row in reversed(rows(first)) if row["x"]}
+    replayed_first = {row["robot"]: row for row in reversed(log) if row["x"]}
+    for rid, row in recorded.items():  # the poses are the recording's, not the live camera's
+        position = (float(replayed_first[rid]["x"]), float(replayed_first[rid]["y"]))
+        assert position == pytest.approx((float(row["x"]), float(row["y"])), abs=0.01)
+    rehearsal.assert_every_robot_stopped()

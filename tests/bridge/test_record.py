@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -21,6 +22,7 @@ from mcap.reader import make_reader
 
 from bridge.cli import main
 from bridge.config import ConfigError, load_config, parse_config
+from bridge.config.schema import RecordingConfig
 from bridge.control.avoidance import Circle
 from bridge.control.formation import Formation
 from bridge.record import CONTROL_FIELDS, Recorder, arena_scene, control_message, nanoseconds
@@ -272,6 +274,29 @@ def test_a_frame_that_cannot_be_encoded_is_reported_and_the_next_ones_recorded(t
     _, messages, _ = read(tmp_path / "run.mcap")
     assert [t for t, _ in messages["/camera/image"]] == [200_000_000, 400_000_000]
     assert "camera image at 0.000 s not recorded" in caplog.text
+
+
+@pytest.mark.parametrize(
+    ("camera_rate", "stamps", "recorded"),
+    [
+        (5, [0.04 * k for k in range(26)], [0.0, 0.16, 0.36, 0.56, 0.76, 0.96]),  # 25 Hz frames: 5 a second
+        (15, [0.0, 0.071, 0.129, 0.2, 0.272, 0.333], [0.0, 0.071, 0.129, 0.2, 0.272, 0.333]),  # jitter: every one
+        (15, [0.0, 0.0, 0.0, 0.067, 0.067, 0.4, 0.41, 0.467], [0.0, 0.067, 0.4, 0.467]),  # same frame once; no burst
+    ],
+)
+def test_images_are_recorded_on_schedule_whatever_the_jitter(tmp_path, camera_rate, stamps, recorded):
+    from bridge.poses import CameraView
+    from tracker.sources import Frame
+
+    image = np.full((48, 64), 128, np.uint8)
+    views = iter([CameraView(Frame(image, stamp), [], {}) for stamp in stamps])
+    config = dataclasses.replace(load_config(FIG7), recording=RecordingConfig(camera_rate=camera_rate))
+    recorder = Recorder(config, tmp_path / "run.mcap", now=lambda: 0.0, camera=lambda: next(views))
+    for k in range(len(stamps)):
+        recorder.step([{"robot": "1", "t": 0.02 * k, "mode": "stopped"}])
+    recorder.close()
+    _, messages, _ = read(tmp_path / "run.mcap")
+    assert [t * 1e-9 for t, _ in messages["/camera/image"]] == pytest.approx(recorded)
 
 
 def test_camera_rate_zero_records_no_images(tmp_path):
