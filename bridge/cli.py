@@ -464,8 +464,11 @@ def _plot_main(argv: list[str]) -> int:
     parser.add_argument("--force", action="store_true", help="replace panels already in the output folder")
     parser.add_argument(
         "--animate",
+        nargs="?",
+        const="",
         metavar="FILE.gif|FILE.mp4",
-        help="also one animated view of the run (GIF through Pillow, MP4 through ffmpeg), for talks",
+        help="also one animated view of the run (GIF through Pillow, MP4 through ffmpeg), for talks; "
+        "default run.mp4 in the output folder when ffmpeg is installed, else run.gif",
     )
     args = parser.parse_args(argv)
     run = Path(args.run)
@@ -475,12 +478,13 @@ def _plot_main(argv: list[str]) -> int:
     from .replay import ReplayError
 
     try:
-        from .plot import PANELS, animate_run, plot_run
+        from .plot import PANELS, animate_run, default_animation, plot_run
 
         out = Path(args.out or log_path.parent)
         existing = [name for name in PANELS if (out / name).exists()]
-        if args.animate and Path(args.animate).exists():
-            existing.append(args.animate)
+        animation = None if args.animate is None else Path(args.animate or out / default_animation())
+        if animation is not None and animation.exists():
+            existing.append(str(animation))
         if existing and not args.force:
             print(
                 f"formation-bridge plot: {out} already has {', '.join(existing)}; nothing is overwritten "
@@ -490,8 +494,8 @@ def _plot_main(argv: list[str]) -> int:
             return 2
         config = _plot_config(args.config, log_path)
         written = plot_run(log_path, out, config)
-        if args.animate:
-            written.append(animate_run(log_path, args.animate, config))
+        if animation is not None:
+            written.append(animate_run(log_path, animation, config))
     except ImportError:
         print("formation-bridge plot: needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
         return 2

@@ -299,14 +299,14 @@ def animate_run(
     out_path: str | Path,
     config: Config | None = None,
     *,
-    frames: int = ANIMATION_FRAMES,
+    frames: int | None = None,
     fps: int = ANIMATION_FPS,
 ) -> Path:
     """One animated view of a run (a log or a recording) into ``out_path``: ``.gif`` (Pillow) or ``.mp4`` (ffmpeg).
 
     Each frame is the arena at one time: robots as bodies with heading (red edge: safety-stopped) and
     their last :data:`TRAIL` s, the structure's nodes, polygon and main target, the obstacles with
-    their influence circles. At most ``frames`` frames, ``fps`` per second.
+    their influence circles. At most ``frames`` frames (default :data:`ANIMATION_FRAMES`), ``fps`` per second.
 
     Raises ValueError for another suffix, or MP4 without ffmpeg (GIF needs nothing more).
     """
@@ -321,7 +321,7 @@ def animate_run(
         raise ValueError(f"--animate {out}: writing MP4 needs ffmpeg on PATH; install it, or write a .gif")
     series = _read(log_path)
     times = sorted({t for s in series.values() for t in s["t"]})
-    count = max(1, min(frames, len(times)))
+    count = max(1, min(ANIMATION_FRAMES if frames is None else frames, len(times)))
     shown = [times[round(k * (len(times) - 1) / max(1, count - 1))] for k in range(count)]
     fig, ax = plt.subplots(figsize=(8, 5.5))
     colours = {robot: f"C{i % 10}" for i, robot in enumerate(sorted(series))}
@@ -353,6 +353,13 @@ def animate_run(
     finally:
         plt.close(fig)
     return out
+
+
+def default_animation() -> str:
+    """The animation's file name when none is given: ``run.mp4`` where ffmpeg is installed, else ``run.gif``."""
+    from matplotlib import animation
+
+    return "run.mp4" if animation.writers.is_available("ffmpeg") else "run.gif"
 
 
 def _extent(

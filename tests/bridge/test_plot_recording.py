@@ -60,6 +60,13 @@ def test_animate_writes_a_gif_of_the_run(run, tmp_path, capsys):
     assert "run.gif" in capsys.readouterr().err  # an existing animation is not overwritten either
 
 
+def test_animate_alone_writes_the_default_animation_beside_the_panels(run, tmp_path, monkeypatch):
+    monkeypatch.setattr(plot, "ANIMATION_FRAMES", 3)
+    assert main(["plot", str(run / "run.mcap"), "--out", str(tmp_path), "--animate"]) == 0
+    name = "run.mp4" if animation.writers.is_available("ffmpeg") else "run.gif"
+    assert (tmp_path / name).exists() and name == plot.default_animation()
+
+
 def test_animate_refuses_what_it_cannot_write(run, tmp_path):
     with pytest.raises(ValueError, match=r"expected a \.gif or \.mp4 file name"):
         plot.animate_run(run / "run.csv", tmp_path / "run.avi")
