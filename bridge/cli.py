@@ -259,9 +259,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             if recorder is not None:
                 run_log.listeners.append(recorder)
                 runtime.event_listeners.append(recorder.event)
-                if args.live is not None:
-                    live = LiveView(recorder.context, *parse_address(args.live))
-                    print(f"live view: {live.url} (Foxglove: Open connection → Foxglove WebSocket)", flush=True)
+                live = _live(args, recorder)
             if sys.stdout.isatty():
                 run_log.listeners.append(Progress(duration, sys.stdout))
             summary = runtime.run(duration)
@@ -274,6 +272,16 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             if live is not None:
                 live.close()
     return _finish(config, out, summary, recorded=recording_path(out) if not args.no_record else None)
+
+
+def _live(args: argparse.Namespace, recorder: Recorder) -> LiveView | None:
+    """The live view of the recorder's channels with ``--live`` (None without), and the line saying where."""
+    if args.live is None:
+        return None
+    live = LiveView(recorder.context, *parse_address(args.live))
+    hint = "; --mock runs as fast as it can: add --realtime to watch it" if args.mock and not args.realtime else ""
+    print(f"live view: {live.url} (Foxglove: Open connection → Foxglove WebSocket{hint})", flush=True)
+    return live
 
 
 def recording_path(out: RunFolder) -> Path:

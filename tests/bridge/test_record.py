@@ -187,7 +187,8 @@ def test_no_record_writes_no_recording_even_live(tmp_path, capsys):
     assert "recording:" not in capsys.readouterr().out
     folder = tmp_path / "live"
     main(["--mock", "--scenario", str(FIG7), "--duration", "0.2", "--out", str(folder), "--no-record", "--live", ":0"])
-    assert "live view: ws://127.0.0.1:" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "live view: ws://127.0.0.1:" in out and "add --realtime to watch it" in out
     assert not (folder / "run.mcap").exists()
 
 
