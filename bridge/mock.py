@@ -9,7 +9,9 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -100,26 +102,45 @@ class MockPlatform(Platform):
     Args:
         config: a scenario (configuration plus ``simulation`` section).
         camera: poses through the synthetic camera whatever ``pose_source`` says (``--camera``).
+        realtime: pace the virtual clock at real time (a run to watch live); the world stays virtual.
+        camera_source: a recording (``run.mcap`` or a video) whose frames the tracker reads instead of the
+            synthetic camera's, on the same camera model (or ``camera.calibration``'s): the controller runs
+            open-loop on the recorded poses, the emulated robots only take its commands (no ground truth).
         identify: the camera also tracks markers no robot is configured with (``--identify``).
     """
 
-    def __init__(self, config: Config, *, camera: bool = False, identify: bool = False) -> None:
+    def __init__(
+        self,
+        config: Config,
+        *,
+        camera: bool = False,
+        realtime: bool = False,
+        camera_source: str | None = None,
+        identify: bool = False,
+    ) -> None:
         super().__init__()
         simulation = config.simulation
         if simulation is None:
             raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
-        if (camera or identify) and config.camera is None:
+        camera = camera or identify or camera_source is not None
+        if camera and config.camera is None:
             config = dataclasses.replace(config, camera=CameraConfig())
         self.config = config
         self.clock = self.virtual_clock = VirtualClock()
         self.world = sim.World(self.clock, name=f"bridge-mock-{next(_worlds)}")
+        self._realtime = realtime
+        self._pace: tuple[float, float] | None = None
+        """(real s, virtual s) at the first wait, when paced at real time."""
         self.ports = {r.robot_id: f"kh3sim://{r.robot_id}?world={self.world.name}" for r in config.robots}
         self._truth = TruthPoses(self.world, simulation.position_noise, simulation.heading_noise, simulation.seed)
         self._source: PoseSource = self._truth
+        self._replayed = camera_source is not None
         try:
             self._populate()
             self._open_all()
-            if camera or identify or config.pose_source == "camera":
+            if camera_source is not None:
+                self._source = _recorded_camera_poses(config, self.world, camera_source, self.clock)
+            elif camera or config.pose_source == "camera":
                 self._source = _synthetic_camera_poses(config, self.world, identify)
             elif config.pose_source == "odometry":
                 self._source = OdometryPoses(self, _with_start_poses(config, simulation.initial_poses))
@@ -142,8 +163,9 @@ class MockPlatform(Platform):
     def poses(self) -> dict[str, Pose]:
         return self._source.poses(self.clock.now())
 
-    def truth(self) -> dict[str, Pose]:
-        return self._truth.truth()
+    def truth(self) -> dict[str, Pose] | None:
+        """The emulated world's poses (None when the poses come from a recording: it is not that world)."""
+        return None if self._replayed else self._truth.truth()
 
     def obstacle_truth(self) -> list[Circle]:
         """The world's obstacles where they are now, with the velocity (m/s) of those on a path."""
@@ -165,6 +187,14 @@ class MockPlatform(Platform):
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""
         lateness = self.clock.now() - t
+        if self._realtime:
+            if self._pace is None:
+                self._pace = (time.monotonic(), t)
+            real, virtual = self._pace
+            ahead = real + (t - virtual) - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+            lateness = max(lateness, -ahead)
         self.virtual_clock.advance_to(t)
         self.world.sync()
         return max(0.0, lateness)
@@ -190,6 +220,29 @@ def _synthetic_camera_poses(config: Config, world: sim.World, unassigned: bool =
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     synthetic = synthetic_camera(config, world)
     return camera_poses(config, synthetic.camera, synthetic, unassigned=unassigned)
+
+
+def _recorded_camera_poses(config: Config, world: sim.World, path: str, clock: VirtualClock) -> PoseSource:
+    """The tracker reading a recording's frames paced on the virtual clock, on the camera that took them:
+    ``camera.calibration`` when the configuration has one, else the synthetic camera's model."""
+    from tracker.calibration import Calibration
+    from tracker.errors import TrackerError
+
+    from .platform import recorded_frames
+
+    cam = config.camera
+    assert cam is not None
+    try:
+        if cam.calibration:
+            model = Calibration.load(Path(config.source).parent / cam.calibration).camera
+        else:
+            synthetic = synthetic_camera(config, world)
+            model = synthetic.camera
+            synthetic.close()
+        frames = recorded_frames(path, clock, pace=True)
+    except TrackerError as error:
+        raise ConfigError(config.source, [f"--camera-source {path}: {error}"]) from error
+    return camera_poses(config, model, frames)
 
 
 def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -> SyntheticCamera:

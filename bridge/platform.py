@@ -205,6 +205,11 @@ class Platform(ABC):
             return None
         return source.markers(self.now())  # type: ignore[union-attr]
 
+    def camera_view(self) -> Any:
+        """The newest camera frame and the markers found in it (a :class:`bridge.poses.CameraView`), for the
+        recording; None without a camera or before its first frame."""
+        return getattr(getattr(self, "_source", None), "latest", None)
+
     def now(self) -> float:
         """The run's clock, s."""
         return self.clock.now()
@@ -411,7 +416,7 @@ def _camera_source(
     """Poses from the live ceiling camera (or a recorded video) through the tracker."""
     from tracker.calibration import Calibration
     from tracker.errors import TrackerError
-    from tracker.sources import FrameSource, LatestFrameGrabber, VideoReplay
+    from tracker.sources import FrameSource, LatestFrameGrabber
 
     from .poses import camera_poses
 
@@ -423,7 +428,7 @@ def _camera_source(
     try:
         calibration = Calibration.load(Path(config.source).parent / cam.calibration)
         if camera_source:
-            frames: FrameSource = VideoReplay(camera_source, clock=clock, pace=pace)
+            frames: FrameSource = recorded_frames(camera_source, clock, pace)
         else:
             if cam.source is None:
                 raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
@@ -432,3 +437,16 @@ def _camera_source(
     except TrackerError as error:
         raise ConfigError(config.source, [f"camera: {error}"]) from error
     return camera_poses(config, calibration.camera, frames, unassigned=identify)
+
+
+def recorded_frames(path: str, clock: Clock, pace: bool) -> Any:
+    """A recording standing in for the camera: a run's ``run.mcap`` (its ``/camera/image``) or a video file.
+
+    Raises :class:`tracker.errors.TrackerError` when it cannot be read.
+    """
+    from tracker.mcap_source import McapFrames
+    from tracker.sources import VideoReplay
+
+    if Path(path).suffix == ".mcap":
+        return McapFrames(path, clock=clock, pace=pace)
+    return VideoReplay(path, clock=clock, pace=pace)
