@@ -76,8 +76,7 @@ class RunLog:
             listener.step(rows)
         if self._writer is None:
             return
-        get = dict.get
-        self._writer.writerows([[_format(get(row, column, "")) for column in COLUMNS] for row in rows])
+        self._writer.writerows([_cells(row) for row in rows])
         self._file.flush()  # type: ignore[union-attr]
 
     def close(self) -> None:
@@ -93,10 +92,21 @@ class RunLog:
                 pass
 
 
-def _format(value: Any) -> Any:
-    if value.__class__ is float:
-        return "" if value != value else f"{value:.6g}"  # NaN → empty
-    return "" if value is None else value
+def _cells(row: dict[str, Any]) -> list[Any]:
+    """One row's CSV cells in :data:`COLUMNS` order: floats to 6 significant digits, NaN and None empty.
+
+    One loop per row with no call per cell (it runs for every robot in every step).
+    """
+    cells = []
+    get = row.get
+    for column in COLUMNS:
+        value = get(column, "")
+        if value.__class__ is float:
+            value = "" if value != value else format(value, ".6g")  # NaN → empty
+        elif value is None:
+            value = ""
+        cells.append(value)
+    return cells
 
 
 HOLD_TIME = 1.0

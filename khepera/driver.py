@@ -398,18 +398,19 @@ class Khepera3:
 
     def _next_line(self, deadline: float, letter: str) -> bytes:
         """Read up to the next line end (``\\r`` or ``\\n``), skipping empty lines."""
+        buffer = self._buffer
         while True:
-            for index, byte in enumerate(self._buffer):
-                if byte in (0x0D, 0x0A):
-                    line = bytes(self._buffer[:index])
-                    del self._buffer[: index + 1]
-                    if line:
-                        return line
-                    break
+            cr, lf = buffer.find(b"\r"), buffer.find(b"\n")
+            index = lf if cr < 0 else cr if lf < 0 else min(cr, lf)
+            if index >= 0:
+                line = bytes(buffer[:index])
+                del buffer[: index + 1]
+                if line:
+                    return line
             else:
-                if len(self._buffer) > MAX_LINE:
-                    garbage = bytes(self._buffer)
-                    self._buffer.clear()
+                if len(buffer) > MAX_LINE:
+                    garbage = bytes(buffer)
+                    buffer.clear()
                     raise ProtocolError(f"{self.name}: answer to {letter.upper()!r} has no line end", garbage[:80])
                 if self._clock.now() >= deadline:
                     raise LinkTimeout(f"{self.name}: answer to {letter.upper()!r} did not arrive in time")
@@ -418,7 +419,7 @@ class Khepera3:
                     chunk = self._port.read(waiting if waiting > 0 else 1)
                 except SERIAL_ERRORS as error:
                     raise LinkClosed(f"{self.name}: link lost while waiting for {letter!r}: {error}") from error
-                self._buffer += chunk
+                buffer += chunk
 
     def _ack(self, command: bytes, *, idempotent: bool, stopping: bool = False) -> None:
         letter = command[:1].decode("ascii")

@@ -54,6 +54,7 @@ class Body(Protocol):
     """What the firmware needs of its own robot's body: its geometry and the faults injected into it."""
 
     geometry: Geometry
+    faults: FaultPlan
 
     def faults_active(self, now: float) -> FaultPlan | None: ...
 
@@ -113,6 +114,8 @@ US_BEARINGS = (math.radians(90), math.radians(45), 0.0, math.radians(-45), math.
 GROUND_REFLECTANCE = 1000
 AMBIENT_LEVEL = 4000
 BATTERY_CAPACITY_MAH = 1400.0
+_SIDES = ("left", "right")
+"""The wheels in the order of :attr:`Khepera3Firmware.wheels`, as a ``blocked`` fault names them."""
 
 
 class _Wheel:
@@ -376,7 +379,8 @@ class Khepera3Firmware:
 
     def battery_current(self) -> float:
         """Current drawn now, amperes (negative: discharging)."""
-        load = sum(abs(w.speed) for w in self.wheels) / (2 * OPEN_LOOP_LIMIT)
+        left, right = self.wheels
+        load = (abs(left.speed) + abs(right.speed)) / (2 * OPEN_LOOP_LIMIT)
         return -(0.25 + 0.35 * load)
 
     def _battery(self, command: Command) -> str | None:
@@ -397,28 +401,38 @@ class Khepera3Firmware:
     # ------------------------------------------------------------------ physics
 
     def step(self, dt: float, now: float) -> tuple[float, float]:
-        """Advance the motors by ``dt`` s; return the wheel surface speeds in m/s."""
-        robot = self.world.robots[self.robot_id]
-        faults = robot.faults_active(now)
-        blocked = faults.blocked if faults else ""
-        if self.braitenberg and now >= self._braitenberg_due - 1e-9:
+        """Advance the motors by ``dt`` s; return the wheel surface speeds in m/s.
+
+        Called for every robot in every physics step: written flat (no per-wheel calls in the
+        speed modes), with the same arithmetic in the same order as the model's definition.
+        """
+        faults = self.world.robots[self.robot_id].faults
+        blocked = faults.blocked if faults.blocked and faults.active(now) else ""
+        if self.braitenberg_depth and now >= self._braitenberg_due - 1e-9:
             self._braitenberg_step()
             self._braitenberg_due = now + BRAITENBERG_PERIOD
         if dt != self._lag_dt:
             self._lag_dt, self._lag = dt, 1.0 - math.exp(-dt / MOTOR_TIME_CONSTANT)
         lag = self._lag
         pulses_per_unit_second = self._pulses_per_unit_second
-        surface = []
-        for side, wheel in zip(("left", "right"), self.wheels, strict=True):
-            if wheel.mode in ("speed", "open_loop"):
-                wheel.speed += (wheel.setpoint - wheel.speed) * lag
+        units_per_mps = self.profile.speed_units_per_mps
+        surface = [0.0, 0.0]
+        for index, wheel in enumerate(self.wheels):
+            mode = wheel.mode
+            if mode == "speed" or mode == "open_loop":
+                speed = wheel.speed + (wheel.setpoint - wheel.speed) * lag
             else:
                 self._position_step(wheel, dt, pulses_per_unit_second)
-            wheel.speed = max(-OPEN_LOOP_LIMIT, min(OPEN_LOOP_LIMIT, wheel.speed))
-            if blocked in (side, "both"):
-                wheel.speed = 0.0
-            wheel.position += wheel.speed * pulses_per_unit_second * dt
-            surface.append(self.profile.speed_to_mps(wheel.speed))
+                speed = wheel.speed
+            if speed > OPEN_LOOP_LIMIT:
+                speed = OPEN_LOOP_LIMIT
+            elif speed < -OPEN_LOOP_LIMIT:
+                speed = -OPEN_LOOP_LIMIT
+            if blocked and (blocked == "both" or blocked == _SIDES[index]):
+                speed = 0.0
+            wheel.speed = speed
+            wheel.position += speed * pulses_per_unit_second * dt
+            surface[index] = speed / units_per_mps  # FirmwareProfile.speed_to_mps
         self.used_mah += -self.battery_current() * 1000.0 * dt / 3600.0
         return surface[0], surface[1]
 

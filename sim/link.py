@@ -116,8 +116,8 @@ class LinkEndpoint:
 
     def disconnected(self, now: float) -> bool:
         """True while a disconnect fault is active."""
-        faults = self.robot.faults_active(now)
-        return bool(faults and faults.disconnect)
+        faults = self.robot.faults  # read on every port call: no FaultPlan.active() call when nothing is injected
+        return faults.disconnect and faults.start <= now < faults.stop
 
     # ------------------------------------------------------------------ input
 

@@ -208,19 +208,22 @@ class World:
         return True
 
     def _step(self, dt: float) -> None:
+        t = self._t
+        sin, cos = math.sin, math.cos
         for robot in self.robots.values():
-            left, right = robot.firmware.step(dt, self._t)
+            left, right = robot.firmware.step(dt, t)
             v = (left + right) / 2.0
             omega = (right - left) / robot.geometry.axle_track
             pose = robot.pose
+            theta = pose.theta
             if abs(omega) < 1e-9:
-                pose.x += v * dt * math.cos(pose.theta)
-                pose.y += v * dt * math.sin(pose.theta)
+                pose.x += v * dt * cos(theta)
+                pose.y += v * dt * sin(theta)
             else:
                 radius = v / omega
-                new_theta = pose.theta + omega * dt
-                pose.x += radius * (math.sin(new_theta) - math.sin(pose.theta))
-                pose.y -= radius * (math.cos(new_theta) - math.cos(pose.theta))
+                new_theta = theta + omega * dt
+                pose.x += radius * (sin(new_theta) - sin(theta))
+                pose.y -= radius * (cos(new_theta) - cos(theta))
                 pose.theta = wrap_angle(new_theta)
             robot.distance_travelled += abs(v) * dt
 
