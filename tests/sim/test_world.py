@@ -87,6 +87,29 @@ def test_virtual_reads_charge_byte_times_to_the_link_clock():
         assert port.link_clock.overrun() == pytest.approx(19 * 10 / 115200 + 0.5)
 
 
+def test_a_virtual_read_that_waits_wakes_when_the_answer_is_whole():
+    """A host reading as bytes come (``in_waiting``, else ``read(1)``) gets an answer in two reads, not one a byte."""
+    with sim.World(VirtualClock(), name="whole"):
+        port = serial.serial_for_url("kh3sim://1?world=whole", baudrate=115200, timeout=0.5)
+        port.write(b"B\r")  # answer b"b,3,0\r\n": 7 bytes
+        assert port.in_waiting == 0
+        assert port.read(1) == b"b"
+        assert port.in_waiting == 6  # the link clock was charged to the answer's last byte
+        assert port.link_clock.overrun() == pytest.approx((2 + 7) * 10 / 115200)
+        assert port.read(6) == b",3,0\r\n"
+        assert port.link_clock.overrun() == pytest.approx((2 + 7) * 10 / 115200)  # nothing charged twice
+
+
+def test_a_virtual_read_whose_timeout_ends_before_the_answer_does_still_gets_its_first_bytes():
+    byte = 10 / 115200
+    with sim.World(VirtualClock(), name="short"):
+        port = serial.serial_for_url(f"kh3sim://1?world=short&processing={byte / 2}", baudrate=115200)
+        port.timeout = 4.0 * byte  # the line end arrives at 2 byte times, answer bytes at 3.5, 4.5, ... 9.5
+        port.write(b"B\r")
+        assert port.read(7) == b"b"  # only the first byte comes before the timeout
+        assert port.link_clock.overrun() == pytest.approx(4.0 * byte)  # charged to the timeout, not the answer's end
+
+
 def test_input_during_processing_is_discarded():
     world = sim.World(VirtualClock())
     robot = world.add_robot("1")
