@@ -45,11 +45,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 import weakref
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import NamedTuple, TypeVar
 
 import serial
@@ -96,6 +95,37 @@ class Battery(NamedTuple):
     """Degrees Celsius."""
     relative_capacity: float
     """Percent."""
+
+
+class _Call:
+    """One public call's hold on the link (:meth:`Khepera3._call`): the driver's lock, and the deadline
+    the outermost call set. A plain class, not a generator context: it is entered several times per
+    command."""
+
+    __slots__ = ("_driver", "_outermost", "_what")
+
+    def __init__(self, driver: Khepera3, what: str) -> None:
+        self._driver = driver
+        self._what = what
+        self._outermost = False
+
+    def __enter__(self) -> float:
+        driver = self._driver
+        start = driver._clock.now()
+        if not driver._lock.acquire(timeout=driver.timeout):
+            raise LinkTimeout(f"{driver.name}: {self._what!r} waited {driver.timeout:g} s for the command in flight")
+        self._outermost = driver._deadline is None
+        deadline = start + driver.timeout if driver._deadline is None else driver._deadline
+        driver._deadline = deadline
+        if driver._closed:
+            self.__exit__()
+            raise LinkClosed(f"{driver.name}: the driver is closed (command {self._what!r})")
+        return deadline
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self._outermost:
+            self._driver._deadline = None
+        self._driver._lock.release()
 
 
 class Khepera3:
@@ -234,23 +264,10 @@ class Khepera3:
 
     # ------------------------------------------------------------------ transport
 
-    @contextlib.contextmanager
-    def _call(self, what: str) -> Iterator[float]:
-        """Hold the link for one public call; yield its deadline (``timeout`` after the outermost call began)."""
-        start = self._clock.now()
-        if not self._lock.acquire(timeout=self.timeout):
-            raise LinkTimeout(f"{self.name}: {what!r} waited {self.timeout:g} s for the command in flight")
-        outermost = self._deadline is None
-        deadline = start + self.timeout if self._deadline is None else self._deadline
-        self._deadline = deadline
-        try:
-            if self._closed:
-                raise LinkClosed(f"{self.name}: the driver is closed (command {what!r})")
-            yield deadline
-        finally:
-            if outermost:
-                self._deadline = None
-            self._lock.release()
+    def _call(self, what: str) -> _Call:
+        """Hold the link for one public call (``with``); the context's value is its deadline (``timeout``
+        after the outermost call began)."""
+        return _Call(self, what)
 
     def _transaction(
         self, command: bytes, parse: Callable[[bytes], T], *, idempotent: bool, stopping: bool = False

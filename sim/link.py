@@ -240,6 +240,8 @@ class LinkEndpoint:
 
     def take(self, t: float, size: int | None = None) -> bytes:
         """Remove and return the answer bytes readable at ``t`` (at most ``size``)."""
+        if not self._out:
+            return b""
         out = bytearray()
         while self._out and (size is None or len(out) < size):
             answer = self._out[0]

@@ -158,13 +158,14 @@ class Serial(SerialBase):
     # -- I/O -----------------------------------------------------------------
 
     def _live_link(self) -> LinkEndpoint:
-        if not self.is_open or self._link is None:
+        link = self._link
+        if not self.is_open or link is None:
             raise PortNotOpenError()
         assert self.link_clock is not None
-        if self._link.disconnected(self.link_clock.now()):
+        if link.robot.faults.disconnect and link.disconnected(self.link_clock.now()):  # every port call
             self.is_open = False
             raise SerialException(f"{self.portstr}: device disconnected")
-        return self._link
+        return link
 
     @property
     def in_waiting(self) -> int:
@@ -189,7 +190,7 @@ class Serial(SerialBase):
         deadline = None if self._timeout is None else clock.now() + self._timeout
         while len(out) < size:
             with link.world.lock:
-                pending, whole = link.next_ready(), link.next_flush()
+                pending = link.next_ready()
             if deadline is not None and clock.now() >= deadline:
                 break
             wake = pending if pending is not None else deadline
@@ -198,7 +199,7 @@ class Serial(SerialBase):
             if deadline is not None:
                 wake = min(wake, deadline)
             if isinstance(clock, LinkClock):
-                clock.wait_until(_virtual_wake(wake, whole, deadline))
+                clock.wait_until(wake)
             else:
                 clock.sleep(wake - clock.now())
             link = self._live_link()
@@ -244,18 +245,3 @@ class Serial(SerialBase):
     @property
     def cd(self) -> bool:
         return True
-
-
-def _virtual_wake(wake: float, whole: float | None, deadline: float | None) -> float:
-    """When a read on a virtual link clock resumes: when the answer under way is readable whole.
-
-    ``wake`` is when the next byte is readable (or the read's ``deadline``), ``whole`` when the
-    first pending answer is. Waiting costs nothing on a virtual clock but every wake-up costs a
-    call: a host that reads as bytes come (``in_waiting`` is 0 between two byte times) would wake
-    once per byte. So the wait runs to the answer's last byte, as the pty and TCP servers hand
-    answers over whole (:meth:`~sim.link.LinkEndpoint.next_flush`); the link is charged the same
-    time once the host has read the line. A read whose timeout ends first wakes at ``wake``.
-    """
-    if whole is not None and whole > wake and (deadline is None or whole <= deadline):
-        return whole
-    return wake

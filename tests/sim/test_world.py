@@ -87,17 +87,19 @@ def test_virtual_reads_charge_byte_times_to_the_link_clock():
         assert port.link_clock.overrun() == pytest.approx(19 * 10 / 115200 + 0.5)
 
 
-def test_a_virtual_read_that_waits_wakes_when_the_answer_is_whole():
-    """A host reading as bytes come (``in_waiting``, else ``read(1)``) gets an answer in two reads, not one a byte."""
-    with sim.World(VirtualClock(), name="whole"):
-        port = serial.serial_for_url("kh3sim://1?world=whole", baudrate=115200, timeout=0.5)
-        port.write(b"B\r")  # answer b"b,3,0\r\n": 7 bytes
+def test_a_virtual_read_that_waits_returns_at_the_first_byte_and_charges_only_its_time():
+    """Byte by byte, as on a wire: a host's deadline checks between two reads see each byte's own time
+    (the fault suite's figures rest on it: an answer whose end comes after a deadline is late)."""
+    byte = 10 / 115200
+    with sim.World(VirtualClock(), name="bytewise"):
+        port = serial.serial_for_url("kh3sim://1?world=bytewise", baudrate=115200, timeout=0.5)
+        port.write(b"B\r")  # answer b"b,3,0\r\n": 7 bytes, the first readable 3 byte times after the write
         assert port.in_waiting == 0
         assert port.read(1) == b"b"
-        assert port.in_waiting == 6  # the link clock was charged to the answer's last byte
-        assert port.link_clock.overrun() == pytest.approx((2 + 7) * 10 / 115200)
+        assert port.link_clock.overrun() == pytest.approx(3 * byte)
+        assert port.in_waiting == 0  # the second byte has not arrived yet
         assert port.read(6) == b",3,0\r\n"
-        assert port.link_clock.overrun() == pytest.approx((2 + 7) * 10 / 115200)  # nothing charged twice
+        assert port.link_clock.overrun() == pytest.approx(9 * byte)
 
 
 def test_a_virtual_read_whose_timeout_ends_before_the_answer_does_still_gets_its_first_bytes():
