@@ -167,7 +167,9 @@ def test_signal_stops_every_robot_and_completes_log_and_summary(tmp_path, signum
     log, summary = tmp_path / "run.csv", tmp_path / "s.json"
     slow = tmp_path / "long.yaml"
     data = yaml.safe_load(FIG7.read_text())
-    data["duration"] = 100000.0
+    # an hour: far past the signal (the mock runs ~50x real time) and cheap to check at load (the check that
+    # the structure stays in the arena samples the whole duration every 0.1 s: 100000 s cost ~6 s)
+    data["duration"] = 3600.0
     data["trajectory"]["stop_time"] = 30.0  # the structure stays in the arena however long the run
     slow.write_text(yaml.safe_dump(data))
     process = subprocess.Popen(
