@@ -230,6 +230,8 @@ class LinkEndpoint:
 
     def ready_count(self, t: float) -> int:
         """How many answer bytes are readable at time ``t``."""
+        if not self._out:
+            return 0
         count = 0
         for answer in self._out:
             ready = self._ready(answer, t)
@@ -242,6 +244,9 @@ class LinkEndpoint:
         """Remove and return the answer bytes readable at ``t`` (at most ``size``)."""
         if not self._out:
             return b""
+        first = self._out[0]
+        if self._ready(first, t) == first.taken:
+            return b""  # nothing new yet (a host polling between two byte times)
         out = bytearray()
         while self._out and (size is None or len(out) < size):
             answer = self._out[0]

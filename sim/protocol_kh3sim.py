@@ -183,27 +183,30 @@ class Serial(SerialBase):
         link = self._live_link()
         clock = self.link_clock
         assert clock is not None
-        with link.world.lock:
+        lock = link.world.lock
+        with lock:
             out = link.take(clock.now(), size)
         if len(out) >= size or (out and self._timeout == 0):
             return out
         deadline = None if self._timeout is None else clock.now() + self._timeout
+        virtual = isinstance(clock, LinkClock)
         while len(out) < size:
-            with link.world.lock:
+            with lock:
                 pending = link.next_ready()
-            if deadline is not None and clock.now() >= deadline:
+            now = clock.now()
+            if deadline is not None and now >= deadline:
                 break
             wake = pending if pending is not None else deadline
             if wake is None:
                 raise SerialException(f"{self.portstr}: read with no timeout and no answer pending would block forever")
-            if deadline is not None:
-                wake = min(wake, deadline)
-            if isinstance(clock, LinkClock):
-                clock.wait_until(wake)
+            if deadline is not None and deadline < wake:
+                wake = deadline
+            if virtual:
+                clock.wait_until(wake)  # type: ignore[union-attr]
             else:
                 clock.sleep(wake - clock.now())
             link = self._live_link()
-            with link.world.lock:
+            with lock:
                 out += link.take(clock.now(), size - len(out))
             if out and self._timeout == 0:
                 break

@@ -186,6 +186,9 @@ class World:
         """Integrate the world up to ``clock.now()``."""
         with self.lock:
             target = self.clock.now()
+            if target - self._t < LONG_GAP:
+                self._advance(target)
+                return
             while self._t < target - 1e-12:
                 remaining = target - self._t
                 if remaining >= LONG_GAP and self._settled(self._t, target):
@@ -195,6 +198,27 @@ class World:
                 dt = min(self.physics_dt, remaining)
                 self._step(dt)
                 self._t += dt
+
+    def _advance(self, target: float) -> None:
+        """Integrate a gap shorter than :data:`LONG_GAP` in steps of at most ``physics_dt``: the usual case,
+        a control period. Robot by robot over all the steps when no robot senses the others (the
+        Braitenberg mode), else step by step; the same arithmetic either way."""
+        steps = []
+        t = self._t
+        while t < target - 1e-12:
+            dt = min(self.physics_dt, target - t)
+            steps.append((t, dt))
+            t += dt
+        if not steps:
+            return
+        if any(robot.firmware.braitenberg for robot in self.robots.values()):
+            for start, dt in steps:
+                self._t = start
+                self._step(dt)
+        else:
+            for robot in self.robots.values():
+                _drive(robot, steps)
+        self._t = t
 
     def _settled(self, start: float, end: float) -> bool:
         """True when no robot's motion changes between world times ``start`` and ``end``."""
@@ -208,24 +232,9 @@ class World:
         return True
 
     def _step(self, dt: float) -> None:
-        t = self._t
-        sin, cos = math.sin, math.cos
+        step = ((self._t, dt),)
         for robot in self.robots.values():
-            left, right = robot.firmware.step(dt, t)
-            v = (left + right) / 2.0
-            omega = (right - left) / robot.geometry.axle_track
-            pose = robot.pose
-            theta = pose.theta
-            if abs(omega) < 1e-9:
-                pose.x += v * dt * cos(theta)
-                pose.y += v * dt * sin(theta)
-            else:
-                radius = v / omega
-                new_theta = theta + omega * dt
-                pose.x += radius * (sin(new_theta) - sin(theta))
-                pose.y -= radius * (cos(new_theta) - cos(theta))
-                pose.theta = wrap_angle(new_theta)
-            robot.distance_travelled += abs(v) * dt
+            _drive(robot, step)
 
     def ranges(self, robot_id: str, bearing: float, half_cone: float, mount_radius: float) -> list[float]:
         """Distances (m) from a body-mounted sensor to the surfaces it sees, nearest first.
@@ -253,3 +262,24 @@ class World:
             if off_axis <= half_cone + math.asin(min(1.0, radius / centre)):
                 found.append(centre - radius)
         return sorted(found)
+
+
+def _drive(robot: EmulatedRobot, steps: list[tuple[float, float]] | tuple[tuple[float, float], ...]) -> None:
+    """Move ``robot`` through physics steps (start time s, duration s): its motors, then an exact arc per step."""
+    firmware, pose, axle_track = robot.firmware, robot.pose, robot.geometry.axle_track
+    sin, cos = math.sin, math.cos
+    for t, dt in steps:
+        left, right = firmware.step(dt, t)
+        v = (left + right) / 2.0
+        omega = (right - left) / axle_track
+        theta = pose.theta
+        if abs(omega) < 1e-9:
+            pose.x += v * dt * cos(theta)
+            pose.y += v * dt * sin(theta)
+        else:
+            radius = v / omega
+            new_theta = theta + omega * dt
+            pose.x += radius * (sin(new_theta) - sin(theta))
+            pose.y -= radius * (cos(new_theta) - cos(theta))
+            pose.theta = wrap_angle(new_theta)
+        robot.distance_travelled += abs(v) * dt
