@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+import numpy as np
+
 from .control.avoidance import Circle
 
 COLUMNS = (
@@ -39,6 +41,8 @@ COLUMNS = (
 )
 SETTLE_TOLERANCE = 0.02
 """m: the distance error a robot must stay under to count as settled."""
+VECTOR_CLEARANCES = 16
+"""Robots from which the robot-to-robot clearances of a step are computed for all pairs at once."""
 
 
 class RowListener(Protocol):
@@ -194,7 +198,11 @@ class SummaryBuilder:
     def record_clearances(
         self, positions: dict[str, tuple[float, float]], obstacles: Sequence[Circle], body: float
     ) -> None:
+        """Note every robot's clearance (m) to the obstacles and to the other robots at these ``positions``
+        (m), and count the contacts that begin now. Bodies are circles of radius ``body`` m."""
         ids = sorted(positions)
+        if len(ids) >= VECTOR_CLEARANCES:
+            self._robot_gaps_at_scale(ids, positions, body)
         for robot_id in ids:
             stats = self.robots.get(robot_id)
             if stats is None:
@@ -206,6 +214,8 @@ class SummaryBuilder:
             if touching and not stats.in_obstacle_contact:
                 self.collisions["robot_obstacle"] += 1
             stats.in_obstacle_contact = touching
+            if len(ids) >= VECTOR_CLEARANCES:
+                continue
             for other in ids:
                 if other == robot_id:
                     continue
@@ -218,6 +228,27 @@ class SummaryBuilder:
                         self.collisions["robot_robot"] += 1
                 elif gap >= 0:
                     stats.in_robot_contact.discard(other)
+
+    def _robot_gaps_at_scale(self, ids: list[str], positions: dict[str, tuple[float, float]], body: float) -> None:
+        """The robot-to-robot part of :meth:`record_clearances` for many robots: all pairs at once (numpy),
+        the same gaps (``hypot``) and the same contact bookkeeping as the loop."""
+        xy = np.array([positions[robot_id] for robot_id in ids], dtype=np.float64)
+        gaps = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) - 2 * body
+        np.fill_diagonal(gaps, np.inf)
+        nearest = gaps.min(axis=1)
+        present = set(ids)
+        for i, robot_id in enumerate(ids):
+            stats = self.robots.get(robot_id)
+            if stats is None:
+                continue
+            stats.min_robot_clearance = min(stats.min_robot_clearance, float(nearest[i]))
+            if nearest[i] >= 0 and not stats.in_robot_contact:
+                continue
+            touching = {ids[j] for j in np.flatnonzero(gaps[i] < 0)}
+            for other in sorted(touching - stats.in_robot_contact):
+                if robot_id < other:
+                    self.collisions["robot_robot"] += 1
+            stats.in_robot_contact = (stats.in_robot_contact - present) | touching
 
     def build(
         self, end_time: float, reason: str, extra: dict[str, Any], stuck: dict[str, float] | None = None

@@ -130,3 +130,34 @@ def test_a_run_that_ended_early_is_not_ok_and_keeps_the_existing_keys():
 )
 def test_stop_kinds(reason, kind):
     assert stop_kind(reason) == kind
+
+
+def test_clearances_of_many_robots_at_once_are_those_of_the_pair_loop(monkeypatch):
+    """40 robots crowding and parting over 60 steps, some absent now and then: the all-pairs computation
+    gives every robot the same minimum clearances and contacts, and the run the same collision count."""
+    import random
+
+    import bridge.runlog
+
+    def feed(summary: SummaryBuilder) -> list[tuple]:
+        rng = random.Random(14)
+        xy = {str(i): [rng.uniform(0, 1.5), rng.uniform(0, 1.0)] for i in range(40)}
+        for rid in xy:
+            summary.robot(rid, 0.0)
+        for _ in range(60):
+            for point in xy.values():
+                point[0] += rng.uniform(-0.03, 0.03)
+                point[1] += rng.uniform(-0.03, 0.03)
+            seen = {rid: (p[0], p[1]) for rid, p in xy.items() if rng.random() > 0.1}
+            summary.record_clearances(seen, [Circle("o", 0.7, 0.5, 0.05)], 0.065)
+        return [
+            (rid, s.min_robot_clearance, s.min_obstacle_clearance, sorted(s.in_robot_contact))
+            for rid, s in sorted(summary.robots.items())
+        ]
+
+    at_once = SummaryBuilder()
+    expected = feed(at_once)
+    monkeypatch.setattr(bridge.runlog, "VECTOR_CLEARANCES", 10**9)
+    one_by_one = SummaryBuilder()
+    assert feed(one_by_one) == expected
+    assert at_once.collisions == one_by_one.collisions and at_once.collisions["robot_robot"] > 5
