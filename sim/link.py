@@ -230,8 +230,6 @@ class LinkEndpoint:
 
     def ready_count(self, t: float) -> int:
         """How many answer bytes are readable at time ``t``."""
-        if not self._out:
-            return 0
         count = 0
         for answer in self._out:
             ready = self._ready(answer, t)
