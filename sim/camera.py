@@ -157,7 +157,8 @@ class SyntheticCamera(ClosesOnExit):
             if self.exposure.noise > 0
             else []
         )
-        self._rvec = cv2.Rodrigues(camera.rotation)[0]
+        self._rvec = cv2.Rodrigues(np.asarray(camera.rotation, dtype=np.float64))[0]
+        self._tvec = np.asarray(camera.translation, dtype=np.float64).reshape(3, 1)
         self._still_key: tuple[object, ...] | None = None
         self._still = self._floor  # floor and obstacles, ideal image
         self._ideal = self._floor.copy()  # the still scene plus this frame's moving items
@@ -321,7 +322,7 @@ class SyntheticCamera(ClosesOnExit):
             [np.column_stack([ring * radius + (x, y), np.full(16, height)]) for x, y, radius, height in moving]
         )
         k, d = self.camera.intrinsics.camera_matrix, self.camera.intrinsics.distortion
-        pixels = cv2.projectPoints(points.reshape(-1, 1, 3), self._rvec, self.camera.translation, k, d)[0]
+        pixels = cv2.projectPoints(points.reshape(-1, 1, 3), self._rvec, self._tvec, k, d)[0]
         margin = REGION_MARGIN + self._blur_reach()
         w, h = self.size
         regions = []
