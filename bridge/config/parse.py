@@ -9,6 +9,7 @@ from ..safety import Arena
 from .camera import parse_camera
 from .checker import Bound, Checker
 from .checks import check_setup
+from .distributed import parse_distributed
 from .errors import ConfigError
 from .formation import parse_formation
 from .robots import parse_obstacles, parse_robots
@@ -31,6 +32,7 @@ TOP_KEYS = (
     "camera",
     "safety",
     "watch",
+    "distributed",
 )
 REQUIRED_KEYS = ("robots", "formation", "trajectory", "arena")
 ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
@@ -62,6 +64,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
     values["safety"] = parse_safety(c, top.get("safety"))
     values["watch"] = parse_watch(c, top.get("watch"))
+    values["distributed"] = parse_distributed(c, top.get("distributed"))
     if "pose_source" in top:
         values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
     if "camera" in top:

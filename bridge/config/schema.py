@@ -20,6 +20,7 @@ from ..control.formation import Formation
 from ..control.params import ControllerParams
 from ..safety import Arena, SafetyLimits
 from ..watch import WatchLimits
+from .distributed import DistributedConfig
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,8 @@ class Config:
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     watch: WatchLimits = field(default_factory=WatchLimits)
     """When the runtime reports a robot stuck or oscillating."""
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
+    """How agent processes talk over Zenoh (``--agents zenoh``)."""
 
 
 def default(cls: type, name: str) -> Any:

@@ -1,0 +1,76 @@
+"""The ``distributed`` section: agents as processes over Zenoh (``--agents zenoh``, docs/distributed.md).
+
+Every range is documented in docs/configuration.md (a test holds the two together).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, fields
+from typing import Any
+
+from .checker import Bound, Checker, join
+
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/\S+:\d{1,5}$")
+"""A Zenoh locator: ``tcp/HOST:PORT`` (or udp, tls, quic, ws)."""
+NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+DISTRIBUTED_BOUNDS: dict[str, Bound] = {
+    "claim_max_age": Bound(1.0, 100.0, "control periods", "control periods, not seconds or milliseconds"),
+    "skew_bound": Bound(None, 10.0, "s", "seconds, not milliseconds"),
+    "start_timeout": Bound(None, 300.0, "s", "seconds, not milliseconds"),
+    "delay": Bound(0.0, 1.0, "s", "seconds, not milliseconds"),
+    "loss": Bound(0.0, 0.9, "1", "a share of the messages, not a percentage"),
+}
+"""The accepted range of every numeric key of the section."""
+
+
+@dataclass(frozen=True)
+class DistributedConfig:
+    """How agent processes talk (docs/distributed.md); times s, ``claim_max_age`` control periods."""
+
+    name: str = "khepera"
+    """The formation's name in the key space ``formation/<name>/…``."""
+    claim_max_age: float = 3.0
+    """Control periods: a robot whose latest claim is older is out (it gets way and room)."""
+    skew_bound: float = 0.05
+    """s: clock offsets between hosts up to this are tolerated; beyond, they are reported."""
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    """Where the bridge listens (Zenoh router); ``tcp/0.0.0.0:7447`` for agents on other hosts."""
+    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    """Where an agent connects (``formation-agent --connect`` overrides)."""
+    start_timeout: float = 20.0
+    """s the bridge waits for every agent to report before the run starts."""
+    delay: float = 0.0
+    """s added to every message sent (fault injection, for tests and the bench)."""
+    loss: float = 0.0
+    """Share of messages dropped at random when sent (fault injection)."""
+    seed: int = 0
+    """Seed of the injected loss."""
+
+
+def _endpoints(c: Checker, value: Any, path: str) -> tuple[str, ...]:
+    items = [value] if isinstance(value, str) else c.items(value, path, "a list of endpoints like tcp/HOST:PORT")
+    for index, item in enumerate(items):
+        if not isinstance(item, str) or not ENDPOINT.match(item):
+            c.fail(f"{path}[{index}]", "an endpoint like tcp/HOST:PORT", item)
+    return tuple(str(item) for item in items)
+
+
+def parse_distributed(c: Checker, data: Any) -> DistributedConfig:
+    """The section; absent keys keep the :class:`DistributedConfig` defaults."""
+    d = c.section(data, "distributed", [f.name for f in fields(DistributedConfig)])
+    values: dict[str, Any] = {}
+    for key, bound in DISTRIBUTED_BOUNDS.items():
+        if key in d:
+            values[key] = c.bounded(d[key], join("distributed", key), bound)
+    if "name" in d:
+        if not isinstance(d["name"], str) or not NAME.match(d["name"]):
+            c.fail("distributed.name", "a word of letters, digits, '_', '.' or '-'", d["name"])
+        values["name"] = str(d["name"])
+    for key in ("listen", "connect"):
+        if key in d:
+            values[key] = _endpoints(c, d[key], join("distributed", key))
+    if "seed" in d:
+        values["seed"] = c.integer(d["seed"], "distributed.seed", 0)
+    return DistributedConfig(**values)

@@ -1,0 +1,354 @@
+"""``formation-agent``: one robot's agent as its own process, on any host, over Zenoh.
+
+formation-agent --robot 2 --config lab.yaml --port /dev/ttyUSB1 --connect tcp/BRIDGE-HOST:7447
+
+The process (:mod:`.cli`) owns its robot's link (a :class:`khepera.Khepera3` with its dead-man, behind a
+one-robot :class:`bridge.platform.Platform`; a failed link is released and reopened with backoff
+by :class:`bridge.links.LinkSupervisor`), the robot's safety checks
+(:class:`bridge.safety.SafetySupervisor` on its own pose, the others' and the battery), and the
+same :class:`bridge.control.agent.RobotAgent` as the in-process runtime. It subscribes to the
+poses, the structure, the other agents' claims and the stop (:mod:`.keys`); it publishes its claim,
+its state (one log row) and its events.
+
+It steps once per structure received (the bridge's period), or after a period without one. The
+asynchrony rules (:mod:`.timing`): each step uses the latest claim of every other robot; a robot
+whose claim is older than ``distributed.claim_max_age`` periods is out (everyone yields to it and
+keeps 2 δ more room, as from a robot whose link failed); a structure that old stops the robot
+(the bridge is gone); a robot the structure does not list (not admitted yet, or readmitted with a
+new priority after being out) stands still. A ``stop`` message stops the robot at once and ends
+the process (status 0); so do SIGINT, SIGTERM and SIGHUP. It prints ``ready`` (flushed) once its
+link and session are open. Exit status: 0 stopped, 1 the link never opened, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from khepera import Khepera3, KheperaError
+from khepera.clock import RealClock
+
+from ..config import Config, ConfigError
+from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
+from ..control.pose import Pose
+from ..links import LinkSupervisor
+from ..platform import Platform
+from ..safety import SafetySupervisor
+from .keys import (
+    ClaimMessage,
+    EventMessage,
+    KeySpace,
+    Message,
+    PoseMessage,
+    StateMessage,
+    StopMessage,
+    StructureMessage,
+)
+from .timing import SkewTracker, message_age, split_claims
+from .transport import Bus
+
+__all__ = ["FormationAgent", "OneRobot"]
+
+log = logging.getLogger("formation-agent")
+
+
+class OneRobot(Platform):
+    """The platform of one agent process: its own robot's link, on the real clock.
+
+    Poses are not the platform's here (they come over the bus); :meth:`poses` is empty.
+    """
+
+    def __init__(self, config: Config, robot_id: str, port: str) -> None:
+        super().__init__()
+        self.config = config
+        self.clock = RealClock()
+        self.ports = {robot_id: port}
+        self._id = robot_id
+        self._open_all()
+
+    @property
+    def robot_ids(self) -> tuple[str, ...]:
+        return (self._id,)
+
+    def _open(self, robot_id: str) -> Khepera3:
+        port = self.ports[robot_id]
+        driver = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=self.config.geometry, clock=self.clock)
+        try:
+            driver.profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
+        except BaseException:
+            driver.close(stop=False)
+            raise
+        return driver
+
+    def poses(self) -> dict[str, Pose]:
+        return {}
+
+    def wait_until(self, t: float) -> float:
+        lateness = self.clock.now() - t
+        if lateness < 0:
+            time.sleep(-lateness)
+        return max(0.0, lateness)
+
+    def _release(self) -> None:
+        """Nothing beyond the driver."""
+
+
+@dataclass
+class _Inbox:
+    """The latest messages heard, written by Zenoh's threads, read by the agent's loop."""
+
+    poses: dict[str, PoseMessage] = field(default_factory=dict)
+    claims: dict[str, ClaimMessage] = field(default_factory=dict)
+    structure: StructureMessage | None = None
+    stop: StopMessage | None = None
+
+
+class FormationAgent:
+    """One robot's agent process: inbox, link, safety, controller, and what it publishes.
+
+    Args:
+        config: the formation's configuration (the same file as the bridge's).
+        robot_id: this agent's robot.
+        platform: its robot's link.
+        bus: the Zenoh session.
+    """
+
+    def __init__(self, config: Config, robot_id: str, platform: Platform, bus: Bus) -> None:
+        if robot_id not in {r.robot_id for r in config.robots}:
+            known = ", ".join(r.robot_id for r in config.robots)
+            raise ConfigError(config.source, [f"--robot {robot_id}: no such robot in the file (robots: {known})"])
+        self.config = config
+        self.robot_id = robot_id
+        self.platform = platform
+        self.bus = bus
+        self.keys = KeySpace(config.distributed.name)
+        self.period = config.control_period
+        self.max_age = config.distributed.claim_max_age * self.period
+        self.params = config.controller
+        self.robots = [r.robot_id for r in config.robots]
+        self.agent: RobotAgent | None = None
+        self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, list(config.obstacles))
+        self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._link_event)
+        self.skew = SkewTracker(config.distributed.skew_bound)
+        self.inbox = _Inbox()
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._next_battery = 0.0
+        self.steps = 0
+
+    # ------------------------------------------------------------------ what comes in (Zenoh threads)
+
+    def listen(self) -> None:
+        """Subscribe to the poses, the structure, the claims and the stop."""
+        self.bus.subscribe(self.keys.pose(), self._take)
+        self.bus.subscribe(self.keys.structure, self._take)
+        self.bus.subscribe(self.keys.claim(), self._take)
+        self.bus.subscribe(self.keys.stop, self._take)
+
+    def _take(self, message: Message, received: float) -> None:
+        sender = "the bridge"
+        with self._lock:
+            if isinstance(message, PoseMessage):
+                self.inbox.poses[message.robot] = message
+            elif isinstance(message, ClaimMessage):
+                if message.robot == self.robot_id:
+                    return
+                self.inbox.claims[message.robot] = message
+                sender = f"agent {message.robot}"
+            elif isinstance(message, StructureMessage):
+                self.inbox.structure = message
+            elif isinstance(message, StopMessage):
+                self.inbox.stop = message
+        if isinstance(message, (StructureMessage, StopMessage)):
+            self._wake.set()
+        stamp = getattr(message, "stamp", received)
+        report = self.skew.note(sender, stamp, received)
+        if report:
+            self.event(report)
+
+    def stop_requested(self) -> str:
+        """Why to stop ('' to go on)."""
+        stop = self.inbox.stop
+        return f"stop: {stop.reason}" if stop is not None else ""
+
+    def request_stop(self, reason: str) -> None:
+        """Stop at once (from a signal handler or a test)."""
+        with self._lock:
+            self.inbox.stop = StopMessage(time.time(), reason)
+        self._wake.set()
+
+    # ------------------------------------------------------------------ what goes out
+
+    def event(self, what: str) -> None:
+        log.warning("robot %s: %s", self.robot_id, what)
+        self.bus.put(self.keys.event, EventMessage(self.robot_id, time.time(), what))
+
+    def _link_event(self, t: float, robot: str, what: str) -> None:
+        self.event(what)
+
+    def _publish_state(self, t: float, mode: str, fields: dict[str, Any]) -> None:
+        if self.agent is not None:
+            fields.setdefault("priority", self.agent.priority)
+            fields.setdefault("switches", self.agent.switches)
+        self.bus.put(self.keys.state(self.robot_id), StateMessage(self.robot_id, t, time.time(), mode, fields))
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self) -> str:
+        """Step until a stop; stop the robot; return why it ended."""
+        while True:
+            self._wake.wait(self.period)
+            self._wake.clear()
+            reason = self.stop_requested()
+            if reason:
+                break
+            self.step(time.time())
+        self._halt(self._t(), reason)
+        return reason
+
+    def _t(self) -> float:
+        structure = self.inbox.structure
+        return structure.t if structure is not None else 0.0
+
+    def _halt(self, t: float, reason: str) -> None:
+        """Stop the robot now (the link's own stop), say why in the state."""
+        fields: dict[str, Any] = {"v": 0.0, "omega": 0.0, "safety": reason}
+        if self.robot_id not in self.links.failed:
+            try:
+                self.platform.driver(self.robot_id).stop()
+                fields.update(left=0, right=0)
+            except KheperaError as error:
+                log.error("robot %s: could not send stop: %s", self.robot_id, error)
+        self._publish_state(t, "stopped", fields)
+
+    def step(self, now: float) -> None:
+        """One control period at ``now`` (s, wall clock): claim, decide, check, send, publish."""
+        self.steps += 1
+        with self._lock:
+            structure = self.inbox.structure
+            poses = dict(self.inbox.poses)
+            claims = dict(self.inbox.claims)
+        self.links.retry_due(now)
+        waiting = self._waiting(structure, now)
+        if waiting:
+            self._send(self._t(), 0.0, 0.0, {"mode": "stopped", "safety": waiting})
+            return
+        assert structure is not None
+        own = poses.get(self.robot_id)
+        agent = self._agent(structure.priorities[self.robot_id])
+        others_ids = [rid for rid in structure.priorities if rid != self.robot_id]
+        fresh, out = split_claims(claims, others_ids, now, self.max_age)
+        decided: AgentOutput | None = None
+        if own is not None:
+            claim = agent.claim(own.x, own.y, structure.nodes)
+            self.bus.put(
+                self.keys.claim(self.robot_id),
+                ClaimMessage(
+                    self.robot_id, claim.priority, claim.sorted_distances, claim.current_node, structure.t, now
+                ),
+            )
+            others = self._perceived(poses, fresh, out)
+            obstacles = list(self.config.obstacles)
+            decided = agent.step(
+                (own.x, own.y, own.theta), structure.nodes, obstacles, others, [claim, *(c.claim() for c in fresh)]
+            )
+        self._act(structure.t, now, own, decided, poses, out)
+
+    def _waiting(self, structure: StructureMessage | None, now: float) -> str:
+        """Why this robot must stand still before deciding anything ('' when it may go on)."""
+        if self.robot_id in self.links.failed:
+            return f"link failed: {self.links.failed[self.robot_id]}"
+        if structure is None:
+            return "waiting for the bridge's structure"
+        age = message_age(structure.stamp, now)
+        if age > self.max_age:
+            return f"structure {age * 1000:.0f} ms old: the bridge is silent"
+        if self.robot_id not in structure.priorities:
+            return "waiting to be admitted by the bridge"
+        return ""
+
+    def _agent(self, priority: int) -> RobotAgent:
+        """The controller, anew when the bridge (re)admits this robot with another priority (a newcomer)."""
+        if self.agent is None or self.agent.priority != priority:
+            if self.agent is not None:
+                self.event(f"readmitted with priority {priority}")
+            self.agent = RobotAgent(
+                self.robot_id,
+                priority,
+                self.params,
+                wheel_max=self.platform.driver(self.robot_id).profile.max_wheel_speed,
+                period=self.period,
+                assignment=self.config.assignment,
+                geometry=self.config.geometry,
+            )
+        return self.agent
+
+    def _perceived(
+        self, poses: dict[str, PoseMessage], fresh: list[ClaimMessage], out: list[str]
+    ) -> list[PerceivedRobot]:
+        """The other robots as the controller sees them; a robot that is out gets way and 2 δ more room."""
+        ranks = {c.robot: c.priority for c in fresh}
+        room = self.params.robot_radius + 2 * self.params.delta
+        return [
+            PerceivedRobot(rid, pose.x, pose.y, ranks[rid])
+            if rid in ranks
+            else PerceivedRobot(rid, pose.x, pose.y, 0, room)
+            for rid, pose in poses.items()
+            if rid != self.robot_id and rid in self.robots and not math.isnan(pose.x)
+        ]
+
+    def _act(
+        self,
+        t: float,
+        now: float,
+        own: PoseMessage | None,
+        decided: AgentOutput | None,
+        poses: dict[str, PoseMessage],
+        out: list[str],
+    ) -> None:
+        """The safety check on the decision, then the command to the robot and the state to the bridge."""
+        pose = None if own is None else Pose(own.x, own.y, own.theta, own.stamp)
+        others_xy = [(p.x, p.y) for rid, p in poses.items() if rid != self.robot_id and rid not in out]
+        reason = self.safety.check(self.robot_id, pose, now, decided.v if decided else 0.0, others_xy, self.period)
+        fields: dict[str, Any] = {"mode": "stopped", "safety": reason}
+        v = omega = 0.0
+        if decided is not None:
+            fields.update(node=decided.node, node_x=decided.node_x, node_y=decided.node_y, d=decided.d)
+            fields.update(V=decided.lyapunov)
+            if not reason:
+                fields.update(mode=decided.mode, obstacle=decided.obstacle)
+                v, omega = decided.v, decided.omega
+        if pose is not None:
+            fields.update(x=pose.x, y=pose.y, theta=pose.theta)
+        self._send(t, v, omega, fields)
+
+    def _send(self, t: float, v: float, omega: float, fields: dict[str, Any]) -> None:
+        """(v, ω) to the robot, its battery when due; the state out. A link error fails the link."""
+        mode = fields.pop("mode")
+        fields.update(v=v, omega=omega)
+        if self.robot_id not in self.links.failed:
+            try:
+                driver = self.platform.driver(self.robot_id)
+                raw = driver.set_velocity(v, omega)
+                fields.update(left=raw.left, right=raw.right)
+                self._battery(driver)
+            except KheperaError as error:
+                self.links.fail(self.robot_id, t, error)
+                fields.update(safety=f"link failed: {error}")
+                mode = "stopped"
+        self._publish_state(t, mode, fields)
+
+    def _battery(self, driver: Khepera3) -> None:
+        """Read the battery when due; a confirmed low battery stops the robot for good (an event)."""
+        now = time.monotonic()
+        if now < self._next_battery:
+            return
+        before = self.safety.latched(self.robot_id)
+        if self.safety.record_battery(self.robot_id, driver.battery_reading("voltage")) and not before:
+            self.event(self.safety.latched(self.robot_id))
+        suspect = self.safety.battery_suspect(self.robot_id)
+        self._next_battery = now + (self.period if suspect else self.config.safety.battery_period)

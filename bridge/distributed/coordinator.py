@@ -1,0 +1,356 @@
+"""The bridge's side of ``--agents zenoh``: poses and the structure out, the agents' states in, one run.
+
+Every control period (real time) the :class:`Coordinator` samples the poses, publishes each
+robot's pose and the virtual structure (active nodes, and the priorities of the robots admitted
+to the formation), and logs one row per robot from the latest state its agent published, into
+the same :class:`bridge.runlog.RunLog` rows and :class:`bridge.runlog.SummaryBuilder` summary as
+the in-process runtime, with :class:`bridge.watch.Watch` on top. Clearances and collisions are
+counted on the ground truth.
+
+Admission: a robot is admitted once its ``start_time`` has come and its agent has been heard
+(a state no older than ``distributed.claim_max_age`` periods), with its configured priority the
+first time. An admitted robot whose agent falls silent that long is out (its robot is in the
+summary's ``failed_robots`` while it is); when it is heard again it is readmitted with the lowest
+priority (a newcomer, as the paper's fourth robot). A ``stop`` published by anyone
+(``formation-bridge stop --zenoh``) ends the run. At the end the coordinator publishes a stop,
+waits for the agents it started to exit, and ends them if they do not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..config import Config
+from ..control.formation import Formation
+from ..control.pose import Pose
+from ..runlog import RunLog, SummaryBuilder
+from ..watch import Watch
+from .errors import DistributedError
+from .keys import EventMessage, KeySpace, Message, PoseMessage, StateMessage, StopMessage, StructureMessage
+from .lab import TcpLab, free_port
+from .transport import Bus
+
+__all__ = ["STOP_REPEATS", "AgentProcesses", "Coordinator", "run_mock"]
+
+log = logging.getLogger(__name__)
+
+STOP_REPEATS = 3
+"""A stop is published this many times, a period apart (a lossy network may drop one)."""
+EXIT_WAIT = 3.0
+"""s the coordinator waits for its agent processes to exit after the stop, before SIGTERM, then SIGKILL."""
+ROW_FIELDS = ("x", "y", "theta", "node", "node_x", "node_y", "obstacle", "d", "V", "v", "omega", "left", "right")
+
+
+class AgentProcesses:
+    """``formation-agent`` processes started by the bridge, one per robot, on this host.
+
+    Args:
+        config_path: the configuration file every agent reads.
+        ports: robot id → the link its agent opens.
+        connect: the Zenoh endpoint the agents connect to.
+    """
+
+    def __init__(self, config_path: Path, ports: dict[str, str], connect: str) -> None:
+        self.config_path = config_path.resolve()
+        self.ports = dict(ports)
+        self.connect = connect
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        package_root = str(Path(__file__).resolve().parents[2])  # the children run this very product
+        self._env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])),
+        }
+
+    def command(self, robot_id: str) -> list[str]:
+        """The command line of ``robot_id``'s agent (what a user runs on another host, with its own port)."""
+        return [
+            sys.executable,
+            "-m",
+            "bridge.distributed.cli",
+            "--robot",
+            robot_id,
+            "--config",
+            str(self.config_path),
+            "--port",
+            self.ports[robot_id],
+            "--connect",
+            self.connect,
+        ]
+
+    def start(self, robot_id: str) -> None:
+        """Start (or restart) ``robot_id``'s agent, in a session of its own (a Ctrl-C reaches the bridge only)."""
+        self.processes[robot_id] = subprocess.Popen(
+            self.command(robot_id), stdout=subprocess.DEVNULL, env=self._env, start_new_session=True
+        )
+
+    def start_all(self) -> None:
+        for robot_id in self.ports:
+            self.start(robot_id)
+
+    def kill(self, robot_id: str) -> None:
+        """SIGKILL ``robot_id``'s agent (a crash: nothing of it runs any more) and reap it."""
+        process = self.processes[robot_id]
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+
+    def alive(self, robot_id: str) -> bool:
+        process = self.processes.get(robot_id)
+        return process is not None and process.poll() is None
+
+    def wait_all(self, timeout: float) -> dict[str, int | None]:
+        """Wait up to ``timeout`` s for every agent to exit; then SIGTERM, then SIGKILL; robot id → exit status."""
+        deadline = time.monotonic() + timeout
+        for process in self.processes.values():
+            try:
+                process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                process.terminate()
+        for robot_id, process in self.processes.items():
+            try:
+                process.wait(1.0)
+            except subprocess.TimeoutExpired:
+                log.warning("agent of robot %s (pid %d) did not exit: killed", robot_id, process.pid)
+                process.kill()
+                process.wait()
+        return {robot_id: process.returncode for robot_id, process in self.processes.items()}
+
+
+class Coordinator:
+    """The bridge's loop over agent processes.
+
+    Args:
+        config: the configuration every agent reads too.
+        lab: the emulated robots (ground truth and noisy poses).
+        bus: the bridge's Zenoh session (a router the agents connect to).
+        run_log: where the rows go.
+    """
+
+    def __init__(self, config: Config, lab: TcpLab, bus: Bus, run_log: RunLog) -> None:
+        self.config = config
+        self.lab = lab
+        self.bus = bus
+        self.run_log = run_log
+        self.keys = KeySpace(config.distributed.name)
+        self.formation = Formation(config.formation.trajectory, config.formation.nodes)
+        self.period = config.control_period
+        self.max_age = config.distributed.claim_max_age * self.period
+        self.robots = {r.robot_id: r for r in config.robots}
+        self.priorities: dict[str, int] = {}
+        """The admitted robots and their ranks, as published in the structure."""
+        self.ever: set[str] = set()
+        self.failed: dict[str, str] = {}
+        self.events: list[dict[str, Any]] = []
+        self.summary = SummaryBuilder()
+        self.watch = Watch(config.watch)
+        self.states: dict[str, tuple[StateMessage, float]] = {}
+        """Robot id → its latest state and when it was received (s, wall clock)."""
+        self.stop: StopMessage | None = None
+        self.agents: AgentProcesses | None = None
+        """The agent processes the bridge started (None when they run elsewhere)."""
+        self.t = 0.0
+        self._lock = threading.Lock()
+        self._start = 0.0
+
+    def listen(self) -> None:
+        self.bus.subscribe(self.keys.state(), self._take)
+        self.bus.subscribe(self.keys.event, self._take)
+        self.bus.subscribe(self.keys.stop, self._take)
+
+    def _take(self, message: Message, received: float) -> None:
+        with self._lock:
+            if isinstance(message, StateMessage) and message.robot in self.robots:
+                self.states[message.robot] = (message, received)
+            elif isinstance(message, EventMessage):
+                self._event(self.t, message.robot, message.event)
+            elif isinstance(message, StopMessage) and self.stop is None:
+                self.stop = message
+
+    def _event(self, t: float, robot: str, what: str) -> None:
+        log.warning("t=%.2f s robot %s: %s", t, robot, what)
+        self.events.append({"t": round(t, 3), "robot": robot, "event": what})
+
+    def wait_for_agents(self, timeout: float, alive: Any = None) -> None:
+        """Wait until every robot's agent has published a state; raise :class:`DistributedError` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                missing = sorted(set(self.robots) - set(self.states))
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise DistributedError(
+                    f"no word within {timeout:.0f} s from the agents of robots {', '.join(missing)} "
+                    f"(key {self.keys.state()}): check that each formation-agent runs and connects to the bridge"
+                )
+            time.sleep(0.05)
+
+    def run(self, duration: float, on_step: Any = None) -> dict[str, Any]:
+        """Run for ``duration`` s on the real clock (or until a stop is published); the summary.
+
+        ``on_step(coordinator, t)`` is called after each step (tests inject faults with it).
+        """
+        start = time.monotonic()
+        self._start = time.time()
+        reason = "duration reached"
+        step = 0
+        try:
+            while step * self.period <= duration + 1e-9:
+                self.t = step * self.period
+                lateness = time.monotonic() - (start + self.t)
+                if lateness < 0:
+                    time.sleep(-lateness)
+                elif lateness > self.period:
+                    self.summary.overruns["compute"] += 1
+                if self.stop is not None:
+                    reason = f"stop published: {self.stop.reason}"
+                    break
+                self._step(self.t, time.monotonic() - start)
+                if on_step is not None:
+                    on_step(self, self.t)
+                step += 1
+        except KeyboardInterrupt:
+            reason = "interrupted (SIGINT)"
+        self._stop_all(reason)
+        stuck = {rid: self.watch.stuck_time(rid, self.t) for rid in self.robots}
+        extra = {"failed_robots": dict(self.failed), "events": self.events, "agents": "zenoh"}
+        return self.summary.build(self.t, reason, extra, stuck)
+
+    def _admit(self, t: float, now: float) -> None:
+        """Admit robots whose agents are heard and whose time has come; put out those gone silent."""
+        for rid, robot in self.robots.items():
+            state = self.states.get(rid)
+            heard = state is not None and now - state[1] <= self.max_age
+            if rid in self.priorities and not heard:
+                del self.priorities[rid]
+                age = "never heard" if state is None else f"no state for {(now - state[1]) * 1000:.0f} ms"
+                self.failed[rid] = f"agent out ({age})"
+                self._event(t, rid, f"agent out, leaving the formation: {age}")
+            elif rid not in self.priorities and heard and t >= robot.start_time:
+                if rid in self.ever:
+                    rank = max([*self.priorities.values(), *(r.priority for r in self.robots.values())]) + 1
+                    self._event(t, rid, f"agent back; rejoining with priority {rank}")
+                else:
+                    rank = robot.priority
+                self.priorities[rid] = rank
+                self.ever.add(rid)
+                self.failed.pop(rid, None)
+
+    def _step(self, t: float, t_actual: float) -> None:
+        now = time.time()
+        with self._lock:
+            self._admit(t, now)
+            states = dict(self.states)
+        truth, poses = self.lab.sample()
+        for rid, pose in poses.items():
+            self.bus.put(self.keys.pose(rid), PoseMessage(rid, pose.x, pose.y, pose.theta, pose.stamp))
+        nodes = self.formation.active_nodes(t)
+        self.bus.put(self.keys.structure, StructureMessage(t, now, nodes, dict(self.priorities)))
+        rows = []
+        for rid, robot in self.robots.items():
+            if t < robot.start_time:
+                continue
+            self.summary.robot(rid, robot.start_time)
+            rows.append(self._row(rid, t, t_actual, states.get(rid), now, truth))
+        self.summary.record_clearances(
+            {
+                rid: (truth[rid].x, truth[rid].y)
+                for rid in self.robots
+                if rid in truth and t >= self.robots[rid].start_time
+            },
+            list(self.config.obstacles),
+            self.config.controller.robot_radius,
+        )
+        self.summary.steps += 1
+        self.summary.record_rows(rows, self.period)
+        for row in rows:
+            for what in self.watch.step(
+                row["robot"], t, row.get("node"), row.get("d", math.nan), row["mode"], row.get("obstacle") or ""
+            ):
+                self._event(t, row["robot"], what)
+        self.run_log.write_step(rows)
+
+    def _row(
+        self,
+        rid: str,
+        t: float,
+        t_actual: float,
+        state: tuple[StateMessage, float] | None,
+        now: float,
+        truth: dict[str, Pose],
+    ) -> dict[str, Any]:
+        """The log row of ``rid`` at ``t``: its agent's latest state, or why there is none."""
+        row: dict[str, Any] = {"t": t, "t_actual": t_actual, "robot": rid}
+        if rid in self.failed or state is None or now - state[1] > self.max_age:
+            row.update(mode="stopped", safety=self.failed.get(rid, "agent not heard"))
+        else:
+            message = state[0]
+            row["mode"] = message.mode
+            row.update({k: v for k, v in message.fields.items() if k in ROW_FIELDS and v is not None})
+            row["safety"] = message.fields.get("safety", "")
+            if rid not in self.priorities:
+                row.update(mode="stopped", safety=row["safety"] or "not admitted yet")
+        if rid in truth:
+            row.update(x_true=truth[rid].x, y_true=truth[rid].y, theta_true=truth[rid].theta)
+        return row
+
+    def publish_stop(self, reason: str) -> None:
+        """Publish a stop every agent obeys, :data:`STOP_REPEATS` times a period apart."""
+        for index in range(STOP_REPEATS):
+            self.bus.put(self.keys.stop, StopMessage(time.time(), reason))
+            if index < STOP_REPEATS - 1:
+                time.sleep(self.period)
+
+    def _stop_all(self, reason: str) -> None:
+        """The stop out, and a last ``stopped`` row per robot."""
+        self.publish_stop(reason)
+        truth, _ = self.lab.sample()
+        rows = []
+        for rid, robot in self.robots.items():
+            if self.t < robot.start_time:
+                continue
+            row: dict[str, Any] = {"t": self.t, "t_actual": self.t, "robot": rid, "mode": "stopped"}
+            row.update(v=0.0, omega=0.0, d=math.nan)
+            if rid in truth:
+                row.update(x_true=truth[rid].x, y_true=truth[rid].y, theta_true=truth[rid].theta)
+            rows.append(row)
+        self.run_log.write_step(rows)
+
+
+def run_mock(
+    config: Config, config_path: Path, run_log: RunLog, duration: float, *, on_step: Any = None
+) -> tuple[dict[str, Any], AgentProcesses]:
+    """``config``'s scenario with every agent as its own ``formation-agent`` process, in real time.
+
+    The robots are emulated (:class:`TcpLab`); the bridge is a Zenoh router on a free local port;
+    one agent process per robot connects to it. Returns the summary and the agent processes
+    (their exit statuses). Raises :class:`DistributedError` when an agent does not report in time.
+    """
+    distributed = config.distributed
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        TcpLab(config) as lab,
+        Bus("router", listen=(endpoint,), delay=distributed.delay, loss=distributed.loss, seed=distributed.seed) as bus,
+    ):
+        coordinator = Coordinator(config, lab, bus, run_log)
+        coordinator.listen()
+        agents = AgentProcesses(config_path, lab.ports, endpoint)
+        coordinator.agents = agents
+        agents.start_all()
+        try:
+            coordinator.wait_for_agents(distributed.start_timeout)
+            summary = coordinator.run(duration, on_step)
+        finally:
+            statuses = agents.wait_all(EXIT_WAIT)
+        summary["agent_exit_status"] = statuses
+        summary["messages"] = dataclasses.asdict(bus.stats)
+        return summary, agents
