@@ -6,6 +6,8 @@ formation-bridge --config lab.yaml --port 1=/dev/ttyUSB0 --port 2=/dev/rfcomm0
 formation-bridge --config lab.yaml --rehearse            # the same real run against the lab, emulated
 formation-bridge plot runs/20261214-101500-lab/
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
+formation-bridge --mock --realtime --agents zenoh        # one formation-agent process per robot (docs/distributed.md)
+formation-bridge stop --zenoh --connect tcp/HOST:7447     # every agent stops at once
 
 Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``). The last
 line printed is the summary's verdict: ``OK``, or ``FAILED:`` and what failed. Exit status: 0 when
@@ -30,6 +32,7 @@ from typing import Any
 from khepera import Khepera3, KheperaError
 
 from .config import Config, ConfigError, check_duration, load_config
+from .distributed.errors import DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
@@ -71,6 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="real run against the configuration's lab emulated in real time (robots on ptys, an MJPEG camera)",
     )
+    parser.add_argument(
+        "--agents",
+        choices=("inprocess", "zenoh"),
+        default="inprocess",
+        help="inprocess (default): every agent in this process; zenoh: one formation-agent process per robot "
+        "over Zenoh (docs/distributed.md; needs --mock --realtime for now)",
+    )
+    parser.add_argument("--realtime", action="store_true", help="mock: emulated robots on the real clock")
     parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
     parser.add_argument("--camera-source", metavar="FILE", help="recorded video standing in for the camera")
     parser.add_argument(
@@ -151,7 +162,7 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     except (ConfigError, OutputError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2
-    except (KheperaError, RehearsalError) as error:
+    except (KheperaError, RehearsalError, DistributedError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 1
 
@@ -176,6 +187,12 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--rehearse is the real path against an emulated lab; --mock is the virtual-clock one: choose one"
     if args.rehearse and args.port:
         return "--port is for real robots; --rehearse opens the emulated robots' ptys itself"
+    if args.agents == "zenoh" and not (args.mock and args.realtime):
+        return "--agents zenoh runs on emulated robots in real time for now: add --mock --realtime"
+    if args.realtime and args.agents != "zenoh":
+        return "--realtime is for --agents zenoh (the in-process mock runs on a virtual clock)"
+    if args.agents == "zenoh" and (args.camera or args.speed_scale != 1):
+        return "--agents zenoh takes neither --camera nor --speed-scale (every agent reads the file as it is)"
     return ""
 
 
@@ -205,6 +222,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     plot = None if args.plot is None else ("" if args.plot is True else args.plot)
     name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
+    if args.agents == "zenoh":
+        from .distributed.coordinator import run_in_folder
+
+        return _finish(config, out, run_in_folder(config, source, duration, out, argv))
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:
@@ -433,8 +454,24 @@ def _plot_main(argv: list[str]) -> int:
 
 def _stop_main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="formation-bridge stop", description="Stop robots left moving.")
-    parser.add_argument("ports", nargs="+", help="serial devices or URLs")
+    parser.add_argument("ports", nargs="*", help="serial devices or URLs")
+    parser.add_argument("--zenoh", action="store_true", help="publish a stop every formation-agent obeys at once")
+    parser.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="with --zenoh: tcp/HOST:7447"
+    )
+    parser.add_argument("--config", metavar="FILE.yaml", help="with --zenoh: the formation's name and endpoints")
     args = parser.parse_args(argv)
+    if args.zenoh:
+        from .distributed.coordinator import publish_stop
+
+        try:
+            print(publish_stop(args.config, args.connect))
+        except (ConfigError, DistributedError) as error:
+            print(f"formation-bridge stop: {error}", file=sys.stderr)
+            return 2
+        return 0
+    if not args.ports:
+        parser.error("give the robots' ports, or --zenoh")
     status = 0
     for port in args.ports:
         try:

@@ -4,7 +4,7 @@ formation-agent --robot 2 --config lab.yaml --port /dev/ttyUSB1 --connect tcp/BR
 
 Prints ``ready`` (flushed) once its link and its Zenoh session are open; runs until a stop is
 published (``formation-bridge stop --zenoh``), SIGINT, SIGTERM or SIGHUP, then stops the robot.
-Exit status: 0 stopped, 1 the link did not open, 2 bad input (configuration, robot, endpoint).
+Exit status: 0 stopped, 1 the link or the session did not open, 2 bad input (configuration, robot, endpoint).
 """
 
 from __future__ import annotations
@@ -85,10 +85,11 @@ def main(argv: list[str] | None = None) -> int:
                 delay=distributed.delay,
                 loss=distributed.loss,
                 seed=distributed.seed + sum(map(ord, args.robot)),
+                connect_timeout=distributed.start_timeout,
             )
         except DistributedError as error:
             print(f"formation-agent: {error}", file=sys.stderr)
-            return 2
+            return 1
         with bus:
             agent = FormationAgent(config, args.robot, platform, bus)
             for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):

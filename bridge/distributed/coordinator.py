@@ -30,9 +30,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..config import Config
+from ..config import Config, load_config
+from ..config.distributed import DistributedConfig
 from ..control.formation import Formation
 from ..control.pose import Pose
+from ..runfolder import RunFolder
 from ..runlog import RunLog, SummaryBuilder
 from ..watch import Watch
 from .errors import DistributedError
@@ -40,7 +42,7 @@ from .keys import EventMessage, KeySpace, Message, PoseMessage, StateMessage, St
 from .lab import TcpLab, free_port
 from .transport import Bus
 
-__all__ = ["STOP_REPEATS", "AgentProcesses", "Coordinator", "run_mock"]
+__all__ = ["STOP_REPEATS", "AgentProcesses", "Coordinator", "publish_stop", "run_in_folder", "run_mock"]
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +159,8 @@ class Coordinator:
         self.stop: StopMessage | None = None
         self.agents: AgentProcesses | None = None
         """The agent processes the bridge started (None when they run elsewhere)."""
+        self.endpoint = ""
+        """The Zenoh endpoint the bridge listens on."""
         self.t = 0.0
         self._lock = threading.Lock()
         self._start = 0.0
@@ -344,7 +348,7 @@ def run_mock(
         coordinator = Coordinator(config, lab, bus, run_log)
         coordinator.listen()
         agents = AgentProcesses(config_path, lab.ports, endpoint)
-        coordinator.agents = agents
+        coordinator.agents, coordinator.endpoint = agents, endpoint
         agents.start_all()
         try:
             coordinator.wait_for_agents(distributed.start_timeout)
@@ -354,3 +358,32 @@ def run_mock(
         summary["agent_exit_status"] = statuses
         summary["messages"] = dataclasses.asdict(bus.stats)
         return summary, agents
+
+
+def run_in_folder(config: Config, source: Path, duration: float, out: RunFolder, argv: list[str]) -> dict[str, Any]:
+    """``formation-bridge --agents zenoh --mock --realtime``: :func:`run_mock` into the run folder ``out``."""
+    out.write_config(source, {"duration": duration, "agents": "zenoh"}, argv)
+    run_log = RunLog(out.log)
+    try:
+        summary, _ = run_mock(config, source, run_log, duration)
+    finally:
+        run_log.close()
+    return summary
+
+
+STOP_SETTLE = 0.3
+"""s a stopping session waits after it opens, for the agents' subscriptions to reach it."""
+
+
+def publish_stop(config_path: str | None, connect: list[str]) -> str:
+    """``formation-bridge stop --zenoh``: publish a stop to the formation of ``config_path`` (else the
+    default name) through ``connect`` (else the file's ``distributed.connect``); what was done."""
+    distributed = load_config(config_path).distributed if config_path else DistributedConfig()
+    endpoints = tuple(connect) or distributed.connect
+    keys = KeySpace(distributed.name)
+    with Bus("client", connect=endpoints, connect_timeout=5.0) as bus:
+        time.sleep(STOP_SETTLE)
+        for _ in range(STOP_REPEATS):
+            bus.put(keys.stop, StopMessage(time.time(), "stop published by formation-bridge stop --zenoh"))
+            time.sleep(0.02)
+    return f"stop published on {keys.stop} through {', '.join(endpoints)}"

@@ -26,8 +26,8 @@ nominal time (s since the run's start, the structure's clock).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 

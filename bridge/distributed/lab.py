@@ -19,6 +19,7 @@ import time
 
 import sim
 from khepera.clock import RealClock
+from khepera.protocol import encode_set_speed
 from sim.servers import TcpServer
 
 from ..config import Config, ConfigError
@@ -31,8 +32,8 @@ log = logging.getLogger(__name__)
 
 BAUDRATE = 115200
 """bit/s: the modelled line speed of every emulated robot's link."""
-STOP_LINE = b"D,0,0"
-"""The firmware command the link watchdog sends when the host goes away (speed mode, both wheels 0)."""
+STOP_LINE = encode_set_speed(0, 0)
+"""The firmware command the link watchdog executes when the host goes away (speed mode, both wheels 0)."""
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -48,8 +49,9 @@ class _WatchdogTcpServer(TcpServer):
     def _lost(self) -> None:
         served = self._client is not None
         super()._lost()
-        if served:
-            self.robot.firmware.handle(STOP_LINE)
+        if served and self.robot.firmware.handle(STOP_LINE).startswith(b"$"):
+            log.error("robot %s: the link watchdog's stop was refused", self.robot.robot_id)
+        elif served:
             log.info("robot %s: host gone, motors stopped by the link watchdog", self.robot.robot_id)
 
 

@@ -49,15 +49,19 @@ class BusStats:
     bad: int = 0
 
 
-def session_config(mode: str, listen: tuple[str, ...], connect: tuple[str, ...]) -> zenoh.Config:
-    """A Zenoh configuration: ``mode`` (router, peer, client), its endpoints, no multicast scouting."""
+def session_config(
+    mode: str, listen: tuple[str, ...], connect: tuple[str, ...], connect_timeout: float = 10.0
+) -> zenoh.Config:
+    """A Zenoh configuration: ``mode`` (router, peer, client), its endpoints, no multicast scouting;
+    opening fails when no ``connect`` endpoint answers within ``connect_timeout`` s."""
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if mode == "client":
-        config.insert_json5("connect/timeout_ms", "-1")  # keep trying: the bridge may start after the agent
+    if connect:
+        config.insert_json5("connect/timeout_ms", str(int(connect_timeout * 1000)))
+        config.insert_json5("connect/exit_on_failure", "true")
     return config
 
 
@@ -70,6 +74,7 @@ class Bus:
         connect: endpoints to connect to.
         delay: s every message sent is held back (injected).
         loss: share of messages sent that are dropped (injected, seeded by ``seed``).
+        connect_timeout: s to wait for a ``connect`` endpoint to answer.
 
     Raises:
         DistributedError: Zenoh refused the configuration or an endpoint (a port in use).
@@ -84,9 +89,10 @@ class Bus:
         delay: float = 0.0,
         loss: float = 0.0,
         seed: int = 0,
+        connect_timeout: float = 10.0,
     ) -> None:
         try:
-            self.session = zenoh.open(session_config(mode, listen, connect))
+            self.session = zenoh.open(session_config(mode, listen, connect, connect_timeout))
         except zenoh.ZError as error:
             where = ", ".join([*(f"listen {e}" for e in listen), *(f"connect {e}" for e in connect)])
             raise DistributedError(f"cannot open a Zenoh {mode} session ({where}): {error}") from error

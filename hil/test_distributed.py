@@ -1,0 +1,136 @@
+"""Agents as processes over Zenoh, in real time (issue 15): a Fig. 6-like triangle of 3 robots.
+
+Each test runs ``bridge.distributed.coordinator.run_mock``, the code path of
+``formation-bridge --agents zenoh --mock --realtime``: one ``formation-agent`` process per robot,
+each on its emulated robot's TCP port, the bridge a Zenoh router on a free local port. The period
+is 50 ms (the paper's 20 ms leaves little room on a busy 2-core machine) and the runs are short:
+the three together take about a minute.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from bridge.config import load_config
+from bridge.distributed.coordinator import Coordinator, publish_stop, run_mock
+from bridge.runlog import RunLog
+
+SCENARIO: dict[str, Any] = {
+    "control_period": 0.05,
+    "duration": 14.0,
+    "arena": {"x_min": 0.0, "x_max": 3.2, "y_min": 0.0, "y_max": 2.0},
+    "robots": [{"id": "1", "priority": 1}, {"id": "2", "priority": 2}, {"id": "3", "priority": 3}],
+    "obstacles": [],
+    "formation": {
+        "assignment": "greedy",
+        "nodes": [
+            {"distance": 0.3, "angle": 0.0},
+            {"distance": 0.3, "angle": 1.5707963},
+            {"distance": 0.3, "angle": -1.5707963},
+        ],
+    },
+    "trajectory": {"type": "circle", "center": [1.6, 1.0], "radius": 0.6, "start_angle": -1.5707963, "speed": 0.042},
+    "controller": {"v_max": 0.15, "sigma": 0.10, "k1": 3.0, "mu": 3.0, "robot_radius": 0.065, "delta": 0.04},
+    "pose_source": "sim",
+    "simulation": {
+        "seed": 6,
+        "pose_noise": {"position": 0.002, "heading": 0.0087},
+        "random_initial_poses": {"region": [0.9, 2.3, 0.15, 0.9], "min_separation": 0.35},
+    },
+}
+CONVERGED = 0.03
+"""m: the largest final distance to the node of a converged robot (settled is 2 cm; a lossy run jitters)."""
+
+
+def run(tmp_path: Path, duration: float, on_step: Any = None, **distributed: Any) -> tuple[dict[str, Any], Path]:
+    path = tmp_path / "triangle.yaml"
+    path.write_text(yaml.safe_dump({**SCENARIO, "distributed": distributed}))
+    config = load_config(path, require_simulation=True)
+    run_log = RunLog(tmp_path / "run.csv")
+    try:
+        summary, _ = run_mock(config, path, run_log, duration, on_step=on_step)
+    finally:
+        run_log.close()
+    return summary, path
+
+
+def converged(summary: dict[str, Any]) -> dict[str, float]:
+    """Robot id → final distance to its node (m), for the robots that did not converge."""
+    return {
+        rid: stats["final_error"]
+        for rid, stats in summary["robots"].items()
+        if stats["final_error"] is None or stats["final_error"] > CONVERGED
+    }
+
+
+def wheels_stopped(coordinator: Coordinator) -> bool:
+    robots = coordinator.lab.world.robots.values()
+    return all(wheel.setpoint == 0 for robot in robots for wheel in robot.firmware.wheels)
+
+
+def test_the_triangle_converges_and_a_published_stop_halts_every_robot_within_one_period(tmp_path: Path) -> None:
+    latency: list[float] = []
+
+    def stop_from_another_terminal(coordinator: Coordinator, t: float) -> None:
+        if t < 12.0 or latency:
+            return
+        assert not wheels_stopped(coordinator)  # the robots are holding their moving nodes
+        publish_stop(str(tmp_path / "triangle.yaml"), [coordinator.endpoint])
+        published = time.monotonic()
+        while not wheels_stopped(coordinator) and time.monotonic() - published < 1.0:
+            time.sleep(0.002)
+        latency.append(time.monotonic() - published)
+
+    summary, _ = run(tmp_path, 14.0, stop_from_another_terminal)
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}
+    assert summary["end_reason"].startswith("stop published")
+    # the publishing session waits STOP_SETTLE before it publishes; the agents then stop their robots at once
+    assert latency and latency[0] <= SCENARIO["control_period"], f"robots stopped {latency[0] * 1000:.0f} ms after"
+    assert summary["agent_exit_status"] == {"1": 0, "2": 0, "3": 0}
+
+
+def test_the_triangle_converges_with_50_ms_delay_and_10_percent_loss_on_every_message(tmp_path: Path) -> None:
+    summary, _ = run(tmp_path, 14.0, delay=0.05, loss=0.1, seed=3)
+    assert summary["messages"]["dropped"] > 0
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+
+
+def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoins_as_a_newcomer(tmp_path: Path) -> None:
+    seen: dict[str, Any] = {}
+
+    def crash_and_restart(coordinator: Coordinator, t: float) -> None:
+        agents = coordinator.agents
+        assert agents is not None
+        robot = coordinator.lab.world.robot("3")
+        if "killed" not in seen and t >= 5.0:
+            agents.kill("3")
+            seen["killed"] = t
+        elif "killed" in seen and "still" not in seen and t >= seen["killed"] + 1.0:
+            seen["still"] = (robot.pose.x, robot.pose.y)
+        elif "still" in seen and "restarted" not in seen and t >= seen["killed"] + 2.5:
+            seen["moved_while_dead"] = math.dist(seen["still"], (robot.pose.x, robot.pose.y))
+            agents.start("3")
+            seen["restarted"] = t
+
+    summary, _ = run(tmp_path, 16.0, crash_and_restart)
+    events = [(e["robot"], e["event"]) for e in summary["events"]]
+    assert any(rid == "3" and what.startswith("agent out") for rid, what in events), events
+    assert ("3", "agent back; rejoining with priority 4") in events, events
+    assert seen["moved_while_dead"] < 0.005  # its motors stopped when its agent's connection went away
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+
+
+@pytest.mark.slow
+def test_the_triangle_holds_for_a_minute_with_delay_and_loss(tmp_path: Path) -> None:
+    summary, _ = run(tmp_path, 60.0, delay=0.05, loss=0.1, seed=5)
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}
