@@ -129,6 +129,23 @@ def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoin
     assert converged(summary) == {}, summary["events"]
 
 
+def test_a_partitioned_agent_stops_its_robot_and_rejoins_as_a_newcomer_when_the_network_heals(tmp_path: Path) -> None:
+    wheels: dict[float, bool] = {}
+
+    def look(coordinator: Coordinator, t: float) -> None:
+        robot = coordinator.lab.world.robot("2")
+        if 5.9 <= t <= 6.5:
+            wheels[t] = all(wheel.setpoint == 0 for wheel in robot.firmware.wheels)
+
+    summary, _ = run(tmp_path, 15.0, look, partitions={"2": [5.0, 7.0]})
+    events = [(e["robot"], e["event"]) for e in summary["events"]]
+    assert any(rid == "2" and what.startswith("agent out") for rid, what in events), events
+    assert ("2", "agent back; rejoining with priority 4") in events, events
+    assert wheels and all(wheels.values())  # stopped: its structure went stale
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+
+
 @pytest.mark.slow
 def test_the_triangle_holds_for_a_minute_with_delay_and_loss(tmp_path: Path) -> None:
     summary, _ = run(tmp_path, 60.0, delay=0.05, loss=0.1, seed=5)

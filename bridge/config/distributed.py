@@ -6,7 +6,7 @@ Every range is documented in docs/configuration.md (a test holds the two togethe
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from .checker import Bound, Checker, join
@@ -47,6 +47,8 @@ class DistributedConfig:
     """Share of messages dropped at random when sent (fault injection)."""
     seed: int = 0
     """Seed of the injected loss."""
+    partitions: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Robot id → (start, stop) s of nominal run time during which its agent hears and says nothing (injected)."""
 
 
 def _endpoints(c: Checker, value: Any, path: str) -> tuple[str, ...]:
@@ -57,8 +59,20 @@ def _endpoints(c: Checker, value: Any, path: str) -> tuple[str, ...]:
     return tuple(str(item) for item in items)
 
 
-def parse_distributed(c: Checker, data: Any) -> DistributedConfig:
-    """The section; absent keys keep the :class:`DistributedConfig` defaults."""
+def _partitions(c: Checker, value: Any, robot_ids: list[str]) -> dict[str, tuple[float, float]]:
+    path = "distributed.partitions"
+    partitions = {}
+    for robot_id, span in c.by_robot(value, path, robot_ids).items():
+        before = c.count
+        start, stop = c.point(span, join(path, robot_id))
+        if c.count == before and not 0 <= start < stop:
+            c.fail(join(path, robot_id), "[start, stop] s with 0 <= start < stop", span)
+        partitions[robot_id] = (start, stop)
+    return partitions
+
+
+def parse_distributed(c: Checker, data: Any, robot_ids: list[str]) -> DistributedConfig:
+    """The section (``robot_ids``: the configured robots); absent keys keep the :class:`DistributedConfig` defaults."""
     d = c.section(data, "distributed", [f.name for f in fields(DistributedConfig)])
     values: dict[str, Any] = {}
     for key, bound in DISTRIBUTED_BOUNDS.items():
@@ -73,4 +87,6 @@ def parse_distributed(c: Checker, data: Any) -> DistributedConfig:
             values[key] = _endpoints(c, d[key], join("distributed", key))
     if "seed" in d:
         values["seed"] = c.integer(d["seed"], "distributed.seed", 0)
+    if "partitions" in d:
+        values["partitions"] = _partitions(c, d["partitions"], robot_ids)
     return DistributedConfig(**values)

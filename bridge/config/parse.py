@@ -64,7 +64,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
     values["safety"] = parse_safety(c, top.get("safety"))
     values["watch"] = parse_watch(c, top.get("watch"))
-    values["distributed"] = parse_distributed(c, top.get("distributed"))
+    values["distributed"] = parse_distributed(c, top.get("distributed"), [r.robot_id for r in values["robots"]])
     if "pose_source" in top:
         values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
     if "camera" in top:

@@ -138,6 +138,7 @@ class FormationAgent:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._next_battery = 0.0
+        self._partitioned = False
         self.steps = 0
 
     # ------------------------------------------------------------------ what comes in (Zenoh threads)
@@ -233,6 +234,7 @@ class FormationAgent:
             poses = dict(self.inbox.poses)
             claims = dict(self.inbox.claims)
         self.links.retry_due(now)
+        self._partition(structure, now)
         waiting = self._waiting(structure, now)
         if waiting:
             self._send(self._t(), 0.0, 0.0, {"mode": "stopped", "safety": waiting})
@@ -257,6 +259,15 @@ class FormationAgent:
                 (own.x, own.y, own.theta), structure.nodes, obstacles, others, [claim, *(c.claim() for c in fresh)]
             )
         self._act(structure.t, now, own, decided, poses, out)
+
+    def _partition(self, structure: StructureMessage | None, now: float) -> None:
+        """The injected partition of this agent (``distributed.partitions``), once its start time has come."""
+        span = self.config.distributed.partitions.get(self.robot_id)
+        if span is None or self._partitioned or structure is None or structure.t < span[0]:
+            return
+        self._partitioned = True
+        self.event(f"partitioned from the others for {span[1] - structure.t:.1f} s (injected)")
+        self.bus.partition(now + span[1] - structure.t)
 
     def _waiting(self, structure: StructureMessage | None, now: float) -> str:
         """Why this robot must stand still before deciding anything ('' when it may go on)."""

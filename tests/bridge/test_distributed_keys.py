@@ -1,0 +1,373 @@
+"""The distributed formation's key space, codecs, asynchrony rules, config section and agent logic (fast)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from bridge.config import ConfigError, load_config
+from bridge.config.distributed import DISTRIBUTED_BOUNDS, DistributedConfig
+from bridge.control.formation import TargetState
+from bridge.distributed import MessageError
+from bridge.distributed.agent import FormationAgent
+from bridge.distributed.keys import (
+    VERSION,
+    ClaimMessage,
+    EventMessage,
+    KeySpace,
+    PoseMessage,
+    StateMessage,
+    StopMessage,
+    StructureMessage,
+    decode,
+    encode,
+)
+from bridge.distributed.lab import free_port
+from bridge.distributed.timing import SkewTracker, message_age, split_claims
+from bridge.distributed.transport import Bus
+from bridge.mock import MockPlatform
+from bridge.scenarios import scenario_path
+
+KEYS = KeySpace("lab")
+NODES = {0: TargetState(1.0, 1.0, 0.5, 0.042, 0.07), 2: TargetState(0.7, 1.0, 0.5, 0.042, 0.07)}
+
+
+# ---------------------------------------------------------------------- key space and codecs
+
+
+def test_the_key_space_of_a_formation() -> None:
+    assert KEYS.pose("2") == "formation/lab/pose/2"
+    assert KEYS.pose() == "formation/lab/pose/*"
+    assert KEYS.structure == "formation/lab/structure"
+    assert KEYS.claim("2") == "formation/lab/claim/2"
+    assert KEYS.state("2") == "formation/lab/state/2"
+    assert (KEYS.event, KEYS.stop, KEYS.everything) == ("formation/lab/event", "formation/lab/stop", "formation/lab/**")
+
+
+@pytest.mark.parametrize("name", ["", "a/b", "a*", "two words", "x$"])
+def test_a_formation_name_that_would_break_the_key_space_is_refused(name: str) -> None:
+    with pytest.raises(ValueError, match="formation name"):
+        KeySpace(name)
+
+
+@pytest.mark.parametrize(
+    ("key", "message"),
+    [
+        (KEYS.pose("2"), PoseMessage("2", 1.25, 0.5, -3.1, 1765700000.125)),
+        (KEYS.structure, StructureMessage(12.5, 1765700000.5, NODES, {"1": 1, "2": 4})),
+        (KEYS.claim("2"), ClaimMessage("2", 2, ((2, 0.1), (0, 0.4)), 2, 12.5, 1765700000.5)),
+        (KEYS.claim("3"), ClaimMessage("3", 3, (), None, 0.0, 1765700000.5)),
+        (
+            KEYS.state("2"),
+            StateMessage("2", 12.5, 1765700000.5, "attract", {"x": 1.0, "node": 2, "d": 0.01, "safety": "", "left": 5}),
+        ),
+        (KEYS.event, EventMessage("2", 1765700000.5, "link failed")),
+        (KEYS.stop, StopMessage(1765700000.5, "end of the run")),
+    ],
+)
+def test_every_message_decodes_to_what_was_encoded(key: str, message: Any) -> None:
+    assert decode(key, encode(message)) == message
+
+
+def test_an_unknown_number_travels_as_null_and_comes_back_nan() -> None:
+    payload = encode(StateMessage("1", 0.0, 1.0, "stopped", {"d": math.nan}))
+    assert b'"d":null' in payload
+    decoded = decode(KEYS.state("1"), payload)
+    assert isinstance(decoded, StateMessage)
+    assert math.isnan(decoded.fields["d"])
+
+
+def test_messages_are_small_and_carry_their_version() -> None:
+    claim = encode(ClaimMessage("2", 2, ((2, 0.1), (0, 0.4), (1, 0.5), (3, 0.6)), 2, 12.5, 1765700000.5))
+    assert claim.startswith(b'{"ver":%d,' % VERSION)
+    assert len(claim) < 160
+
+
+@pytest.mark.parametrize(
+    ("key", "payload", "expected"),
+    [
+        (KEYS.pose("1"), b"\xff", "formation/lab/pose/1: not JSON"),
+        (KEYS.pose("1"), b"[1]", "expected a JSON object, got list"),
+        (KEYS.pose("1"), b'{"ver":2,"robot":"1"}', "version 2, this agent reads version 1"),
+        (KEYS.pose("1"), b'{"ver":1,"robot":"1","x":"far","y":0,"theta":0,"stamp":1}', "field 'x': expected a finite"),
+        (KEYS.pose("1"), b'{"ver":1,"robot":"2","x":0,"y":0,"theta":0,"stamp":1}', "the key names robot '1'"),
+        (KEYS.pose("1"), b'{"ver":1,"robot":"1","x":0,"y":0,"theta":0}', "field 'stamp': expected a finite number"),
+        (
+            KEYS.claim("1"),
+            b'{"ver":1,"robot":"1","priority":true,"distances":[]}',
+            "field 'priority': expected an integer",
+        ),
+        (KEYS.structure, b'{"ver":1,"t":0,"stamp":1,"nodes":[[0,1]],"priorities":{}}', "field 'nodes': expected"),
+        ("formation/lab/gossip", b'{"ver":1}', "not a key of the formation key space"),
+    ],
+)
+def test_a_bad_message_is_refused_naming_its_key_and_field(key: str, payload: bytes, expected: str) -> None:
+    with pytest.raises(MessageError, match=expected.replace("(", r"\(").replace("[", r"\[")):
+        decode(key, payload)
+
+
+# ---------------------------------------------------------------------- ages, claims that are out, skew
+
+
+def claim(robot: str, stamp: float) -> ClaimMessage:
+    return ClaimMessage(robot, int(robot), ((0, 0.1),), None, 0.0, stamp)
+
+
+def test_a_message_from_a_clock_ahead_is_just_sent() -> None:
+    assert message_age(100.2, 100.0) == 0.0
+    assert message_age(99.75, 100.0) == pytest.approx(0.25)
+
+
+def test_a_robot_whose_latest_claim_is_too_old_or_who_never_claimed_is_out() -> None:
+    claims = {"2": claim("2", 99.9), "3": claim("3", 99.8)}
+    fresh, out = split_claims(claims, ["2", "3", "4"], now=100.0, max_age=0.15)
+    assert [c.robot for c in fresh] == ["2"]
+    assert out == ["3", "4"]
+
+
+def test_a_clock_offset_within_the_bound_is_tolerated_and_beyond_it_reported_once() -> None:
+    skew = SkewTracker(bound=0.05)
+    assert skew.note("agent 2", stamp=10.0, received=10.03) == ""
+    report = skew.note("agent 3", stamp=10.0, received=9.8)
+    assert report.startswith("clock of agent 3 is 200 ms ahead of this host's (bound 50 ms)")
+    assert skew.note("agent 3", stamp=10.1, received=9.9) == ""  # said once
+    assert skew.skewed() == {"agent 3": pytest.approx(-0.2)}
+    assert skew.offset("agent 2") == pytest.approx(0.03)
+
+
+def test_the_offset_is_the_smallest_apparent_delay_so_late_messages_do_not_look_like_skew() -> None:
+    skew = SkewTracker(bound=0.05)
+    reports = [skew.note("bridge", stamp=t, received=t + delay) for t, delay in ((1.0, 0.002), (1.1, 0.3), (1.2, 0.4))]
+    assert reports == ["", "", ""]
+    assert skew.offset("bridge") == pytest.approx(0.002)
+
+
+# ---------------------------------------------------------------------- the distributed config section
+
+
+def fig6(tmp_path: Path, **distributed: Any) -> Path:
+    data = yaml.safe_load(scenario_path("fig6_triangle_to_diamond").read_text())
+    data["distributed"] = distributed
+    path = tmp_path / "fig6.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_the_distributed_section_defaults_and_values(tmp_path: Path) -> None:
+    assert load_config(fig6(tmp_path)).distributed == DistributedConfig()
+    config = load_config(fig6(tmp_path, name="lab-2", claim_max_age=5, connect="tcp/10.0.0.2:7447", loss=0.1))
+    assert config.distributed.name == "lab-2"
+    assert config.distributed.claim_max_age == 5
+    assert config.distributed.connect == ("tcp/10.0.0.2:7447",)
+    assert config.distributed.loss == 0.1
+
+
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [
+        ({"claim_max_age": 0.5}, "distributed.claim_max_age: expected a number from 1 to 100 (control periods)"),
+        ({"skew_bound": 50}, "distributed.skew_bound: expected a number > 0 and <= 10 (s), got 50; seconds, not milli"),
+        ({"loss": 10}, "distributed.loss: expected a number from 0 to 0.9 (1), got 10; a share of the messages"),
+        ({"connect": ["10.0.0.2:7447"]}, "distributed.connect[0]: expected an endpoint like tcp/HOST:PORT"),
+        ({"listen": 7447}, "distributed.listen: expected a list of endpoints like tcp/HOST:PORT, got 7447"),
+        ({"name": "a/b"}, "distributed.name: expected a word of letters, digits"),
+        ({"router": True}, "distributed.router: unknown key"),
+    ],
+)
+def test_a_bad_distributed_value_is_refused_with_its_key_path(tmp_path: Path, values: dict, expected: str) -> None:
+    with pytest.raises(ConfigError) as caught:
+        load_config(fig6(tmp_path, **values))
+    assert expected in str(caught.value)
+
+
+def test_the_documentation_states_every_distributed_range() -> None:
+    doc = (Path(__file__).parents[2] / "docs" / "configuration.md").read_text()
+    for key, bound in DISTRIBUTED_BOUNDS.items():
+        row = next((line for line in doc.splitlines() if line.startswith(f"| `distributed.{key}`")), "")
+        low = "(0" if bound.minimum is None else f"[{bound.minimum:g}"
+        assert f"{low}, {bound.maximum:g}]" in row, key
+        assert bound.holds(getattr(DistributedConfig(), key)) or getattr(DistributedConfig(), key) == 0, key
+
+
+# ---------------------------------------------------------------------- the transport's injected faults
+
+
+def test_injected_loss_drops_that_share_and_injected_delay_holds_messages_back() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    heard: list[float] = []
+    with Bus("router", listen=(endpoint,)) as bridge, Bus("client", connect=(endpoint,), loss=0.5, delay=0.1) as agent:
+        bridge.subscribe(KEYS.stop, lambda message, received: heard.append(received))
+        probe = agent.session.declare_publisher(KEYS.stop)
+        deadline = time.monotonic() + 5.0
+        while not probe.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)  # the subscription reaches the client
+        sent = time.time()
+        for _ in range(40):
+            agent.put(KEYS.stop, StopMessage(sent, "test"))
+        deadline = time.monotonic() + 5.0
+        while len(heard) < agent.stats.sent and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert agent.stats.sent + agent.stats.dropped == 40
+    assert 10 <= agent.stats.dropped <= 30
+    assert len(heard) == agent.stats.sent
+    assert min(heard) - sent >= 0.1
+
+
+# ---------------------------------------------------------------------- the agent's rules, on an emulated robot
+
+
+class FakeBus:
+    """Records what an agent publishes."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[str, Any]] = []
+        self.cut_until = 0.0
+
+    def partition(self, until: float) -> None:
+        self.cut_until = until
+
+    def put(self, key: str, message: Any) -> None:
+        self.sent.append((key, message))
+
+    def subscribe(self, key: str, handler: Any) -> None:
+        pass
+
+    def last(self, kind: type) -> Any:
+        return next(message for _, message in reversed(self.sent) if isinstance(message, kind))
+
+
+@pytest.fixture
+def agent() -> Any:
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    config = dataclasses.replace(config, distributed=DistributedConfig(partitions={"2": (5.0, 7.0)}))
+    with MockPlatform(config) as platform:
+        bus = FakeBus()
+        yield FormationAgent(config, "2", platform, bus), bus  # type: ignore[arg-type]
+
+
+def structure(now: float, priorities: dict[str, int]) -> StructureMessage:
+    return StructureMessage(1.0, now, NODES, priorities)
+
+
+def test_an_agent_stands_still_until_the_bridge_speaks_and_admits_it(agent: Any) -> None:
+    formation_agent, bus = agent
+    now = 1000.0
+    formation_agent.step(now)
+    assert bus.last(StateMessage).fields["safety"] == "waiting for the bridge's structure"
+    formation_agent._take(structure(now, {"1": 1}), now)
+    formation_agent.step(now)
+    assert bus.last(StateMessage).fields["safety"] == "waiting to be admitted by the bridge"
+    formation_agent._take(structure(now - 1.0, {"1": 1, "2": 2}), now)
+    formation_agent.step(now)
+    assert bus.last(StateMessage).fields["safety"] == "structure 1000 ms old: the bridge is silent"
+    assert not any(isinstance(message, ClaimMessage) for _, message in bus.sent)
+
+
+def test_an_admitted_agent_claims_and_drives_toward_its_node(agent: Any) -> None:
+    formation_agent, bus = agent
+    now = 1000.0
+    formation_agent._take(PoseMessage("2", 0.5, 1.0, 0.0, now), now)
+    formation_agent._take(structure(now, {"1": 1, "2": 2}), now)
+    formation_agent.step(now)
+    sent = bus.last(ClaimMessage)
+    assert (sent.robot, sent.priority, sent.distances[0][0]) == ("2", 2, 2)
+    state = bus.last(StateMessage)
+    assert state.mode == "attract" and state.fields["v"] > 0 and state.fields["node"] == 2
+
+
+def test_a_robot_whose_claim_is_old_gets_way_and_room(agent: Any) -> None:
+    formation_agent, _ = agent
+    now = 1000.0
+    params = formation_agent.params
+    poses = {"1": PoseMessage("1", 0.6, 1.0, 0.0, now), "3": PoseMessage("3", 0.9, 1.0, 0.0, now)}
+    fresh = [claim("1", now)]
+    perceived = {p.robot_id: p for p in formation_agent._perceived(poses, fresh, ["3"])}
+    assert perceived["1"].priority == 1
+    assert perceived["3"].priority == 0 and perceived["3"].radius == params.robot_radius + 2 * params.delta
+
+
+def test_readmitted_with_another_priority_an_agent_starts_afresh_as_a_newcomer(agent: Any) -> None:
+    formation_agent, bus = agent
+    now = 1000.0
+    formation_agent._take(PoseMessage("2", 0.5, 1.0, 0.0, now), now)
+    formation_agent._take(structure(now, {"1": 1, "2": 2}), now)
+    formation_agent.step(now)
+    first = formation_agent.agent
+    formation_agent._take(structure(now, {"1": 1, "2": 5}), now)
+    formation_agent.step(now)
+    assert formation_agent.agent is not first and formation_agent.agent.priority == 5
+    assert bus.last(EventMessage).event == "readmitted with priority 5"
+
+
+def test_a_stop_message_ends_the_loop_and_stops_the_robot(agent: Any) -> None:
+    formation_agent, bus = agent
+    formation_agent._take(StopMessage(time.time(), "from the lab"), time.time())
+    assert formation_agent.run() == "stop: from the lab"
+    state = bus.last(StateMessage)
+    assert state.mode == "stopped" and state.fields["safety"] == "stop: from the lab" and state.fields["left"] == 0
+
+
+# ---------------------------------------------------------------------- the command line
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--agents", "zenoh", "--mock"], "--agents zenoh runs on emulated robots in real time for now: add --mock"),
+        (["--mock", "--realtime"], "--realtime is for --agents zenoh"),
+        (["--agents", "zenoh", "--mock", "--realtime", "--speed-scale", "0.5"], "takes neither --camera nor --speed"),
+    ],
+)
+def test_the_bridge_refuses_an_impossible_agents_option(argv: list[str], expected: str, capsys: Any) -> None:
+    from bridge.cli import main
+
+    assert main(argv) == 2
+    assert expected in capsys.readouterr().err
+
+
+def test_stop_needs_ports_or_zenoh(capsys: Any) -> None:
+    from bridge.cli import main
+
+    with pytest.raises(SystemExit) as exited:
+        main(["stop"])
+    assert exited.value.code == 2
+    assert "give the robots' ports, or --zenoh" in capsys.readouterr().err
+
+
+def test_the_agent_refuses_a_robot_the_file_does_not_have(capsys: Any) -> None:
+    from bridge.distributed.cli import main
+
+    assert main(["--robot", "9", "--config", str(scenario_path("fig6_triangle_to_diamond"))]) == 2
+    assert "--robot 9: no such robot (robots: 1, 2, 3, 4)" in capsys.readouterr().err
+
+
+def test_an_injected_partition_starts_at_its_time_and_lasts_its_span(agent: Any) -> None:
+    formation_agent, bus = agent
+    now = 1000.0
+    formation_agent._take(StructureMessage(4.9, now, NODES, {"2": 2}), now)
+    formation_agent.step(now)
+    assert bus.cut_until == 0.0
+    formation_agent._take(StructureMessage(5.0, now, NODES, {"2": 2}), now)
+    formation_agent.step(now)
+    assert bus.cut_until == pytest.approx(now + 2.0)
+    assert bus.last(EventMessage).event == "partitioned from the others for 2.0 s (injected)"
+
+
+@pytest.mark.parametrize(
+    ("partitions", "expected"),
+    [
+        ({"2": [7, 5]}, "distributed.partitions.2: expected [start, stop] s with 0 <= start < stop, got [7, 5]"),
+        ({"9": [1, 2]}, "distributed.partitions.9: unknown robot id"),
+        ({"2": 3}, "distributed.partitions.2: expected a list of 2 numbers, got 3"),
+    ],
+)
+def test_a_bad_partition_is_refused_with_its_key_path(tmp_path: Path, partitions: dict, expected: str) -> None:
+    with pytest.raises(ConfigError) as caught:
+        load_config(fig6(tmp_path, partitions=partitions))
+    assert expected in str(caught.value)
