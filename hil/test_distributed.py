@@ -4,7 +4,8 @@ Each test runs ``bridge.distributed.coordinator.run_mock``, the code path of
 ``formation-bridge --agents zenoh --mock --realtime``: one ``formation-agent`` process per robot,
 each on its emulated robot's TCP port, the bridge a Zenoh router on a free local port. The period
 is 50 ms (the paper's 20 ms leaves little room on a busy 2-core machine) and the runs are short:
-the three together take about a minute.
+the five take about a minute and a half (``-m slow``: the shipped Fig. 6 and Fig. 7 at their own
+20 ms period, with and without faults, about five minutes).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import yaml
 from bridge.config import load_config
 from bridge.distributed.coordinator import Coordinator, publish_stop, run_mock
 from bridge.runlog import RunLog
+from bridge.scenarios import scenario_path
 
 SCENARIO: dict[str, Any] = {
     "control_period": 0.05,
@@ -48,9 +50,11 @@ CONVERGED = 0.03
 """m: the largest final distance to the node of a converged robot (settled is 2 cm; a lossy run jitters)."""
 
 
-def run(tmp_path: Path, duration: float, on_step: Any = None, **distributed: Any) -> tuple[dict[str, Any], Path]:
+def run(
+    tmp_path: Path, duration: float, on_step: Any = None, scenario: dict[str, Any] = SCENARIO, **distributed: Any
+) -> tuple[dict[str, Any], Path]:
     path = tmp_path / "triangle.yaml"
-    path.write_text(yaml.safe_dump({**SCENARIO, "distributed": distributed}))
+    path.write_text(yaml.safe_dump({**scenario, "distributed": distributed}))
     config = load_config(path, require_simulation=True)
     run_log = RunLog(tmp_path / "run.csv")
     try:
@@ -96,11 +100,19 @@ def test_the_triangle_converges_and_a_published_stop_halts_every_robot_within_on
     assert summary["agent_exit_status"] == {"1": 0, "2": 0, "3": 0}
 
 
-def test_the_triangle_converges_with_50_ms_delay_and_10_percent_loss_on_every_message(tmp_path: Path) -> None:
-    summary, _ = run(tmp_path, 14.0, delay=0.05, loss=0.1, seed=3)
+def shipped(name: str, **changes: Any) -> dict[str, Any]:
+    return {**yaml.safe_load(scenario_path(name).read_text()), **changes}
+
+
+def test_fig7_converges_around_its_obstacles_with_50_ms_delay_and_10_percent_loss_on_every_message(
+    tmp_path: Path,
+) -> None:
+    fig7 = shipped("fig7_obstacles", control_period=0.05)
+    summary, _ = run(tmp_path, 20.0, scenario=fig7, delay=0.05, loss=0.1, seed=3)
     assert summary["messages"]["dropped"] > 0
     assert summary["collisions"]["total"] == 0
     assert converged(summary) == {}, summary["events"]
+    assert min(stats["min_obstacle_clearance"] for stats in summary["robots"].values()) > 0
 
 
 def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoins_as_a_newcomer(tmp_path: Path) -> None:
@@ -147,7 +159,19 @@ def test_a_partitioned_agent_stops_its_robot_and_rejoins_as_a_newcomer_when_the_
 
 
 @pytest.mark.slow
-def test_the_triangle_holds_for_a_minute_with_delay_and_loss(tmp_path: Path) -> None:
-    summary, _ = run(tmp_path, 60.0, delay=0.05, loss=0.1, seed=5)
+def test_the_triangle_converges_with_50_ms_delay_and_10_percent_loss_on_every_message(tmp_path: Path) -> None:
+    summary, _ = run(tmp_path, 14.0, delay=0.05, loss=0.1, seed=3)
+    assert summary["messages"]["dropped"] > 0
     assert summary["collisions"]["total"] == 0
-    assert converged(summary) == {}
+    assert converged(summary) == {}, summary["events"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["fig6_triangle_to_diamond", "fig7_obstacles"])
+@pytest.mark.parametrize("faults", [{}, {"delay": 0.05, "loss": 0.1}], ids=["clean", "delay-loss"])
+def test_the_shipped_figures_at_their_own_period(tmp_path: Path, name: str, faults: dict[str, float]) -> None:
+    scenario = shipped(name)
+    summary, _ = run(tmp_path, scenario["duration"], scenario=scenario, **faults)
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+    assert summary["ok"], summary["verdict"]

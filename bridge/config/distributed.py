@@ -18,6 +18,7 @@ NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 DISTRIBUTED_BOUNDS: dict[str, Bound] = {
     "claim_max_age": Bound(1.0, 100.0, "control periods", "control periods, not seconds or milliseconds"),
     "skew_bound": Bound(None, 10.0, "s", "seconds, not milliseconds"),
+    "agent_timeout": Bound(None, 60.0, "s", "seconds, not milliseconds"),
     "start_timeout": Bound(None, 300.0, "s", "seconds, not milliseconds"),
     "delay": Bound(0.0, 1.0, "s", "seconds, not milliseconds"),
     "loss": Bound(0.0, 0.9, "1", "a share of the messages, not a percentage"),
@@ -35,6 +36,9 @@ class DistributedConfig:
     """Control periods: a robot whose latest claim is older is out (it gets way and room)."""
     skew_bound: float = 0.05
     """s: clock offsets between hosts up to this are tolerated; beyond, they are reported."""
+    agent_timeout: float = 0.5
+    """s: the bridge puts an agent it has not heard for this long out of the formation (readmitted as a
+    newcomer when heard again); longer than ``claim_max_age`` periods, so a busy moment does not reshuffle ranks."""
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     """Where the bridge listens (Zenoh router); ``tcp/0.0.0.0:7447`` for agents on other hosts."""
     connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)

@@ -8,7 +8,7 @@ the in-process runtime, with :class:`bridge.watch.Watch` on top. Clearances and 
 counted on the ground truth.
 
 Admission: a robot is admitted once its ``start_time`` has come and its agent has been heard
-(a state no older than ``distributed.claim_max_age`` periods), with its configured priority the
+(a state no older than ``distributed.agent_timeout``), with its configured priority the
 first time. An admitted robot whose agent falls silent that long is out (its robot is in the
 summary's ``failed_robots`` while it is); when it is heard again it is readmitted with the lowest
 priority (a newcomer, as the paper's fourth robot). A ``stop`` published by anyone
@@ -145,7 +145,7 @@ class Coordinator:
         self.keys = KeySpace(config.distributed.name)
         self.formation = Formation(config.formation.trajectory, config.formation.nodes)
         self.period = config.control_period
-        self.max_age = config.distributed.claim_max_age * self.period
+        self.timeout = config.distributed.agent_timeout
         self.robots = {r.robot_id: r for r in config.robots}
         self.priorities: dict[str, int] = {}
         """The admitted robots and their ranks, as published in the structure."""
@@ -233,7 +233,7 @@ class Coordinator:
         """Admit robots whose agents are heard and whose time has come; put out those gone silent."""
         for rid, robot in self.robots.items():
             state = self.states.get(rid)
-            heard = state is not None and now - state[1] <= self.max_age
+            heard = state is not None and now - state[1] <= self.timeout
             if rid in self.priorities and not heard:
                 del self.priorities[rid]
                 age = "never heard" if state is None else f"no state for {(now - state[1]) * 1000:.0f} ms"
@@ -294,7 +294,7 @@ class Coordinator:
     ) -> dict[str, Any]:
         """The log row of ``rid`` at ``t``: its agent's latest state, or why there is none."""
         row: dict[str, Any] = {"t": t, "t_actual": t_actual, "robot": rid}
-        if rid in self.failed or state is None or now - state[1] > self.max_age:
+        if rid in self.failed or state is None or now - state[1] > self.timeout:
             row.update(mode="stopped", safety=self.failed.get(rid, "agent not heard"))
         else:
             message = state[0]
