@@ -58,7 +58,9 @@ class SkewTracker:
     The apparent delay of a message (receipt time − stamp) is the true delay plus the offset of
     the receiver's clock over the sender's; the smallest over the last :data:`SKEW_WINDOW`
     messages is taken as the offset (the true delay is then near its minimum, a millisecond on a
-    LAN). An offset of more than ``bound`` either way is reported once, until it comes back.
+    LAN). An offset of more than ``bound`` either way is reported once, until it comes back. One
+    way, a clock behind and a network constantly that slow look the same (only a round trip could
+    tell them apart): the report says both.
     """
 
     bound: float
@@ -76,9 +78,13 @@ class SkewTracker:
         if sender in self._reported:
             return ""
         self._reported.add(sender)
-        side = "behind" if offset > 0 else "ahead of"
+        if offset > 0:
+            return (
+                f"messages of {sender} arrive at least {offset * 1000:.0f} ms after their stamps "
+                f"(bound {self.bound * 1000:.0f} ms): its clock is behind this host's, or the network is that slow"
+            )
         return (
-            f"clock of {sender} is {abs(offset) * 1000:.0f} ms {side} this host's "
+            f"clock of {sender} is at least {-offset * 1000:.0f} ms ahead of this host's "
             f"(bound {self.bound * 1000:.0f} ms): its stamps are not to be trusted"
         )
 

@@ -135,10 +135,12 @@ def test_a_clock_offset_within_the_bound_is_tolerated_and_beyond_it_reported_onc
     skew = SkewTracker(bound=0.05)
     assert skew.note("agent 2", stamp=10.0, received=10.03) == ""
     report = skew.note("agent 3", stamp=10.0, received=9.8)
-    assert report.startswith("clock of agent 3 is 200 ms ahead of this host's (bound 50 ms)")
+    assert report.startswith("clock of agent 3 is at least 200 ms ahead of this host's (bound 50 ms)")
     assert skew.note("agent 3", stamp=10.1, received=9.9) == ""  # said once
     assert skew.skewed() == {"agent 3": pytest.approx(-0.2)}
     assert skew.offset("agent 2") == pytest.approx(0.03)
+    late = skew.note("agent 4", stamp=10.0, received=10.2)
+    assert late.startswith("messages of agent 4 arrive at least 200 ms after their stamps (bound 50 ms): its clock")
 
 
 def test_the_offset_is_the_smallest_apparent_delay_so_late_messages_do_not_look_like_skew() -> None:
