@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import functools
 import logging
 import math
 import os
@@ -79,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("inprocess", "zenoh"),
         default="inprocess",
         help="inprocess (default): every agent in this process; zenoh: one formation-agent process per robot "
-        "over Zenoh (docs/distributed.md; needs --mock --realtime for now)",
+        "over Zenoh (docs/distributed.md): started here with --mock --realtime or --rehearse, by hand on robots",
     )
     parser.add_argument("--realtime", action="store_true", help="mock: emulated robots on the real clock")
     parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
@@ -187,8 +188,8 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--rehearse is the real path against an emulated lab; --mock is the virtual-clock one: choose one"
     if args.rehearse and args.port:
         return "--port is for real robots; --rehearse opens the emulated robots' ptys itself"
-    if args.agents == "zenoh" and not (args.mock and args.realtime):
-        return "--agents zenoh runs on emulated robots in real time for now: add --mock --realtime"
+    if args.agents == "zenoh" and args.mock and not args.realtime:
+        return "--agents zenoh --mock runs the emulated robots in real time: add --realtime"
     if args.realtime and args.agents != "zenoh":
         return "--realtime is for --agents zenoh (the in-process mock runs on a virtual clock)"
     if args.agents == "zenoh" and (args.camera or args.speed_scale != 1):
@@ -225,7 +226,12 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     if args.agents == "zenoh":
         from .distributed.coordinator import run_in_folder
 
-        return _finish(config, out, run_in_folder(config, source, duration, out, argv))
+        where = "mock" if args.mock else "rehearse" if args.rehearse else "robots"
+        say = functools.partial(print, flush=True)
+        summary = run_in_folder(
+            config, source, duration, out, argv, where=where, camera_source=args.camera_source, say=say
+        )
+        return _finish(config, out, summary)
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:

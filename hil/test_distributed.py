@@ -10,6 +10,7 @@ the five take about a minute and a half (``-m slow``: the shipped Fig. 6 and Fig
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -20,6 +21,7 @@ import yaml
 
 from bridge.config import load_config
 from bridge.distributed.coordinator import Coordinator, publish_stop, run_mock
+from bridge.distributed.lab import TcpLab
 from bridge.runlog import RunLog
 from bridge.scenarios import scenario_path
 
@@ -73,8 +75,13 @@ def converged(summary: dict[str, Any]) -> dict[str, float]:
     }
 
 
+def lab(coordinator: Coordinator) -> TcpLab:
+    assert isinstance(coordinator.feed, TcpLab)
+    return coordinator.feed
+
+
 def wheels_stopped(coordinator: Coordinator) -> bool:
-    robots = coordinator.lab.world.robots.values()
+    robots = lab(coordinator).world.robots.values()
     return all(wheel.setpoint == 0 for robot in robots for wheel in robot.firmware.wheels)
 
 
@@ -121,7 +128,7 @@ def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoin
     def crash_and_restart(coordinator: Coordinator, t: float) -> None:
         agents = coordinator.agents
         assert agents is not None
-        robot = coordinator.lab.world.robot("3")
+        robot = lab(coordinator).world.robot("3")
         if "killed" not in seen and t >= 5.0:
             agents.kill("3")
             seen["killed"] = t
@@ -145,7 +152,7 @@ def test_a_partitioned_agent_stops_its_robot_and_rejoins_as_a_newcomer_when_the_
     wheels: dict[float, bool] = {}
 
     def look(coordinator: Coordinator, t: float) -> None:
-        robot = coordinator.lab.world.robot("2")
+        robot = lab(coordinator).world.robot("2")
         if 5.9 <= t <= 6.5:
             wheels[t] = all(wheel.setpoint == 0 for wheel in robot.firmware.wheels)
 
@@ -175,3 +182,20 @@ def test_the_shipped_figures_at_their_own_period(tmp_path: Path, name: str, faul
     assert summary["collisions"]["total"] == 0
     assert converged(summary) == {}, summary["events"]
     assert summary["ok"], summary["verdict"]
+
+
+@pytest.mark.slow
+def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_verdict(tmp_path: Path) -> None:
+    """``formation-bridge --config lab.yaml --rehearse --agents zenoh``: robots on ptys, poses from the
+    rehearsal's camera through the tracker, published to the agent processes."""
+    from bridge.cli import main
+    from hil.labs import camera_table
+
+    lab = camera_table(control_period=0.05, duration=8.0)
+    lab["trajectory"] = {**lab["trajectory"], "speed": 0.0}
+    lab["robots"][2]["initial_pose"] = [0.6, 0.6, 0.0]
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(lab, sort_keys=False))
+    assert main(["--config", str(path), "--rehearse", "--agents", "zenoh", "--out", str(tmp_path / "run")]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["agents"] == "zenoh" and summary["ok"], summary["verdict"]

@@ -18,19 +18,24 @@ waits for the agents it started to exit, and ends them if they do not.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from ..config import Config, load_config
+from khepera.clock import RealClock
+
+from ..config import Config, ConfigError, load_config
 from ..config.distributed import DistributedConfig
 from ..control.formation import Formation
 from ..control.pose import Pose
@@ -42,9 +47,60 @@ from .keys import EventMessage, KeySpace, Message, PoseMessage, StateMessage, St
 from .lab import TcpLab, free_port
 from .transport import Bus
 
-__all__ = ["STOP_REPEATS", "AgentProcesses", "Coordinator", "publish_stop", "run_in_folder", "run_mock"]
+__all__ = [
+    "STOP_REPEATS",
+    "AgentProcesses",
+    "CameraFeed",
+    "Coordinator",
+    "PoseFeed",
+    "agent_commands",
+    "publish_stop",
+    "run_agents",
+    "run_in_folder",
+    "run_mock",
+]
 
 log = logging.getLogger(__name__)
+
+
+class PoseFeed(Protocol):
+    """Where the bridge's poses come from, for the agents."""
+
+    def sample(self) -> tuple[dict[str, Pose] | None, dict[str, Pose]]:
+        """(ground truth where known, else None; the measured poses), stamped with the wall clock (s)."""
+        ...
+
+
+class CameraFeed:
+    """Poses from the ceiling camera through the tracker (``pose_source: camera``), wall-clock stamped.
+
+    Args:
+        config: the lab configuration (its ``camera`` section).
+        camera_source: a recorded video standing in for ``camera.source``.
+
+    Raises:
+        ConfigError: no camera section, calibration or source.
+    """
+
+    def __init__(self, config: Config, camera_source: str | None = None) -> None:
+        from ..platform import _camera_source as open_camera  # the real platform's camera, without its links
+
+        if config.pose_source != "camera":
+            raise ConfigError(
+                config.source,
+                [f"pose_source: {config.pose_source!r}; --agents zenoh on robots needs pose_source: camera"],
+            )
+        self.clock = RealClock()
+        self.source = open_camera(config, camera_source, self.clock, True)
+
+    def sample(self) -> tuple[None, dict[str, Pose]]:
+        now, wall = self.clock.now(), time.time()
+        poses = self.source.poses(now)
+        return None, {rid: Pose(p.x, p.y, p.theta, wall - (now - p.stamp)) for rid, p in poses.items()}
+
+    def close(self) -> None:
+        self.source.close()
+
 
 STOP_REPEATS = 3
 """A stop is published this many times, a period apart (a lossy network may drop one)."""
@@ -132,14 +188,14 @@ class Coordinator:
 
     Args:
         config: the configuration every agent reads too.
-        lab: the emulated robots (ground truth and noisy poses).
+        feed: where the poses come from (:class:`TcpLab`: emulated, with ground truth; :class:`CameraFeed`).
         bus: the bridge's Zenoh session (a router the agents connect to).
         run_log: where the rows go.
     """
 
-    def __init__(self, config: Config, lab: TcpLab, bus: Bus, run_log: RunLog) -> None:
+    def __init__(self, config: Config, feed: PoseFeed, bus: Bus, run_log: RunLog) -> None:
         self.config = config
-        self.lab = lab
+        self.feed = feed
         self.bus = bus
         self.run_log = run_log
         self.keys = KeySpace(config.distributed.name)
@@ -254,7 +310,7 @@ class Coordinator:
         with self._lock:
             self._admit(t, now)
             states = dict(self.states)
-        truth, poses = self.lab.sample()
+        truth, poses = self.feed.sample()
         for rid, pose in poses.items():
             self.bus.put(self.keys.pose(rid), PoseMessage(rid, pose.x, pose.y, pose.theta, pose.stamp))
         nodes = self.formation.active_nodes(t)
@@ -264,12 +320,13 @@ class Coordinator:
             if t < robot.start_time:
                 continue
             self.summary.robot(rid, robot.start_time)
-            rows.append(self._row(rid, t, t_actual, states.get(rid), now, truth))
+            rows.append(self._row(rid, t, t_actual, states.get(rid), now, truth or {}))
+        positions = truth if truth is not None else poses
         self.summary.record_clearances(
             {
-                rid: (truth[rid].x, truth[rid].y)
-                for rid in self.robots
-                if rid in truth and t >= self.robots[rid].start_time
+                rid: (pose.x, pose.y)
+                for rid, pose in positions.items()
+                if rid in self.robots and t >= self.robots[rid].start_time
             },
             list(self.config.obstacles),
             self.config.controller.robot_radius,
@@ -317,7 +374,7 @@ class Coordinator:
     def _stop_all(self, reason: str) -> None:
         """The stop out, and a last ``stopped`` row per robot."""
         self.publish_stop(reason)
-        truth, _ = self.lab.sample()
+        truth = self.feed.sample()[0] or {}
         rows = []
         for rid, robot in self.robots.items():
             if self.t < robot.start_time:
@@ -330,45 +387,109 @@ class Coordinator:
         self.run_log.write_step(rows)
 
 
+def run_agents(
+    config: Config,
+    feed: PoseFeed,
+    run_log: RunLog,
+    duration: float,
+    *,
+    endpoint: str,
+    agents: AgentProcesses | None = None,
+    on_step: Any = None,
+) -> dict[str, Any]:
+    """Run ``config`` with its agents as processes: the bridge a Zenoh router on ``endpoint``.
+
+    ``agents``: the processes to start here (None: they are started elsewhere, by hand). Returns the
+    summary, with the agents' exit statuses and the bridge's message counters. Raises
+    :class:`DistributedError` when an agent does not report within ``distributed.start_timeout``.
+    """
+    distributed = config.distributed
+    with Bus(
+        "router", listen=(endpoint,), delay=distributed.delay, loss=distributed.loss, seed=distributed.seed
+    ) as bus:
+        coordinator = Coordinator(config, feed, bus, run_log)
+        coordinator.listen()
+        coordinator.agents, coordinator.endpoint = agents, endpoint
+        if agents is not None:
+            agents.start_all()
+        try:
+            coordinator.wait_for_agents(distributed.start_timeout)
+            summary = coordinator.run(duration, on_step)
+        finally:
+            statuses = agents.wait_all(EXIT_WAIT) if agents is not None else {}
+        summary["agent_exit_status"] = statuses
+        summary["messages"] = dataclasses.asdict(bus.stats)
+    return summary
+
+
 def run_mock(
     config: Config, config_path: Path, run_log: RunLog, duration: float, *, on_step: Any = None
 ) -> tuple[dict[str, Any], AgentProcesses]:
     """``config``'s scenario with every agent as its own ``formation-agent`` process, in real time.
 
     The robots are emulated (:class:`TcpLab`); the bridge is a Zenoh router on a free local port;
-    one agent process per robot connects to it. Returns the summary and the agent processes
-    (their exit statuses). Raises :class:`DistributedError` when an agent does not report in time.
+    one agent process per robot connects to it. Returns the summary and the agent processes.
     """
-    distributed = config.distributed
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with (
-        TcpLab(config) as lab,
-        Bus("router", listen=(endpoint,), delay=distributed.delay, loss=distributed.loss, seed=distributed.seed) as bus,
-    ):
-        coordinator = Coordinator(config, lab, bus, run_log)
-        coordinator.listen()
+    with TcpLab(config) as lab:
         agents = AgentProcesses(config_path, lab.ports, endpoint)
-        coordinator.agents, coordinator.endpoint = agents, endpoint
-        agents.start_all()
-        try:
-            coordinator.wait_for_agents(distributed.start_timeout)
-            summary = coordinator.run(duration, on_step)
-        finally:
-            statuses = agents.wait_all(EXIT_WAIT)
-        summary["agent_exit_status"] = statuses
-        summary["messages"] = dataclasses.asdict(bus.stats)
-        return summary, agents
+        return run_agents(config, lab, run_log, duration, endpoint=endpoint, agents=agents, on_step=on_step), agents
 
 
-def run_in_folder(config: Config, source: Path, duration: float, out: RunFolder, argv: list[str]) -> dict[str, Any]:
-    """``formation-bridge --agents zenoh --mock --realtime``: :func:`run_mock` into the run folder ``out``."""
+def agent_commands(config: Config, source: Path, endpoint: str) -> list[str]:
+    """The command to start on each robot's host, for agents the bridge does not start itself."""
+    host, _, port = endpoint.partition("/")[2].rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = socket.gethostname()
+    return [
+        f"formation-agent --robot {r.robot_id} --config {source.name} --port {r.port or 'DEVICE'} "
+        f"--connect tcp/{host}:{port}"
+        for r in config.robots
+    ]
+
+
+def run_in_folder(
+    config: Config,
+    source: Path,
+    duration: float,
+    out: RunFolder,
+    argv: list[str],
+    *,
+    where: str,
+    camera_source: str | None = None,
+    say: Callable[[str], None] = log.info,
+) -> dict[str, Any]:
+    """``formation-bridge --agents zenoh`` into the run folder ``out``.
+
+    ``where``: ``mock`` (emulated robots on TCP, agents started here), ``rehearse`` (the lab's
+    rehearsal: robots on ptys and its camera, agents started here) or ``robots`` (the camera here,
+    the agents started by hand on their hosts: ``say`` tells their commands).
+    """
     out.write_config(source, {"duration": duration, "agents": "zenoh"}, argv)
     run_log = RunLog(out.log)
     try:
-        summary, _ = run_mock(config, source, run_log, duration)
+        with contextlib.ExitStack() as stack:
+            if where == "mock":
+                return run_mock(config, source, run_log, duration)[0]
+            if where == "rehearse":
+                from ..rehearsal import RehearsalProcess
+
+                rehearsal = stack.enter_context(RehearsalProcess(source))
+                say(rehearsal.describe(config))
+                config = rehearsal.configure(config)
+                endpoint = f"tcp/127.0.0.1:{free_port()}"
+                agents: AgentProcesses | None = AgentProcesses(source, rehearsal.ports, endpoint)
+            else:
+                endpoint, agents = config.distributed.listen[0], None
+            feed = CameraFeed(config, camera_source)
+            stack.callback(feed.close)
+            if agents is None:
+                say(f"bridge listening on {endpoint}; start each robot's agent on its host:")
+                for command in agent_commands(config, source, endpoint):
+                    say(f"  {command}")
+            return run_agents(config, feed, run_log, duration, endpoint=endpoint, agents=agents)
     finally:
         run_log.close()
-    return summary
 
 
 STOP_SETTLE = 0.3

@@ -19,10 +19,12 @@ from dataclasses import dataclass, field
 
 from .keys import ClaimMessage
 
-__all__ = ["SKEW_WINDOW", "SkewTracker", "message_age", "split_claims"]
+__all__ = ["SKEW_SAMPLES", "SKEW_WINDOW", "SkewTracker", "message_age", "split_claims"]
 
 SKEW_WINDOW = 50
 """Messages of one sender over which its clock offset is estimated (the smallest apparent delay)."""
+SKEW_SAMPLES = 10
+"""Messages of a sender needed before its offset is judged (the first ones after start-up are slow)."""
 
 
 def message_age(stamp: float, now: float) -> float:
@@ -58,7 +60,8 @@ class SkewTracker:
     The apparent delay of a message (receipt time − stamp) is the true delay plus the offset of
     the receiver's clock over the sender's; the smallest over the last :data:`SKEW_WINDOW`
     messages is taken as the offset (the true delay is then near its minimum, a millisecond on a
-    LAN). An offset of more than ``bound`` either way is reported once, until it comes back. One
+    LAN), once it holds :data:`SKEW_SAMPLES` messages. An offset of more than ``bound`` either way is
+    reported once, until it comes back. One
     way, a clock behind and a network constantly that slow look the same (only a round trip could
     tell them apart): the report says both.
     """
@@ -72,6 +75,8 @@ class SkewTracker:
         delays = self._delays.setdefault(sender, deque(maxlen=SKEW_WINDOW))
         delays.append(received - stamp)
         offset = self.offset(sender)
+        if len(delays) < SKEW_SAMPLES:
+            return ""
         if abs(offset) <= self.bound:
             self._reported.discard(sender)
             return ""

@@ -29,7 +29,7 @@ from bridge.distributed.keys import (
     encode,
 )
 from bridge.distributed.lab import free_port
-from bridge.distributed.timing import SkewTracker, message_age, split_claims
+from bridge.distributed.timing import SKEW_SAMPLES, SkewTracker, message_age, split_claims
 from bridge.distributed.transport import Bus
 from bridge.mock import MockPlatform
 from bridge.scenarios import scenario_path
@@ -133,13 +133,17 @@ def test_a_robot_whose_latest_claim_is_too_old_or_who_never_claimed_is_out() -> 
 
 def test_a_clock_offset_within_the_bound_is_tolerated_and_beyond_it_reported_once() -> None:
     skew = SkewTracker(bound=0.05)
-    assert skew.note("agent 2", stamp=10.0, received=10.03) == ""
-    report = skew.note("agent 3", stamp=10.0, received=9.8)
-    assert report.startswith("clock of agent 3 is at least 200 ms ahead of this host's (bound 50 ms)")
-    assert skew.note("agent 3", stamp=10.1, received=9.9) == ""  # said once
+    for k in range(SKEW_SAMPLES):
+        assert skew.note("agent 2", stamp=10.0 + k, received=10.03 + k) == ""
+    reports = [skew.note("agent 3", stamp=10.0 + k, received=9.8 + k) for k in range(SKEW_SAMPLES + 3)]
+    assert reports[: SKEW_SAMPLES - 1] == [""] * (SKEW_SAMPLES - 1)  # not judged on the first few
+    assert reports[SKEW_SAMPLES - 1].startswith(
+        "clock of agent 3 is at least 200 ms ahead of this host's (bound 50 ms)"
+    )
+    assert reports[SKEW_SAMPLES:] == ["", "", ""]  # said once
     assert skew.skewed() == {"agent 3": pytest.approx(-0.2)}
     assert skew.offset("agent 2") == pytest.approx(0.03)
-    late = skew.note("agent 4", stamp=10.0, received=10.2)
+    late = [skew.note("agent 4", stamp=10.0 + k, received=10.2 + k) for k in range(SKEW_SAMPLES)][-1]
     assert late.startswith("messages of agent 4 arrive at least 200 ms after their stamps (bound 50 ms): its clock")
 
 
@@ -321,7 +325,7 @@ def test_a_stop_message_ends_the_loop_and_stops_the_robot(agent: Any) -> None:
 @pytest.mark.parametrize(
     ("argv", "expected"),
     [
-        (["--agents", "zenoh", "--mock"], "--agents zenoh runs on emulated robots in real time for now: add --mock"),
+        (["--agents", "zenoh", "--mock"], "--agents zenoh --mock runs the emulated robots in real time: add --realt"),
         (["--mock", "--realtime"], "--realtime is for --agents zenoh"),
         (["--agents", "zenoh", "--mock", "--realtime", "--speed-scale", "0.5"], "takes neither --camera nor --speed"),
     ],
