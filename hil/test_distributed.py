@@ -20,8 +20,9 @@ import pytest
 import yaml
 
 from bridge.config import load_config
-from bridge.distributed.coordinator import Coordinator, publish_stop, run_mock
-from bridge.distributed.lab import TcpLab
+from bridge.distributed import DistributedError
+from bridge.distributed.coordinator import AgentProcesses, Coordinator, publish_stop, run_agents, run_mock
+from bridge.distributed.lab import TcpLab, free_port
 from bridge.runlog import RunLog
 from bridge.scenarios import scenario_path
 
@@ -163,6 +164,16 @@ def test_a_partitioned_agent_stops_its_robot_and_rejoins_as_a_newcomer_when_the_
     assert wheels and all(wheels.values())  # stopped: its structure went stale
     assert summary["collisions"]["total"] == 0
     assert converged(summary) == {}, summary["events"]
+
+
+def test_an_agent_that_cannot_open_its_link_ends_the_start_at_once_naming_it(tmp_path: Path) -> None:
+    path = tmp_path / "triangle.yaml"
+    path.write_text(yaml.safe_dump(SCENARIO))
+    config = load_config(path, require_simulation=True)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    agents = AgentProcesses(path, {"1": f"socket://127.0.0.1:{free_port()}"}, endpoint)
+    with TcpLab(config) as feed, pytest.raises(DistributedError, match="robot 1's exited with status 1"):
+        run_agents(config, feed, RunLog(None), 1.0, endpoint=endpoint, agents=agents)
 
 
 @pytest.mark.slow

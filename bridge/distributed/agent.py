@@ -167,7 +167,8 @@ class FormationAgent:
         if isinstance(message, (StructureMessage, StopMessage)):
             self._wake.set()
         stamp = getattr(message, "stamp", received)
-        report = self.skew.note(sender, stamp, received)
+        with self._lock:
+            report = self.skew.note(sender, stamp, received)
         if report:
             self.event(report)
 

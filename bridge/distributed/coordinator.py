@@ -41,6 +41,7 @@ from ..control.formation import Formation
 from ..control.pose import Pose
 from ..runfolder import RunFolder
 from ..runlog import RunLog, SummaryBuilder
+from ..signals import RunInterrupted, shielded
 from ..watch import Watch
 from .errors import DistributedError
 from .keys import EventMessage, KeySpace, Message, PoseMessage, StateMessage, StopMessage, StructureMessage
@@ -239,7 +240,14 @@ class Coordinator:
         log.warning("t=%.2f s robot %s: %s", t, robot, what)
         self.events.append({"t": round(t, 3), "robot": robot, "event": what})
 
-    def wait_for_agents(self, timeout: float, alive: Any = None) -> None:
+    def _exited(self) -> dict[str, int]:
+        """Robot id → exit status, for the agent processes started here that have ended."""
+        if self.agents is None:
+            return {}
+        polled = {rid: process.poll() for rid, process in self.agents.processes.items()}
+        return {rid: status for rid, status in polled.items() if status is not None}
+
+    def wait_for_agents(self, timeout: float) -> None:
         """Wait until every robot's agent has published a state; raise :class:`DistributedError` after ``timeout`` s."""
         deadline = time.monotonic() + timeout
         while True:
@@ -247,6 +255,10 @@ class Coordinator:
                 missing = sorted(set(self.robots) - set(self.states))
             if not missing:
                 return
+            gone = {rid: status for rid, status in self._exited().items() if rid in missing}
+            if gone:
+                said = ", ".join(f"robot {rid}'s exited with status {status}" for rid, status in gone.items())
+                raise DistributedError(f"agents ended before they reported: {said} (see their messages above)")
             if time.monotonic() > deadline:
                 raise DistributedError(
                     f"no word within {timeout:.0f} s from the agents of robots {', '.join(missing)} "
@@ -278,9 +290,15 @@ class Coordinator:
                 if on_step is not None:
                     on_step(self, self.t)
                 step += 1
+        except RunInterrupted as interruption:
+            reason = str(interruption)
         except KeyboardInterrupt:
             reason = "interrupted (SIGINT)"
-        self._stop_all(reason)
+        except Exception as error:  # every way out stops the agents and writes the summary
+            log.error("the run ended on an error", exc_info=error)
+            reason = f"error: {type(error).__name__}: {error}"
+        with shielded():
+            self._stop_all(reason)
         stuck = {rid: self.watch.stuck_time(rid, self.t) for rid in self.robots}
         extra = {"failed_robots": dict(self.failed), "events": self.events, "agents": "zenoh"}
         return self.summary.build(self.t, reason, extra, stuck)

@@ -14,6 +14,7 @@ import yaml
 from bridge.config import ConfigError, load_config
 from bridge.config.distributed import DISTRIBUTED_BOUNDS, DistributedConfig
 from bridge.control.formation import TargetState
+from bridge.control.pose import Pose
 from bridge.distributed import MessageError
 from bridge.distributed.agent import FormationAgent
 from bridge.distributed.keys import (
@@ -377,3 +378,39 @@ def test_a_bad_partition_is_refused_with_its_key_path(tmp_path: Path, partitions
     with pytest.raises(ConfigError) as caught:
         load_config(fig6(tmp_path, partitions=partitions))
     assert expected in str(caught.value)
+
+
+# ---------------------------------------------------------------------- the bridge's loop, without processes
+
+
+class StillFeed:
+    """Robots standing where fig6 puts them."""
+
+    def __init__(self, config: Any) -> None:
+        self.poses = {rid: (x, y, theta) for rid, (x, y, theta) in config.simulation.initial_poses.items()}
+
+    def sample(self) -> tuple[None, dict[str, Pose]]:
+        now = time.time()
+        return None, {rid: Pose(x, y, theta, now) for rid, (x, y, theta) in self.poses.items()}
+
+
+def test_an_interrupted_bridge_still_publishes_the_stop_and_a_summary() -> None:
+    from bridge.distributed.coordinator import Coordinator
+    from bridge.runlog import RunLog
+    from bridge.signals import RunInterrupted
+
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    config = dataclasses.replace(config, control_period=0.02)
+    bus = FakeBus()
+    coordinator = Coordinator(config, StillFeed(config), bus, RunLog(None))  # type: ignore[arg-type]
+
+    def interrupt(_: Coordinator, t: float) -> None:
+        if t >= 0.04:
+            raise RunInterrupted("interrupted (SIGTERM)", 15)
+
+    summary = coordinator.run(1.0, interrupt)
+    assert summary["end_reason"] == "interrupted (SIGTERM)"
+    assert sum(isinstance(message, StopMessage) for _, message in bus.sent) == 3
+    structures = [message for _, message in bus.sent if isinstance(message, StructureMessage)]
+    assert [s.t for s in structures] == [0.0, 0.02, 0.04]
+    assert structures[0].priorities == {}  # no agent heard: nobody admitted, nobody moves
