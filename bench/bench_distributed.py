@@ -13,7 +13,8 @@ its emulated robot's TCP port, the bridge a Zenoh router on a free local port, r
 * ``paper``: what ``N`` robots cost in messages and bandwidth (no run: the key space's arithmetic,
   with the measured message sizes), against the one-process loop.
 
-Usage: python bench/bench_distributed.py [rates|sweep|scale|paper|all] [--full] [--robots 30] [--duration S]
+Usage: python bench/bench_distributed.py [rates|sweep|scale|paper|all] [--full] [--claim-max-age 3] [--delay S]
+       [--robots 30] [--duration S]
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import argparse
 import math
 import os
 import platform
+import resource
 import statistics
 import sys
 import tempfile
@@ -101,8 +103,13 @@ def run(scenario: dict[str, Any], duration: float, on_step: Any = None, **distri
         config = load_config(path, require_simulation=True)
         run_log = RunLog(None)
         started = time.monotonic()
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        bridge_cpu = time.process_time()
         summary, _ = run_mock(config, path, run_log, duration, on_step=on_step)
+        summary["bridge_cpu"] = time.process_time() - bridge_cpu
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
         summary["wall"] = time.monotonic() - started
+        summary["agents_cpu"] = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
         return summary
 
 
@@ -139,6 +146,9 @@ def rates(duration: float) -> None:
         f"received {messages['received'] / seconds:.0f} msg/s ({messages['received_bytes'] / seconds / 1000:.1f} kB/s)"
     )
     print(f"  message sizes (bytes): {size}")
+    print(
+        f"  CPU of the agent processes: {summary['agents_cpu'] / n:.1f} s each for {summary['wall']:.0f} s of wall time"
+    )
     out = rate * (size["claim"] + size["state"])
     into = rate * (n * size["pose"] + size["structure"] + (n - 1) * size["claim"])
     print(
@@ -147,10 +157,13 @@ def rates(duration: float) -> None:
     )
 
 
-def sweep(full: bool, duration: float) -> None:
-    delays = (0.0, 0.05, 0.1, 0.2, 0.3) if full else (0.0, 0.05, 0.1)
+def sweep(full: bool, duration: float, claim_max_age: float, delays: tuple[float, ...] | None) -> None:
+    delays = delays or ((0.0, 0.05, 0.1, 0.2, 0.3) if full else (0.0, 0.05, 0.1))
     losses = (0.0, 0.1, 0.3, 0.5) if full else (0.0, 0.1, 0.3)
-    print(f"sweep: triangle, 50 ms period, {duration:.0f} s; converged = every robot within {CONVERGED * 100:.0f} cm")
+    print(
+        f"sweep: triangle, 50 ms period, claim_max_age {claim_max_age:g} periods, {duration:.0f} s; "
+        f"converged = every robot within {CONVERGED * 100:.0f} cm"
+    )
     print(
         "| delay | loss | converged | last robot settled (2 cm) | worst final error | collisions "
         "| min robot clearance | agents out |"
@@ -158,7 +171,7 @@ def sweep(full: bool, duration: float) -> None:
     print("|---|---|---|---|---|---|---|---|")
     for delay in delays:
         for loss in losses:
-            summary = run(TRIANGLE, duration, delay=delay, loss=loss, seed=3)
+            summary = run(TRIANGLE, duration, delay=delay, loss=loss, seed=3, claim_max_age=claim_max_age)
             errors = [s["final_error"] for s in summary["robots"].values()]
             worst = math.inf if None in errors else max(errors)
             clearance = min(s["min_robot_clearance"] for s in summary["robots"].values())
@@ -180,7 +193,7 @@ def scale(robots: int, duration: float) -> None:
         ages.extend(now - message.stamp for message, _ in coordinator.states.values())
 
     load_before = os.getloadavg()[0]
-    summary = run(crowd(robots), duration, sample)
+    summary = run(crowd(robots), duration, sample, start_timeout=180.0)  # 30 interpreters start on 2 cores
     errors = [s["final_error"] for s in summary["robots"].values()]
     converged = sum(1 for e in errors if e is not None and e <= CONVERGED)
     out = [e for e in summary["events"] if e["event"].startswith("agent out")]
@@ -198,6 +211,10 @@ def scale(robots: int, duration: float) -> None:
             f"  age of the latest state when logged: median {statistics.median(ages) * 1000:.0f} ms, "
             f"95 % {ages[int(0.95 * len(ages))] * 1000:.0f} ms, max {ages[-1] * 1000:.0f} ms"
         )
+    print(
+        f"  CPU: agent processes {summary['agents_cpu'] / robots:.1f} s each, the bridge (with the emulated robots) "
+        f"{summary['bridge_cpu']:.1f} s, for {summary['wall']:.0f} s wall"
+    )
     messages = summary["messages"]
     seconds = summary["end_time"] or duration
     print(f"  bridge: sent {messages['sent'] / seconds:.0f} msg/s, received {messages['received'] / seconds:.0f} msg/s")
@@ -235,8 +252,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("what", nargs="?", default="all", choices=("rates", "sweep", "scale", "paper", "all"))
     parser.add_argument("--full", action="store_true", help="sweep: the whole grid of delays and losses")
+    parser.add_argument("--claim-max-age", type=float, default=3.0, help="sweep: distributed.claim_max_age (periods)")
+    parser.add_argument(
+        "--delay", type=float, action="append", default=[], help="sweep: only this delay (s), repeatable"
+    )
     parser.add_argument("--robots", type=int, default=30, help="scale: agent processes (default 30)")
-    parser.add_argument("--duration", type=float, help="s per run (default: 12 rates, 20 sweep, 30 scale)")
+    parser.add_argument("--duration", type=float, help="s per run (default: 12 rates, 20 sweep, 60 scale)")
     args = parser.parse_args()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -245,9 +266,9 @@ def main() -> int:
     if args.what in ("rates", "all"):
         rates(args.duration or 12.0)
     if args.what in ("sweep", "all"):
-        sweep(args.full, args.duration or 20.0)
+        sweep(args.full, args.duration or 20.0, args.claim_max_age, tuple(args.delay) or None)
     if args.what in ("scale", "all"):
-        scale(args.robots, args.duration or 30.0)
+        scale(args.robots, args.duration or 60.0)
     if args.what in ("paper", "all"):
         paper()
     return 0
