@@ -131,6 +131,8 @@ class FormationAgent:
         self.params = config.controller
         self.robots = [r.robot_id for r in config.robots]
         self.agent: RobotAgent | None = None
+        self.wheel_max = platform.driver(robot_id).profile.max_wheel_speed
+        """m/s, from the firmware profile read when the link opened (a link down later does not change it)."""
         self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, list(config.obstacles))
         self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._link_event)
         self.skew = SkewTracker(config.distributed.skew_bound)
@@ -234,7 +236,8 @@ class FormationAgent:
             structure = self.inbox.structure
             poses = dict(self.inbox.poses)
             claims = dict(self.inbox.claims)
-        self.links.retry_due(now)
+        for _, attempts in self.links.retry_due(now):
+            self.event(f"link back after {attempts} attempt(s)")
         self._partition(structure, now)
         waiting = self._waiting(structure, now)
         if waiting:
@@ -292,7 +295,7 @@ class FormationAgent:
                 self.robot_id,
                 priority,
                 self.params,
-                wheel_max=self.platform.driver(self.robot_id).profile.max_wheel_speed,
+                wheel_max=self.wheel_max,
                 period=self.period,
                 assignment=self.config.assignment,
                 geometry=self.config.geometry,
@@ -349,7 +352,7 @@ class FormationAgent:
                 fields.update(left=raw.left, right=raw.right)
                 self._battery(driver)
             except KheperaError as error:
-                self.links.fail(self.robot_id, t, error)
+                self.links.fail(self.robot_id, time.time(), error)  # retries are timed on the wall clock
                 fields.update(safety=f"link failed: {error}")
                 mode = "stopped"
         self._publish_state(t, mode, fields)

@@ -414,3 +414,24 @@ def test_an_interrupted_bridge_still_publishes_the_stop_and_a_summary() -> None:
     structures = [message for _, message in bus.sent if isinstance(message, StructureMessage)]
     assert [s.t for s in structures] == [0.0, 0.02, 0.04]
     assert structures[0].priorities == {}  # no agent heard: nobody admitted, nobody moves
+
+
+def test_a_failed_link_stops_claiming_and_is_reopened_with_backoff(agent: Any) -> None:
+    formation_agent, bus = agent
+    now = time.time()
+    formation_agent._take(PoseMessage("2", 0.5, 1.0, 0.0, now), now)
+    formation_agent._take(structure(now, {"1": 1, "2": 2}), now)
+    formation_agent.platform.drop("2")  # the port is gone
+    formation_agent.step(now)
+    assert bus.last(StateMessage).fields["safety"].startswith("link failed: robot 2: its link is closed")
+    claims = sum(isinstance(message, ClaimMessage) for _, message in bus.sent)
+    formation_agent._take(structure(now + 0.1, {"1": 1, "2": 2}), now + 0.1)
+    formation_agent.step(now + 0.1)  # before the first retry (0.5 s): still down, no claim
+    assert sum(isinstance(message, ClaimMessage) for _, message in bus.sent) == claims
+    assert bus.last(StateMessage).fields["safety"].startswith("link failed")
+    later = time.time() + 0.6
+    formation_agent._take(StructureMessage(1.0, later, NODES, {"1": 1, "2": 2}), later)
+    formation_agent._take(PoseMessage("2", 0.5, 1.0, 0.0, later), later)
+    formation_agent.step(later)
+    assert bus.last(EventMessage).event == "link back after 1 attempt(s)"
+    assert bus.last(StateMessage).mode == "attract"
