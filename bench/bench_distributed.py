@@ -187,10 +187,16 @@ def sweep(full: bool, duration: float, claim_max_age: float, delays: tuple[float
 
 def scale(robots: int, duration: float) -> None:
     ages: list[float] = []
+    last: dict[str, float] = {}
+    repeats = [0, 0]
 
     def sample(coordinator: Coordinator, t: float) -> None:
         now = time.time()
-        ages.extend(now - message.stamp for message, _ in coordinator.states.values())
+        for rid, (message, _) in list(coordinator.states.items()):
+            ages.append(now - message.stamp)
+            repeats[0] += last.get(rid) == message.stamp  # no new state since the bridge's last step: a late agent
+            repeats[1] += 1
+            last[rid] = message.stamp
 
     load_before = os.getloadavg()[0]
     summary = run(crowd(robots), duration, sample, start_timeout=180.0)  # 30 interpreters start on 2 cores
@@ -205,6 +211,7 @@ def scale(robots: int, duration: float) -> None:
         f"  {converged} of {robots} within {CONVERGED * 100:.0f} cm at the end; "
         f"collisions {summary['collisions']['total']}; agents put out {len(out)}; overruns {summary['overruns']}"
     )
+    print(f"  bridge steps at which an agent had published no new state since the last: {repeats[0]} of {repeats[1]}")
     if ages:
         ages.sort()
         print(
