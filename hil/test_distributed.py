@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ from bridge.distributed.coordinator import AgentProcesses, Coordinator, publish_
 from bridge.distributed.lab import TcpLab, free_port
 from bridge.runlog import RunLog
 from bridge.scenarios import scenario_path
+from tests.helpers import stop_process
 
 SCENARIO: dict[str, Any] = {
     "control_period": 0.05,
@@ -210,3 +212,58 @@ def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_ve
     assert main(["--config", str(path), "--rehearse", "--agents", "zenoh", "--out", str(tmp_path / "run")]) == 0
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["agents"] == "zenoh" and summary["ok"], summary["verdict"]
+
+
+@pytest.mark.slow
+def test_agents_started_by_hand_as_on_other_hosts_join_the_bridge_on_the_robots_path(tmp_path: Path) -> None:
+    """``formation-bridge --config lab.yaml --agents zenoh`` prints each robot's agent command; agents
+    started from those commands (here on this host, on the rehearsal's ptys) run the formation."""
+    import subprocess
+    import sys
+
+    from bridge.rehearsal import RehearsalProcess
+    from hil.labs import camera_table
+
+    lab = camera_table(control_period=0.05, duration=8.0)
+    lab["trajectory"] = {**lab["trajectory"], "speed": 0.0}
+    lab["robots"][2]["initial_pose"] = [0.6, 0.6, 0.0]
+    rehearsal_file = tmp_path / "rehearsal.yaml"
+    rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
+    with RehearsalProcess(rehearsal_file) as rehearsal:
+        for robot in lab["robots"]:
+            robot["port"] = rehearsal.ports[robot["id"]]
+        lab["camera"].update(source=rehearsal.camera_url, calibration=rehearsal.calibration)
+        lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60}
+        path = tmp_path / "lab.yaml"
+        path.write_text(yaml.safe_dump(lab, sort_keys=False))
+        command = [
+            sys.executable,
+            "-m",
+            "bridge",
+            "--config",
+            str(path),
+            "--agents",
+            "zenoh",
+            "--out",
+            str(tmp_path / "r"),
+        ]
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}  # this very product
+        bridge = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
+        assert bridge.stdout is not None
+        agents: list[subprocess.Popen[str]] = []
+        try:
+            for line in bridge.stdout:
+                words = line.split()
+                if words[:1] == ["formation-agent"]:  # what a person copies to the robot's host
+                    agent = [sys.executable, "-m", "bridge.distributed.cli", *words[1:]]
+                    agents.append(subprocess.Popen(agent, cwd=tmp_path, env=env, text=True))
+                if len(agents) == 3:
+                    break
+            assert bridge.wait(timeout=60) == 0
+            assert [agent.wait(timeout=10) for agent in agents] == [0, 0, 0]
+        finally:
+            for process in [bridge, *agents]:
+                stop_process(process)
+            bridge.stdout.close()
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["ok"], summary["verdict"]
