@@ -224,14 +224,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
     if args.agents == "zenoh":
-        from .distributed.coordinator import run_in_folder
-
-        where = "mock" if args.mock else "rehearse" if args.rehearse else "robots"
-        say = functools.partial(print, flush=True)
-        summary = run_in_folder(
-            config, source, duration, out, argv, where=where, camera_source=args.camera_source, say=say
-        )
-        return _finish(config, out, summary)
+        return _finish(config, out, _run_agents(args, config, source, duration, out, argv))
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:
@@ -274,6 +267,20 @@ def _not_started(out: RunFolder, reason: str) -> None:
             write_summary(out.summary, summary)
     except OSError as error:
         log.error("could not write %s: %s", out.summary, error)
+
+
+def _run_agents(
+    args: argparse.Namespace, config: Config, source: Path, duration: float, out: RunFolder, argv: list[str]
+) -> dict[str, Any]:
+    """``--agents zenoh``: one formation-agent process per robot (bridge.distributed); the summary."""
+    from .distributed.coordinator import run_in_folder
+
+    where = "mock" if args.mock else "rehearse" if args.rehearse else "robots"
+    progress = [Progress(duration, sys.stdout)] if sys.stdout.isatty() else []
+    say = functools.partial(print, flush=True)
+    return run_in_folder(
+        config, source, duration, out, argv, where=where, camera_source=args.camera_source, say=say, listeners=progress
+    )
 
 
 def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str]]:

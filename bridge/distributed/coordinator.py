@@ -29,7 +29,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -40,7 +40,7 @@ from ..config.distributed import DistributedConfig
 from ..control.formation import Formation
 from ..control.pose import Pose
 from ..runfolder import RunFolder
-from ..runlog import RunLog, SummaryBuilder
+from ..runlog import RowListener, RunLog, SummaryBuilder
 from ..signals import RunInterrupted, shielded
 from ..watch import Watch
 from .errors import DistributedError
@@ -441,14 +441,21 @@ def run_agents(
 
 
 def run_mock(
-    config: Config, config_path: Path, run_log: RunLog, duration: float, *, on_step: Any = None
+    config: Config,
+    config_path: Path,
+    run_log: RunLog,
+    duration: float,
+    *,
+    on_step: Any = None,
+    endpoint: str | None = None,
 ) -> tuple[dict[str, Any], AgentProcesses]:
     """``config``'s scenario with every agent as its own ``formation-agent`` process, in real time.
 
-    The robots are emulated (:class:`TcpLab`); the bridge is a Zenoh router on a free local port;
-    one agent process per robot connects to it. Returns the summary and the agent processes.
+    The robots are emulated (:class:`TcpLab`); the bridge is a Zenoh router on ``endpoint`` (None: a
+    free local port, so that parallel runs never meet); one agent process per robot connects to it.
+    Returns the summary and the agent processes.
     """
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
     with TcpLab(config) as lab:
         agents = AgentProcesses(config_path, lab.ports, endpoint)
         return run_agents(config, lab, run_log, duration, endpoint=endpoint, agents=agents, on_step=on_step), agents
@@ -476,19 +483,24 @@ def run_in_folder(
     where: str,
     camera_source: str | None = None,
     say: Callable[[str], None] = log.info,
+    listeners: Sequence[RowListener] = (),
 ) -> dict[str, Any]:
     """``formation-bridge --agents zenoh`` into the run folder ``out``.
 
     ``where``: ``mock`` (emulated robots on TCP, agents started here), ``rehearse`` (the lab's
     rehearsal: robots on ptys and its camera, agents started here) or ``robots`` (the camera here,
-    the agents started by hand on their hosts: ``say`` tells their commands).
+    the agents started by hand on their hosts: ``say`` tells their commands). ``listeners`` watch
+    the rows (a progress line, a live view).
     """
     out.write_config(source, {"duration": duration, "agents": "zenoh"}, argv)
     run_log = RunLog(out.log)
+    run_log.listeners.extend(listeners)
     try:
         with contextlib.ExitStack() as stack:
             if where == "mock":
-                return run_mock(config, source, run_log, duration)[0]
+                endpoint = config.distributed.listen[0]
+                say(f"bridge listening on {endpoint} (formation-bridge stop --zenoh --connect {endpoint})")
+                return run_mock(config, source, run_log, duration, endpoint=endpoint)[0]
             if where == "rehearse":
                 from ..rehearsal import RehearsalProcess
 
@@ -523,6 +535,6 @@ def publish_stop(config_path: str | None, connect: list[str]) -> str:
     with Bus("client", connect=endpoints, connect_timeout=5.0) as bus:
         time.sleep(STOP_SETTLE)
         for _ in range(STOP_REPEATS):
-            bus.put(keys.stop, StopMessage(time.time(), "stop published by formation-bridge stop --zenoh"))
+            bus.put(keys.stop, StopMessage(time.time(), "formation-bridge stop --zenoh"))
             time.sleep(0.02)
     return f"stop published on {keys.stop} through {', '.join(endpoints)}"
