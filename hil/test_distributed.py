@@ -188,7 +188,9 @@ def test_the_triangle_converges_with_50_ms_delay_and_10_percent_loss_on_every_me
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["fig6_triangle_to_diamond", "fig7_obstacles"])
-@pytest.mark.parametrize("faults", [{}, {"delay": 0.05, "loss": 0.1}], ids=["clean", "delay-loss"])
+# 50 ms of delay is 2.5 periods of 20 ms: claims must be allowed 8 periods (160 ms) or one lost claim puts
+# a robot out for the others (README, "Agents on several hosts")
+@pytest.mark.parametrize("faults", [{}, {"delay": 0.05, "loss": 0.1, "claim_max_age": 8}], ids=["clean", "delay-loss"])
 def test_the_shipped_figures_at_their_own_period(tmp_path: Path, name: str, faults: dict[str, float]) -> None:
     scenario = shipped(name)
     summary, _ = run(tmp_path, scenario["duration"], scenario=scenario, **faults)
