@@ -46,6 +46,7 @@ from ..watch import Watch
 from .errors import DistributedError
 from .keys import EventMessage, KeySpace, Message, PoseMessage, StateMessage, StopMessage, StructureMessage
 from .lab import TcpLab, free_port
+from .timing import SkewTracker
 from .transport import Bus
 
 __all__ = [
@@ -213,6 +214,8 @@ class Coordinator:
         self.watch = Watch(config.watch)
         self.states: dict[str, tuple[StateMessage, float]] = {}
         """Robot id → its latest state and when it was received (s, wall clock)."""
+        self.skew = SkewTracker(config.distributed.skew_bound)
+        """The agents' clocks against the bridge's, from their states' stamps."""
         self.stop: StopMessage | None = None
         self.agents: AgentProcesses | None = None
         """The agent processes the bridge started (None when they run elsewhere)."""
@@ -231,6 +234,9 @@ class Coordinator:
         with self._lock:
             if isinstance(message, StateMessage) and message.robot in self.robots:
                 self.states[message.robot] = (message, received)
+                report = self.skew.note(f"agent {message.robot}", message.stamp, received)
+                if report:
+                    self._event(self.t, message.robot, report)
             elif isinstance(message, EventMessage):
                 self._event(self.t, message.robot, message.event)
             elif isinstance(message, StopMessage) and self.stop is None:

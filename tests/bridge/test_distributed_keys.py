@@ -435,3 +435,17 @@ def test_a_failed_link_stops_claiming_and_is_reopened_with_backoff(agent: Any) -
     formation_agent.step(later)
     assert bus.last(EventMessage).event == "link back after 1 attempt(s)"
     assert bus.last(StateMessage).mode == "attract"
+
+
+def test_the_bridge_reports_an_agent_whose_clock_is_ahead() -> None:
+    from bridge.distributed.coordinator import Coordinator
+    from bridge.runlog import RunLog
+
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    coordinator = Coordinator(config, StillFeed(config), FakeBus(), RunLog(None))  # type: ignore[arg-type]
+    now = time.time()
+    for k in range(SKEW_SAMPLES):
+        coordinator._take(StateMessage("3", 0.0, now + k + 0.4, "stopped"), now + k)
+    assert [e["event"] for e in coordinator.events] == [
+        "clock of agent 3 is at least 400 ms ahead of this host's (bound 50 ms): its stamps are not to be trusted"
+    ]
