@@ -317,12 +317,17 @@ def _structure(read: _Reader) -> StructureMessage:
     return StructureMessage(read.number("t"), read.number("stamp"), nodes, ranks)
 
 
+def _is_distance(row: list[Any]) -> bool:
+    """A ``[node id, distance]`` pair as it should be (the fast check of a claim's many pairs)."""
+    node_id, d = row
+    return type(node_id) is int and type(d) in (int, float) and math.isfinite(d)
+
+
 def _claim(read: _Reader) -> ClaimMessage:
-    distances = []
-    for node_id, d in read.rows("distances", 2):
-        number = read.integer("distances", node_id)
-        assert number is not None
-        distances.append((number, read.number("distances", d)))
+    rows = read.rows("distances", 2)
+    if not all(map(_is_distance, rows)):
+        raise read.fail("distances", "a list of [node id (integer), distance (finite number)]")
+    distances = [(node_id, float(d)) for node_id, d in rows]
     priority = read.integer("priority")
     assert priority is not None
     return ClaimMessage(

@@ -105,6 +105,12 @@ def test_messages_are_small_and_carry_their_version() -> None:
             "field 'priority': expected an integer",
         ),
         (KEYS.structure, b'{"ver":1,"t":0,"stamp":1,"nodes":[[0,1]],"priorities":{}}', "field 'nodes': expected"),
+        (
+            KEYS.claim("1"),
+            b'{"ver":1,"robot":"1","distances":[[0,0.1],[true,0.2]]}',
+            "'distances': expected a list of [node id",
+        ),
+        (KEYS.claim("1"), b'{"ver":1,"robot":"1","distances":[[0,"far"]]}', "distance (finite number)]"),
         ("formation/lab/gossip", b'{"ver":1}', "not a key of the formation key space"),
     ],
 )
