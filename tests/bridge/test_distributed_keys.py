@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -115,7 +116,7 @@ def test_messages_are_small_and_carry_their_version() -> None:
     ],
 )
 def test_a_bad_message_is_refused_naming_its_key_and_field(key: str, payload: bytes, expected: str) -> None:
-    with pytest.raises(MessageError, match=expected.replace("(", r"\(").replace("[", r"\[")):
+    with pytest.raises(MessageError, match=re.escape(expected)):
         decode(key, payload)
 
 
