@@ -2,10 +2,10 @@
 
 Modules: :mod:`.keys` (the key space and the message codecs, pure), :mod:`.timing` (message ages,
 claims that are out, clock skew; pure), :mod:`.transport` (a Zenoh session with optional injected
-delay and loss), :mod:`.agent` (the ``formation-agent`` process: one robot's link, safety and
-``RobotAgent``), :mod:`.coordinator` (the bridge's side: poses and structure out, states in, one run
-log and summary), :mod:`.lab` (the emulated robots served over TCP on the real clock, for
-``--mock --realtime``). The key space is in docs/distributed.md.
+delay, loss and partition), :mod:`.agent` (one robot's agent: its link, safety and ``RobotAgent``),
+:mod:`.cli` (the ``formation-agent`` command), :mod:`.coordinator` (the bridge's side: poses and
+structure out, states in, one run log and summary; agent processes), :mod:`.lab` (the emulated
+robots served over TCP on the real clock, for ``--mock --realtime``). The key space is in docs/distributed.md.
 """
 
 from .errors import DistributedError, MessageError
