@@ -200,13 +200,18 @@ def test_the_shipped_figures_at_their_own_period(tmp_path: Path, name: str, faul
 
 
 @pytest.mark.slow
-def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_verdict(tmp_path: Path) -> None:
+@pytest.mark.parametrize("poses", ["camera", "odometry"])
+def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_verdict(
+    tmp_path: Path, poses: str
+) -> None:
     """``formation-bridge --config lab.yaml --rehearse --agents zenoh``: robots on ptys, poses from the
-    rehearsal's camera through the tracker, published to the agent processes."""
+    rehearsal's camera through the tracker published by the bridge, or from each robot's encoders
+    published by its agent."""
     from bridge.cli import main
-    from hil.labs import camera_table
+    from hil.labs import camera_table, table
 
-    lab = camera_table(control_period=0.05, duration=8.0)
+    lab = camera_table(control_period=0.05, duration=8.0) if poses == "camera" else table(pose_source="odometry")
+    lab.update(control_period=0.05, duration=8.0)
     lab["trajectory"] = {**lab["trajectory"], "speed": 0.0}
     lab["robots"][2]["initial_pose"] = [0.6, 0.6, 0.0]
     path = tmp_path / "lab.yaml"

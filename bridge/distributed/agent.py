@@ -22,6 +22,7 @@ link and session are open. Exit status: 0 stopped, 1 the link never opened, 2 ba
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -37,6 +38,7 @@ from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
 from ..control.pose import Pose
 from ..links import LinkSupervisor
 from ..platform import Platform
+from ..poses import OdometryPoses
 from ..safety import SafetySupervisor
 from .keys import (
     ClaimMessage,
@@ -137,6 +139,11 @@ class FormationAgent:
         self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._link_event)
         self.skew = SkewTracker(config.distributed.skew_bound)
         self.inbox = _Inbox()
+        self.odometry: OdometryPoses | None = None
+        """This robot's dead reckoning from its encoders, with ``pose_source: odometry``."""
+        if config.pose_source == "odometry":
+            own = tuple(r for r in config.robots if r.robot_id == robot_id)
+            self.odometry = OdometryPoses(platform, dataclasses.replace(config, robots=own))
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._next_battery = 0.0
@@ -156,7 +163,11 @@ class FormationAgent:
         sender = "the bridge"
         with self._lock:
             if isinstance(message, PoseMessage):
+                if self.odometry is not None and message.robot == self.robot_id:
+                    return  # its own encoders know better
                 self.inbox.poses[message.robot] = message
+                if self.config.pose_source == "odometry":
+                    sender = f"agent {message.robot}"
             elif isinstance(message, ClaimMessage):
                 if message.robot == self.robot_id:
                     return
@@ -232,6 +243,7 @@ class FormationAgent:
     def step(self, now: float) -> None:
         """One control period at ``now`` (s, wall clock): claim, decide, check, send, publish."""
         self.steps += 1
+        self._odometry_pose(now)
         with self._lock:
             structure = self.inbox.structure
             poses = dict(self.inbox.poses)
@@ -263,6 +275,19 @@ class FormationAgent:
                 (own.x, own.y, own.theta), structure.nodes, obstacles, others, [claim, *(c.claim() for c in fresh)]
             )
         self._act(structure.t, now, own, decided, poses, out)
+
+    def _odometry_pose(self, now: float) -> None:
+        """With ``pose_source: odometry``: this robot's pose from its encoders, published for everyone."""
+        if self.odometry is None or self.robot_id in self.links.failed:
+            return
+        pose = self.odometry.read(self.robot_id)
+        if pose is None:
+            return
+        stamp = now - (self.platform.clock.now() - pose.stamp)  # the encoders' reading time, on the wall clock
+        message = PoseMessage(self.robot_id, pose.x, pose.y, pose.theta, stamp)
+        with self._lock:
+            self.inbox.poses[self.robot_id] = message
+        self.bus.put(self.keys.pose(self.robot_id), message)
 
     def _partition(self, structure: StructureMessage | None, now: float) -> None:
         """The injected partition of this agent (``distributed.partitions``), once its start time has come."""

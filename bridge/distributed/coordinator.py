@@ -1,8 +1,9 @@
 """The bridge's side of ``--agents zenoh``: poses and the structure out, the agents' states in, one run.
 
 Every control period (real time) the :class:`Coordinator` samples the poses, publishes each
-robot's pose and the virtual structure (active nodes, and the priorities of the robots admitted
-to the formation), and logs one row per robot from the latest state its agent published, into
+robot's pose (with ``pose_source: odometry`` every agent publishes its own robot's instead) and
+the virtual structure (active nodes, and the priorities of the robots admitted to the
+formation), and logs one row per robot from the latest state its agent published, into
 the same :class:`bridge.runlog.RunLog` rows and :class:`bridge.runlog.SummaryBuilder` summary as
 the in-process runtime, with :class:`bridge.watch.Watch` on top. Clearances and collisions are
 counted on the ground truth.
@@ -54,8 +55,10 @@ __all__ = [
     "AgentProcesses",
     "CameraFeed",
     "Coordinator",
+    "NoFeed",
     "PoseFeed",
     "agent_commands",
+    "feed_for",
     "publish_stop",
     "run_agents",
     "run_in_folder",
@@ -71,6 +74,18 @@ class PoseFeed(Protocol):
     def sample(self) -> tuple[dict[str, Pose] | None, dict[str, Pose]]:
         """(ground truth where known, else None; the measured poses), stamped with the wall clock (s)."""
         ...
+
+
+class NoFeed:
+    """No poses at the bridge: with ``pose_source: odometry`` every agent publishes its robot's own."""
+
+    def sample(self) -> tuple[None, dict[str, Pose]]:
+        return None, {}
+
+
+def feed_for(config: Config, camera_source: str | None) -> CameraFeed | NoFeed:
+    """The bridge's pose feed on robots or a rehearsal: the camera, or none (odometry from the agents)."""
+    return NoFeed() if config.pose_source == "odometry" else CameraFeed(config, camera_source)
 
 
 class CameraFeed:
@@ -90,7 +105,7 @@ class CameraFeed:
         if config.pose_source != "camera":
             raise ConfigError(
                 config.source,
-                [f"pose_source: {config.pose_source!r}; --agents zenoh on robots needs pose_source: camera"],
+                [f"pose_source: {config.pose_source!r}; --agents zenoh on robots needs camera or odometry"],
             )
         self.clock = RealClock()
         self.source = open_camera(config, camera_source, self.clock, True)
@@ -214,6 +229,9 @@ class Coordinator:
         self.watch = Watch(config.watch)
         self.states: dict[str, tuple[StateMessage, float]] = {}
         """Robot id → its latest state and when it was received (s, wall clock)."""
+        self.odometry = config.pose_source == "odometry"
+        """Poses come from the agents (their robots' encoders), not from the feed."""
+        self.agent_poses: dict[str, Pose] = {}
         self.skew = SkewTracker(config.distributed.skew_bound)
         """The agents' clocks against the bridge's, from their states' stamps."""
         self.stop: StopMessage | None = None
@@ -226,13 +244,17 @@ class Coordinator:
         self._start = 0.0
 
     def listen(self) -> None:
+        if self.odometry:
+            self.bus.subscribe(self.keys.pose(), self._take)
         self.bus.subscribe(self.keys.state(), self._take)
         self.bus.subscribe(self.keys.event, self._take)
         self.bus.subscribe(self.keys.stop, self._take)
 
     def _take(self, message: Message, received: float) -> None:
         with self._lock:
-            if isinstance(message, StateMessage) and message.robot in self.robots:
+            if isinstance(message, PoseMessage) and message.robot in self.robots:
+                self.agent_poses[message.robot] = Pose(message.x, message.y, message.theta, message.stamp)
+            elif isinstance(message, StateMessage) and message.robot in self.robots:
                 self.states[message.robot] = (message, received)
                 report = self.skew.note(f"agent {message.robot}", message.stamp, received)
                 if report:
@@ -335,8 +357,12 @@ class Coordinator:
             self._admit(t, now)
             states = dict(self.states)
         truth, poses = self.feed.sample()
-        for rid, pose in poses.items():
-            self.bus.put(self.keys.pose(rid), PoseMessage(rid, pose.x, pose.y, pose.theta, pose.stamp))
+        if self.odometry:  # every agent publishes its own robot's pose
+            with self._lock:
+                poses = dict(self.agent_poses)
+        else:
+            for rid, pose in poses.items():
+                self.bus.put(self.keys.pose(rid), PoseMessage(rid, pose.x, pose.y, pose.theta, pose.stamp))
         nodes = self.formation.active_nodes(t)
         self.bus.put(self.keys.structure, StructureMessage(t, now, nodes, dict(self.priorities)))
         rows = []
@@ -517,8 +543,9 @@ def run_in_folder(
                 agents: AgentProcesses | None = AgentProcesses(source, rehearsal.ports, endpoint)
             else:
                 endpoint, agents = config.distributed.listen[0], None
-            feed = CameraFeed(config, camera_source)
-            stack.callback(feed.close)
+            feed = feed_for(config, camera_source)
+            if isinstance(feed, CameraFeed):
+                stack.callback(feed.close)
             if agents is None:
                 say(f"bridge listening on {endpoint}; start each robot's agent on its host:")
                 for command in agent_commands(config, source, endpoint):

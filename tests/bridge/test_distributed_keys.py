@@ -456,3 +456,25 @@ def test_the_bridge_reports_an_agent_whose_clock_is_ahead() -> None:
     assert [e["event"] for e in coordinator.events] == [
         "clock of agent 3 is at least 400 ms ahead of this host's (bound 50 ms): its stamps are not to be trusted"
     ]
+
+
+def test_on_odometry_an_agent_publishes_its_own_pose_from_its_encoders_and_ignores_the_bridges() -> None:
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    start = config.simulation.initial_poses["2"]
+    robots = tuple(
+        dataclasses.replace(r, initial_pose=config.simulation.initial_poses[r.robot_id]) for r in config.robots
+    )
+    config = dataclasses.replace(config, pose_source="odometry", robots=robots)
+    with MockPlatform(config) as platform:
+        bus = FakeBus()
+        formation_agent = FormationAgent(config, "2", platform, bus)  # type: ignore[arg-type]
+        now = time.time()
+        formation_agent._take(PoseMessage("2", 9.0, 9.0, 0.0, now), now)  # not the bridge's to say
+        formation_agent._take(structure(now, {"2": 2}), now)
+        formation_agent.step(now)
+    pose = next(m for k, m in bus.sent if k == KEYS_OF_FIG6.pose("2"))
+    assert (pose.x, pose.y) == pytest.approx(start[:2])
+    assert bus.last(StateMessage).fields["x"] == pytest.approx(start[0])
+
+
+KEYS_OF_FIG6 = KeySpace(DistributedConfig().name)
