@@ -142,8 +142,11 @@ class FormationAgent:
         self.odometry: OdometryPoses | None = None
         """This robot's dead reckoning from its encoders, with ``pose_source: odometry``."""
         if config.pose_source == "odometry":
-            own = tuple(r for r in config.robots if r.robot_id == robot_id)
-            self.odometry = OdometryPoses(platform, dataclasses.replace(config, robots=own))
+            own = next(r for r in config.robots if r.robot_id == robot_id)
+            placed = config.simulation.initial_poses.get(robot_id) if config.simulation else None
+            if own.initial_pose is None and placed is not None:  # an emulated robot starts where the scenario puts it
+                own = dataclasses.replace(own, initial_pose=placed)
+            self.odometry = OdometryPoses(platform, dataclasses.replace(config, robots=(own,)))
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._next_battery = 0.0
