@@ -8,6 +8,8 @@ formation-bridge --mock --realtime --live                # watch a simulated run
 formation-bridge plot runs/20261214-101500-lab/          # or plot runs/…/run.mcap; --animate run.gif
 formation-bridge replay runs/20261214-101500-lab/run.mcap --speed 4
 formation-bridge stop /dev/ttyUSB0 /dev/rfcomm0
+formation-bridge --mock --realtime --agents zenoh        # one formation-agent process per robot (docs/distributed.md)
+formation-bridge stop --zenoh --connect tcp/HOST:7447     # every agent stops at once
 
 Every run writes one run folder (``runs/<date>-<time>-<scenario>/``, or ``--out DIR``), with its
 recording ``run.mcap`` (Foxglove's schemas; ``--no-record`` to leave it out). The last
@@ -24,6 +26,7 @@ import argparse
 import contextlib
 import dataclasses
 import errno
+import functools
 import logging
 import math
 import os
@@ -34,9 +37,11 @@ from typing import Any
 import yaml
 
 from khepera import Khepera3, KheperaError
+from khepera.clock import RealClock
 
 from .config import Config, ConfigError, check_duration, load_config
 from .config.loader import load_yaml, read_text
+from .distributed.errors import DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .live import DEFAULT_ADDRESS, LiveError, LiveView, parse_address
 from .pairing import check_pairing
@@ -81,6 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="real run against the configuration's lab emulated in real time (robots on ptys, an MJPEG camera)",
     )
+    parser.add_argument(
+        "--agents",
+        choices=("inprocess", "zenoh"),
+        default="inprocess",
+        help="inprocess (default): every agent in this process; zenoh: one formation-agent process per robot "
+        "over Zenoh (docs/distributed.md): started here with --mock --realtime or --rehearse, by hand on robots",
+    )
     parser.add_argument("--camera", action="store_true", help="mock: poses only through the synthetic camera")
     parser.add_argument(
         "--camera-source",
@@ -89,7 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
         "with --mock: re-track a recording offline, the controller open-loop on the recorded poses",
     )
     parser.add_argument(
-        "--realtime", action="store_true", help="mock: pace the virtual clock at real time (to watch it --live)"
+        "--realtime",
+        action="store_true",
+        help="mock: pace the virtual clock at real time (to watch it --live); with --agents zenoh the emulated "
+        "robots run on the real clock",
     )
     parser.add_argument(
         "--live",
@@ -189,7 +204,7 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     except (ConfigError, OutputError, LiveError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2
-    except (KheperaError, RehearsalError) as error:
+    except (KheperaError, RehearsalError, DistributedError) as error:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 1
 
@@ -223,6 +238,12 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--port is for real robots; --rehearse opens the emulated robots' ptys itself"
     if args.write and not args.identify:
         return "--write is for --identify (it writes the markers found into a new configuration file)"
+    if args.agents == "zenoh" and args.mock and not args.realtime:
+        return "--agents zenoh --mock runs the emulated robots in real time: add --realtime"
+    if args.agents == "zenoh" and (args.camera or args.speed_scale != 1):
+        return "--agents zenoh takes neither --camera nor --speed-scale (every agent reads the file as it is)"
+    if args.agents == "zenoh" and args.identify:
+        return "--identify turns the robots from the bridge itself: leave out --agents zenoh"
     return ""
 
 
@@ -254,6 +275,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     plot = None if args.plot is None else ("" if args.plot is True else args.plot)
     name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
+    if args.agents == "zenoh":
+        return _finish(config, out, _run_agents(args, config, source, duration, out, argv))
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:
@@ -306,8 +329,9 @@ def recording_path(out: RunFolder) -> Path:
     return out.folder / "run.mcap"
 
 
-def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform: Platform) -> Recorder | None:
-    """The run's recording (unless ``--no-record``) and the channels ``--live`` serves; None for neither."""
+def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform: Platform | None) -> Recorder | None:
+    """The run's recording (unless ``--no-record``) and the channels ``--live`` serves; None for neither.
+    Without a ``platform`` (agents in their own processes) it has no camera and the file's obstacles."""
     if args.no_record and args.live is None:
         return None
     metadata = {"configuration": {"source": str(out.folder / "config.yaml")}, "run": {}}
@@ -315,6 +339,8 @@ def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform
         with contextlib.suppress(OSError):
             metadata[name]["yaml" if name == "configuration" else "json"] = (out.folder / file).read_text("utf-8")
     metadata["run"]["version"] = version()
+    if platform is None:
+        return Recorder(config, None if args.no_record else recording_path(out), now=RealClock().now, metadata=metadata)
     return Recorder(
         config,
         None if args.no_record else recording_path(out),
@@ -374,6 +400,30 @@ def _not_started(out: RunFolder, reason: str) -> None:
             write_summary(out.summary, summary)
     except OSError as error:
         log.error("could not write %s: %s", out.summary, error)
+
+
+def _run_agents(
+    args: argparse.Namespace, config: Config, source: Path, duration: float, out: RunFolder, argv: list[str]
+) -> dict[str, Any]:
+    """``--agents zenoh``: one formation-agent process per robot (bridge.distributed); the summary."""
+    from .distributed.coordinator import run_in_folder
+
+    where = "mock" if args.mock else "rehearse" if args.rehearse else "robots"
+    listeners: list[Any] = [Progress(duration, sys.stdout)] if sys.stdout.isatty() else []
+    say = functools.partial(print, flush=True)
+    out.write_config(source, {"duration": duration, "agents": "zenoh"}, argv)
+    recorder = _recorder(args, dataclasses.replace(config, duration=duration), out, None)
+    live = None
+    if recorder is not None:
+        listeners.append(recorder)
+        live = _live(args, recorder)
+    try:
+        return run_in_folder(
+            config, source, duration, out, where=where, camera_source=args.camera_source, say=say, listeners=listeners
+        )
+    finally:
+        if live is not None:
+            live.close()
 
 
 def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str]]:
@@ -683,8 +733,24 @@ def _replay_main(argv: list[str]) -> int:
 
 def _stop_main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="formation-bridge stop", description="Stop robots left moving.")
-    parser.add_argument("ports", nargs="+", help="serial devices or URLs")
+    parser.add_argument("ports", nargs="*", help="serial devices or URLs")
+    parser.add_argument("--zenoh", action="store_true", help="publish a stop every formation-agent obeys at once")
+    parser.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="with --zenoh: tcp/HOST:7447"
+    )
+    parser.add_argument("--config", metavar="FILE.yaml", help="with --zenoh: the formation's name and endpoints")
     args = parser.parse_args(argv)
+    if args.zenoh:
+        from .distributed.coordinator import publish_stop
+
+        try:
+            print(publish_stop(args.config, args.connect))
+        except (ConfigError, DistributedError) as error:
+            print(f"formation-bridge stop: {error}", file=sys.stderr)
+            return 2
+        return 0
+    if not args.ports:
+        parser.error("give the robots' ports, or --zenoh")
     status = 0
     for port in args.ports:
         try:

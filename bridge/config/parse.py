@@ -9,6 +9,7 @@ from ..safety import Arena
 from .camera import parse_camera
 from .checker import Bound, Checker
 from .checks import check_setup
+from .distributed import parse_distributed
 from .errors import ConfigError
 from .formation import parse_formation
 from .robots import parse_obstacles, parse_robots
@@ -32,6 +33,7 @@ TOP_KEYS = (
     "safety",
     "watch",
     "recording",
+    "distributed",
 )
 REQUIRED_KEYS = ("robots", "formation", "trajectory", "arena")
 ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
@@ -66,6 +68,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False, id
     values["safety"] = parse_safety(c, top.get("safety"))
     values["watch"] = parse_watch(c, top.get("watch"))
     values["recording"] = parse_recording(c, top.get("recording"))
+    values["distributed"] = parse_distributed(c, top.get("distributed"), [r.robot_id for r in values["robots"]])
     if "pose_source" in top:
         values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
     if "camera" in top:

@@ -20,6 +20,7 @@ from ..control.formation import Formation, Trajectory
 from ..control.params import ControllerParams
 from ..safety import Arena, SafetyLimits
 from ..watch import WatchLimits
+from .distributed import DistributedConfig
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,8 @@ class Config:
     """When the runtime reports a robot stuck or oscillating."""
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     """What the recording and the live view carry (:mod:`bridge.record`)."""
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
+    """How agent processes talk over Zenoh (``--agents zenoh``)."""
 
 
 def default(cls: type, name: str) -> Any:
