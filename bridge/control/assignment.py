@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 
 @dataclass(frozen=True)
@@ -82,6 +81,8 @@ def optimal_assignment(claims: list[Claim]) -> dict[str, int | None]:
     for i, claim in enumerate(robots):
         for node, dist in claim.sorted_distances:
             cost[i, node_ids.index(node)] = dist
+    from scipy.optimize import linear_sum_assignment  # here: importing scipy.optimize costs 0.3 s of every start
+
     rows, cols = linear_sum_assignment(cost)
     result: dict[str, int | None] = {claim.robot_id: None for claim in robots}
     for row, col in zip(rows, cols, strict=True):
