@@ -334,7 +334,7 @@ def test_a_stop_message_ends_the_loop_and_stops_the_robot(agent: Any) -> None:
     ("argv", "expected"),
     [
         (["--agents", "zenoh", "--mock"], "--agents zenoh --mock runs the emulated robots in real time: add --realt"),
-        (["--mock", "--realtime"], "--realtime is for --agents zenoh"),
+        (["--agents", "zenoh", "--mock", "--realtime", "--identify"], "--identify turns the robots from the bridge"),
         (["--agents", "zenoh", "--mock", "--realtime", "--speed-scale", "0.5"], "takes neither --camera nor --speed"),
     ],
 )
