@@ -8,6 +8,7 @@ emulator parsed.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 
@@ -19,6 +20,7 @@ from bridge.config import parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
 from bridge.scenarios import FOLDER
+from hil import scenes
 
 SCENARIOS = FOLDER
 TOLERANCE = 0.02
@@ -167,6 +169,227 @@ def test_many_more_randomised_scenes():
         if scene is None:
             continue
         failures += scene_failures(run_scene(scene, seed), f"seed {seed}")
+    assert not failures, "\n".join(failures)
+
+
+# --------------------------------------------------------------------------- scene classes (issue 10)
+#
+# hil/scenes.py: classes of scenes that each target a failure mode, judged on ground truth (no body
+# overlap, every node held within 2 cm over the last second, no stuck robot, a verdict that agrees).
+# CI runs the first CLASS_SEEDS runnable seeds of every class; -m slow runs 1000 scenes across them.
+# A class that fails against today's controller is xfail(strict=True): it turns red the day a fix
+# makes it pass, and then the mark goes.
+
+CLASS_SEEDS = 2
+SWEEP = 1000
+PENDING = "issue 10 controller fix pending"
+XFAIL: dict[str, str] = {}
+"""Class → what fails in it today."""
+
+
+def _class_param(scene_class: str) -> object:
+    if scene_class in XFAIL:
+        return pytest.param(
+            scene_class, marks=pytest.mark.xfail(strict=True, reason=f"{XFAIL[scene_class]}, {PENDING}")
+        )
+    return scene_class
+
+
+def runnable(scene_class: str, count: int, first_seed: int = 0) -> tuple[list[scenes.Scene], list[scenes.Rejected]]:
+    """The first ``count`` runnable scenes of ``scene_class`` from ``first_seed`` on, and those rejected on the way."""
+    found: list[scenes.Scene] = []
+    rejected: list[scenes.Rejected] = []
+    seed = first_seed
+    while len(found) < count:
+        drawn = scenes.generate(scene_class, seed)
+        (rejected if isinstance(drawn, scenes.Rejected) else found).append(drawn)  # type: ignore[arg-type]
+        seed += 1
+    return found, rejected
+
+
+def _drawn(scene_class: str, count: int = 25) -> list[scenes.Scene]:
+    return runnable(scene_class, count)[0]
+
+
+def test_every_class_draws_reproducible_scenes_the_schema_accepts():
+    for scene_class in scenes.CLASSES:
+        for scene in _drawn(scene_class, 8):
+            assert scenes.generate(scene_class, scene.seed) == scene  # reproducible from class and seed
+            config = parse_config(scene.spec, scene.label, require_simulation=True)
+            assert 3 <= len(config.robots) <= 10, scene.label
+            arena = config.arena
+            assert arena.x_max - arena.x_min <= 4.0 and arena.y_max - arena.y_min <= 3.0, scene.label
+
+
+def _axis(spec: dict) -> tuple[float, float, float]:
+    trajectory = spec["trajectory"]
+    return trajectory["start"][0], trajectory["start"][1], trajectory["heading"]
+
+
+def test_crowded_starts_are_1_to_3_cm_apart_and_mirror_symmetric_about_the_path():
+    for scene in _drawn("crowded_symmetric"):
+        starts = list(scene.spec["simulation"]["initial_poses"].values())
+        for k, (x, y, _) in enumerate(starts):
+            gap = min(math.hypot(x - a, y - b) for j, (a, b, _) in enumerate(starts) if j != k) - 2 * scenes.R_R
+            assert 0.0099 <= gap <= 0.0301, (scene.label, gap)
+        x0, y0, h = _axis(scene.spec)
+        c, s = math.cos(2 * h), math.sin(2 * h)
+        for x, y, theta in starts:  # its mirror image across the path's axis is a start too
+            dx, dy = x - x0, y - y0
+            mx, my, mt = x0 + c * dx + s * dy, y0 + s * dx - c * dy, 2 * h - theta
+            assert any(
+                math.hypot(mx - a, my - b) < 1e-3 and abs(math.remainder(mt - t, 2 * math.pi)) < 1e-3
+                for a, b, t in starts
+            ), scene.label
+
+
+def test_narrow_passages_are_1_to_2_5_diameters_wide_and_across_the_path():
+    for scene in _drawn("narrow_passage"):
+        a, b = scene.spec["obstacles"]
+        gap = math.hypot(a["x"] - b["x"], a["y"] - b["y"]) - a["radius"] - b["radius"]
+        assert 2 * scenes.R_R - 1e-3 <= gap <= 5 * scenes.R_R + 1e-3, (scene.label, gap)
+        x0, y0, h = _axis(scene.spec)
+        far = x0 + 10 * math.cos(h), y0 + 10 * math.sin(h)
+        assert scenes._crosses((x0, y0), far, (a["x"], a["y"]), (b["x"], b["y"])), scene.label
+
+
+def test_sharp_corners_turn_by_30_to_120_degrees():
+    for scene in _drawn("sharp_corners"):
+        points = scene.spec["trajectory"]["waypoints"]
+        assert len(points) >= 3
+        headings = [math.atan2(q[1] - p[1], q[0] - p[0]) for p, q in itertools.pairwise(points)]
+        for h1, h2 in itertools.pairwise(headings):
+            assert 29.9 <= abs(math.degrees(math.remainder(h2 - h1, 2 * math.pi))) <= 120.1, scene.label
+
+
+def test_nodes_appear_and_disappear_and_robots_join_late():
+    windows = [n for s in _drawn("node_windows") for n in s.spec["formation"]["nodes"]]
+    assert any("active_from" in n for n in windows) and any("active_until" in n for n in windows)
+    for scene in _drawn("late_join"):
+        robots = scene.spec["robots"]
+        late = [r for r in robots if r.get("start_time", 0) > 0]
+        assert late and all(r["priority"] > len(robots) - len(late) for r in late), scene.label  # newcomers lowest
+        assert scene.spec["duration"] >= max(r["start_time"] for r in late) + scenes.SETTLE
+
+
+def test_nodes_pass_over_obstacles():
+    for scene in _drawn("over_obstacles", 10):
+        config = parse_config(scene.spec, scene.label, require_simulation=True)
+        for o in config.obstacles:  # some node passes within 2 cm of its centre
+            assert any(
+                math.hypot(state.x - o.x, state.y - o.y) <= 0.021
+                for t in np.arange(0, config.duration, 0.05)
+                for state in config.formation.active_nodes(float(t)).values()
+            ), scene.label
+
+
+def test_rejected_scenes_name_their_rule_and_are_counted():
+    rules = {}
+    for scene_class in ("over_obstacles", "narrow_passage"):
+        for seed in range(40):
+            drawn = scenes.generate(scene_class, seed)
+            if isinstance(drawn, scenes.Rejected):
+                rules.setdefault(drawn.rule.split(":")[0], drawn.rule)
+    assert {"rule 2", "rule 3"} <= set(rules), rules
+    assert "influence" in rules["rule 2"] and "gap" in rules["rule 3"]
+
+
+def _one_scene_config(**change):
+    scene = _drawn("sharp_corners", 1)[0]
+    spec = {**scene.spec, **change}
+    return scenes.Scene("sharp_corners", scene.seed, spec), parse_config(spec, "test", require_simulation=True)
+
+
+def test_the_generator_rejects_a_start_on_a_body():
+    scene, _ = _one_scene_config()
+    draft = scenes._Draft((4.0, 3.0), [(0.0, 0.0)], obstacles=[(1.0, 1.0, 0.05)], starts=[(1.1, 1.0, 0.0)])
+    assert scenes._impossible(draft, scene.spec).startswith("rule 1: robot 1's start body overlaps obstacles[0]")
+    draft = scenes._Draft((4.0, 3.0), [(0.0, 0.0)], starts=[(2.0, 1.0, 0.0), (2.12, 1.0, 0.0)])
+    assert scenes._impossible(draft, scene.spec).startswith("rule 1: robot 2's start body overlaps robot 1's")
+
+
+def _rows(t, where, nodes=None):
+    return [
+        {"t": t, "robot": rid, "x_true": x, "y_true": y, "mode": "attract", "node": (nodes or {}).get(rid)}
+        for rid, (x, y) in where.items()
+    ]
+
+
+def _summary(ok=True, stuck=0.0, robots=()):
+    stats = {"stuck_time": stuck}
+    return {
+        "ok": ok,
+        "verdict": "OK" if ok else "FAILED: robot 1 stuck 12 s",
+        "robots": {r: stats for r in robots},
+        "events": [],
+    }
+
+
+def test_the_judge_sees_overlaps_and_unheld_nodes_on_truth_and_a_summary_that_hides_them():
+    scene, config = _one_scene_config()
+    truth = scenes.TruthRecorder(config)
+    end = config.duration
+    nodes = config.formation.active_nodes(end)
+    ids = [r.robot_id for r in config.robots]
+    # every robot on a node but the last, which sits on the second robot (overlap 1 cm)
+    where = {rid: (nodes[k].x, nodes[k].y) for k, rid in enumerate(ids[:-1])}
+    where[ids[-1]] = (where[ids[1]][0] + 0.12, where[ids[1]][1])
+    for t in np.arange(end - 2.0, end + 1e-9, 0.02):
+        truth.step(_rows(float(t), where))
+    failures = scenes.judge(scene, config, _summary(robots=ids), truth)
+    kinds = [scenes.failure_kind(f) for f in failures]
+    assert (
+        kinds.count("collision") == 1
+        and "10.0 mm" in failures[0]
+        and f"robot {ids[1]} and robot {ids[-1]}" in failures[0]
+    )
+    assert "not on node" in kinds  # the last node: nobody there
+    assert kinds[-1] == "summary" and "verdict OK" in failures[-1]
+
+
+def test_the_judge_passes_held_nodes_and_reports_stuck_robots_and_a_failed_verdict():
+    scene, config = _one_scene_config()
+    end = config.duration
+    nodes = config.formation.active_nodes(end)
+    ids = [r.robot_id for r in config.robots]
+    truth = scenes.TruthRecorder(config)
+    for t in np.arange(end - 2.0, end + 1e-9, 0.02):
+        where = {rid: (nodes[k].x + 0.015, nodes[k].y) for k, rid in enumerate(ids)}  # 1.5 cm off: held
+        truth.step(_rows(float(t), where))
+    assert scenes.judge(scene, config, _summary(robots=ids), truth) == []
+    failures = scenes.judge(scene, config, _summary(ok=False, stuck=12.0, robots=ids[:1]), truth)
+    assert [scenes.failure_kind(f) for f in failures] == ["stuck"] and "12.0 s" in failures[0]
+    failures = scenes.judge(scene, config, _summary(ok=False, robots=ids), truth)
+    assert failures == [f"{scene.label}: summary: FAILED: robot 1 stuck 12 s"]
+
+
+def test_a_robot_parked_before_it_joins_is_a_body():
+    scene = _drawn("late_join", 1)[0]
+    config = parse_config(scene.spec, scene.label, require_simulation=True)
+    late = next(r for r in config.robots if r.start_time > 0)
+    x, y, _ = config.simulation.initial_poses[late.robot_id]
+    truth = scenes.TruthRecorder(config)
+    truth.step(_rows(0.0, {"1": (x + 0.1, y)}))
+    assert (("1", late.robot_id) in truth.contacts) or ((late.robot_id, "1") in truth.contacts)
+
+
+@pytest.mark.parametrize("scene_class", [_class_param(c) for c in scenes.CLASSES])
+def test_scene_class(scene_class):
+    found, rejected = runnable(scene_class, CLASS_SEEDS)
+    failures = [f for scene in found for f in scenes.run_scene(scene).failures]
+    print(f"{scene_class}: {len(found)} run, {len(rejected)} rejected: " + "; ".join(r.rule for r in rejected))
+    assert not failures, "\n".join(failures)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene_class", [_class_param(c) for c in scenes.CLASSES])
+def test_a_thousand_scenes(scene_class):
+    """SWEEP scenes across the classes, an equal share each, after the ones CI runs."""
+    classes = list(scenes.CLASSES)
+    k = classes.index(scene_class)
+    share = SWEEP // len(classes) + (1 if k < SWEEP % len(classes) else 0)
+    found, _ = runnable(scene_class, share, first_seed=1000)
+    failures = [f for scene in found for f in scenes.run_scene(scene).failures]
     assert not failures, "\n".join(failures)
 
 
