@@ -637,7 +637,7 @@ class TruthRecorder:
         """(robot, other robot or 'obstacles[j]') → (t of first overlap s, deepest overlap m)."""
         self.recent: deque[tuple[float, dict[str, Point]]] = deque()
         self.last_rows: dict[str, dict[str, Any]] = {}
-        """Robot → its last row that had a node (its last assignment)."""
+        """Robot → its last row that the controller decided (its last node, None: none)."""
         self.end_time = 0.0
 
     def step(self, rows: list[dict[str, Any]]) -> None:
@@ -649,7 +649,7 @@ class TruthRecorder:
         for row in rows:
             if row.get("x_true") is not None:
                 where[row["robot"]] = (float(row["x_true"]), float(row["y_true"]))
-            if row.get("node") is not None:
+            if "node" in row:  # a row the controller decided (the last stop row has none)
                 self.last_rows[row["robot"]] = row
         bodies = dict(where)
         for rid, (since, pose) in self.parked.items():
@@ -764,15 +764,21 @@ def _off_node(label: str, config: Config, truth: TruthRecorder) -> list[str]:
     for node_id, state in sorted(nodes_now.items()):
         if node_id in held:
             continue
-        near = min(where, key=lambda rid: math.hypot(where[rid][0] - state.x, where[rid][1] - state.y), default=None)
-        detail = ""
-        if near is not None:
-            row = truth.last_rows.get(near, {})
-            d = math.hypot(where[near][0] - state.x, where[near][1] - state.y)
-            detail = f"; nearest robot {near} {d:.3f} m off (its node {row.get('node')}, mode {row.get('mode')}"
-            detail += f", safety: {row['safety']})" if row.get("safety") else ")"
+        followers = [rid for rid, row in truth.last_rows.items() if row.get("node") == node_id and rid in where]
+        if not followers:  # nobody follows it: name the nearest robot
+            followers = sorted(where, key=lambda rid: math.hypot(where[rid][0] - state.x, where[rid][1] - state.y))[:1]
+            who = "nobody follows it; nearest"
+        else:
+            who = "followed by"
+        details = []
+        for rid in followers:
+            row = truth.last_rows.get(rid, {})
+            d = math.hypot(where[rid][0] - state.x, where[rid][1] - state.y)
+            text = f"robot {rid} {d:.3f} m off (its node {row.get('node')}, mode {row.get('mode')}"
+            details.append(text + (f", safety: {row['safety']})" if row.get("safety") else ")"))
         out.append(
-            f"{label}: not on node: node {node_id} at ({state.x:.2f}, {state.y:.2f}) m not held at the end{detail}"
+            f"{label}: not on node: node {node_id} at ({state.x:.2f}, {state.y:.2f}) m not held at the end; "
+            f"{who} {', '.join(details) or 'no robot'}"
         )
     out.append(f"{label}: not on node: {len(held)} of {needed} nodes held at the end")
     return out
