@@ -4,7 +4,8 @@ Each class gets an equal share of the N scenes (the first classes one more when 
 drawn from ``--seed`` upward; scenes impossible by construction are skipped and counted as rejected
 (they do not count toward N). Every scene runs in mock mode on a virtual clock through the driver and
 the emulated firmware. Prints a Markdown table per class: scenes run, rejected, scenes with a
-collision, with a stuck robot, with a node not held at the end, pass rate, and the wall time of its
+collision, with a stuck robot, with a node not held at the end, whose summary verdict disagrees with
+the truth (OK with a failure on truth, or FAILED without one), pass rate, and the wall time of its
 runs (s, summed over the scenes, so it does not depend on ``--jobs``); then the machine.
 
 ``--failures FILE`` appends every failing scene (class, seed, the scene as YAML, what failed) to FILE.
@@ -15,6 +16,7 @@ Usage: python bench/bench_scenes.py [--scenes 1000] [--jobs 1] [--classes a,b] [
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import multiprocessing
 import os
@@ -42,7 +44,7 @@ class ClassTally:
 
 
 def draw(classes: list[str], count: int, first_seed: int) -> tuple[list[Scene], dict[str, int]]:
-    """``count`` runnable scenes over ``classes`` and the number rejected per class."""
+    """``count`` runnable scenes over ``classes`` (taking turns) and the number rejected per class."""
     share = {c: count // len(classes) + (1 if k < count % len(classes) else 0) for k, c in enumerate(classes)}
     picked: list[Scene] = []
     rejected = dict.fromkeys(classes, 0)
@@ -56,7 +58,9 @@ def draw(classes: list[str], count: int, first_seed: int) -> tuple[list[Scene], 
                 picked.append(scene)
                 found += 1
             seed += 1
-    return picked, rejected
+    by_class = [[s for s in picked if s.scene_class == c] for c in classes]
+    interleaved = [s for group in itertools.zip_longest(*by_class) for s in group if s is not None]
+    return interleaved, rejected  # round-robin: a sweep cut short still covers every class
 
 
 def _run(scene: Scene) -> tuple[Scene, list[str], float]:
@@ -86,8 +90,9 @@ def append_failure(path: Path, scene: Scene, failures: list[str]) -> None:
 
 def table(tallies: dict[str, ClassTally]) -> list[str]:
     lines = [
-        "| class | scenes run | rejected | collisions | stuck | not on node | pass rate | wall time |",
-        "|---|---|---|---|---|---|---|---|",
+        "| class | scenes run | rejected | collisions | stuck | not on node | summary disagrees | pass rate "
+        "| wall time |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     total = ClassTally()
     for name, tally in [*tallies.items(), ("all", total)]:
@@ -102,9 +107,21 @@ def table(tallies: dict[str, ClassTally]) -> list[str]:
         k = tally.kinds
         lines.append(
             f"| {name} | {tally.run} | {tally.rejected} | {k.get('collision', 0)} | {k.get('stuck', 0)} | "
-            f"{k.get('not on node', 0)} | {rate} | {tally.wall:.0f} s |"
+            f"{k.get('not on node', 0)} | {k.get('summary', 0)} | {rate} | {tally.wall:.0f} s |"
         )
     return lines
+
+
+def machine() -> str:
+    """The processor (``platform.processor()``, else the CPU model Linux reports), cores and Python."""
+    name = platform.processor()
+    cpuinfo = Path("/proc/cpuinfo")
+    if not name and cpuinfo.exists():
+        models = [
+            line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")
+        ]
+        name = models[0] if models else ""
+    return f"{name or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,12 +148,13 @@ def main(argv: list[str] | None = None) -> int:
             tally.kinds[kind] = tally.kinds.get(kind, 0) + 1
         if failures and args.failures:
             append_failure(args.failures, scene, failures)
-        print(f"{scene.label}: {'pass' if not failures else failures[0]}", file=sys.stderr, flush=True)
+        kinds = ",".join(sorted({failure_kind(f) for f in failures})) or "pass"
+        first = f": {failures[0].split(': ', 1)[1]}" if failures else ""
+        print(f"{scene.label} [{kinds}] {wall:.1f} s{first}", file=sys.stderr, flush=True)
     print("\n".join(table(tallies)))
     print(
         f"\n{len(scenes)} scenes in {time.perf_counter() - began:.0f} s wall with --jobs {args.jobs}, "
-        f"seeds from {args.seed}; machine: {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores, Python {platform.python_version()}"
+        f"seeds from {args.seed}; machine: {machine()}"
     )
     return 0
 
