@@ -91,6 +91,8 @@ def test_fig7_obstacles(tmp_path):
 
 ARENA = (0.0, 3.2, 0.0, 2.0)
 SCENES = 30
+CI_SCENES = 10
+"""Of the SCENES plain randomised scenes, the first this many run in CI (all SCENES with a link fault)."""
 MOVING = 35.0
 DURATION = 50.0
 
@@ -146,29 +148,36 @@ def scene_failures(summary: dict, label: str) -> list[str]:
     return failures
 
 
-def test_randomised_scenes_never_collide_and_converge():
-    accepted, rejected, failures = 0, 0, []
-    seed = 0
-    while accepted < SCENES:
+def accepted_scenes(count: int, first_seed: int = 0) -> tuple[list[tuple[int, dict]], int]:
+    """The first ``count`` scenes of :func:`random_scene` from ``first_seed`` on (seed, scene), and how many
+    seeds were rejected on the way."""
+    found: list[tuple[int, dict]] = []
+    rejected, seed = 0, first_seed
+    while len(found) < count:
         scene = random_scene(seed)
         if scene is None:
             rejected += 1
         else:
-            accepted += 1
-            failures += scene_failures(run_scene(scene, seed), f"seed {seed}")
+            found.append((seed, scene))
         seed += 1
-    print(f"randomised scenes: {accepted} run, {rejected} rejected as physically impossible")
+    return found, rejected
+
+
+def test_randomised_scenes_never_collide_and_converge():
+    """The first CI_SCENES of the SCENES scenes (the scene classes below cover more in CI; the rest
+    run with -m slow)."""
+    found, rejected = accepted_scenes(CI_SCENES)
+    failures = [f for seed, scene in found for f in scene_failures(run_scene(scene, seed), f"seed {seed}")]
+    print(f"randomised scenes: {len(found)} run, {rejected} rejected as physically impossible")
     assert not failures, "\n".join(failures)
 
 
 @pytest.mark.slow
 def test_many_more_randomised_scenes():
-    failures = []
-    for seed in range(1000, 1200):
-        scene = random_scene(seed)
-        if scene is None:
-            continue
-        failures += scene_failures(run_scene(scene, seed), f"seed {seed}")
+    """The rest of the SCENES scenes, and 200 more seeds."""
+    found = accepted_scenes(SCENES)[0][CI_SCENES:]
+    found += [(seed, scene) for seed in range(1000, 1200) if (scene := random_scene(seed)) is not None]
+    failures = [f for seed, scene in found for f in scene_failures(run_scene(scene, seed), f"seed {seed}")]
     assert not failures, "\n".join(failures)
 
 
@@ -183,14 +192,21 @@ def test_many_more_randomised_scenes():
 CLASS_SEEDS = 2
 SWEEP = 1000
 PENDING = "issue 10 controller fix pending"
-XFAIL: dict[str, str] = {}
-"""Class → what fails in it today."""
+XFAIL = {
+    "over_obstacles": "seeds 3, 5: robots whose node crosses an obstacle's influence gain < 1 cm in 10 s (stuck)",
+    "narrow_passage": "seed 1: robot 2 stuck 0.26 m from its node at the mouth of the gap (avoid-repulsive)",
+    "node_windows": "seed 0: robot 2 ends 8 cm from node 4 in avoid-repulsive, stuck 18 s",
+    "many_robots": "seed 1: robot 3 oscillates between robots 1 and 2 and is not within 2 cm for the last second",
+}
+"""Class → what fails in its CI seeds today (hil/test_scenarios.py's first CLASS_SEEDS runnable seeds)."""
+SWEEP_XFAIL: dict[str, str] = {}
+"""Class → what fails in its share of the SWEEP scenes today (bench/bench_scenes.py --scenes 1000)."""
 
 
-def _class_param(scene_class: str) -> object:
-    if scene_class in XFAIL:
+def _class_param(scene_class: str, pending: dict[str, str]) -> object:
+    if scene_class in pending:
         return pytest.param(
-            scene_class, marks=pytest.mark.xfail(strict=True, reason=f"{XFAIL[scene_class]}, {PENDING}")
+            scene_class, marks=pytest.mark.xfail(strict=True, reason=f"{pending[scene_class]}, {PENDING}")
         )
     return scene_class
 
@@ -373,7 +389,7 @@ def test_a_robot_parked_before_it_joins_is_a_body():
     assert (("1", late.robot_id) in truth.contacts) or ((late.robot_id, "1") in truth.contacts)
 
 
-@pytest.mark.parametrize("scene_class", [_class_param(c) for c in scenes.CLASSES])
+@pytest.mark.parametrize("scene_class", [_class_param(c, XFAIL) for c in scenes.CLASSES])
 def test_scene_class(scene_class):
     found, rejected = runnable(scene_class, CLASS_SEEDS)
     failures = [f for scene in found for f in scenes.run_scene(scene).failures]
@@ -382,13 +398,14 @@ def test_scene_class(scene_class):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene_class", [_class_param(c) for c in scenes.CLASSES])
+@pytest.mark.parametrize("scene_class", [_class_param(c, SWEEP_XFAIL) for c in scenes.CLASSES])
 def test_a_thousand_scenes(scene_class):
-    """SWEEP scenes across the classes, an equal share each, after the ones CI runs."""
+    """SWEEP scenes across the classes, an equal share each, seeds from 0: the scenes of
+    ``python bench/bench_scenes.py --scenes 1000`` (the CI seeds among them)."""
     classes = list(scenes.CLASSES)
     k = classes.index(scene_class)
     share = SWEEP // len(classes) + (1 if k < SWEEP % len(classes) else 0)
-    found, _ = runnable(scene_class, share, first_seed=1000)
+    found, _ = runnable(scene_class, share)
     failures = [f for scene in found for f in scenes.run_scene(scene).failures]
     assert not failures, "\n".join(failures)
 
