@@ -8,12 +8,16 @@ emulator parsed.
 from __future__ import annotations
 
 import csv
+import importlib.util
 import itertools
 import json
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from bridge.cli import main as bridge_main
 from bridge.config import parse_config
@@ -387,6 +391,32 @@ def test_a_robot_parked_before_it_joins_is_a_body():
     truth = scenes.TruthRecorder(config)
     truth.step(_rows(0.0, {"1": (x + 0.1, y)}))
     assert (("1", late.robot_id) in truth.contacts) or ((late.robot_id, "1") in truth.contacts)
+
+
+def _bench():
+    path = Path(__file__).parents[1] / "bench" / "bench_scenes.py"
+    spec = importlib.util.spec_from_file_location("bench_scenes", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench_scenes"] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_sweep_shares_scenes_between_classes_counts_rejections_and_writes_reproducible_yaml(tmp_path):
+    bench = _bench()
+    picked, rejected = bench.draw(["over_obstacles", "late_join"], 5, 0)
+    assert [s.scene_class for s in picked] == ["over_obstacles", "late_join"] * 2 + ["over_obstacles"]
+    assert rejected["over_obstacles"] == sum(
+        isinstance(scenes.generate("over_obstacles", seed), scenes.Rejected) for seed in range(picked[-1].seed + 1)
+    )
+    failing = picked[0]
+    out = tmp_path / "failures.md"
+    bench.append_failure(out, failing, [f"{failing.label}: stuck: robot 1 stuck 10.3 s in all"])
+    text = out.read_text()
+    assert "- stuck: robot 1 stuck 10.3 s in all" in text
+    assert yaml.safe_load(text.split("```yaml\n")[1].split("```")[0]) == failing.spec  # the scene itself
+    tally = bench.ClassTally(run=4, rejected=1, kinds={"stuck": 2, "collision": 1}, passed=2, wall=12.0)
+    assert bench.table({"over_obstacles": tally})[2] == "| over_obstacles | 4 | 1 | 1 | 2 | 0 | 0 | 50 % | 12 s |"
 
 
 @pytest.mark.parametrize("scene_class", [_class_param(c, XFAIL) for c in scenes.CLASSES])
