@@ -617,11 +617,6 @@ def _crosses(p: Point, q: Point, a: Point, b: Point) -> bool:
     return side(p, q, a) * side(p, q, b) < 0 and side(a, b, p) * side(a, b, q) < 0
 
 
-def scenes(classes: list[str], count: int, first_seed: int = 0) -> list[tuple[str, int]]:
-    """``count`` (class, seed) pairs, round-robin over ``classes``, seeds from ``first_seed`` on."""
-    return [(classes[k % len(classes)], first_seed + k // len(classes)) for k in range(count)]
-
-
 # --------------------------------------------------------------------------- the judge
 
 
