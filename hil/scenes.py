@@ -6,24 +6,27 @@ Every scene is a plain scenario dict in the project's own schema (docs/configura
 ``formation-bridge --mock --scenario FILE``.
 
 Common to every class (seeded by class name and seed, so a scene is reproducible from both):
-3-10 robots, an arena of 3.2-4.0 m x 2.0-3.0 m, pose noise of a ceiling camera (2 mm, 0.5°), the
-default controller, the structure kept inside the arena (every node's robot body at least 5 cm
-from the walls), and a run that lasts :data:`SETTLE` s past the structure's last change (the
-target's stop, a node appearing or disappearing, a robot joining). The classes
-(:data:`CLASSES`):
+3-10 robots (fewer in some classes, below), an arena of 3.2-4.0 m x 2.0-3.0 m, pose noise of a
+ceiling camera (2 mm, 0.5°), the default controller, a target moving 15-30 s at 2.5-5 cm/s
+(polylines: up to 6 cm/s), the structure kept inside the arena (every node's robot body at least
+5 cm from the walls), and a run that lasts :data:`SETTLE` s past the structure's last change (the
+target's stop, a node appearing or disappearing, a late robot's join plus its way to the
+structure at 10 cm/s). The classes (:data:`CLASSES`):
 
 ``over_obstacles``
-    1-4 obstacles (radius 3-8 cm) put on the paths of the nodes (a random node's position at a
-    random time, within 2 cm): the robot must leave its node to go around, then rejoin it.
+    3-8 robots, 1-4 obstacles (radius 3-8 cm) put on the paths of the nodes (a random node's
+    position at a random time, within 2 cm): the robot must leave its node to go around, then
+    rejoin it.
 ``crowded_symmetric``
     Robots start mirror-symmetric about the path's axis and 1-3 cm apart body to body: a ring
     facing its centre (each facing the opposite one), two rows facing each other, or a ring facing
     out; the nodes are symmetric too. No obstacles.
 ``narrow_passage``
-    Two obstacles (radius 4-10 cm) across the target's path with a gap of 1.0-2.5 robot diameters
-    between their surfaces; the structure (wider than the gap) must get through or around.
+    3-8 robots, two obstacles (radius 4-10 cm) across the target's path with a gap of 1.0-2.5
+    robot diameters between their surfaces; the structure (wider than the gap) must get through
+    or around.
 ``sharp_corners``
-    A polyline with 1-3 corners turning by 30°-120° each way, 0-2 obstacles anywhere.
+    3-7 robots, a polyline with 1-3 corners turning by 30°-120° each way, 0-2 obstacles anywhere.
 ``node_windows``
     Nodes that appear and disappear (``active_from`` / ``active_until``): one shape that gives way
     to another (a diamond becoming a triangle, or back), or single nodes with windows; as many
