@@ -695,7 +695,7 @@ def judge(scene: Scene, config: Config, summary: dict[str, Any], truth: TruthRec
     label = scene.label
     failures = [
         f"{label}: collision: robot {a} and {'robot ' if not b.startswith('obstacles') else ''}{b} overlap "
-        f"from t = {t:.2f} s, by up to {depth * 1000:.1f} mm"
+        f"from t = {t:.2f} s, by up to {depth * 1000:.2f} mm"
         for (a, b), (t, depth) in sorted(truth.contacts.items(), key=lambda item: item[1][0])
     ]
     failures += _off_node(label, config, truth)

@@ -360,7 +360,7 @@ def test_the_judge_sees_overlaps_and_unheld_nodes_on_truth_and_a_summary_that_hi
     kinds = [scenes.failure_kind(f) for f in failures]
     assert (
         kinds.count("collision") == 1
-        and "10.0 mm" in failures[0]
+        and "10.00 mm" in failures[0]
         and f"robot {ids[1]} and robot {ids[-1]}" in failures[0]
     )
     assert "not on node" in kinds  # the last node: nobody there
