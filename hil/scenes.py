@@ -50,9 +50,14 @@ class:
 3. two obstacles whose surfaces are closer than a robot's diameter plus the safety's gap on both
    sides (2 R_r + 2 ``safety.min_gap``, 14 cm by default) with a node's path crossing between
    them: that robot cannot follow its node through without being safety-stopped, and the
-   structure it must stay with is wider than the gap.
+   structure it must stay with is wider than the gap;
+4. anything the project's own checks of impossible set-ups refuse (docs/configuration.md), such as
+   a node leaving the arena (the generator keeps every node inside it for turns in place at the
+   corners; a different corner model could still take one out).
 
-Obstacles and starts are otherwise drawn as the class says, never moved to make a scene easy.
+Otherwise a scene is what its class draws: starts are drawn again until they are 30 cm apart (centre
+to centre) and 5 cm clear of obstacles (the crowded class places its own), obstacles 'anywhere'
+until their influence circles are apart; nothing is moved to make a scene easy.
 
 :func:`judge` decides on ground truth (the log's ``x_true``, ``y_true``, recorded by
 :class:`TruthRecorder`): no body-body or body-obstacle overlap at any step (robots parked before
@@ -76,7 +81,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.config import Config, parse_config
+from bridge.config import Config, ConfigError, parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
 
@@ -575,7 +580,10 @@ def _impossible(draft: _Draft, spec: dict[str, Any]) -> str:
         for m, (px, py, _) in enumerate(draft.starts[:k]):
             if math.hypot(x - px, y - py) < 2 * R_R:
                 return f"rule 1: robot {k + 1}'s start body overlaps robot {m + 1}'s"
-    config = parse_config(spec, "generated scene", require_simulation=True)
+    try:
+        config = parse_config(spec, "generated scene", require_simulation=True)
+    except ConfigError as error:  # e.g. a structure that leaves the arena on a changed trajectory model
+        return f"rule 4: the configuration checks refuse it: {error}"
     end = config.duration
     for node_id, state in config.formation.active_nodes(end).items():
         for j, (ox, oy, r) in enumerate(draft.obstacles):

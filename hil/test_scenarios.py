@@ -328,6 +328,17 @@ def test_the_generator_rejects_a_start_on_a_body():
     assert scenes._impossible(draft, scene.spec).startswith("rule 1: robot 2's start body overlaps robot 1's")
 
 
+def test_the_generator_rejects_what_the_configuration_checks_refuse():
+    scene, _ = _one_scene_config()
+    start = scene.spec["trajectory"]["waypoints"][0]
+    faster = {**scene.spec, "trajectory": {"type": "line", "start": start, "speed": 0.14}, "duration": 200.0}
+    draft = scenes._Draft(
+        (4.0, 3.0), [(0.0, 0.0)], starts=[tuple(p) for p in scene.spec["simulation"]["initial_poses"].values()]
+    )
+    rule = scenes._impossible(draft, faster)
+    assert rule.startswith("rule 4: the configuration checks refuse it") and "leaves the arena" in rule
+
+
 def _rows(t, where, nodes=None):
     return [
         {"t": t, "robot": rid, "x_true": x, "y_true": y, "mode": "attract", "node": (nodes or {}).get(rid)}
