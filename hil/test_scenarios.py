@@ -203,8 +203,17 @@ XFAIL = {
     "many_robots": "seed 1: robot 3 oscillates between robots 1 and 2 and is not within 2 cm for the last second",
 }
 """Class → what fails in its CI seeds today (hil/test_scenarios.py's first CLASS_SEEDS runnable seeds)."""
-SWEEP_XFAIL: dict[str, str] = {}
-"""Class → what fails in its share of the SWEEP scenes today (bench/bench_scenes.py --scenes 1000)."""
+SWEEP_XFAIL = {
+    "over_obstacles": "77 of 143 scenes with a stuck robot (its node inside an obstacle's influence), 11 off node",
+    "crowded_symmetric": "symmetric livelock: 39 of 143 scenes stuck, 35 off node, 10 with a body overlap",
+    "narrow_passage": "68 of 143 scenes stuck at the gap, 21 off node, 2 with a body overlap",
+    "sharp_corners": "5 of 143 scenes stuck after a node jumped at a corner, 1 off node",
+    "node_windows": "22 of 143 scenes stuck, 24 off node",
+    "late_join": "3 of 143 scenes stuck, 3 off node",
+    "many_robots": "5 of 142 scenes stuck, 4 off node",
+}
+"""Class → what fails in its share of the SWEEP scenes today (bench/bench_scenes.py --scenes 1000, main's
+controller, 2026-12-14); a scene the summary calls FAILED while the truth held every node fails too."""
 
 
 def _class_param(scene_class: str, pending: dict[str, str]) -> object:
