@@ -37,6 +37,10 @@ structure at 10 cm/s). The classes (:data:`CLASSES`):
     0-2 obstacles.
 ``many_robots``
     7-10 robots, an arena of 3.6-4.0 m x 2.6-3.0 m, 1-5 obstacles anywhere.
+``moving_obstacles``
+    3-6 robots on a line, 1-2 obstacles (radius 3-8 cm) crossing the target's path at 60°-120° and
+    2-5 cm/s, timed to meet the structure 30-70 % of the way (``obstacles[].path``); the odd seeds
+    see the robots and the obstacles only through the synthetic ceiling camera.
 
 A scene impossible by construction is not run: :func:`generate` returns a :class:`Rejected`
 naming the rule it breaks (the bench and the tests count them). The rules, checked for every
@@ -100,6 +104,9 @@ SETTLE = 15.0
 WALL_MARGIN = 0.05
 """m: every node keeps its robot's body at least this far from the walls."""
 NOISE = {"position": 0.002, "heading": 0.0087}
+CAMERA = {"marker_size": 0.10, "rate": 15, "synthetic": {"width": 960, "height": 720}}
+"""The synthetic ceiling camera of a camera scene: 10 cm markers in 960x720 frames at 15 Hz (faster
+than the default 1280x960 at 25 Hz, and the markers still 20 px or more across)."""
 """The pose noise of every scene (m, rad): at most 2 mm and 0.5°, like the ceiling camera."""
 
 Point = tuple[float, float]
@@ -173,6 +180,10 @@ class _Draft:
     starts: list[tuple[float, float, float]] = field(default_factory=list)
     start_times: list[float] = field(default_factory=list)
     last_change: float = 0.0
+    paths: dict[int, dict[str, Any]] = field(default_factory=dict)
+    """obstacle index → the trajectory it moves along (``obstacles[].path``); absent: it stands still."""
+    camera: bool = False
+    """Poses (and the moving obstacles' places) only through the synthetic ceiling camera."""
 
     @property
     def reach(self) -> float:
@@ -500,6 +511,33 @@ def _many_robots(rng: np.random.Generator) -> _Draft:
     return draft
 
 
+def _moving_obstacles(rng: np.random.Generator) -> _Draft:
+    n = _count(rng, 3, 6)
+    draft = _Draft(_arena(rng), _shape(rng, n))
+    path = _line(rng, draft, min_length=0.8)
+    w, h = draft.arena
+    for _ in range(int(rng.integers(1, 3))):
+        meet = float(rng.uniform(0.3, 0.7))  # where on the target's way the obstacle crosses it, and when
+        x, y, heading = _along(path, meet)
+        across = heading + float(rng.choice([-1.0, 1.0])) * float(rng.uniform(math.radians(60), math.radians(120)))
+        speed, r = float(rng.uniform(0.02, 0.05)), float(rng.uniform(0.03, 0.08))
+        reach = speed * meet * draft.moving  # it starts this far before the crossing, and goes as far past it
+        start = (x - reach * math.cos(across), y - reach * math.sin(across))
+        end = (x + reach * math.cos(across), y + reach * math.sin(across))
+        if not all(r + 0.05 <= px <= w - r - 0.05 and r + 0.05 <= py <= h - r - 0.05 for px, py in (start, end)):
+            raise _Retry
+        draft.paths[len(draft.obstacles)] = {
+            "type": "line",
+            "start": [_r(start[0]), _r(start[1])],
+            "heading": _r(across),
+            "speed": _r(speed),
+            "stop_time": _r(2 * meet * draft.moving),
+        }
+        draft.obstacles.append((_r(start[0]), _r(start[1]), _r(r)))
+    draft.starts = _scatter(rng, draft, n, _near_start(draft, path))
+    return draft
+
+
 CLASSES: dict[str, Callable[[np.random.Generator], _Draft]] = {
     "over_obstacles": _over_obstacles,
     "crowded_symmetric": _crowded_symmetric,
@@ -508,8 +546,11 @@ CLASSES: dict[str, Callable[[np.random.Generator], _Draft]] = {
     "node_windows": _node_windows,
     "late_join": _late_join,
     "many_robots": _many_robots,
+    "moving_obstacles": _moving_obstacles,
 }
 """Scene class name → its builder (see the module docstring for what each targets)."""
+CAMERA_CLASSES = ("moving_obstacles",)
+"""Classes whose odd seeds see everything only through the synthetic ceiling camera."""
 
 
 # --------------------------------------------------------------------------- generation
@@ -530,6 +571,7 @@ def generate(scene_class: str, seed: int) -> Scene | Rejected:
             continue
     else:
         raise RuntimeError(f"{scene_class} seed {seed}: the generator found no layout that fits in 20 draws")
+    draft.camera = scene_class in CAMERA_CLASSES and seed % 2 == 1
     spec = _spec(draft, seed)
     rule = _impossible(draft, spec)
     return Rejected(scene_class, seed, rule) if rule else Scene(scene_class, seed, spec)
@@ -553,11 +595,14 @@ def _spec(draft: _Draft, seed: int) -> dict[str, Any]:
             if until < math.inf:
                 node["active_until"] = until
         nodes.append(node)
-    return {
+    obstacles: list[dict[str, Any]] = [{"x": x, "y": y, "radius": r} for x, y, r in draft.obstacles]
+    for j, obstacle_path in draft.paths.items():
+        obstacles[j]["path"] = obstacle_path
+    spec = {
         "duration": round(draft.last_change + SETTLE, 2),
         "arena": {"x_min": 0.0, "x_max": w, "y_min": 0.0, "y_max": h},
         "robots": robots,
-        "obstacles": [{"x": x, "y": y, "radius": r} for x, y, r in draft.obstacles],
+        "obstacles": obstacles,
         "formation": {"nodes": nodes},
         "trajectory": draft.trajectory,
         "simulation": {
@@ -566,6 +611,14 @@ def _spec(draft: _Draft, seed: int) -> dict[str, Any]:
             "initial_poses": {rid: list(p) for rid, p in zip(ids, draft.starts, strict=True)},
         },
     }
+    if draft.camera:
+        for k, robot in enumerate(robots):
+            robot["marker"] = k + 1
+        for j, obstacle in enumerate(obstacles):
+            obstacle["marker"] = 20 + j
+        spec["pose_source"] = "camera"
+        spec["camera"] = CAMERA
+    return spec
 
 
 def _impossible(draft: _Draft, spec: dict[str, Any]) -> str:
@@ -586,10 +639,20 @@ def _impossible(draft: _Draft, spec: dict[str, Any]) -> str:
         return f"rule 4: the configuration checks refuse it: {error}"
     end = config.duration
     for node_id, state in config.formation.active_nodes(end).items():
-        for j, (ox, oy, r) in enumerate(draft.obstacles):
+        for j, (ox, oy, r) in enumerate(_places(config, end)):
             if math.hypot(state.x - ox, state.y - oy) < r + R_R + DELTA + HOLD_TOLERANCE:
                 return f"rule 2: node {node_id} at the end lies inside obstacles[{j}]'s influence (+2 cm)"
     return _narrow_gap_rule(config, draft.obstacles)
+
+
+def _places(config: Config, t: float) -> list[tuple[float, float, float]]:
+    """Every obstacle's (x, y, radius) m at ``t`` s: a moving one where its path has taken it."""
+    out = []
+    for o in config.obstacles:
+        path = config.obstacle_paths.get(o.key)
+        state = None if path is None else path.state(t)
+        out.append((o.x, o.y, o.radius) if state is None else (state.x, state.y, o.radius))
+    return out
 
 
 def _narrow_gap_rule(config: Config, obstacles: list[tuple[float, float, float]]) -> str:
@@ -638,7 +701,10 @@ class TruthRecorder:
     def __init__(self, config: Config) -> None:
         self.body = config.geometry.body_radius
         self.parked = {r.robot_id: (r.start_time, config.simulation.initial_poses[r.robot_id]) for r in config.robots}  # type: ignore[union-attr]
+        self.config = config
         self.obstacles = np.array([(o.x, o.y, o.radius) for o in config.obstacles]).reshape(-1, 3)
+        self.moving = bool(config.obstacle_paths)
+        """Obstacles that move are placed where their paths have taken them, every step."""
         self.contacts: dict[tuple[str, str], tuple[float, float]] = {}
         """(robot, other robot or 'obstacles[j]') → (t of first overlap s, deepest overlap m)."""
         self.recent: deque[tuple[float, dict[str, Point]]] = deque()
@@ -661,6 +727,8 @@ class TruthRecorder:
         for rid, (since, pose) in self.parked.items():
             if rid not in bodies and t < since:
                 bodies[rid] = (pose[0], pose[1])
+        if self.moving:
+            self.obstacles = np.array(_places(self.config, t)).reshape(-1, 3)
         self._overlaps(t, bodies)
         self.recent.append((t, where))
         while self.recent and self.recent[0][0] < t - HOLD_WINDOW - 1e-9:

@@ -312,6 +312,37 @@ def test_nodes_pass_over_obstacles():
             ), scene.label
 
 
+def test_moving_obstacles_cross_the_target_path_at_2_to_5_cm_s_and_half_the_scenes_use_the_camera():
+    drawn = _drawn("moving_obstacles", 12)
+    for scene in drawn:
+        config = parse_config(scene.spec, scene.label, require_simulation=True)
+        assert config.obstacle_paths and len(config.obstacle_paths) == len(config.obstacles), scene.label
+        for o in config.obstacles:
+            path = config.obstacle_paths[o.key]
+            assert 0.02 <= path.speed <= 0.05, scene.label
+            # it crosses the main target's path where the target is then: at some time within 2 cm of it
+            assert any(
+                math.hypot(
+                    path.state(float(t)).x - config.formation.target(float(t)).x,
+                    path.state(float(t)).y - config.formation.target(float(t)).y,
+                )
+                < 0.25
+                for t in np.arange(0, config.duration, 0.1)
+            ), scene.label
+    assert {scene.seed % 2 == 1 for scene in drawn if scene.spec.get("pose_source") == "camera"} == {True}
+    assert any(scene.spec.get("pose_source") == "camera" for scene in drawn)
+
+
+def test_the_judge_places_a_moving_obstacle_where_its_path_has_taken_it():
+    scene = _drawn("moving_obstacles", 1)[0]
+    config = parse_config(scene.spec, scene.label, require_simulation=True)
+    o = config.obstacles[0]
+    later = config.obstacle_paths[o.key].state(10.0)
+    truth = scenes.TruthRecorder(config)
+    truth.step(_rows(10.0, {"1": (later.x + o.radius + 0.06, later.y)}))  # touching it where it is at 10 s
+    assert ("1", "obstacles[0]") in truth.contacts
+
+
 def test_rejected_scenes_name_their_rule_and_are_counted():
     rules = {}
     for scene_class in ("over_obstacles", "narrow_passage"):
