@@ -302,14 +302,16 @@ class Runtime:
         # in its way cannot help; the controller flees it instead (everyone yields to it)
         others_xy = [(p.x, p.y) for o, p in poses.items() if o != rid and o in self.robots and o not in self.failed]
         period = self.config.control_period
-        reason = self.safety.check(rid, poses.get(rid), now, out.v if out else 0.0, others_xy, period)
-        fields: dict[str, Any] = {"mode": "stopped", "safety": reason}
+        v, omega = (out.v, out.omega) if out is not None else (0.0, 0.0)
+        decision = self.safety.decide(rid, poses.get(rid), now, v, omega, others_xy, period)
+        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason}
         v = omega = 0.0
         if out is not None:
             fields.update(node=out.node, node_x=out.node_x, node_y=out.node_y, d=out.d, V=out.lyapunov)
-            if not reason:
+            if not decision.reason:
                 fields.update(mode=out.mode, obstacle=out.obstacle)
-                v, omega = out.v, out.omega
+            if not decision.stopped:  # as commanded, or (safety) turning in place: logged as stopped
+                v, omega = decision.v, decision.omega
         row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
         if rid in poses:
             row.update(x=poses[rid].x, y=poses[rid].y, theta=poses[rid].theta)
@@ -317,7 +319,8 @@ class Runtime:
         queued = self._flights.get(rid, [])
         if len(queued) >= EXCHANGES_PER_LINK:  # the link is that far behind: nothing more until it answers
             waited = self.platform.now() - queued[0].since
-            row.update(v=math.nan, omega=math.nan, safety=reason or f"link busy ({waited * 1000:.0f} ms): not sent")
+            busy = f"link busy ({waited * 1000:.0f} ms): not sent"
+            row.update(v=math.nan, omega=math.nan, safety=decision.reason or busy)
             return row
         self._send(rid, t, v, omega, row)
         return row

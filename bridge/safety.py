@@ -5,9 +5,11 @@ driver:
 
 * **stale pose**: a pose older than ``max_pose_age`` (from the frame's capture
   time) stops the robot; losing the camera makes every pose stale;
-* **arena**: a robot whose body leaves the arena may only move back in;
+* **arena**: a robot whose body leaves the arena may only move back in, or turn in place;
 * **contact**: a robot whose body is within ``min_gap`` of another robot's or an
-  obstacle's may only move away from it (below the controller's own margins);
+  obstacle's may only move away from it, or turn in place (below the controller's own
+  margins). Turning a round robot on the spot closes no gap, and without it a robot facing a
+  body that does not move (an obstacle) could never turn away: it would stay stopped for good;
 * **battery**: a voltage under ``min_battery`` stops the robot for good;
 * **blocked motor**: a wheel measured far below its set-point for
   ``blocked_time`` stops the robot for good;
@@ -15,13 +17,15 @@ driver:
   failed link (handled by the runtime: the robot leaves and rejoins).
 
 Stale pose, arena and contact release the robot as soon as the situation
-clears; battery and blocked motor need a person.
+clears; battery and blocked motor need a person. :meth:`SafetySupervisor.decide` says what may go:
+the command, the command turned into a turn in place (v = 0, its ω), or a stop.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from .control.avoidance import Circle
 from .control.pose import Pose
@@ -58,6 +62,22 @@ class SafetyLimits:
     speed_check_period: float = 0.1
     max_link_lag: float = 0.1
     """s: a link whose commands take longer than this has failed (late set-points steer blind)."""
+
+
+class Decision(NamedTuple):
+    """What the supervisor lets a robot do this period.
+
+    Attributes:
+        v: m/s, the linear speed allowed (0 when the robot may only turn in place or must stop).
+        omega: rad/s, the turn rate allowed (0 when it must stop).
+        reason: why the command was changed ('' when it goes as it is).
+        stopped: the robot must stand still (``reason`` says why).
+    """
+
+    v: float
+    omega: float
+    reason: str
+    stopped: bool
 
 
 @dataclass
@@ -134,19 +154,45 @@ class SafetySupervisor:
         others: list[tuple[float, float]],
         dt: float,
     ) -> str:
-        """Why the robot must stop now ('' if the command ``v`` m/s may go).
+        """Why the robot must stop or may only turn in place now ('' if the command ``v`` m/s may go).
 
         ``now`` (s) is the command time the pose's age is measured at; ``others`` the (x, y) m of
         the other robots; ``dt`` (s) how long the command ``v`` (m/s) would act.
         """
+        return self.decide(robot_id, pose, now, v, 0.0, others, dt).reason
+
+    def decide(
+        self,
+        robot_id: str,
+        pose: Pose | None,
+        now: float,
+        v: float,
+        omega: float,
+        others: list[tuple[float, float]],
+        dt: float,
+    ) -> Decision:
+        """What of the command (``v`` m/s, ``omega`` rad/s, acting ``dt`` s) the robot may do now.
+
+        ``now`` (s) is the command time the pose's age is measured at; ``others`` the (x, y) m of
+        the other robots. A robot outside the arena, or within ``min_gap`` of a body, whose command
+        would not improve that keeps its ω with v = 0 (a turn in place leaves every gap as it is).
+        """
         state = self._state(robot_id)
         if state.latched:
-            return state.latched
+            return Decision(0.0, 0.0, state.latched, True)
         if pose is None:
-            return "no pose: robot not seen"
+            return Decision(0.0, 0.0, "no pose: robot not seen", True)
         age = pose.age(now)
         if age > self.limits.max_pose_age:
-            return f"pose {age * 1000:.0f} ms old (limit {self.limits.max_pose_age * 1000:.0f} ms)"
+            reason = f"pose {age * 1000:.0f} ms old (limit {self.limits.max_pose_age * 1000:.0f} ms)"
+            return Decision(0.0, 0.0, reason, True)
+        reason = self._confined(pose, v, others, dt)
+        if reason:
+            return Decision(0.0, omega, f"turn in place only: {reason}", False)
+        return Decision(v, omega, "", False)
+
+    def _confined(self, pose: Pose, v: float, others: list[tuple[float, float]], dt: float) -> str:
+        """Why the robot at ``pose`` may not move at ``v`` m/s for ``dt`` s ('' when it may)."""
         x, y, theta = pose.x, pose.y, pose.theta
         nx, ny = x + v * dt * math.cos(theta), y + v * dt * math.sin(theta)
         r = self.body_radius
@@ -154,12 +200,12 @@ class SafetySupervisor:
         outside = max(a.x_min + r - x, x - (a.x_max - r), a.y_min + r - y, y - (a.y_max - r))
         if outside > 0:
             after = max(a.x_min + r - nx, nx - (a.x_max - r), a.y_min + r - ny, ny - (a.y_max - r))
-            if after >= outside:
+            if after >= outside and v != 0.0:
                 return f"outside the arena by {outside * 100:.1f} cm"
         for kind, cx, cy, radius in [("robot", ox, oy, r) for ox, oy in others] + [
             ("obstacle", o.x, o.y, o.radius) for o in self.obstacles
         ]:
             gap = math.hypot(x - cx, y - cy) - r - radius
-            if gap < self.limits.min_gap and math.hypot(nx - cx, ny - cy) - r - radius <= gap:
+            if gap < self.limits.min_gap and v != 0.0 and math.hypot(nx - cx, ny - cy) - r - radius <= gap:
                 return f"{gap * 100:.1f} cm from a {kind} body (limit {self.limits.min_gap * 100:.1f} cm)"
         return ""

@@ -22,7 +22,17 @@ from khepera.units import DEFAULT_GEOMETRY, Geometry
 
 from .assignment import Claim, OptimalAssigner, greedy_assignment, sorted_distances
 from .attraction import attraction_setpoint
-from .avoidance import Avoidance, Circle, avoidance_setpoint, hard_override, relatch, select_obstacle
+from .avoidance import (
+    Avoidance,
+    Circle,
+    avoidance_setpoint,
+    hard_override,
+    hold_sense,
+    hold_speed,
+    node_unreachable,
+    relatch,
+    select_obstacle,
+)
 from .control_law import Command, control
 from .formation import TargetState
 from .params import ControllerParams
@@ -37,7 +47,8 @@ class AgentOutput(NamedTuple):
     Attributes:
         v: m/s, the linear speed command.
         omega: rad/s, the turn rate command.
-        mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"`` or ``"stopped"`` (no node).
+        mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"``, ``"avoid-hold"`` (orbiting an
+            obstacle its node is inside) or ``"stopped"`` (no node).
         node: the node followed (None when stopped).
         node_x: m, the node's position (NaN when stopped).
         node_y: m.
@@ -190,11 +201,24 @@ class RobotAgent:
         if memory.avoidance is not None:
             memory.avoidance = self._follow_latched(x, y, node, memory.avoidance, perception)
         if memory.avoidance is None:
-            memory.avoidance = select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
+            memory.avoidance = self._started(
+                x, y, node, perception, select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
+            )
         latched = memory.avoidance.key if memory.avoidance is not None else None
         urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(latched), params)
         if urgent is not None:
-            memory.avoidance = urgent
+            memory.avoidance = self._started(x, y, node, perception, urgent)
+
+    def _started(
+        self, x: float, y: float, node: TargetState, perception: Perception, state: Avoidance | None
+    ) -> Avoidance | None:
+        """A manoeuvre ``state`` that starts now, its sense the shorter way to the node's exit point
+        when the node is unreachable inside the avoided circle (docs/controller.md §13.2)."""
+        if state is not None:
+            circle = perception.circle(state.key)
+            if node_unreachable(circle, node.x, node.y, self.params):
+                state.sense = hold_sense(x, y, circle, node, self.params)
+        return state
 
     def _follow_latched(
         self, x: float, y: float, node: TargetState, state: Avoidance, perception: Perception
@@ -206,6 +230,8 @@ class RobotAgent:
             return None
         if circle.key != state.key:
             relatch(state, circle, x, y, node.x, node.y, self.params)
+        if node_unreachable(circle, node.x, node.y, self.params):
+            return state  # held until the node comes out (docs/controller.md §13.2)
         if math.hypot(x - circle.x, y - circle.y) > state.influence + self.params.exit_margin:
             return None
         return state
@@ -222,6 +248,8 @@ class RobotAgent:
         # eq. (20a) with d_S = |p - c| (docs/controller.md §3.6), kept as sigma**2: for some sigma it
         # differs in the last bit from linear_speed's sigma * sigma
         v = params.v_max - (params.v_max - node.v) * math.exp(-(d_s * d_s) / (params.sigma**2))
+        if state.phase == "hold":
+            v = hold_speed(state, x, y, circle, node, params)
         mode = f"avoid-{state.phase}"
         return _Setpoint(setpoint.theta_s, setpoint.omega_s, v, 0.0, mode, state.key, setpoint.phase_changed)
 

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from .formation import TargetState
 from .params import ControllerParams
 
 CLOCKWISE = 1
@@ -55,7 +56,8 @@ class Avoidance:
             latched at activation.
         influence: m, R_I of the latched circle (shrunk if the node lies inside it).
         rc: m, R_c, the radius of the limit cycle now.
-        phase: ``"attractive"`` (R_c = R_I - ξ) or ``"repulsive"`` (R_c grows by ξ per period).
+        phase: ``"attractive"`` (R_c = R_I - ξ), ``"repulsive"`` (R_c grows by ξ per period) or
+            ``"hold"`` (R_c = R_I while the node is unreachable inside the circle).
         hard: started by the hard override: latched on one body, not on the cluster it may belong to.
     """
 
@@ -87,13 +89,66 @@ def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: fl
     return rx * ux + ry * uy, ux * ry - uy * rx
 
 
+def node_unreachable(circle: Circle, tx: float, ty: float, params: ControllerParams) -> bool:
+    """Whether the node (tx, ty) (m) lies within R_O + R_r + ``unreachable_margin`` of ``circle``'s
+    centre: no robot body fits there, and no shrunken influence circle can leave it outside
+    (docs/controller.md §13.2)."""
+    reach = circle.radius + params.robot_radius + params.unreachable_margin
+    return math.hypot(tx - circle.x, ty - circle.y) < reach
+
+
 def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerParams) -> float:
-    """R_I (m) of ``circle``, shrunk when the node (tx, ty) (m) lies inside it (docs/controller.md §2.5)."""
+    """R_I (m) of ``circle``, shrunk when the node (tx, ty) (m) lies inside it (docs/controller.md §2.5),
+    but not for a node it makes unreachable (:func:`node_unreachable`): the robot holds the full R_I."""
     full = params.influence_radius(circle.radius)
     node_distance = math.hypot(tx - circle.x, ty - circle.y)
-    if node_distance < full:
+    if node_distance < full and not node_unreachable(circle, tx, ty, params):
         return max(circle.radius + params.robot_radius + params.target_margin, node_distance - SHRINK_EPSILON)
     return full
+
+
+def exit_point(circle: Circle, node: TargetState, params: ControllerParams) -> tuple[float, float]:
+    """Where (m) the node, moving on along its heading, leaves the disc of radius R_O + R_r +
+    ``unreachable_margin`` around ``circle`` (the node itself when it is outside the disc)."""
+    reach = circle.radius + params.robot_radius + params.unreachable_margin
+    wx, wy = node.x - circle.x, node.y - circle.y
+    ux, uy = math.cos(node.theta), math.sin(node.theta)
+    along = wx * ux + wy * uy
+    t = -along + math.sqrt(max(0.0, along * along - (wx * wx + wy * wy) + reach * reach))
+    return node.x + t * ux, node.y + t * uy
+
+
+def hold_lag(sense: int, px: float, py: float, circle: Circle, node: TargetState, params: ControllerParams) -> float:
+    """rad: how far the robot at (px, py) (m) is behind the node's exit point (:func:`exit_point`)
+    around ``circle`` in the sense ``sense``, in (-π, π] (≤ 0: level with it or past it)."""
+    ex, ey = exit_point(circle, node, params)
+    robot_angle = math.atan2(py - circle.y, px - circle.x)
+    exit_angle = math.atan2(ey - circle.y, ex - circle.x)
+    return math.remainder(sense * (robot_angle - exit_angle), math.tau)
+
+
+def hold_sense(px: float, py: float, circle: Circle, node: TargetState, params: ControllerParams) -> int:
+    """The sense of rotation (m of eqs. 17-18) by which the robot at (px, py) (m) reaches the
+    node's exit point around ``circle`` the shorter way."""
+    return CLOCKWISE if hold_lag(CLOCKWISE, px, py, circle, node, params) >= 0 else COUNTER_CLOCKWISE
+
+
+def hold_speed(
+    state: Avoidance, px: float, py: float, circle: Circle, node: TargetState, params: ControllerParams
+) -> float:
+    """m/s: the speed on the hold orbit (docs/controller.md §13.2), toward the node's exit point.
+
+    The robot at (px, py) (m) goes around the orbit, in its latched sense, to the point in the
+    direction of where its node will come out of the obstacle (:func:`exit_point`): behind it,
+    at eq. (20a)'s speed for the arc length to it; level with it or past it, it waits (v = 0,
+    still turning onto the orbit's heading), so it is next to its node when the node comes out,
+    instead of circling the obstacle.
+    """
+    lag = hold_lag(state.sense, px, py, circle, node, params)
+    if lag <= 0:
+        return 0.0
+    arc = lag * state.rc
+    return params.v_max - (params.v_max - node.v) * math.exp(-(arc * arc) / (params.sigma**2))
 
 
 def relatch(
@@ -153,8 +208,8 @@ def select_obstacle(
         r_i = influence_radius(circle, tx, ty, params)
         d = math.hypot(px - circle.x, py - circle.y)
         x_o, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
-        if not (d <= r_i and x_o <= 0):
-            continue  # outside the influence circle, or already past the obstacle
+        if not (d <= r_i and (x_o <= 0 or node_unreachable(circle, tx, ty, params))):
+            continue  # outside the influence circle, or already past the obstacle (and the node is not in it)
         sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
         candidate = Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
         rank = (d - r_i, d)
@@ -184,7 +239,12 @@ def avoidance_setpoint(
     x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
     previous_phase = state.phase
     rc_dot = 0.0
-    if x_o <= 0 and state.phase != "repulsive":
+    if node_unreachable(circle, tx, ty, params):
+        state.phase = "hold"  # orbit at R_I until the node comes out (docs/controller.md §13.2)
+        state.influence = max(state.influence, params.influence_radius(circle.radius))
+        state.rc = params.influence_radius(circle.radius)
+    elif x_o <= 0 and state.phase != "repulsive":
+        state.phase = "attractive"
         state.rc = state.influence - xi
     else:
         state.phase = "repulsive"

@@ -22,6 +22,12 @@ class ControllerParams:
         hysteresis: m, a robot changes node only for one closer by more than this.
         avoid_robots: treat higher-priority robots as moving obstacles (beyond the paper).
         target_margin: m, Δ_min of the shrunken influence circle when a node lies inside one (docs/controller.md §2.5).
+        unreachable_margin: m, a node closer than R_O + R_r + unreachable_margin to an obstacle's
+            centre is unreachable: the robot holds the limit cycle at R_I around that obstacle until
+            the node comes out, instead of shrinking the circle onto the obstacle and following the
+            node in (issue 10: a robot safety-stopped 1.5 mm from an obstacle for good). 3 cm is
+            where the shrunken circle (node distance - 2 cm, at least R_O + R_r + target_margin)
+            stops leaving the node outside.
         exit_margin: m, avoidance ends at d > R_I + exit_margin: hysteresis against pose noise, which
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
         perception_range: m, obstacles and robots whose surface is farther than this are ignored
@@ -39,6 +45,7 @@ class ControllerParams:
     hysteresis: float = 0.04
     avoid_robots: bool = True
     target_margin: float = 0.01
+    unreachable_margin: float = 0.03
     exit_margin: float = 0.01
     perception_range: float = 1.0
 

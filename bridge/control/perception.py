@@ -109,8 +109,9 @@ def merge_overlapping(
     the robot would flip between two limit cycles and end up in the gap. A merged
     circle's key joins its members' keys with ``+`` (sorted), so a latch can
     follow a cluster whose membership changes. A cluster whose enclosing circle
-    would cover the robot's own ``node`` (m) stays unmerged: the node is reachable
-    between its members, and a robot cannot avoid its own target.
+    would make the robot's own ``node`` (m) unreachable (within R_r + ``unreachable_margin``
+    of it) stays unmerged: the node may be reachable between its members, and a robot
+    cannot avoid its own target.
     """
     merged = []
     for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta)):
@@ -119,7 +120,8 @@ def merge_overlapping(
             continue
         members = sorted(members, key=lambda c: -c.radius)
         cx, cy, r = _enclosing_circle(members)
-        if node is not None and math.hypot(node[0] - cx, node[1] - cy) < r + params.robot_radius:
+        reach = r + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
+        if node is not None and math.hypot(node[0] - cx, node[1] - cy) < reach:
             merged.extend(members)
             continue
         key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))

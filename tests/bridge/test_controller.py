@@ -132,7 +132,8 @@ def test_influence_radius_shrinks_when_the_node_lies_inside():
     assert P.influence_radius(0.05) == pytest.approx(0.155)  # R_I = R_O + R_r + Δ
     assert influence_radius(obstacle, 1.0, 0.0, P) == pytest.approx(0.155)
     assert influence_radius(obstacle, 0.15, 0.0, P) == pytest.approx(0.15 - SHRINK_EPSILON)
-    assert influence_radius(obstacle, 0.0, 0.0, P) == pytest.approx(0.05 + 0.065 + P.target_margin)
+    # a node within R_O + R_r + unreachable_margin is unreachable: no shrink, the robot holds R_I
+    assert influence_radius(obstacle, 0.0, 0.0, P) == pytest.approx(0.155)
 
 
 def test_controller_parameters_must_be_positive_numbers():
