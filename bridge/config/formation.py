@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..control.formation import CirclePath, Formation, LinePath, Node, Path, PolylinePath, Trajectory
+from ..control.formation import CORNER_RADIUS, CirclePath, Formation, LinePath, Node, Path, PolylinePath, Trajectory
 from .checker import Checker
 from .schema import Config, default
 
@@ -16,7 +16,7 @@ COMMON_TRAJECTORY_KEYS = ("type", "speed", "pauses", "stop_time")
 TRAJECTORY_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "line": (("start", "heading"), ()),
     "circle": (("center", "radius", "start_angle", "clockwise"), ("center", "radius")),
-    "polyline": (("waypoints",), ("waypoints",)),
+    "polyline": (("waypoints", "corner_radius"), ("waypoints",)),
 }
 """Trajectory type → (its own keys, those of them required)."""
 LINE_START = (0.0, 0.0)
@@ -119,8 +119,11 @@ def _polyline(c: Checker, t: dict[Any, Any]) -> Path:
     parsed = [c.point(p, f"trajectory.waypoints[{i}]") for i, p in enumerate(points)]
     if c.count > before:
         return placeholder
+    radius = CORNER_RADIUS
+    if "corner_radius" in t:
+        radius = c.number(t["corner_radius"], "trajectory.corner_radius", minimum=0.0)
     try:
-        return PolylinePath(parsed)  # type: ignore[arg-type]
+        return PolylinePath(parsed, radius)  # type: ignore[arg-type]
     except ValueError as error:
         c.problem("trajectory.waypoints", str(error))
         return placeholder

@@ -30,6 +30,7 @@ CONTROLLER_BOUNDS: dict[str, Bound] = {
     "hysteresis": Bound(0.0001, 1.0, "m", METRES),
     "target_margin": Bound(0.0001, 1.0, "m", METRES),
     "unreachable_margin": Bound(0.0001, 1.0, "m", METRES),
+    "tie_tolerance": Bound(0.0001, 1.0, "m", METRES),
     "exit_margin": Bound(0.0001, 1.0, "m", METRES),
     "perception_range": Bound(0.01, 100.0, "m", METRES),
 }

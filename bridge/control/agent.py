@@ -204,8 +204,13 @@ class RobotAgent:
             memory.avoidance = self._started(
                 x, y, node, perception, select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
             )
-        latched = memory.avoidance.key if memory.avoidance is not None else None
-        urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(latched), params)
+        latched = memory.avoidance
+        if latched is None:
+            urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(None), params)
+        else:
+            candidates = perception.override_candidates(latched.key, group=latched.group)
+            held = perception.latched(latched) if latched.hard else None
+            urgent = hard_override(x, y, node.x, node.y, candidates, params, latched=held)
         if urgent is not None:
             memory.avoidance = self._started(x, y, node, perception, urgent)
 
@@ -214,7 +219,7 @@ class RobotAgent:
     ) -> Avoidance | None:
         """A manoeuvre ``state`` that starts now, its sense the shorter way to the node's exit point
         when the node is unreachable inside the avoided circle (docs/controller.md §13.2)."""
-        if state is not None:
+        if state is not None and not state.group:
             circle = perception.circle(state.key)
             if node_unreachable(circle, node.x, node.y, self.params):
                 state.sense = hold_sense(x, y, circle, node, self.params)
@@ -228,6 +233,8 @@ class RobotAgent:
         circle = perception.latched(state)
         if circle is None:
             return None
+        if state.group:
+            return state if self._near_group(x, y, state.key, perception) else None
         if circle.key != state.key:
             relatch(state, circle, x, y, node.x, node.y, self.params)
         if node_unreachable(circle, node.x, node.y, self.params):
@@ -235,6 +242,18 @@ class RobotAgent:
         if math.hypot(x - circle.x, y - circle.y) > state.influence + self.params.exit_margin:
             return None
         return state
+
+    def _near_group(self, x: float, y: float, key: str, perception: Perception) -> bool:
+        """Whether the robot at (``x``, ``y``) (m) is still within R_I + exit_margin of a body of the
+        hard-override group ``key``: the group is left as soon as it is out of every member's
+        influence (its enclosing circle grows as the members move apart)."""
+        members = set(key.split("+"))
+        reach = self.params.exit_margin
+        return any(
+            math.hypot(x - c.x, y - c.y) <= self.params.influence_radius(c.radius) + reach
+            for c in perception.bodies
+            if c.key in members
+        )
 
     def _avoidance_setpoint(
         self, x: float, y: float, theta: float, node: TargetState, state: Avoidance, perception: Perception

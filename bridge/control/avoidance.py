@@ -35,15 +35,21 @@ COUNTER_CLOCKWISE = -1
 SHRINK_EPSILON = 0.02
 """m: how far inside the node a shrunken influence circle ends: the convergence tolerance, so a
 robot tracking its node within it (pose noise, lag) never drops into avoidance of that circle."""
+ESCAPE_MIN_DISTANCE = 0.01
+"""m: a robot boxed in by several bodies escapes straight away from the centre of the circle
+enclosing them once it is at least this far from it (nearer, the direction is pose noise, and the
+limit cycle's field is used)."""
 
 
 class Circle(NamedTuple):
-    """Something round to avoid: a key naming it, centre (m), radius (m)."""
+    """Something round to avoid: a key naming it, centre (m), radius (m), and the rank that breaks
+    ties between equally near circles (a robot's priority; 0 for obstacles, which come first)."""
 
     key: str
     x: float
     y: float
     radius: float
+    priority: int = 0
 
 
 @dataclass
@@ -59,6 +65,8 @@ class Avoidance:
         phase: ``"attractive"`` (R_c = R_I - ξ), ``"repulsive"`` (R_c grows by ξ per period) or
             ``"hold"`` (R_c = R_I while the node is unreachable inside the circle).
         hard: started by the hard override: latched on one body, not on the cluster it may belong to.
+        group: a hard override on several bodies at once (their keys joined with ``+``), followed
+            as the circle enclosing those of them in sight (docs/controller.md §13.3).
     """
 
     key: str
@@ -67,6 +75,7 @@ class Avoidance:
     rc: float
     phase: str = "attractive"
     hard: bool = False
+    group: bool = False
 
 
 class AvoidanceSetpoint(NamedTuple):
@@ -142,8 +151,12 @@ def hold_speed(
     direction of where its node will come out of the obstacle (:func:`exit_point`): behind it,
     at eq. (20a)'s speed for the arc length to it; level with it or past it, it waits (v = 0,
     still turning onto the orbit's heading), so it is next to its node when the node comes out,
-    instead of circling the obstacle.
+    instead of circling the obstacle. Within the hard override's distance of the body (a robot's
+    body can come at it) it goes at eq. (20a)'s speed, onto the orbit, whatever its lag.
     """
+    d = math.hypot(px - circle.x, py - circle.y)
+    if about_to_touch(px, py, circle, params):  # the body came at the robot (a robot's does): get out
+        return params.v_max - (params.v_max - node.v) * math.exp(-(d * d) / (params.sigma**2))
     lag = hold_lag(state.sense, px, py, circle, node, params)
     if lag <= 0:
         return 0.0
@@ -167,30 +180,63 @@ def relatch(
     state.rc = max(state.rc, here)
 
 
-def hard_override(
-    px: float, py: float, tx: float, ty: float, circles: list[Circle], params: ControllerParams
-) -> Avoidance | None:
-    """The closest circle whose body the robot at (px, py) is about to touch (d < R_O + R_r + Δ/2), or None.
+def about_to_touch(px: float, py: float, circle: Circle, params: ControllerParams) -> bool:
+    """Whether the robot at (px, py) (m) is within R_O + R_r + Δ/2 of ``circle``'s centre (the hard override)."""
+    return math.hypot(px - circle.x, py - circle.y) < circle.radius + params.robot_radius + params.delta / 2
 
-    Checked every period, also during another avoidance: the latched obstacle is
-    dropped for one that is about to be hit (docs/controller.md §2.5). Starts
-    repulsive with R_c = d + Δ rather than R_c = d: an orbit at the current
-    distance does not open the gap when the other body is a robot coming closer,
-    so the orbit is set outside it and the field points ~50° outwards. The sense
-    comes from y_O toward the node (tx, ty). Positions in m.
+
+def hard_override(
+    px: float,
+    py: float,
+    tx: float,
+    ty: float,
+    circles: list[Circle],
+    params: ControllerParams,
+    *,
+    latched: Circle | None = None,
+) -> Avoidance | None:
+    """The manoeuvre away from the closest of ``circles`` the robot at (px, py) is about to touch
+    (:func:`about_to_touch`), or None.
+
+    Checked every period, also during another avoidance: the latched obstacle is dropped for one
+    that is about to be hit (docs/controller.md §2.5). Bodies whose gaps differ by less than
+    ``tie_tolerance`` are equally near: the one of better rank, then smaller key, wins. When the
+    robot is in a hard override already (its circle ``latched``) and still about to touch it, the
+    new manoeuvre avoids both, as the circle enclosing them (key ``a+b``): a robot boxed in by two
+    neighbours then does not flip from one to the other every period (docs/controller.md §13.3).
+    Starts repulsive with R_c = d + Δ rather than R_c = d: an orbit at the current distance does
+    not open the gap when the other body is a robot coming closer, so the orbit is set outside it
+    and the field points ~50° outwards. The sense comes from y_O toward the node (tx, ty). Positions in m.
     """
-    best: tuple[float, Avoidance] | None = None
-    for circle in circles:
-        d = math.hypot(px - circle.x, py - circle.y)
-        if d >= circle.radius + params.robot_radius + params.delta / 2:
+    close = [(math.hypot(px - c.x, py - c.y) - c.radius, c) for c in circles if about_to_touch(px, py, c, params)]
+    if not close:
+        return None
+    nearest = min(gap for gap, _ in close)
+    circle = min((c for gap, c in close if gap <= nearest + params.tie_tolerance), key=lambda c: (c.priority, c.key))
+    group = latched is not None and about_to_touch(px, py, latched, params)
+    if latched is not None and group:
+        circle = enclose([latched, circle])
+    d = math.hypot(px - circle.x, py - circle.y)
+    _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+    sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
+    r_i = max(influence_radius(circle, tx, ty, params), d + params.delta)
+    return Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True, group=group)
+
+
+def enclose(members: list[Circle]) -> Circle:
+    """The circle enclosing ``members`` (grown from the largest), keyed by their sorted keys joined
+    with ``+``, ranked by the best (smallest) rank among them."""
+    ordered = sorted(members, key=lambda c: (-c.radius, c.priority, c.key))
+    cx, cy, r = ordered[0].x, ordered[0].y, ordered[0].radius
+    for m in ordered[1:]:
+        dist = math.hypot(m.x - cx, m.y - cy)
+        if dist + m.radius <= r:
             continue
-        _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
-        sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        r_i = max(influence_radius(circle, tx, ty, params), d + params.delta)
-        gap = d - circle.radius
-        if best is None or gap < best[0]:
-            best = (gap, Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True))
-    return None if best is None else best[1]
+        new_r = (dist + r + m.radius) / 2.0
+        shift = new_r - r
+        cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+    key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
+    return Circle(key, cx, cy, r, min(c.priority for c in members))
 
 
 def select_obstacle(
@@ -203,19 +249,23 @@ def select_obstacle(
     urgent = hard_override(px, py, tx, ty, obstacles, params)
     if urgent is not None:
         return urgent
-    best: tuple[float, float, Avoidance] | None = None
+    candidates: list[tuple[float, Circle, float]] = []
     for circle in obstacles:
         r_i = influence_radius(circle, tx, ty, params)
         d = math.hypot(px - circle.x, py - circle.y)
-        x_o, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
-        if not (d <= r_i and (x_o <= 0 or node_unreachable(circle, tx, ty, params))):
-            continue  # outside the influence circle, or already past the obstacle (and the node is not in it)
-        sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        candidate = Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
-        rank = (d - r_i, d)
-        if best is None or rank < best[:2]:
-            best = (rank[0], rank[1], candidate)
-    return None if best is None else best[2]
+        x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+        if d <= r_i and (x_o <= 0 or node_unreachable(circle, tx, ty, params)):
+            candidates.append((d - r_i, circle, r_i))
+        # else outside the influence circle, or already past the obstacle (and the node is not in it)
+    if not candidates:
+        return None
+    # the closest by d - R_I; those within tie_tolerance of it are equally near: by rank, then key
+    nearest = min(depth for depth, _, _ in candidates)
+    tied = [(c.priority, c.key, c, r_i) for depth, c, r_i in candidates if depth <= nearest + params.tie_tolerance]
+    _, _, circle, r_i = min(tied, key=lambda item: (item[0], item[1]))
+    _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+    sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
+    return Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
 
 
 def avoidance_setpoint(
@@ -239,7 +289,7 @@ def avoidance_setpoint(
     x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
     previous_phase = state.phase
     rc_dot = 0.0
-    if node_unreachable(circle, tx, ty, params):
+    if not state.group and node_unreachable(circle, tx, ty, params):
         state.phase = "hold"  # orbit at R_I until the node comes out (docs/controller.md §13.2)
         state.influence = max(state.influence, params.influence_radius(circle.radius))
         state.rc = params.influence_radius(circle.radius)
@@ -254,6 +304,12 @@ def avoidance_setpoint(
             rc_dot = params.xi_rate
         else:
             state.rc = cap
+    d_s = math.hypot(px - circle.x, py - circle.y)
+    if state.group and d_s > ESCAPE_MIN_DISTANCE:
+        # boxed in by several bodies: straight away from the centre of the circle enclosing them,
+        # not along a limit cycle, whose turn would lead into one of them (docs/controller.md §13.3)
+        escape = math.atan2(py - circle.y, px - circle.x)
+        return AvoidanceSetpoint(escape, 0.0, d_s, state.phase != previous_phase)
     m = state.sense
     rc = state.rc
     xb, yb = (px - circle.x) / rc, (py - circle.y) / rc
@@ -268,5 +324,4 @@ def avoidance_setpoint(
     fy_dot = (-m - 2 * params.mu * xb * yb) * xb_dot + (g - 2 * params.mu * yb * yb) * yb_dot
     norm2 = fx * fx + fy * fy
     omega_s = (fx * fy_dot - fy * fx_dot) / norm2 if norm2 > 1e-12 else 0.0
-    d_s = math.hypot(px - circle.x, py - circle.y)
     return AvoidanceSetpoint(theta_s, omega_s, d_s, state.phase != previous_phase)

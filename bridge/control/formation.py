@@ -18,6 +18,7 @@ Units: metres, radians, seconds.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -92,29 +93,93 @@ class CirclePath(Path):
         return x, y, phi + sign * math.pi / 2, sign / self.radius
 
 
-class PolylinePath(Path):
-    """Straight legs through waypoints (m); the target stops at the last one."""
+CORNER_RADIUS = 0.3
+"""m: default turning radius of a polyline's corners. A sharp corner turns the structure at once: a
+node D behind the target jumps 2 D sin(α/2) in one period (0.55 m for D = 0.8 m at 40°, issue 10).
+On an arc of radius ρ the heading turns continuously and a node moves at most v_T (1 + D/ρ); 0.3 m
+keeps a node 0.8 m off the target at 4 cm/s under the robots' 15 cm/s (docs/controller.md §13.4)."""
 
-    def __init__(self, points: list[tuple[float, float]]) -> None:
+
+class _Leg(NamedTuple):
+    """One piece of a rounded polyline: a straight leg (``radius`` 0) or a circular arc."""
+
+    length: float
+    """m."""
+    x: float
+    """m, the start point (straight) or the centre (arc)."""
+    y: float
+    heading: float
+    """rad, the heading at the start."""
+    radius: float = 0.0
+    """m, the arc's radius (0: straight)."""
+    sign: float = 1.0
+    """+1 counter-clockwise, -1 clockwise (arcs)."""
+
+
+class PolylinePath(Path):
+    """Straight legs through waypoints (m), each corner rounded by a circular arc of ``corner_radius``
+    (m) tangent to both legs (the paper's sharp corners with 0); the target stops at the last one.
+
+    An arc's tangent points lie ``corner_radius`` tan(α/2) from its waypoint (α the turn); where
+    that is more than half of either leg, the arc's radius shrinks to fit (a U-turn, α = π, stays
+    sharp). The path misses a corner's waypoint by ρ (1/cos(α/2) - 1).
+    """
+
+    def __init__(self, points: list[tuple[float, float]], corner_radius: float = CORNER_RADIUS) -> None:
         if len(points) < 2:
             raise ValueError("a polyline needs at least two waypoints")
+        if not corner_radius >= 0:
+            raise ValueError(f"a polyline's corner_radius must be >= 0 m, got {corner_radius!r}")
         self.points = [(float(x), float(y)) for x, y in points]
-        self.cumulative = [0.0]
-        for (x0, y0), (x1, y1) in zip(self.points, self.points[1:], strict=False):
-            leg = math.hypot(x1 - x0, y1 - y0)
-            if leg == 0:
+        for (x0, y0), (x1, y1) in itertools.pairwise(self.points):
+            if math.hypot(x1 - x0, y1 - y0) == 0:
                 raise ValueError(f"two consecutive waypoints are equal: {(x0, y0)}")
-            self.cumulative.append(self.cumulative[-1] + leg)
+        self.corner_radius = corner_radius
+        self.legs = _rounded_legs(self.points, corner_radius)
+        self.cumulative = [0.0]
+        for leg in self.legs:
+            self.cumulative.append(self.cumulative[-1] + leg.length)
         self.length = self.cumulative[-1]
 
     def at(self, s: float) -> tuple[float, float, float, float]:
         s = min(max(s, 0.0), self.length)
-        # the first leg that ends at or after s (a joint belongs to the leg it ends)
-        i = min(bisect.bisect_left(self.cumulative, s, 1), len(self.points) - 1) - 1
-        (x0, y0), (x1, y1) = self.points[i], self.points[i + 1]
-        leg = self.cumulative[i + 1] - self.cumulative[i]
-        f = (s - self.cumulative[i]) / leg
-        return x0 + f * (x1 - x0), y0 + f * (y1 - y0), math.atan2(y1 - y0, x1 - x0), 0.0
+        # the first piece that ends at or after s (a joint belongs to the piece it ends)
+        i = min(bisect.bisect_left(self.cumulative, s, 1), len(self.legs)) - 1
+        leg = self.legs[i]
+        along = s - self.cumulative[i]
+        if leg.radius == 0:
+            return leg.x + along * math.cos(leg.heading), leg.y + along * math.sin(leg.heading), leg.heading, 0.0
+        heading = leg.heading + leg.sign * along / leg.radius
+        normal = heading - leg.sign * math.pi / 2  # from the centre to the point
+        x, y = leg.x + leg.radius * math.cos(normal), leg.y + leg.radius * math.sin(normal)
+        return x, y, math.remainder(heading, math.tau), leg.sign / leg.radius
+
+
+def _rounded_legs(points: list[tuple[float, float]], radius: float) -> list[_Leg]:
+    """The straight legs and corner arcs of the polyline through ``points`` (m), corners of ``radius`` (m)."""
+    lengths = [math.hypot(x1 - x0, y1 - y0) for (x0, y0), (x1, y1) in itertools.pairwise(points)]
+    headings = [math.atan2(y1 - y0, x1 - x0) for (x0, y0), (x1, y1) in itertools.pairwise(points)]
+    cut = [0.0] * len(points)  # m cut off the legs at each waypoint by its arc
+    arcs: dict[int, _Leg] = {}
+    for i in range(1, len(points) - 1):
+        turn = math.remainder(headings[i] - headings[i - 1], math.tau)
+        half = abs(turn) / 2
+        if radius == 0 or half < 1e-9 or math.pi / 2 - half < 1e-9:
+            continue  # no corner, or a U-turn: no tangent arc
+        tangent = min(radius * math.tan(half), lengths[i - 1] / 2, lengths[i] / 2)
+        rho = tangent / math.tan(half)
+        sign = 1.0 if turn > 0 else -1.0
+        cut[i] = tangent
+        bx, by = points[i][0] - tangent * math.cos(headings[i - 1]), points[i][1] - tangent * math.sin(headings[i - 1])
+        cx, cy = bx - sign * rho * math.sin(headings[i - 1]), by + sign * rho * math.cos(headings[i - 1])
+        arcs[i] = _Leg(rho * abs(turn), cx, cy, headings[i - 1], rho, sign)
+    legs = []
+    for i, (length, heading) in enumerate(zip(lengths, headings, strict=True)):
+        x0, y0 = points[i][0] + cut[i] * math.cos(heading), points[i][1] + cut[i] * math.sin(heading)
+        legs.append(_Leg(length - cut[i] - cut[i + 1], x0, y0, heading))
+        if i + 1 in arcs:
+            legs.append(arcs[i + 1])
+    return legs
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,11 @@ class ControllerParams:
             node in (issue 10: a robot safety-stopped 1.5 mm from an obstacle for good). 3 cm is
             where the shrunken circle (node distance - 2 cm, at least R_O + R_r + target_margin)
             stops leaving the node outside.
+        tie_tolerance: m, two obstacles whose depths inside their influence circles (d - R_I)
+            differ by less than this are equally near: the one of better rank (obstacles, then
+            robots by priority), then of smaller key, is avoided, so pose noise cannot make the
+            choice flip between two equidistant bodies every period (issue 10: four robots 1.1 cm
+            apart spinning for 50 s). Above the 2 mm pose noise of a ceiling camera.
         exit_margin: m, avoidance ends at d > R_I + exit_margin: hysteresis against pose noise, which
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
         perception_range: m, obstacles and robots whose surface is farther than this are ignored
@@ -46,6 +51,7 @@ class ControllerParams:
     avoid_robots: bool = True
     target_margin: float = 0.01
     unreachable_margin: float = 0.03
+    tie_tolerance: float = 0.005
     exit_margin: float = 0.01
     perception_range: float = 1.0
 

@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .avoidance import Avoidance, Circle
+from .avoidance import Avoidance, Circle, enclose
 from .params import ControllerParams
 
 
@@ -57,20 +57,37 @@ class Perception:
     def latched(self, state: Avoidance) -> Circle | None:
         """The circle that holds the obstacle ``state`` is latched on, or None if it is out of sight.
 
-        A hard-override latch holds one body; any other latch follows its cluster as it merges
-        and splits (:func:`find_latched`).
+        A hard-override latch holds one body, or the bodies of its group (:meth:`group`); any other
+        latch follows its cluster as it merges and splits (:func:`find_latched`).
         """
+        if state.group:
+            return self.group(state.key)
         if state.hard:
             return next((c for c in self.bodies if c.key == state.key), None)
         return find_latched(state.key, self.circles + self.guards)
 
-    def override_candidates(self, latched_key: str | None) -> list[Circle]:
-        """The bodies the hard override checks: every single body but the latched one."""
-        return [c for c in self.bodies if c.key != latched_key]
+    def group(self, key: str) -> Circle | None:
+        """The bodies named in ``key`` (a hard-override latch on one or several bodies, keys joined
+        with ``+``) that are in sight: the one body, or the circle enclosing them; None if none is."""
+        members = set(key.split("+"))
+        present = [c for c in self.bodies if c.key in members]
+        if not present:
+            return None
+        return present[0] if len(present) == 1 else enclose(present)._replace(key=key)
+
+    def override_candidates(self, latched_key: str | None, *, group: bool = False) -> list[Circle]:
+        """The bodies whose nearness may start a hard override: every single body but those latched
+        already (all the members of a hard override's ``group``; the one body of any other latch)."""
+        excluded = set() if latched_key is None else set(latched_key.split("+")) if group else {latched_key}
+        return [c for c in self.bodies if c.key not in excluded]
 
     def circle(self, key: str) -> Circle:
-        """The perceived circle named ``key``: the single body of that name before a merged cluster."""
-        return {c.key: c for c in self.circles + self.guards + self.bodies}[key]
+        """The perceived circle named ``key``: the single body of that name before a merged cluster,
+        then a hard-override group (:meth:`group`)."""
+        found = {c.key: c for c in self.circles + self.guards + self.bodies}.get(key) or self.group(key)
+        if found is None:
+            raise KeyError(key)
+        return found
 
 
 def perceive(
@@ -94,7 +111,8 @@ def perceive(
         for other in others:
             if math.hypot(other.x - x, other.y - y) - params.robot_radius > reach:
                 continue
-            body = Circle(f"robot {other.robot_id}", other.x, other.y, other.radius or params.robot_radius)
+            radius = other.radius or params.robot_radius
+            body = Circle(f"robot {other.robot_id}", other.x, other.y, radius, other.priority)
             (circles if other.priority < priority else guards).append(body)
     bodies = circles + guards
     return Perception(merge_overlapping(circles, params, node), guards, bodies)
@@ -118,14 +136,12 @@ def merge_overlapping(
         if len(members) == 1:
             merged.append(members[0])
             continue
-        members = sorted(members, key=lambda c: -c.radius)
-        cx, cy, r = _enclosing_circle(members)
-        reach = r + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
-        if node is not None and math.hypot(node[0] - cx, node[1] - cy) < reach:
+        cluster = enclose(members)
+        reach = cluster.radius + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
+        if node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
             merged.extend(members)
             continue
-        key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
-        merged.append(Circle(key, cx, cy, r))
+        merged.append(cluster)
     return merged
 
 
@@ -148,19 +164,6 @@ def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
     for i, circle in enumerate(circles):
         clusters.setdefault(root(i), []).append(circle)
     return list(clusters.values())
-
-
-def _enclosing_circle(members: list[Circle]) -> tuple[float, float, float]:
-    """Centre (m) and radius (m) of a circle enclosing ``members``, grown from the first one by one."""
-    cx, cy, r = members[0].x, members[0].y, members[0].radius
-    for m in members[1:]:
-        dist = math.hypot(m.x - cx, m.y - cy)
-        if dist + m.radius <= r:
-            continue
-        new_r = (dist + r + m.radius) / 2.0
-        shift = new_r - r
-        cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
-    return cx, cy, r
 
 
 def find_latched(key: str, circles: list[Circle]) -> Circle | None:

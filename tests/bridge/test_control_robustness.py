@@ -6,11 +6,14 @@ from __future__ import annotations
 import itertools
 import math
 
+import pytest
+
 from bridge.control.agent import RobotAgent
 from bridge.control.assignment import Claim
-from bridge.control.avoidance import Circle, exit_point, node_unreachable
-from bridge.control.formation import TargetState
+from bridge.control.avoidance import Circle, exit_point, hard_override, node_unreachable, select_obstacle
+from bridge.control.formation import CORNER_RADIUS, Formation, Node, PolylinePath, TargetState, Trajectory
 from bridge.control.params import ControllerParams
+from bridge.control.perception import PerceivedRobot
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
 
@@ -114,3 +117,105 @@ def test_the_exit_point_is_where_the_node_leaves_the_unreachable_disc():
     assert node_unreachable(circle, node.x, node.y, PARAMS)
     x, y = exit_point(circle, node, PARAMS)
     assert math.isclose(x, 0.03 + PARAMS.robot_radius + PARAMS.unreachable_margin) and y == 0.0
+
+
+# --------------------------------------------------------------------------- symmetric crowds: ties and latches
+
+
+def test_equally_near_obstacles_are_chosen_by_rank_then_key_whatever_their_order():
+    a = Circle("obstacle 1", 0.95, 0.14, 0.05)
+    b = Circle("obstacle 0", 0.95, -0.1415, 0.05)  # 1.5 mm less deep in its circle: within tie_tolerance
+    for order in ([a, b], [b, a]):
+        chosen = select_obstacle(0.9, 0.0, 2.0, 0.0, order, PERIOD, PARAMS)
+        assert chosen is not None and chosen.key == "obstacle 0"
+    nearer = Circle("robot 3", 0.9, 0.14, 0.065, 3)  # bodies about to touch, 2 mm apart in gap
+    higher = Circle("robot 2", 0.9, -0.142, 0.065, 2)
+    for order in ([nearer, higher], [higher, nearer]):
+        urgent = hard_override(0.9, 0.0, 2.0, 0.0, order, PARAMS)
+        assert urgent is not None and urgent.key == "robot 2"  # the higher priority, then the id
+
+
+def test_a_second_body_about_to_touch_joins_the_override_instead_of_replacing_it():
+    """Main dropped the latched body for the other one every period (each in turn the closest of
+    the candidates): the avoided body alternated and the robot spun in place."""
+    first = Circle("robot 2", 1.0, 0.14, 0.065, 2)
+    second = Circle("robot 4", 1.0, -0.141, 0.065, 4)
+    held = hard_override(1.0, 0.0, 2.0, 0.0, [first], PARAMS)
+    assert held is not None and held.key == "robot 2" and not held.group
+    joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
+    assert joined is not None and joined.key == "robot 2+robot 4" and joined.group
+
+
+def square(gap: float) -> dict[str, list[float]]:
+    """Four robots on the corners of a square, ``gap`` m body to body, each facing the opposite one."""
+    half = (2 * PARAMS.robot_radius + gap) / 2 * math.sqrt(2)
+    poses = {}
+    for k in range(4):
+        a = math.pi / 4 + k * math.pi / 2
+        poses[str(k + 1)] = [1.5 + half * math.cos(a), 1.5 + half * math.sin(a), math.remainder(a + math.pi, math.tau)]
+    return poses
+
+
+def test_four_robots_in_a_symmetric_square_untangle():
+    """Four robots 1.1 cm apart, each facing the opposite one, nodes on a square 0.35 m from a target
+    1 m away, agents and safety supervisor in the loop: on main each spun in avoid-repulsive, its
+    avoided body alternating every period, for good."""
+    agents = {str(k): agent(str(k), k) for k in range(1, 5)}
+    poses = square(0.011)
+    nodes = {
+        j: TargetState(0.5 + 0.35 * math.cos(j * math.pi / 2), 1.5 + 0.35 * math.sin(j * math.pi / 2), 0.0, 0.0, 0.0)
+        for j in range(4)
+    }
+    bodies: dict[str, list[str]] = {rid: [] for rid in agents}
+    safety = supervisor([])
+    min_gap = math.inf
+    for _ in range(int(40.0 / PERIOD)):
+        claims = claims_for(agents, poses, nodes)
+        outputs = {}
+        for rid, a in agents.items():
+            others = [PerceivedRobot(o, poses[o][0], poses[o][1], agents[o].priority) for o in agents if o != rid]
+            outputs[rid] = a.step(tuple(poses[rid]), nodes, [], others, claims)
+            bodies[rid].append(outputs[rid].obstacle)
+        for rid, out in outputs.items():
+            others_xy = [(p[0], p[1]) for o, p in poses.items() if o != rid]
+            allowed = safety.decide(rid, Pose(*poses[rid], 0.0), 0.0, out.v, out.omega, others_xy, PERIOD)
+            move(poses[rid], allowed.v, allowed.omega)
+        ids = sorted(poses)
+        for i, r1 in enumerate(ids):
+            for r2 in ids[i + 1 :]:
+                gap = math.hypot(poses[r1][0] - poses[r2][0], poses[r1][1] - poses[r2][1]) - 2 * PARAMS.robot_radius
+                min_gap = min(min_gap, gap)
+    assert min_gap > 0.002  # they start 1.1 cm apart
+    for rid, seen in bodies.items():
+        assert switches(seen) <= 6, (rid, switches(seen))
+        out = outputs[rid]
+        assert out.mode == "attract" and out.d < 0.02, (rid, out)
+
+
+# --------------------------------------------------------------------------- polyline corners
+
+
+def node_steps(corner_radius: float) -> float:
+    """The largest move (m) in one period of a node 0.8 m behind a target at 4 cm/s on a 40° corner."""
+    turn = math.radians(40)
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0 + math.cos(turn), math.sin(turn))], corner_radius)
+    formation = Formation(Trajectory(path, 0.04), (Node(0, 0.8, math.pi),))
+    positions = [formation.active_nodes(k * PERIOD)[0] for k in range(int(60.0 / PERIOD))]
+    return max(math.hypot(b.x - a.x, b.y - a.y) for a, b in itertools.pairwise(positions))
+
+
+def test_rounded_polyline_corners_move_nodes_smoothly():
+    """Main's sharp corner moved the node 0.55 m in one period; on the 0.3 m arc it moves at most
+    v_T (1 + D / rho) T_e = 2.9 mm."""
+    assert node_steps(0.0) > 0.5  # the paper's sharp corner, still there with corner_radius 0
+    assert node_steps(CORNER_RADIUS) < 0.04 * (1 + 0.8 / CORNER_RADIUS) * PERIOD + 1e-6
+
+
+def test_a_corner_arc_is_tangent_to_both_legs_and_shrinks_to_fit_short_legs():
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], 0.3)
+    assert path.at(0.7) == pytest.approx((0.7, 0.0, 0.0, 0.0))  # the arc starts 0.3 m before the corner
+    end = 0.7 + 0.3 * math.pi / 2
+    assert path.at(end) == pytest.approx((1.0, 0.3, math.pi / 2, 1 / 0.3))
+    assert path.length == pytest.approx(0.7 + 0.3 * math.pi / 2 + 0.7)
+    short = PolylinePath([(0.0, 0.0), (0.2, 0.0), (0.2, 0.2)], 0.3)  # legs of 0.2 m: rho = 0.1 m
+    assert short.at(0.1 + 0.1 * math.pi / 2) == pytest.approx((0.2, 0.1, math.pi / 2, 10.0))

@@ -216,7 +216,7 @@ def test_trajectory_pauses_and_stops():
 
 
 def test_a_polyline_runs_leg_by_leg_and_clamps_at_its_ends():
-    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)])
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], corner_radius=0.0)  # the paper's sharp corners
     assert path.length == 2.0
     assert path.at(-1.0) == pytest.approx((0.0, 0.0, 0.0, 0.0))
     assert path.at(0.5) == pytest.approx((0.5, 0.0, 0.0, 0.0))

@@ -26,8 +26,8 @@ def test_robots_are_circles_by_priority_and_bodies_hold_everything():
         PerceivedRobot("lost", 0.0, -0.5, 0, radius=0.145),  # out of control: its own radius, avoided
     ]
     seen = perceive(0.0, 0.0, 2, FAR_NODE, obstacles, others, P)
-    assert seen.circles == [obstacles[0], Circle("robot 1", 0.5, 0.0, 0.065), Circle("robot lost", 0.0, -0.5, 0.145)]
-    assert seen.guards == [Circle("robot 3", -0.5, 0.0, 0.065)]
+    assert seen.circles == [obstacles[0], Circle("robot 1", 0.5, 0.0, 0.065, 1), Circle("robot lost", 0.0, -0.5, 0.145)]
+    assert seen.guards == [Circle("robot 3", -0.5, 0.0, 0.065, 3)]
     assert keys(seen.bodies) == ["o", "robot 1", "robot lost", "robot 3"]
 
 

@@ -1,0 +1,216 @@
+"""The failure classes of issue 10, each as a scene in the project's own scenario schema.
+
+Each scene runs end to end in mock mode (:func:`bridge.mock.run_mock`: the real driver, the emulated
+firmware, a virtual clock) and is judged on ground truth (``x_true``, ``y_true``), not on what the
+controller believed. Each failed before the controller fix it is named after (docs/controller.md §13).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from bridge.config import parse_config
+from bridge.mock import run_mock
+from bridge.runlog import RunLog
+
+BODY = 0.065
+"""m, the robots' body radius (the default ``controller.robot_radius``)."""
+TOLERANCE = 0.02
+"""m, how close to its node a robot must end."""
+NOISE = {"position": 0.002, "heading": 0.0087}
+
+
+class _Rows:
+    """A run log listener that keeps every row."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict[str, Any]] = []
+
+    def step(self, rows: list[dict[str, Any]]) -> None:
+        self.rows.extend(dict(row) for row in rows)
+
+    def close(self) -> None:
+        pass
+
+
+def run(scene: dict[str, Any], name: str) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run ``scene`` in mock mode; its rows and its summary."""
+    config = parse_config(scene, name, require_simulation=True)
+    rows = _Rows()
+    log = RunLog(None)
+    log.listeners.append(rows)
+    summary = run_mock(config, log)
+    return rows.rows, summary
+
+
+def scene(
+    robots: int,
+    starts: list[tuple[float, float, float]],
+    nodes: list[dict[str, float]],
+    trajectory: dict[str, Any],
+    duration: float,
+    obstacles: list[tuple[float, float, float]] = (),  # type: ignore[assignment]
+    arena: tuple[float, float, float, float] = (0.0, 4.0, 0.0, 3.0),
+    seed: int = 1,
+) -> dict[str, Any]:
+    """A scenario mapping: ``robots`` robots of priority 1..n at ``starts`` (x, y m, θ rad)."""
+    return {
+        "duration": duration,
+        "arena": dict(zip(("x_min", "x_max", "y_min", "y_max"), arena, strict=True)),
+        "robots": [{"id": str(i + 1), "priority": i + 1} for i in range(robots)],
+        "obstacles": [{"x": x, "y": y, "radius": r} for x, y, r in obstacles],
+        "formation": {"nodes": nodes},
+        "trajectory": trajectory,
+        "simulation": {
+            "seed": seed,
+            "pose_noise": NOISE,
+            "initial_poses": {str(i + 1): list(p) for i, p in enumerate(starts)},
+        },
+    }
+
+
+def truth_gaps(rows: list[dict[str, Any]], obstacles: list[tuple[float, float, float]]) -> tuple[float, float]:
+    """The smallest true body-to-body gap (m) to an obstacle and to another robot over the run."""
+    by_t: dict[float, dict[str, dict[str, Any]]] = {}
+    for row in rows:
+        if "x_true" in row:
+            by_t.setdefault(row["t"], {})[row["robot"]] = row  # the last stop rows repeat the last step's t
+    to_obstacle = to_robot = math.inf
+    for robots in by_t.values():
+        step = list(robots.values())
+        for i, a in enumerate(step):
+            for x, y, r in obstacles:
+                to_obstacle = min(to_obstacle, math.hypot(a["x_true"] - x, a["y_true"] - y) - r - BODY)
+            for b in step[i + 1 :]:
+                gap = math.hypot(a["x_true"] - b["x_true"], a["y_true"] - b["y_true"]) - 2 * BODY
+                to_robot = min(to_robot, gap)
+    return to_obstacle, to_robot
+
+
+def final_true_errors(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Robot id → true distance (m) to its node in its last controlled row (NaN: it had no node)."""
+    last: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        if row.get("d") is not None and not math.isnan(row.get("d", math.nan)) and "x_true" in row:
+            last[row["robot"]] = row
+    return {rid: math.hypot(r["x_true"] - r["node_x"], r["y_true"] - r["node_y"]) for rid, r in last.items()}
+
+
+def events(summary: dict[str, Any], word: str) -> list[dict[str, Any]]:
+    return [e for e in summary["events"] if e["event"].startswith(word)]
+
+
+# --------------------------------------------------------------------------- 1. nodes over obstacles
+
+COLUMN_OBSTACLES = [(1.6, 0.8, 0.03), (2.05, 0.8, 0.03), (2.5, 0.8, 0.03)]
+
+
+def column_over_obstacles() -> dict[str, Any]:
+    """Five robots in a column (0.25 m apart) whose path runs over three small obstacles; the
+    lowest-priority robot starts nearest the leader node."""
+    starts = [(0.3, 0.5, 0.0), (0.55, 1.1, 0.0), (0.8, 0.5, 0.0), (1.05, 1.1, 0.0), (1.45, 0.8, 0.0)]
+    nodes = [{"distance": 0.25 * k, "angle": math.pi} for k in range(5)]
+    trajectory = {"type": "polyline", "waypoints": [[1.3, 0.8], [3.8, 0.8]], "speed": 0.04}
+    return scene(5, starts, nodes, trajectory, 80.0, COLUMN_OBSTACLES)
+
+
+# --------------------------------------------------------------------------- 2. symmetric crowded start
+
+
+def symmetric_square(gap: float = 0.011) -> dict[str, Any]:
+    """Four robots on the corners of a square, ``gap`` (m) body to body, each facing the opposite one."""
+    half = (2 * BODY + gap) / 2
+    cx, cy = 2.0, 1.5
+    starts = []
+    for k in range(4):
+        a = math.pi / 4 + k * math.pi / 2
+        x, y = cx + half * math.sqrt(2) * math.cos(a), cy + half * math.sqrt(2) * math.sin(a)
+        starts.append((x, y, math.atan2(-math.sin(a), -math.cos(a))))
+    nodes = [{"distance": 0.35, "angle": k * math.pi / 2} for k in range(4)]
+    trajectory = {"type": "line", "start": [1.0, 1.5], "heading": 0.0, "speed": 0.03, "stop_time": 35.0}
+    return scene(4, starts, nodes, trajectory, 50.0)
+
+
+# --------------------------------------------------------------------------- 3. narrow passage
+
+GAP_OBSTACLES = [(1.8, 1.5 + 0.13 + 0.05, 0.05), (1.8, 1.5 - 0.13 - 0.05, 0.05)]
+
+
+def narrow_passage() -> dict[str, Any]:
+    """A triangle whose target runs through the 0.26 m gap between two obstacles and stops beyond."""
+    starts = [(0.6, 1.5, 0.0), (0.35, 1.75, 0.0), (0.35, 1.25, 0.0)]
+    nodes = [{"distance": 0.25, "angle": a} for a in (0.0, 2.0944, -2.0944)]
+    trajectory = {"type": "line", "start": [0.8, 1.5], "heading": 0.0, "speed": 0.04, "stop_time": 40.0}
+    return scene(3, starts, nodes, trajectory, 60.0, GAP_OBSTACLES)
+
+
+# --------------------------------------------------------------------------- 4. polyline corner
+
+
+def polyline_corner() -> dict[str, Any]:
+    """Two robots in a column, the rear node 0.8 m behind the target, on a polyline with a 40° corner."""
+    turn = math.radians(40)
+    corner = (2.0, 1.0)
+    end = (corner[0] + 1.2 * math.cos(turn), corner[1] + 1.2 * math.sin(turn))
+    starts = [(1.0, 1.0, 0.0), (0.2, 1.0, 0.0)]
+    nodes = [{"distance": 0.0, "angle": 0.0}, {"distance": 0.8, "angle": math.pi}]
+    waypoints = [[1.0, 1.0], list(corner), [round(end[0], 4), round(end[1], 4)]]
+    trajectory = {"type": "polyline", "waypoints": waypoints, "speed": 0.04}
+    return scene(2, starts, nodes, trajectory, 70.0)
+
+
+# --------------------------------------------------------------------------- 5. a node disappears
+
+
+def diamond_to_triangle() -> dict[str, Any]:
+    """A diamond moving along +x loses its front node at 20 s: the back node then passes over the
+    place where the front robot was."""
+    starts = [(1.0, 1.8, 0.0), (1.0, 1.2, 0.0), (0.7, 1.5, 0.0), (1.3, 1.5, 0.0)]
+    nodes = [
+        {"distance": 0.3, "angle": math.pi / 2},
+        {"distance": 0.3, "angle": -math.pi / 2},
+        {"distance": 0.3, "angle": math.pi},
+        {"distance": 0.3, "angle": 0.0, "active_until": 20.0},
+    ]
+    trajectory = {"type": "line", "start": [1.0, 1.5], "heading": 0.0, "speed": 0.04, "stop_time": 45.0}
+    return scene(4, starts, nodes, trajectory, 60.0)
+
+
+# --------------------------------------------------------------------------- the tests
+
+
+def assert_clean(rows: list[dict[str, Any]], summary: dict[str, Any], obstacles: list[tuple[float, float, float]]):
+    """No collision and every robot that has a node within 2 cm of it at the end, on truth; no stuck robot."""
+    to_obstacle, to_robot = truth_gaps(rows, obstacles)
+    assert to_obstacle > 0 and to_robot > 0, (to_obstacle, to_robot)
+    assert summary["collisions"]["total"] == 0
+    errors = final_true_errors(rows)
+    assert all(error < TOLERANCE for error in errors.values()), errors
+    assert not events(summary, "stuck"), events(summary, "stuck")
+
+
+def test_symmetric_crowded_start_does_not_livelock():
+    """Main: every robot spun in avoid-repulsive for the whole 50 s (the avoided body alternating
+    between its two neighbours every period), all four 0.24-0.34 m off their nodes, stuck."""
+    rows, summary = run(symmetric_square(), "symmetric square")
+    assert_clean(rows, summary, [])
+    assert not events(summary, "oscillating")
+    assert summary["ok"], summary["verdict"]
+
+
+def test_polyline_corner_moves_no_node_in_a_jump():
+    """Main: the rear node (0.8 m behind the target) leapt 0.55 m in one period at the 40° corner."""
+    rows, summary = run(polyline_corner(), "polyline corner")
+    assert_clean(rows, summary, [])
+    steps: dict[str, float] = {}
+    last: dict[str, tuple[float, float]] = {}
+    for row in rows:
+        if "node_x" in row and not math.isnan(row["node_x"]):
+            rid = row["robot"]
+            if rid in last:
+                steps[rid] = max(
+                    steps.get(rid, 0.0), math.hypot(row["node_x"] - last[rid][0], row["node_y"] - last[rid][1])
+                )
+            last[rid] = (row["node_x"], row["node_y"])
+    assert max(steps.values()) < 0.005, steps
