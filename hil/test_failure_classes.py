@@ -214,3 +214,17 @@ def test_polyline_corner_moves_no_node_in_a_jump():
                 )
             last[rid] = (row["node_x"], row["node_y"])
     assert max(steps.values()) < 0.005, steps
+
+
+def test_a_robot_whose_node_disappears_parks_behind_the_structure():
+    """Main: the front robot stopped dead where its node vanished, in the rear node's path; the
+    rear robot was held up behind it (stuck 11 s, 1.4 cm from its body)."""
+    rows, summary = run(diamond_to_triangle(), "diamond to triangle")
+    assert_clean(rows, summary, [])
+    last = {row["robot"]: row for row in rows if row["mode"] != "stopped"}
+    parked = last["4"]
+    assert parked["mode"] == "park" and summary["robots"]["4"]["holds_node"] is None
+    rear = last["3"]  # the rear node's robot: the parked one waits behind it, clear of the structure
+    assert parked["x_true"] < rear["node_x"] - 2 * BODY
+    assert truth_gaps(rows, [])[1] > 0.01
+    assert summary["ok"], summary["verdict"]

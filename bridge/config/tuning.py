@@ -31,6 +31,7 @@ CONTROLLER_BOUNDS: dict[str, Bound] = {
     "target_margin": Bound(0.0001, 1.0, "m", METRES),
     "unreachable_margin": Bound(0.0001, 1.0, "m", METRES),
     "tie_tolerance": Bound(0.0001, 1.0, "m", METRES),
+    "parking_distance": Bound(0.01, 10.0, "m", METRES),
     "exit_margin": Bound(0.0001, 1.0, "m", METRES),
     "perception_range": Bound(0.01, 100.0, "m", METRES),
 }
@@ -82,8 +83,9 @@ def parse_controller(c: Checker, data: Any) -> ControllerParams:
     """The controller's gains and margins; absent keys keep the :class:`ControllerParams` defaults."""
     d = c.section(data, "controller", [f.name for f in fields(ControllerParams)])
     values: dict[str, Any] = _bounded_values(c, d, "controller", CONTROLLER_BOUNDS)
-    if "avoid_robots" in d:
-        values["avoid_robots"] = c.boolean(d["avoid_robots"], "controller.avoid_robots")
+    for switch in ("avoid_robots", "parking"):
+        if switch in d:
+            values[switch] = c.boolean(d[switch], f"controller.{switch}")
     return ControllerParams(**values)
 
 

@@ -36,9 +36,13 @@ from .avoidance import (
 from .control_law import Command, control
 from .formation import TargetState
 from .params import ControllerParams
+from .parking import parking_point, unassigned_rank
 from .perception import PerceivedRobot, Perception, perceive
 
 __all__ = ["AgentOutput", "PerceivedRobot", "RobotAgent"]
+
+ATTRACTING = ("attract", "park")
+"""Modes of the attraction controller (toward a node, toward a parking point)."""
 
 
 class AgentOutput(NamedTuple):
@@ -48,9 +52,10 @@ class AgentOutput(NamedTuple):
         v: m/s, the linear speed command.
         omega: rad/s, the turn rate command.
         mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"``, ``"avoid-hold"`` (orbiting an
-            obstacle its node is inside) or ``"stopped"`` (no node).
-        node: the node followed (None when stopped).
-        node_x: m, the node's position (NaN when stopped).
+            obstacle its node is inside), ``"park"`` (no node: toward its parking point) or
+            ``"stopped"`` (no node, parking off).
+        node: the node followed (None when stopped or parking).
+        node_x: m, the node's position (NaN when stopped or parking).
         node_y: m.
         obstacle: key of the circle avoided (``""`` while attracting).
         d: m, distance to the node (NaN when stopped).
@@ -155,33 +160,75 @@ class RobotAgent:
         ``obstacles`` the static circles; ``others`` the other robots; ``claims`` every agent's
         claim of this period, this one's included.
         """
-        x, y, theta = pose
-        node_id = self._assigned_node(claims, nodes)
-        if node_id is None:
-            return self._stop()
+        x, y, _ = pose
+        assignment = self._assignment(claims)
+        node_id = assignment.get(self.robot_id)
+        if node_id is None or node_id not in nodes:
+            return self._park(pose, nodes, obstacles, others, claims, assignment)
         memory = self._memory
         node_changed = node_id != memory.node
         memory.node = node_id
         node = nodes[node_id]
-        perception = perceive(x, y, self.priority, (node.x, node.y), obstacles, others, self.params)
-        self._update_avoidance(x, y, node, perception)
-        if memory.avoidance is not None:
-            setpoint = self._avoidance_setpoint(x, y, theta, node, memory.avoidance, perception)
-        else:
-            setpoint = self._attraction_setpoint(x, y, theta, node)
-        command = self._command(theta, setpoint, node_changed)
+        setpoint, command = self._follow(pose, node, obstacles, others, node_changed)
         d = math.hypot(node.x - x, node.y - y)
         mode, obstacle = setpoint.mode, setpoint.obstacle
         return AgentOutput(command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov)
 
-    def _assigned_node(self, claims: list[Claim], nodes: dict[int, TargetState]) -> int | None:
-        """The node this robot follows this period (Algorithm 1 or the optimum), None if none is active."""
-        if self.assignment == "greedy":
-            assignment = greedy_assignment(claims, self.params.hysteresis, until=self.robot_id)
+    def _follow(
+        self,
+        pose: tuple[float, float, float],
+        target: TargetState,
+        obstacles: list[Circle],
+        others: list[PerceivedRobot],
+        changed: bool,
+    ) -> tuple[_Setpoint, Command]:
+        """Perception, set-point selection and control law toward ``target`` (a node or a parking
+        point; ``changed``: a different one from the last period's)."""
+        x, y, theta = pose
+        memory = self._memory
+        perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
+        self._update_avoidance(x, y, target, perception)
+        if memory.avoidance is not None:
+            setpoint = self._avoidance_setpoint(x, y, theta, target, memory.avoidance, perception)
         else:
-            assignment = self._optimal.assign(claims)
-        node_id = assignment.get(self.robot_id)
-        return node_id if node_id is not None and node_id in nodes else None
+            setpoint = self._attraction_setpoint(x, y, theta, target)
+        return setpoint, self._command(theta, setpoint, changed)
+
+    def _assignment(self, claims: list[Claim]) -> dict[str, int | None]:
+        """Robot id → node (Algorithm 1 or the optimum); the greedy pass stops at this robot unless
+        parking is on (then the robots without a node are all needed, for their ranks)."""
+        if self.assignment == "greedy":
+            until = None if self.params.parking else self.robot_id
+            return greedy_assignment(claims, self.params.hysteresis, until=until, tie=self.params.tie_tolerance)
+        return self._optimal.assign(claims)
+
+    def _park(
+        self,
+        pose: tuple[float, float, float],
+        nodes: dict[int, TargetState],
+        obstacles: list[Circle],
+        others: list[PerceivedRobot],
+        claims: list[Claim],
+        assignment: dict[str, int | None],
+    ) -> AgentOutput:
+        """No node for this robot: wait at its parking point behind the structure (:mod:`.parking`),
+        or stop where it is when parking is off or there is no node at all."""
+        if not self.params.parking or not nodes:
+            return self._stop()
+        priorities = {claim.robot_id: claim.priority for claim in claims}
+        unassigned = {rid: (node if node in nodes else None) for rid, node in assignment.items()}
+        unassigned.setdefault(self.robot_id, None)
+        priorities.setdefault(self.robot_id, self.priority)
+        point = parking_point(nodes, unassigned_rank(unassigned, priorities, self.robot_id), self.params)
+        if point is None:
+            return self._stop()
+        memory = self._memory
+        changed = memory.node is not None or memory.mode == "stopped"
+        memory.node = None
+        setpoint, command = self._follow(pose, point, obstacles, others, changed)
+        mode = "park" if setpoint.mode == "attract" else setpoint.mode
+        self._memory.mode = mode
+        return AgentOutput(command.v, command.omega, mode, None, math.nan, math.nan, setpoint.obstacle, math.nan, 0.0)
 
     def _stop(self) -> AgentOutput:
         """No node for this robot: forget the node and any manoeuvre, and stand still."""
@@ -319,6 +366,6 @@ class RobotAgent:
     def _note_mode(self, mode: str) -> None:
         """Remember ``mode``, counting a controller switch (attraction ↔ avoidance; not to or from stopped)."""
         old, new = self._memory.mode, mode
-        if old != "stopped" and new != "stopped" and (old == "attract") != (new == "attract"):
+        if old != "stopped" and new != "stopped" and (old in ATTRACTING) != (new in ATTRACTING):
             self.switches += 1
         self._memory.mode = mode

@@ -41,11 +41,15 @@ def sorted_distances(
     return tuple(sorted(pairs, key=lambda pair: (pair[1], pair[0])))
 
 
-def greedy_assignment(claims: list[Claim], hysteresis: float, *, until: str | None = None) -> dict[str, int | None]:
+def greedy_assignment(
+    claims: list[Claim], hysteresis: float, *, until: str | None = None, tie: float = 0.0
+) -> dict[str, int | None]:
     """Priority-greedy assignment (Algorithm 1) with ``hysteresis`` (m): robot id → node id (None if no node is left).
 
     A robot's choice depends only on the robots above it, so an agent that
     needs only its own node passes ``until=<its id>`` and the pass stops there.
+    Free nodes within ``tie`` (m) of the closest are equally near: the smallest id of them is
+    taken (docs/controller.md §13.3), so pose noise cannot flip a first choice between them.
     """
     taken: set[int] = set()
     result: dict[str, int | None] = {}
@@ -57,6 +61,8 @@ def greedy_assignment(claims: list[Claim], hysteresis: float, *, until: str | No
                 continue
             if choice is None:
                 choice, best = node, dist
+            elif best is not None and dist <= best + tie and node < choice:
+                choice = node
             if node == claim.current_node:
                 current = dist
                 break

@@ -32,7 +32,13 @@ class ControllerParams:
             differ by less than this are equally near: the one of better rank (obstacles, then
             robots by priority), then of smaller key, is avoided, so pose noise cannot make the
             choice flip between two equidistant bodies every period (issue 10: four robots 1.1 cm
-            apart spinning for 50 s). Above the 2 mm pose noise of a ceiling camera.
+            apart spinning for 50 s); likewise two free nodes in the assignment (the smaller id).
+            Above the 2 mm pose noise of a ceiling camera.
+        parking_distance: m, a robot left without a node waits this far behind the circle holding
+            the structure's nodes, at its own slot (docs/controller.md §13.5), and follows it there,
+            instead of stopping dead where it is, possibly in the structure's path (issue 10:
+            diamond → triangle).
+        parking: whether a robot left without a node parks (``parking_distance``) or stops.
         exit_margin: m, avoidance ends at d > R_I + exit_margin: hysteresis against pose noise, which
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
         perception_range: m, obstacles and robots whose surface is farther than this are ignored
@@ -52,6 +58,8 @@ class ControllerParams:
     target_margin: float = 0.01
     unreachable_margin: float = 0.03
     tie_tolerance: float = 0.005
+    parking_distance: float = 0.3
+    parking: bool = True
     exit_margin: float = 0.01
     perception_range: float = 1.0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -188,10 +189,11 @@ def test_pinned_outputs_of_two_robots_passing_an_obstacle():
     assert [a.switches for a in agents] == [2, 2]
 
 
-def test_a_robot_without_a_node_stops():
+def test_a_robot_without_a_node_stops_when_parking_is_off():
     formation = Formation(Trajectory(LinePath(0.0, 0.0, 0.0), 0.042), (Node(0, 0.3, 0.0),))
     nodes = formation.active_nodes(0.0)
-    first, second = (RobotAgent(str(i), i, P, wheel_max=0.196, period=DT) for i in (1, 2))
+    unparked = dataclasses.replace(P, parking=False)  # parking: tests/bridge/test_control_robustness.py
+    first, second = (RobotAgent(str(i), i, unparked, wheel_max=0.196, period=DT) for i in (1, 2))
     claims = [first.claim(0.0, 0.5, nodes), second.claim(0.3, 0.1, nodes)]
     out = second.step((0.3, 0.1, 0.0), nodes, [], [], claims)
     assert (out.v, out.omega, out.mode, out.node, out.obstacle, out.lyapunov) == (0.0, 0.0, "stopped", None, "", 0.0)

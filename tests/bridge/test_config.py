@@ -283,7 +283,7 @@ def test_controller_values_that_make_the_law_degenerate_are_refused(key, value):
 
 
 def test_every_numeric_controller_parameter_has_a_range_its_default_satisfies():
-    numeric = {f.name for f in dataclasses.fields(ControllerParams) if f.name != "avoid_robots"}
+    numeric = {f.name for f in dataclasses.fields(ControllerParams) if f.name not in ("avoid_robots", "parking")}
     assert set(CONTROLLER_BOUNDS) == numeric
     for key, bound in CONTROLLER_BOUNDS.items():
         assert bound.holds(getattr(ControllerParams(), key)), key

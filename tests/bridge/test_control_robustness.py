@@ -9,10 +9,11 @@ import math
 import pytest
 
 from bridge.control.agent import RobotAgent
-from bridge.control.assignment import Claim
+from bridge.control.assignment import Claim, greedy_assignment
 from bridge.control.avoidance import Circle, exit_point, hard_override, node_unreachable, select_obstacle
 from bridge.control.formation import CORNER_RADIUS, Formation, Node, PolylinePath, TargetState, Trajectory
 from bridge.control.params import ControllerParams
+from bridge.control.parking import parking_point
 from bridge.control.perception import PerceivedRobot
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
@@ -219,3 +220,44 @@ def test_a_corner_arc_is_tangent_to_both_legs_and_shrinks_to_fit_short_legs():
     assert path.length == pytest.approx(0.7 + 0.3 * math.pi / 2 + 0.7)
     short = PolylinePath([(0.0, 0.0), (0.2, 0.0), (0.2, 0.2)], 0.3)  # legs of 0.2 m: rho = 0.1 m
     assert short.at(0.1 + 0.1 * math.pi / 2) == pytest.approx((0.2, 0.1, math.pi / 2, 10.0))
+
+
+def test_equally_near_free_nodes_go_to_the_smaller_id():
+    """A first choice between two nodes 3 mm apart in distance does not follow the pose noise."""
+    for near, far in ((0, 1), (1, 0)):
+        claim = Claim("1", 1, ((near, 0.500), (far, 0.503)), None)
+        assert greedy_assignment([claim], PARAMS.hysteresis, tie=PARAMS.tie_tolerance) == {"1": 0}
+    assert greedy_assignment([Claim("1", 1, ((1, 0.50), (0, 0.51)), None)], PARAMS.hysteresis, tie=0.005) == {"1": 1}
+
+
+# --------------------------------------------------------------------------- a robot without a node parks
+
+
+def test_parking_points_sit_behind_the_structure_in_slots_across_it():
+    nodes = {
+        j: TargetState(1.0 + 0.3 * math.cos(a), 1.0 + 0.3 * math.sin(a), 0.0, 0.04, 0.0)
+        for j, a in enumerate((0.0, math.pi / 2, -math.pi / 2))
+    }
+    points = [parking_point(nodes, rank, PARAMS) for rank in range(3)]
+    assert all(p is not None for p in points)
+    xs = {round(p.x, 9) for p in points if p is not None}
+    assert len(xs) == 1 and xs.pop() < 1.0 - 0.3 - PARAMS.robot_radius  # behind the rearmost node
+    ys = [p.y for p in points if p is not None]
+    spacing = 2 * (PARAMS.robot_radius + PARAMS.delta)
+    assert ys[1] - ys[0] == pytest.approx(spacing) and ys[0] - ys[2] == pytest.approx(spacing)
+    assert all(p.v == pytest.approx(0.04) and p.theta == pytest.approx(0.0) for p in points if p is not None)
+    assert parking_point({}, 0, PARAMS) is None
+
+
+def test_a_robot_left_without_a_node_goes_to_its_parking_point_and_waits():
+    """Main stopped it dead where it was (mode stopped, v = 0)."""
+    first, second = agent("1", 1), agent("2", 2)
+    poses = {"1": [1.3, 1.0, 0.0], "2": [1.35, 1.2, 0.0]}  # robot 2 in front of the structure
+    nodes = {0: TargetState(1.3, 1.0, 0.0, 0.0, 0.0)}
+    for _ in range(int(20.0 / PERIOD)):
+        claims = claims_for({"1": first, "2": second}, poses, nodes)
+        out = second.step(tuple(poses["2"]), nodes, [], [PerceivedRobot("1", *poses["1"][:2], 1)], claims)
+        move(poses["2"], out.v, out.omega)
+    point = parking_point(nodes, 0, PARAMS)
+    assert point is not None and out.mode == "park" and out.node is None
+    assert math.hypot(poses["2"][0] - point.x, poses["2"][1] - point.y) < 0.02
