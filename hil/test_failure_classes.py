@@ -228,3 +228,14 @@ def test_a_robot_whose_node_disappears_parks_behind_the_structure():
     assert parked["x_true"] < rear["node_x"] - 2 * BODY
     assert truth_gaps(rows, [])[1] > 0.01
     assert summary["ok"], summary["verdict"]
+
+
+def test_a_column_whose_nodes_pass_over_obstacles_is_not_trapped():
+    """Main: robots alternated attract <-> avoid around the obstacles their nodes crossed (each
+    stuck 22-28 s, oscillating); the issue's own scene ended with two robots stopped for good
+    next to an obstacle, 1.1 m from their nodes."""
+    rows, summary = run(column_over_obstacles(), "column over obstacles")
+    assert_clean(rows, summary, COLUMN_OBSTACLES)
+    assert truth_gaps(rows, COLUMN_OBSTACLES)[0] > 0.01  # held off the obstacles, not followed in
+    assert not events(summary, "oscillating")
+    assert summary["ok"], summary["verdict"]

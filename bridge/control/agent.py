@@ -30,6 +30,7 @@ from .avoidance import (
     hold_sense,
     hold_speed,
     node_unreachable,
+    obstacle_frame,
     relatch,
     select_obstacle,
 )
@@ -286,6 +287,8 @@ class RobotAgent:
             relatch(state, circle, x, y, node.x, node.y, self.params)
         if node_unreachable(circle, node.x, node.y, self.params):
             return state  # held until the node comes out (docs/controller.md §13.2)
+        if state.phase == "hold" and obstacle_frame(x, y, node.x, node.y, circle.x, circle.y)[0] > 0:
+            return None  # the node came out, on the robot's side: no repulsive spiral away from it
         if math.hypot(x - circle.x, y - circle.y) > state.influence + self.params.exit_margin:
             return None
         return state
