@@ -14,6 +14,7 @@ change, phase change, node change), where θ_S jumps (docs/controller.md §5.2).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -31,6 +32,7 @@ from .avoidance import (
     hold_speed,
     node_unreachable,
     obstacle_frame,
+    orbit_blocked,
     relatch,
     select_obstacle,
 )
@@ -42,6 +44,8 @@ from .perception import PerceivedRobot, Perception, perceive
 
 __all__ = ["AgentOutput", "PerceivedRobot", "RobotAgent"]
 
+STILL_SPEED = 1e-9
+"""m/s: a node slower than this stands still."""
 ATTRACTING = ("attract", "park")
 """Modes of the attraction controller (toward a node, toward a parking point)."""
 
@@ -139,6 +143,11 @@ class RobotAgent:
         self.assignment = assignment
         self._optimal = OptimalAssigner()
         self._memory = _Memory()
+        self._moving_params = params
+        margin = min(params.unreachable_margin, params.target_margin)
+        self._still_params = dataclasses.replace(params, unreachable_margin=margin)
+        self._static: list[Circle] = []
+        """The static obstacles of the current step."""
         self.switches = 0
         """Number of controller switches (attraction ↔ avoidance) so far."""
 
@@ -187,13 +196,19 @@ class RobotAgent:
         point; ``changed``: a different one from the last period's)."""
         x, y, theta = pose
         memory = self._memory
-        perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
-        self._update_avoidance(x, y, target, perception)
-        if memory.avoidance is not None:
-            setpoint = self._avoidance_setpoint(x, y, theta, target, memory.avoidance, perception)
-        else:
-            setpoint = self._attraction_setpoint(x, y, theta, target)
-        return setpoint, self._command(theta, setpoint, changed)
+        self._static = obstacles
+        # a node that stands still is unreachable only within target_margin (docs/controller.md §13.2)
+        self.params = self._still_params if target.v <= STILL_SPEED else self._moving_params
+        try:
+            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
+            self._update_avoidance(x, y, target, perception)
+            if memory.avoidance is not None:
+                setpoint = self._avoidance_setpoint(x, y, theta, target, memory.avoidance, perception)
+            else:
+                setpoint = self._attraction_setpoint(x, y, theta, target)
+            return setpoint, self._command(theta, setpoint, changed)
+        finally:
+            self.params = self._moving_params
 
     def _assignment(self, claims: list[Claim]) -> dict[str, int | None]:
         """Robot id → node (Algorithm 1 or the optimum); the greedy pass stops at this robot unless
@@ -312,13 +327,21 @@ class RobotAgent:
         memory, params = self._memory, self.params
         memory.on_node = False
         circle = perception.circle(state.key)
-        setpoint = avoidance_setpoint(state, x, y, theta, memory.v, circle, node.x, node.y, self.period, params)
+        members = perception.members(state.key) if state.group else None
+        setpoint = avoidance_setpoint(
+            state, x, y, theta, memory.v, circle, node.x, node.y, self.period, params, members
+        )
         d_s = setpoint.d_s
         # eq. (20a) with d_S = |p - c| (docs/controller.md §3.6), kept as sigma**2: for some sigma it
         # differs in the last bit from linear_speed's sigma * sigma
         v = params.v_max - (params.v_max - node.v) * math.exp(-(d_s * d_s) / (params.sigma**2))
         if state.phase == "hold":
-            v = hold_speed(state, x, y, circle, node, params)
+            held = set(state.key.split("+"))
+            others = [c for c in self._static if c.key not in held]  # robots move on: not a blocked passage
+            if not state.reversed and orbit_blocked(state, x, y, circle, others, params):
+                # a narrow passage ahead: round the other way, once (docs/controller.md §13.2)
+                state.sense, state.reversed, state.detour = -state.sense, True, True
+            v = hold_speed(state, x, y, circle, node, params, others)
         mode = f"avoid-{state.phase}"
         return _Setpoint(setpoint.theta_s, setpoint.omega_s, v, 0.0, mode, state.key, setpoint.phase_changed)
 

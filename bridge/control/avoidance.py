@@ -35,10 +35,10 @@ COUNTER_CLOCKWISE = -1
 SHRINK_EPSILON = 0.02
 """m: how far inside the node a shrunken influence circle ends: the convergence tolerance, so a
 robot tracking its node within it (pose noise, lag) never drops into avoidance of that circle."""
-ESCAPE_MIN_DISTANCE = 0.01
-"""m: a robot boxed in by several bodies escapes straight away from the centre of the circle
-enclosing them once it is at least this far from it (nearer, the direction is pose noise, and the
-limit cycle's field is used)."""
+HOLD_LOOKAHEAD = 0.03
+"""m of the hold orbit ahead checked for another body (:func:`hold_speed`)."""
+GAP_FLOOR = 0.001
+"""m: body gaps below this weigh as this in :func:`escape_heading` (touching bodies stay finite)."""
 
 
 class Circle(NamedTuple):
@@ -67,6 +67,9 @@ class Avoidance:
         hard: started by the hard override: latched on one body, not on the cluster it may belong to.
         group: a hard override on several bodies at once (their keys joined with ``+``), followed
             as the circle enclosing those of them in sight (docs/controller.md §13.3).
+        reversed: the hold turned round once already, its orbit blocked by another body (§13.2).
+        detour: going the long way round to the exit point since it turned round; ends once the
+            robot is behind the exit point again the short way.
     """
 
     key: str
@@ -76,6 +79,8 @@ class Avoidance:
     phase: str = "attractive"
     hard: bool = False
     group: bool = False
+    reversed: bool = False
+    detour: bool = False
 
 
 class AvoidanceSetpoint(NamedTuple):
@@ -118,9 +123,14 @@ def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerPar
 
 def exit_point(circle: Circle, node: TargetState, params: ControllerParams) -> tuple[float, float]:
     """Where (m) the node, moving on along its heading, leaves the disc of radius R_O + R_r +
-    ``unreachable_margin`` around ``circle`` (the node itself when it is outside the disc)."""
+    ``unreachable_margin`` around ``circle`` (the node itself when it is outside the disc); for a
+    node that stands still, the point of that disc's edge nearest to it (it may stay there)."""
     reach = circle.radius + params.robot_radius + params.unreachable_margin
     wx, wy = node.x - circle.x, node.y - circle.y
+    if node.v <= 1e-9:
+        norm = math.hypot(wx, wy)
+        ux, uy = (wx / norm, wy / norm) if norm > 1e-9 else (math.cos(node.theta), math.sin(node.theta))
+        return circle.x + reach * ux, circle.y + reach * uy
     ux, uy = math.cos(node.theta), math.sin(node.theta)
     along = wx * ux + wy * uy
     t = -along + math.sqrt(max(0.0, along * along - (wx * wx + wy * wy) + reach * reach))
@@ -142,8 +152,27 @@ def hold_sense(px: float, py: float, circle: Circle, node: TargetState, params: 
     return CLOCKWISE if hold_lag(CLOCKWISE, px, py, circle, node, params) >= 0 else COUNTER_CLOCKWISE
 
 
+def orbit_blocked(
+    state: Avoidance, px: float, py: float, circle: Circle, others: list[Circle], params: ControllerParams
+) -> bool:
+    """Whether :data:`HOLD_LOOKAHEAD` further along the hold orbit the robot at (px, py) (m) would be
+    about to touch one of ``others``, nearer to it than now."""
+    angle = math.atan2(py - circle.y, px - circle.x) - state.sense * HOLD_LOOKAHEAD / state.rc
+    ax, ay = circle.x + state.rc * math.cos(angle), circle.y + state.rc * math.sin(angle)
+    return any(
+        about_to_touch(ax, ay, c, params) and math.hypot(ax - c.x, ay - c.y) < math.hypot(px - c.x, py - c.y)
+        for c in others
+    )
+
+
 def hold_speed(
-    state: Avoidance, px: float, py: float, circle: Circle, node: TargetState, params: ControllerParams
+    state: Avoidance,
+    px: float,
+    py: float,
+    circle: Circle,
+    node: TargetState,
+    params: ControllerParams,
+    others: list[Circle] = (),  # type: ignore[assignment]
 ) -> float:
     """m/s: the speed on the hold orbit (docs/controller.md §13.2), toward the node's exit point.
 
@@ -152,13 +181,20 @@ def hold_speed(
     at eq. (20a)'s speed for the arc length to it; level with it or past it, it waits (v = 0,
     still turning onto the orbit's heading), so it is next to its node when the node comes out,
     instead of circling the obstacle. Within the hard override's distance of the body (a robot's
-    body can come at it) it goes at eq. (20a)'s speed, onto the orbit, whatever its lag.
+    body can come at it) it goes at eq. (20a)'s speed, onto the orbit, whatever its lag. It also
+    waits where the orbit ahead runs into another of ``others`` (:func:`orbit_blocked`; the agent
+    turns the hold round once first).
     """
     d = math.hypot(px - circle.x, py - circle.y)
     if about_to_touch(px, py, circle, params):  # the body came at the robot (a robot's does): get out
         return params.v_max - (params.v_max - node.v) * math.exp(-(d * d) / (params.sigma**2))
     lag = hold_lag(state.sense, px, py, circle, node, params)
-    if lag <= 0:
+    if state.detour:  # turned round: the exit point lies the long way round until it is ahead again
+        if lag > 0:
+            state.detour = False
+        else:
+            lag += math.tau
+    if lag <= 0 or orbit_blocked(state, px, py, circle, others, params):
         return 0.0
     arc = lag * state.rc
     return params.v_max - (params.v_max - node.v) * math.exp(-(arc * arc) / (params.sigma**2))
@@ -223,6 +259,40 @@ def hard_override(
     return Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True, group=group)
 
 
+def escape_heading(px: float, py: float, members: list[Circle], theta: float) -> float:
+    """rad: the way out for a robot at (px, py) (m), heading ``theta`` (rad), boxed in by ``members``.
+
+    Away from each body, weighted by 1 / gap (the nearest counts most): e = Σ u_i / g_i. Where the
+    bodies are on opposite sides (a gap between two of them) e is short against Σ 1 / g_i and
+    points across the gap; the way out is then along the gap, to the side of the line through the
+    two nearest bodies the robot is on (its heading's side when on the line):
+    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i.
+    """
+    weighted = []
+    for c in members:
+        dx, dy = px - c.x, py - c.y
+        d = math.hypot(dx, dy) or 1e-12
+        gap = max(GAP_FLOOR, d - c.radius)
+        weighted.append((gap, dx / d / gap, dy / d / gap, c))
+    ex, ey = sum(w[1] for w in weighted), sum(w[2] for w in weighted)
+    total = sum(1.0 / w[0] for w in weighted)
+    norm = math.hypot(ex, ey)
+    share = min(1.0, norm / total) if total > 0 else 1.0
+    if len(weighted) < 2 or share > 1 - 1e-9:
+        return math.atan2(ey, ex)
+    a, b = (w[3] for w in sorted(weighted, key=lambda w: w[0])[:2])
+    lx, ly = b.x - a.x, b.y - a.y
+    nx, ny = -ly, lx
+    side = nx * (px - a.x) + ny * (py - a.y)
+    if abs(side) < 1e-9:
+        side = nx * math.cos(theta) + ny * math.sin(theta)
+    if side < 0:
+        nx, ny = -nx, -ny
+    n_norm = math.hypot(nx, ny) or 1.0
+    ux, uy = (ex / norm, ey / norm) if norm > 0 else (0.0, 0.0)
+    return math.atan2(share * uy + (1 - share) * ny / n_norm, share * ux + (1 - share) * nx / n_norm)
+
+
 def enclose(members: list[Circle]) -> Circle:
     """The circle enclosing ``members`` (grown from the largest), keyed by their sorted keys joined
     with ``+``, ranked by the best (smallest) rank among them."""
@@ -279,11 +349,13 @@ def avoidance_setpoint(
     ty: float,
     period: float,
     params: ControllerParams,
+    members: list[Circle] | None = None,
 ) -> AvoidanceSetpoint:
     """Advance the latched manoeuvre ``state`` by one period T_e = ``period`` (s) and return the set-point.
 
     The robot at (px, py) (m) with heading ``theta`` (rad) moves at ``v_robot`` (m/s), avoids
-    ``circle`` and heads for its node (tx, ty) (m).
+    ``circle`` and heads for its node (tx, ty) (m); ``members`` are the bodies of a group
+    (:func:`escape_heading`).
     """
     xi = params.xi_rate * period
     x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
@@ -305,11 +377,10 @@ def avoidance_setpoint(
         else:
             state.rc = cap
     d_s = math.hypot(px - circle.x, py - circle.y)
-    if state.group and d_s > ESCAPE_MIN_DISTANCE:
-        # boxed in by several bodies: straight away from the centre of the circle enclosing them,
-        # not along a limit cycle, whose turn would lead into one of them (docs/controller.md §13.3)
-        escape = math.atan2(py - circle.y, px - circle.x)
-        return AvoidanceSetpoint(escape, 0.0, d_s, state.phase != previous_phase)
+    if state.group and members:
+        # boxed in by several bodies: straight out, not along a limit cycle, whose turn would lead
+        # into one of them (docs/controller.md §13.3)
+        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, d_s, state.phase != previous_phase)
     m = state.sense
     rc = state.rc
     xb, yb = (px - circle.x) / rc, (py - circle.y) / rc

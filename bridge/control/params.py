@@ -22,12 +22,13 @@ class ControllerParams:
         hysteresis: m, a robot changes node only for one closer by more than this.
         avoid_robots: treat higher-priority robots as moving obstacles (beyond the paper).
         target_margin: m, Δ_min of the shrunken influence circle when a node lies inside one (docs/controller.md §2.5).
-        unreachable_margin: m, a node closer than R_O + R_r + unreachable_margin to an obstacle's
-            centre is unreachable: the robot holds the limit cycle at R_I around that obstacle until
-            the node comes out, instead of shrinking the circle onto the obstacle and following the
-            node in (issue 10: a robot safety-stopped 1.5 mm from an obstacle for good). 3 cm is
-            where the shrunken circle (node distance - 2 cm, at least R_O + R_r + target_margin)
-            stops leaving the node outside.
+        unreachable_margin: m, a moving node closer than R_O + R_r + unreachable_margin to an
+            obstacle's centre is unreachable: the robot holds the limit cycle at R_I around that
+            obstacle until the node comes out, instead of shrinking the circle onto the obstacle
+            and following the node in (issue 10: a robot safety-stopped 1.5 mm from an obstacle
+            for good). 3 cm: a node moving into the band beyond R_O + R_r + target_margin goes on
+            into the obstacle; a node that stands still is unreachable only within
+            R_O + R_r + target_margin, where the shrunken circle would hold it.
         tie_tolerance: m, two obstacles whose depths inside their influence circles (d - R_I)
             differ by less than this are equally near: the one of better rank (obstacles, then
             robots by priority), then of smaller key, is avoided, so pose noise cannot make the

@@ -66,11 +66,15 @@ class Perception:
             return next((c for c in self.bodies if c.key == state.key), None)
         return find_latched(state.key, self.circles + self.guards)
 
+    def members(self, key: str) -> list[Circle]:
+        """The single bodies in sight named in ``key`` (keys joined with ``+``)."""
+        names = set(key.split("+"))
+        return [c for c in self.bodies if c.key in names]
+
     def group(self, key: str) -> Circle | None:
         """The bodies named in ``key`` (a hard-override latch on one or several bodies, keys joined
         with ``+``) that are in sight: the one body, or the circle enclosing them; None if none is."""
-        members = set(key.split("+"))
-        present = [c for c in self.bodies if c.key in members]
+        present = self.members(key)
         if not present:
             return None
         return present[0] if len(present) == 1 else enclose(present)._replace(key=key)

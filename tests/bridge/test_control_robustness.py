@@ -10,7 +10,16 @@ import pytest
 
 from bridge.control.agent import RobotAgent
 from bridge.control.assignment import Claim, greedy_assignment
-from bridge.control.avoidance import Circle, exit_point, hard_override, node_unreachable, select_obstacle
+from bridge.control.avoidance import (
+    Avoidance,
+    Circle,
+    escape_heading,
+    exit_point,
+    hard_override,
+    node_unreachable,
+    orbit_blocked,
+    select_obstacle,
+)
 from bridge.control.formation import CORNER_RADIUS, Formation, Node, PolylinePath, TargetState, Trajectory
 from bridge.control.params import ControllerParams
 from bridge.control.parking import parking_point
@@ -98,7 +107,7 @@ def switches(modes: list[str]) -> int:
 def test_a_node_that_stops_inside_an_obstacle_is_held_at_r_i():
     """Main shrank the circle onto the obstacle and chattered in and out of avoidance (21 switches
     in 30 s, ending 2.9 cm from the body in avoid-repulsive); now the robot holds the orbit."""
-    gaps, modes, _ = follow_through(0.04, 12.5, 30.0)  # the node stops 0 cm from the obstacle's centre
+    gaps, modes, _ = follow_through(0.04, 12.5, 30.0)  # the node stops on the obstacle's centre
     assert switches(modes) <= 2
     assert set(modes[-500:]) == {"avoid-hold"}
     assert all(abs(gap - PARAMS.delta) < 0.003 for gap in gaps[-250:])  # on R_I = R_O + R_r + delta
@@ -261,3 +270,42 @@ def test_a_robot_left_without_a_node_goes_to_its_parking_point_and_waits():
     point = parking_point(nodes, 0, PARAMS)
     assert point is not None and out.mode == "park" and out.node is None
     assert math.hypot(poses["2"][0] - point.x, poses["2"][1] - point.y) < 0.02
+
+
+def test_a_robot_boxed_in_escapes_straight_out_and_along_a_gap():
+    """Between two neighbours at right angles: out along the diagonal; in a gap between two bodies
+    on opposite sides: along the gap, to the side it is on (radially away from the centre of the
+    circle enclosing them pointed into the nearer one)."""
+    corner = [Circle("a", -0.14, 0.0, 0.065), Circle("b", 0.0, -0.14, 0.065)]
+    assert escape_heading(0.0, 0.0, corner, 0.0) == pytest.approx(math.pi / 4)
+    gap = [Circle("o0", -0.19, 0.0, 0.09), Circle("o1", 0.11, 0.0, 0.047)]  # the robot 2 mm from o1
+    heading = escape_heading(0.0, 0.005, gap, 0.0)
+    assert math.sin(heading) > 0.9  # out of the gap on its own side (+y), not into o0 or o1
+
+
+def test_a_hold_whose_orbit_runs_into_another_obstacle_turns_round_once():
+    circle = Circle("o0", 0.0, 0.0, 0.05)
+    blocker = Circle("o1", 0.20, -0.05, 0.03)  # in the passage the clockwise orbit runs through
+    state = Avoidance("o0", 1, 0.155, 0.155, "hold")
+    x, y = 0.155, 0.0
+    assert orbit_blocked(state, x, y, circle, [blocker], PARAMS)
+    assert not orbit_blocked(Avoidance("o0", -1, 0.155, 0.155, "hold"), x, y, circle, [blocker], PARAMS)
+
+
+def test_a_node_that_stops_just_outside_the_body_zone_is_reached():
+    """A still node 2.5 cm beyond R_O + R_r is reachable (the 3 cm margin is for moving nodes):
+    with one margin for both the robot waited on the R_I orbit, 0.27 m away (narrow-passage sweep).
+    (Nearer than R_O + R_r + delta/2 the hard override pushes a robot off its node, as on main.)"""
+    obstacle = Circle("obstacle 0", 1.0, 1.0, 0.05)
+    robot = agent()
+    pose = [0.55, 1.0, 0.0]
+    target = (1.0 - 0.05 - PARAMS.robot_radius - 0.025, 1.0)
+    for k in range(int(20.0 / PERIOD)):
+        t = k * PERIOD
+        moving = t < 10.0
+        x = 0.6 + (target[0] - 0.6) * min(t, 10.0) / 10.0
+        node = TargetState(x, target[1], 0.0, (target[0] - 0.6) / 10.0 if moving else 0.0, 0.0)
+        nodes = {0: node}
+        out = robot.step(tuple(pose), nodes, [obstacle], [], claims_for({"1": robot}, {"1": pose}, nodes))
+        move(pose, out.v, out.omega)
+    assert math.hypot(pose[0] - target[0], pose[1] - target[1]) < 0.02
