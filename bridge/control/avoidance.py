@@ -237,9 +237,9 @@ def hard_override(
     Checked every period, also during another avoidance: the latched obstacle is dropped for one
     that is about to be hit (docs/controller.md §2.5). Bodies whose gaps differ by less than
     ``tie_tolerance`` are equally near: the one of better rank, then smaller key, wins. When the
-    robot is in a hard override already (its circle ``latched``) and still about to touch it, the
-    new manoeuvre avoids both, as the circle enclosing them (key ``a+b``): a robot boxed in by two
-    neighbours then does not flip from one to the other every period (docs/controller.md §13.3).
+    robot is in a hard override already (its circle ``latched``, not escaped yet), the new
+    manoeuvre avoids both, as the circle enclosing them (key ``a+b``): a robot boxed in by two
+    neighbours then does not flip from one to the other (docs/controller.md §13.3).
     Starts repulsive with R_c = d + Δ rather than R_c = d: an orbit at the current distance does
     not open the gap when the other body is a robot coming closer, so the orbit is set outside it
     and the field points ~50° outwards. The sense comes from y_O toward the node (tx, ty). Positions in m.
@@ -249,7 +249,7 @@ def hard_override(
         return None
     nearest = min(gap for gap, _ in close)
     circle = min((c for gap, c in close if gap <= nearest + params.tie_tolerance), key=lambda c: (c.priority, c.key))
-    group = latched is not None and about_to_touch(px, py, latched, params)
+    group = latched is not None
     if latched is not None and group:
         circle = enclose([latched, circle])
     d = math.hypot(px - circle.x, py - circle.y)

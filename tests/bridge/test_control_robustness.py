@@ -309,3 +309,13 @@ def test_a_node_that_stops_just_outside_the_body_zone_is_reached():
         out = robot.step(tuple(pose), nodes, [obstacle], [], claims_for({"1": robot}, {"1": pose}, nodes))
         move(pose, out.v, out.omega)
     assert math.hypot(pose[0] - target[0], pose[1] - target[1]) < 0.02
+
+
+def test_a_hard_override_not_escaped_yet_groups_with_the_next_body():
+    """Generated crowded_symmetric seed 11: a robot between two higher-priority robots swapped its
+    hard override between them every half second for 7 s (stuck 16 s) while the first, no longer
+    about to touch, was still latched. Now the second joins the first as a group."""
+    first = Circle("robot 1", 1.0, 0.16, 0.065, 1)  # 3 cm gap: latched, no longer about to touch
+    second = Circle("robot 2", 1.0, -0.14, 0.065, 2)
+    joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
+    assert joined is not None and joined.key == "robot 1+robot 2" and joined.group
