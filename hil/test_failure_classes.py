@@ -145,6 +145,28 @@ def narrow_passage() -> dict[str, Any]:
     return scene(3, starts, nodes, trajectory, 60.0, GAP_OBSTACLES)
 
 
+GENERATED_GAP = [(1.285, 0.7286, 0.0924), (1.3776, 1.0896, 0.0675)]
+
+
+def generated_narrow_passage() -> dict[str, Any]:
+    """The scenes helper's narrow_passage seed 4 (hil/scenes.py on its branch), copied: a chevron of
+    seven robots whose target runs through a 0.24 m gap (1.8 robot diameters) between two obstacles."""
+    nodes = [{"distance": 0.0, "angle": 0.0}]
+    for distance in (0.24, 0.4801, 0.7201):
+        nodes += [{"distance": distance, "angle": 2.4228}, {"distance": distance, "angle": -2.4228}]
+    starts = [
+        (0.5108, 1.7555, -1.5769),
+        (2.7975, 1.768, 0.1535),
+        (1.9855, 1.4485, -0.4416),
+        (0.4128, 0.2604, 1.1218),
+        (0.4349, 1.4124, -1.7454),
+        (2.6462, 0.8507, -1.5352),
+        (1.4417, 0.8878, 1.1645),
+    ]
+    trajectory = {"type": "line", "start": [1.6628, 0.8398], "heading": 2.8906, "speed": 0.0394, "stop_time": 26.0812}
+    return scene(7, starts, nodes, trajectory, 41.08, GENERATED_GAP, arena=(0.0, 3.3, 0.0, 2.7), seed=4)
+
+
 # --------------------------------------------------------------------------- 4. polyline corner
 
 
@@ -238,4 +260,12 @@ def test_a_column_whose_nodes_pass_over_obstacles_is_not_trapped():
     assert_clean(rows, summary, COLUMN_OBSTACLES)
     assert truth_gaps(rows, COLUMN_OBSTACLES)[0] > 0.01  # held off the obstacles, not followed in
     assert not events(summary, "oscillating")
+    assert summary["ok"], summary["verdict"]
+
+
+def test_a_chevron_through_a_narrow_gap_leaves_no_robot_behind():
+    """Main (generated narrow_passage seed 4): two robots ended safety-stopped against each other at
+    the mouth of the gap, 0.50 and 0.59 m from their nodes, stuck 24-30 s; 5 of 7 nodes held."""
+    rows, summary = run(generated_narrow_passage(), "generated narrow passage")
+    assert_clean(rows, summary, GENERATED_GAP)
     assert summary["ok"], summary["verdict"]
