@@ -18,6 +18,7 @@ Units: metres, radians, seconds.
 from __future__ import annotations
 
 import bisect
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -62,6 +63,11 @@ class Path:
         """(x (m), y (m), heading (rad), curvature (1/m)) at arc length ``s`` (m), clamped to the path."""
         raise NotImplementedError
 
+    def travelled(self, u: float, offset: float) -> tuple[float, float]:
+        """(arc length s (m), speed factor (1)) after ``u`` m of motion at full speed, for a structure
+        whose nodes reach ``offset`` m from the target: the path is travelled at full speed."""
+        return u, 1.0
+
 
 @dataclass(frozen=True)
 class LinePath(Path):
@@ -93,6 +99,10 @@ class CirclePath(Path):
         return x, y, phi + sign * math.pi / 2, sign / self.radius
 
 
+CORNER_NODE_SPEED = 1.5
+"""1: on a corner arc the target slows so that no node moves faster than this many times v_T
+(a node D off the target moves at up to v (1 + D/ρ) there; unslowed, a node 0.93 m behind on a
+0.27 m arc ran at 4.4 v_T = 0.23 m/s, faster than the robots' 0.15 m/s: stuck behind it)."""
 CORNER_RADIUS = 0.3
 """m: default turning radius of a polyline's corners. A sharp corner turns the structure at once: a
 node D behind the target jumps 2 D sin(α/2) in one period (0.55 m for D = 0.8 m at 40°, issue 10).
@@ -140,6 +150,20 @@ class PolylinePath(Path):
         for leg in self.legs:
             self.cumulative.append(self.cumulative[-1] + leg.length)
         self.length = self.cumulative[-1]
+
+    def travelled(self, u: float, offset: float) -> tuple[float, float]:
+        """(s (m), speed factor) after ``u`` m at full speed: each corner arc of radius ρ is
+        travelled at min(1, :data:`CORNER_NODE_SPEED` / (1 + ``offset`` / ρ)) of the speed."""
+        factors = [
+            min(1.0, CORNER_NODE_SPEED / (1.0 + offset / leg.radius)) if leg.radius else 1.0 for leg in self.legs
+        ]
+        done = 0.0  # m at full speed
+        for i, (leg, factor) in enumerate(zip(self.legs, factors, strict=True)):
+            needed = leg.length / factor
+            if u <= done + needed or i == len(self.legs) - 1:
+                return min(self.length, self.cumulative[i] + (u - done) * factor), factor
+            done += needed
+        return self.length, 1.0
 
     def at(self, s: float) -> tuple[float, float, float, float]:
         s = min(max(s, 0.0), self.length)
@@ -202,13 +226,14 @@ class Trajectory:
         paused = sum(max(0.0, min(end, t_end) - start) for start, end in self.pauses if start < t_end)
         return max(0.0, t_end - paused)
 
-    def state(self, t: float) -> TargetState:
-        """The main target at time ``t`` (s)."""
-        s = self.speed * self.moving_time(t)
+    def state(self, t: float, offset: float = 0.0) -> TargetState:
+        """The main target at time ``t`` (s), for nodes up to ``offset`` m from it (a polyline's
+        corners are slowed for them: :meth:`PolylinePath.travelled`)."""
+        s, factor = self.path.travelled(self.speed * self.moving_time(t), offset)
         moving = t < self.stop_time and not any(start <= t < end for start, end in self.pauses)
         moving = moving and s < self.path.length
         x, y, theta, curvature = self.path.at(s)
-        v = self.speed if moving else 0.0
+        v = self.speed * factor if moving else 0.0
         return TargetState(x, y, theta, v, v * curvature)
 
     def scaled(self, factor: float) -> Trajectory:
@@ -237,7 +262,12 @@ class Formation:
 
     def target(self, t: float) -> TargetState:
         """The main target at time ``t`` (s)."""
-        return self.trajectory.state(t)
+        return self.trajectory.state(t, self.reach)
+
+    @functools.cached_property
+    def reach(self) -> float:
+        """m, the farthest any node is from the main target."""
+        return max((node.distance for node in self.nodes), default=0.0)
 
     def active_nodes(self, t: float) -> dict[int, TargetState]:
         """Node id → node state for every node active at time ``t`` (s)."""

@@ -20,7 +20,15 @@ from bridge.control.avoidance import (
     orbit_blocked,
     select_obstacle,
 )
-from bridge.control.formation import CORNER_RADIUS, Formation, Node, PolylinePath, TargetState, Trajectory
+from bridge.control.formation import (
+    CORNER_NODE_SPEED,
+    CORNER_RADIUS,
+    Formation,
+    Node,
+    PolylinePath,
+    TargetState,
+    Trajectory,
+)
 from bridge.control.params import ControllerParams
 from bridge.control.parking import parking_point
 from bridge.control.perception import PerceivedRobot
@@ -215,10 +223,10 @@ def node_steps(corner_radius: float) -> float:
 
 
 def test_rounded_polyline_corners_move_nodes_smoothly():
-    """Main's sharp corner moved the node 0.55 m in one period; on the 0.3 m arc it moves at most
-    v_T (1 + D / rho) T_e = 2.9 mm."""
+    """Main's sharp corner moved the node 0.55 m in one period; on the 0.3 m arc, which the target
+    takes slower, it moves at most CORNER_NODE_SPEED v_T T_e = 1.2 mm (unslowed: 2.9 mm)."""
     assert node_steps(0.0) > 0.5  # the paper's sharp corner, still there with corner_radius 0
-    assert node_steps(CORNER_RADIUS) < 0.04 * (1 + 0.8 / CORNER_RADIUS) * PERIOD + 1e-6
+    assert node_steps(CORNER_RADIUS) < CORNER_NODE_SPEED * 0.04 * PERIOD + 1e-6
 
 
 def test_a_corner_arc_is_tangent_to_both_legs_and_shrinks_to_fit_short_legs():
