@@ -106,8 +106,9 @@ CORNER_NODE_SPEED = 1.5
 CORNER_RADIUS = 0.3
 """m: default turning radius of a polyline's corners. A sharp corner turns the structure at once: a
 node D behind the target jumps 2 D sin(α/2) in one period (0.55 m for D = 0.8 m at 40°, issue 10).
-On an arc of radius ρ the heading turns continuously and a node moves at most v_T (1 + D/ρ); 0.3 m
-keeps a node 0.8 m off the target at 4 cm/s under the robots' 15 cm/s (docs/controller.md §13.4)."""
+On an arc of radius ρ the heading turns continuously; a node would move at up to v_T (1 + D/ρ), so
+the target takes the arc slower (:data:`CORNER_NODE_SPEED`). 0.3 m keeps the detour from each
+waypoint small, ρ (1/cos(α/2) - 1): 4.6 cm at 60° (docs/controller.md §13.4)."""
 
 
 class _Leg(NamedTuple):
