@@ -8,22 +8,31 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import serial
 
 import sim
 from khepera import Khepera3, LinkClosed, VirtualClock
 
 from .config import CameraConfig, Config, ConfigError, SimulationConfig
+from .control.avoidance import Circle
+from .control.formation import Trajectory
 from .platform import Platform, Pose, PoseSource
-from .poses import TruthPoses, camera_poses, marker_table
+from .poses import OdometryPoses, TruthPoses, camera_poses, marker_table
 from .runlog import RunLog
 
 if TYPE_CHECKING:
     from sim.camera import SyntheticCamera
 
 _worlds = itertools.count()
+WHEELS_STREAM = 0x57
+"""Seeds the wheels' true sizes apart from every other random stream of a scenario."""
 
 
 def populate(
@@ -31,22 +40,30 @@ def populate(
 ) -> dict[str, sim.EmulatedRobot]:
     """Put the configuration's obstacles and robots (at ``poses``: x, y m, θ rad) into ``world``.
 
-    Firmware, battery, noise seed and injected faults come from ``config.simulation`` when the file has
-    one; fault times count from ``fault_origin`` (s on the world's clock).
+    Firmware, battery, noise seed, injected faults and the wheels' true sizes (seeded per robot, about
+    the nominal geometry) come from ``config.simulation`` when the file has one; fault times count
+    from ``fault_origin`` (s on the world's clock).
     """
     simulation = config.simulation or SimulationConfig()
-    for obstacle in config.obstacles:
-        world.add_obstacle(obstacle.x, obstacle.y, obstacle.radius, name=obstacle.key)
+    for index, obstacle in enumerate(config.obstacles):
+        path = config.obstacle_paths.get(obstacle.key)
+        motion = None if path is None else _along(path, fault_origin)
+        x, y = simulation.obstacle_places.get(index, (obstacle.x, obstacle.y))
+        world.add_obstacle(x, y, obstacle.radius, name=obstacle.key, motion=motion)
     robots = {}
     for index, robot in enumerate(config.robots):
+        wheels = np.random.default_rng([simulation.seed, index, WHEELS_STREAM])
+        diameters = 1.0 + simulation.diameter_error * wheels.standard_normal(2)
+        track = config.geometry.axle_track * (1.0 + simulation.track_error * wheels.standard_normal())
         emulated = robots[robot.robot_id] = world.add_robot(
             robot.robot_id,
             *poses[robot.robot_id],
             firmware_version=simulation.firmware,
-            geometry=config.geometry,
+            geometry=dataclasses.replace(config.geometry, axle_track=float(track)),
             battery_voltage=simulation.battery.get(robot.robot_id, 7.9),
             seed=simulation.seed + index,
         )
+        emulated.wheel_scale = (float(diameters[0]), float(diameters[1]))
         faults = simulation.faults.get(robot.robot_id)
         if faults:
             where = f"{config.source}: simulation.faults.{robot.robot_id}"
@@ -58,35 +75,75 @@ def populate(
     return robots
 
 
+def _along(path: Trajectory, origin: float) -> Callable[[float], tuple[float, float]]:
+    """World time (s) → where an obstacle moving along ``path`` from world time ``origin`` is (m)."""
+
+    def position(t: float) -> tuple[float, float]:
+        state = path.state(t - origin)
+        return state.x, state.y
+
+    return position
+
+
 class MockPlatform(Platform):
     """The robots of ``config.simulation`` in one :class:`sim.World`, each behind its own ``kh3sim://`` link.
 
     Time is virtual: :meth:`wait_until` advances it and integrates the world. Each link charges its
     byte time to its own :class:`khepera.clock.LinkClock`. Ground truth is offered for clearances.
 
+    Poses come from the configuration's ``pose_source``, as they would on real robots:
+
+    * ``sim`` (the default): ground truth plus the scenario's pose noise;
+    * ``camera`` (or ``camera=True``): the synthetic ceiling camera read by the tracker;
+    * ``odometry``: each robot's encoders read through its driver and dead-reckoned from its
+      ``initial_pose`` (else from where the scenario puts it), drift included: the emulated wheels
+      slip and are noisy as the firmware models them, and the start may be measured wrong.
+
     Args:
         config: a scenario (configuration plus ``simulation`` section).
-        camera: poses only through the synthetic ceiling camera and the tracker (else truth + noise).
+        camera: poses through the synthetic camera whatever ``pose_source`` says (``--camera``).
+        realtime: pace the virtual clock at real time (a run to watch live); the world stays virtual.
+        camera_source: a recording (``run.mcap`` or a video) whose frames the tracker reads instead of the
+            synthetic camera's, on the same camera model (or ``camera.calibration``'s): the controller runs
+            open-loop on the recorded poses, the emulated robots only take its commands (no ground truth).
+        identify: the camera also tracks markers no robot is configured with (``--identify``).
     """
 
-    def __init__(self, config: Config, *, camera: bool = False) -> None:
+    def __init__(
+        self,
+        config: Config,
+        *,
+        camera: bool = False,
+        realtime: bool = False,
+        camera_source: str | None = None,
+        identify: bool = False,
+    ) -> None:
         super().__init__()
         simulation = config.simulation
         if simulation is None:
             raise ConfigError(config.source, ["simulation: missing; --mock needs a scenario with a simulation section"])
+        camera = camera or identify or camera_source is not None
         if camera and config.camera is None:
             config = dataclasses.replace(config, camera=CameraConfig())
         self.config = config
         self.clock = self.virtual_clock = VirtualClock()
         self.world = sim.World(self.clock, name=f"bridge-mock-{next(_worlds)}")
+        self._realtime = realtime
+        self._pace: tuple[float, float] | None = None
+        """(real s, virtual s) at the first wait, when paced at real time."""
         self.ports = {r.robot_id: f"kh3sim://{r.robot_id}?world={self.world.name}" for r in config.robots}
         self._truth = TruthPoses(self.world, simulation.position_noise, simulation.heading_noise, simulation.seed)
         self._source: PoseSource = self._truth
+        self._replayed = camera_source is not None
         try:
             self._populate()
             self._open_all()
-            if camera:
-                self._source = _synthetic_camera_poses(config, self.world)
+            if camera_source is not None:
+                self._source = _recorded_camera_poses(config, self.world, camera_source, self.clock)
+            elif camera or config.pose_source == "camera":
+                self._source = _synthetic_camera_poses(config, self.world, identify)
+            elif config.pose_source == "odometry":
+                self._source = OdometryPoses(self, _with_start_poses(config, simulation.initial_poses))
         except BaseException:
             self.close()
             raise
@@ -106,12 +163,38 @@ class MockPlatform(Platform):
     def poses(self) -> dict[str, Pose]:
         return self._source.poses(self.clock.now())
 
-    def truth(self) -> dict[str, Pose]:
-        return self._truth.truth()
+    def truth(self) -> dict[str, Pose] | None:
+        """The emulated world's poses (None when the poses come from a recording: it is not that world)."""
+        return None if self._replayed else self._truth.truth()
+
+    def obstacle_truth(self) -> list[Circle]:
+        """The world's obstacles where they are now, with the velocity (m/s) of those on a path."""
+        now, out = self.world.time, []
+        for o in self.world.obstacles:
+            path = self.config.obstacle_paths.get(o.name)
+            state = None if path is None else path.state(now)
+            vx, vy = (0.0, 0.0) if state is None else (state.v * math.cos(state.theta), state.v * math.sin(state.theta))
+            out.append(Circle(o.name, o.x, o.y, o.radius, vx, vy))
+        return out
+
+    def obstacles(self) -> list[Circle]:
+        """As the pose source would know them: with the camera where it sees them, with odometry where
+        the configuration says (as on real robots), with ``sim`` where they really are."""
+        if hasattr(self._source, "obstacles") or self.config.pose_source == "odometry":
+            return super().obstacles()
+        return self.obstacle_truth()
 
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""
         lateness = self.clock.now() - t
+        if self._realtime:
+            if self._pace is None:
+                self._pace = (time.monotonic(), t)
+            real, virtual = self._pace
+            ahead = real + (t - virtual) - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+            lateness = max(lateness, -ahead)
         self.virtual_clock.advance_to(t)
         self.world.sync()
         return max(0.0, lateness)
@@ -123,10 +206,43 @@ class MockPlatform(Platform):
             self.world.close()
 
 
-def _synthetic_camera_poses(config: Config, world: sim.World) -> PoseSource:
+def _with_start_poses(config: Config, poses: dict[str, tuple[float, float, float]]) -> Config:
+    """``config`` with each robot's ``initial_pose`` (where odometry starts) defaulting to where the
+    scenario puts it in the world (x, y m, θ rad)."""
+    robots = tuple(
+        r if r.initial_pose is not None else dataclasses.replace(r, initial_pose=poses[r.robot_id])
+        for r in config.robots
+    )
+    return dataclasses.replace(config, robots=robots)
+
+
+def _synthetic_camera_poses(config: Config, world: sim.World, unassigned: bool = False) -> PoseSource:
     """A synthetic ceiling camera that sees the whole arena, and the tracker reading its frames."""
     synthetic = synthetic_camera(config, world)
-    return camera_poses(config, synthetic.camera, synthetic)
+    return camera_poses(config, synthetic.camera, synthetic, unassigned=unassigned)
+
+
+def _recorded_camera_poses(config: Config, world: sim.World, path: str, clock: VirtualClock) -> PoseSource:
+    """The tracker reading a recording's frames paced on the virtual clock, on the camera that took them:
+    ``camera.calibration`` when the configuration has one, else the synthetic camera's model."""
+    from tracker.calibration import Calibration
+    from tracker.errors import TrackerError
+
+    from .platform import recorded_frames
+
+    cam = config.camera
+    assert cam is not None
+    try:
+        if cam.calibration:
+            model = Calibration.load(Path(config.source).parent / cam.calibration).camera
+        else:
+            synthetic = synthetic_camera(config, world)
+            model = synthetic.camera
+            synthetic.close()
+        frames = recorded_frames(path, clock, pace=True)
+    except TrackerError as error:
+        raise ConfigError(config.source, [f"--camera-source {path}: {error}"]) from error
+    return camera_poses(config, model, frames)
 
 
 def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -> SyntheticCamera:
@@ -137,7 +253,6 @@ def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -
     ``simulation`` section the camera renders the markers the robots physically wear
     (``simulation.markers``) and its ``camera_faults``, whose times count from world time ``origin`` (s).
     """
-    import numpy as np
 
     from sim.camera import CameraFault, Exposure, SyntheticCamera
     from tracker.camera import CameraModel, Intrinsics, look_down_pose

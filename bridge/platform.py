@@ -168,12 +168,47 @@ class Platform(ABC):
         """Robot id → stamped pose, for the robots seen now."""
 
     def obstacles(self) -> list[Circle]:
-        """The obstacles the robots must avoid, where they are now (from the configuration today)."""
+        """The obstacles the robots must avoid, where they are now, with their velocity (m/s) where known.
+
+        With the camera, marked obstacles are where the tracker sees them (a stale one is kept at its
+        last place: :meth:`obstacle_ages` says how old each place is); otherwise where the
+        configuration puts them.
+        """
+        source = getattr(self, "_source", None)
+        if hasattr(source, "obstacles"):
+            return source.obstacles(self.now(), self.config.obstacles)[0]  # type: ignore[union-attr]
         return list(self.config.obstacles)
+
+    def obstacle_ages(self) -> dict[str, float]:
+        """Obstacle key → age (s) of the camera's latest sight of its marker (inf: never seen), for the
+        marked obstacles under a camera; empty otherwise."""
+        source = getattr(self, "_source", None)
+        if hasattr(source, "obstacles"):
+            return source.obstacles(self.now(), self.config.obstacles)[1]  # type: ignore[union-attr]
+        return {}
+
+    def obstacle_truth(self) -> list[Circle] | None:
+        """Where the obstacles really are (emulated worlds), for clearances; None on real robots."""
+        return None
 
     def truth(self) -> dict[str, Pose] | None:
         """Ground-truth poses where the platform knows them (emulated worlds); None on real robots."""
         return None
+
+    def markers(self) -> dict[int, Pose] | None:
+        """Marker id → pose of every robot marker the camera tracks now; None without a camera.
+
+        With ``identify`` the camera also tracks markers no robot is configured with.
+        """
+        source = getattr(self, "_source", None)
+        if not hasattr(source, "markers"):
+            return None
+        return source.markers(self.now())  # type: ignore[union-attr]
+
+    def camera_view(self) -> Any:
+        """The newest camera frame and the markers found in it (a :class:`bridge.poses.CameraView`), for the
+        recording; None without a camera or before its first frame."""
+        return getattr(getattr(self, "_source", None), "latest", None)
 
     def now(self) -> float:
         """The run's clock, s."""
@@ -295,6 +330,7 @@ class RealPlatform(Platform):
         pace: replay ``camera_source`` at its recorded rate (False: as fast as it decodes, offline).
         on_open: called with (robot id, driver) after each link opens and answers (start-up lines).
         clock: the run's clock (real time; injectable for tests).
+        identify: the camera also tracks markers no robot is configured with (``--identify``).
     """
 
     def __init__(
@@ -306,6 +342,7 @@ class RealPlatform(Platform):
         pace: bool = True,
         on_open: Callable[[str, Khepera3], None] | None = None,
         clock: Clock | None = None,
+        identify: bool = False,
     ) -> None:
         super().__init__()
         if config.pose_source not in ("camera", "odometry"):
@@ -323,7 +360,7 @@ class RealPlatform(Platform):
         self._workers = {rid: LinkWorker(f"link worker of robot {rid}") for rid in self.robot_ids}
         self._open_all(on_open)
         try:
-            self._source = self._pose_source(camera_source, pace)
+            self._source = self._pose_source(camera_source, pace, identify)
         except BaseException:
             self.close()
             raise
@@ -338,7 +375,7 @@ class RealPlatform(Platform):
             raise
         return driver
 
-    def _pose_source(self, camera_source: str | None, pace: bool) -> PoseSource:
+    def _pose_source(self, camera_source: str | None, pace: bool, identify: bool) -> PoseSource:
         from .poses import OdometryPoses
 
         if self.config.pose_source == "odometry":  # encoders read on each robot's worker: a mute link holds up no one
@@ -346,7 +383,7 @@ class RealPlatform(Platform):
             wait = ODOMETRY_WAIT * self.config.control_period
             first = odometry.poses(self.clock.now())  # at start-up, in turn: every link has just answered
             return WorkerPoses(odometry, self._workers, self.clock, wait, first)
-        return _camera_source(self.config, camera_source, self.clock, pace)
+        return _camera_source(self.config, camera_source, self.clock, pace, identify)
 
     def submit(self, robot_id: str, job: Callable[[], T]) -> Pending[T]:
         """Hand ``job`` to ``robot_id``'s link worker and return at once (see :meth:`Platform.submit`)."""
@@ -373,11 +410,13 @@ class RealPlatform(Platform):
                     log.warning("%s is still in a call to its robot; left to its driver's timeout", worker.name)
 
 
-def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace: bool) -> PoseSource:
+def _camera_source(
+    config: Config, camera_source: str | None, clock: Clock, pace: bool, identify: bool = False
+) -> PoseSource:
     """Poses from the live ceiling camera (or a recorded video) through the tracker."""
     from tracker.calibration import Calibration
     from tracker.errors import TrackerError
-    from tracker.sources import FrameSource, LatestFrameGrabber, VideoReplay
+    from tracker.sources import FrameSource, LatestFrameGrabber
 
     from .poses import camera_poses
 
@@ -389,7 +428,7 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace
     try:
         calibration = Calibration.load(Path(config.source).parent / cam.calibration)
         if camera_source:
-            frames: FrameSource = VideoReplay(camera_source, clock=clock, pace=pace)
+            frames: FrameSource = recorded_frames(camera_source, clock, pace)
         else:
             if cam.source is None:
                 raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
@@ -397,4 +436,17 @@ def _camera_source(config: Config, camera_source: str | None, clock: Clock, pace
             frames = LatestFrameGrabber(device, cam.latency, clock=clock)
     except TrackerError as error:
         raise ConfigError(config.source, [f"camera: {error}"]) from error
-    return camera_poses(config, calibration.camera, frames)
+    return camera_poses(config, calibration.camera, frames, unassigned=identify)
+
+
+def recorded_frames(path: str, clock: Clock, pace: bool) -> Any:
+    """A recording standing in for the camera: a run's ``run.mcap`` (its ``/camera/image``) or a video file.
+
+    Raises :class:`tracker.errors.TrackerError` when it cannot be read.
+    """
+    from tracker.mcap_source import McapFrames
+    from tracker.sources import VideoReplay
+
+    if Path(path).suffix == ".mcap":
+        return McapFrames(path, clock=clock, pace=pace)
+    return VideoReplay(path, clock=clock, pace=pace)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import random
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from khepera import KheperaError
 from khepera.units import wrap_angle
@@ -21,10 +21,12 @@ from .platform import Pose
 if TYPE_CHECKING:
     import sim
     from tracker.camera import CameraModel
+    from tracker.detect import Detection
     from tracker.markers import MarkerSpec
     from tracker.pipeline import MarkerTracker
-    from tracker.sources import FrameSource
+    from tracker.sources import Frame, FrameSource
 
+    from .control.avoidance import Circle
     from .platform import Platform
 
 log = logging.getLogger(__name__)
@@ -141,6 +143,14 @@ def _dead_reckon(pose: Pose, left: float, right: float, axle_track: float, stamp
     )
 
 
+class CameraView(NamedTuple):
+    """The newest frame the tracker read, the markers it detected in it and their floor poses (m, m, rad)."""
+
+    frame: Frame
+    detections: list[Detection]
+    observations: dict[int, list[tuple[float, float, float]]]
+
+
 class CameraPoses:
     """Poses only through the ceiling camera and the tracker.
 
@@ -154,6 +164,9 @@ class CameraPoses:
         pipeline: a :class:`tracker.pipeline.MarkerTracker`.
         robot_markers: marker id → robot id.
         rate: frames per second.
+
+    Obstacles wearing a marker are tracked too (:meth:`obstacles`): the paper's camera gives "the
+    positions and orientation of the robots and the obstacles to avoid".
     """
 
     def __init__(
@@ -162,15 +175,24 @@ class CameraPoses:
         self.frames = frames
         self.pipeline = pipeline
         self.robot_markers = robot_markers
+        self.obstacle_markers = {s.name: mid for mid, s in pipeline.markers.items() if s.kind == "obstacle"}
+        """obstacle key → its marker id."""
         self.period = 1.0 / rate
         self._next = -float("inf")
+        self.latest: CameraView | None = None
+        """The newest frame read and what the tracker found in it (None before the first)."""
 
-    def poses(self, now: float) -> dict[str, Pose]:
+    def _take_frame(self, now: float) -> None:
+        """Process a frame if one is due at ``now`` (s): one every period, whatever the loop's rounding."""
         if now + 1e-9 >= self._next:
             frame = self.frames.read()
             if frame is not None:
-                self.pipeline.process(frame.image, frame.stamp)
-            self._next = now + self.period - 1e-6  # a frame every period, whatever the loop's rounding
+                observations = self.pipeline.process(frame.image, frame.stamp)
+                self.latest = CameraView(frame, self.pipeline.last_detections, observations)
+            self._next = now + self.period - 1e-6
+
+    def poses(self, now: float) -> dict[str, Pose]:
+        self._take_frame(now)
         tracker = self.pipeline.tracker
         predicted = tracker.predicted(now)
         return {
@@ -178,6 +200,41 @@ class CameraPoses:
             for mid, robot in self.robot_markers.items()
             if mid in predicted
         }
+
+    def markers(self, now: float) -> dict[int, Pose]:
+        """Every tracked marker's pose predicted to ``now`` (s), by marker id: the robots' and, when the
+        pipeline watches them (``camera_poses(unassigned=True)``), markers no robot is configured with."""
+        self._take_frame(now)
+        tracker = self.pipeline.tracker
+        return {
+            mid: Pose(*pose, stamp=tracker.tracks[mid].stamp)
+            for mid, pose in tracker.predicted(now).items()
+            if self.pipeline.markers[mid].kind == "robot"
+        }
+
+    def obstacles(self, now: float, configured: tuple[Circle, ...]) -> tuple[list[Circle], dict[str, float]]:
+        """The ``configured`` obstacles where the camera sees them at ``now`` (s), with their tracked
+        velocity (m/s), and the age (s) of each marked one's position (inf: never seen).
+
+        An obstacle with no marker stays where the configuration puts it; one whose marker has not
+        been seen lately is kept at its last place, standing still.
+        """
+        self._take_frame(now)
+        tracks = self.pipeline.tracker.tracks
+        placed, ages = [], {}
+        for circle in configured:
+            marker = self.obstacle_markers.get(circle.key)
+            track = None if marker is None else tracks.get(marker)
+            if marker is not None:
+                ages[circle.key] = math.inf if track is None else track.age(now)
+            if track is None:
+                placed.append(circle)
+            elif track.age(now) <= self.pipeline.tracker.lost_after:
+                x, y, _ = track.predict(now, self.pipeline.tracker.prediction_horizon)
+                placed.append(circle._replace(x=x, y=y, vx=track.vx, vy=track.vy))
+            else:
+                placed.append(circle._replace(x=track.x, y=track.y, vx=0.0, vy=0.0))
+        return placed, ages
 
     def close(self) -> None:
         self.frames.close()
@@ -193,7 +250,12 @@ def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int
 
     cam = config.camera
     assert cam is not None
-    robots = {r.robot_id: (worn or {}).get(r.robot_id, r.marker) for r in config.robots if r.marker is not None}
+    worn = worn or {}
+    robots: dict[str, int] = {}
+    for r in config.robots:  # a robot the configuration gives no marker may still wear one (--identify)
+        marker = worn.get(r.robot_id, r.marker)
+        if marker is not None:
+            robots[r.robot_id] = marker
     obstacles = {
         config.obstacles[i].key: (marker, config.obstacles[i].radius) for i, marker in cam.obstacle_markers.items()
     }
@@ -206,8 +268,14 @@ def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int
     )
 
 
-def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource) -> CameraPoses:
-    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``frames``."""
+def camera_poses(
+    config: Config, camera_model: CameraModel, frames: FrameSource, *, unassigned: bool = False
+) -> CameraPoses:
+    """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``frames``.
+
+    ``unassigned``: also track every other marker of the dictionary as a robot marker (at the robots'
+    marker height), for ``--identify``, which finds out which marker each robot wears.
+    """
     from tracker.detect import MarkerDetector
     from tracker.pipeline import MarkerTracker, expected_marker_pixels
     from tracker.tracks import Tracker
@@ -215,6 +283,8 @@ def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource)
     cam = config.camera
     assert cam is not None
     specs = marker_table(config)
+    if unassigned:
+        specs = {**unassigned_markers(config, set(specs)), **specs}
     detector = MarkerDetector(
         cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(camera_model, specs)
     )
@@ -222,3 +292,17 @@ def camera_poses(config: Config, camera_model: CameraModel, frames: FrameSource)
     pipeline = MarkerTracker(camera_model, specs, detector, tracker)
     robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
     return CameraPoses(frames, pipeline, robots, cam.rate)
+
+
+def unassigned_markers(config: Config, taken: set[int]) -> dict[int, MarkerSpec]:
+    """A robot-marker spec for every id of the camera's dictionary not in ``taken``."""
+    from tracker.markers import MarkerSpec, get_dictionary
+
+    cam = config.camera
+    assert cam is not None
+    count = get_dictionary(cam.dictionary).bytesList.shape[0]
+    return {
+        mid: MarkerSpec(mid, "robot", cam.marker_size, cam.robot_marker_height, name=f"marker {mid}")
+        for mid in range(count)
+        if mid not in taken
+    }

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+import numpy as np
+
 from .control.avoidance import Circle
 
 COLUMNS = (
@@ -39,6 +41,8 @@ COLUMNS = (
 )
 SETTLE_TOLERANCE = 0.02
 """m: the distance error a robot must stay under to count as settled."""
+VECTOR_CLEARANCES = 16
+"""Robots from which the robot-to-robot clearances of a step are computed for all pairs at once."""
 
 
 class RowListener(Protocol):
@@ -76,8 +80,7 @@ class RunLog:
             listener.step(rows)
         if self._writer is None:
             return
-        get = dict.get
-        self._writer.writerows([[_format(get(row, column, "")) for column in COLUMNS] for row in rows])
+        self._writer.writerows([_cells(row) for row in rows])
         self._file.flush()  # type: ignore[union-attr]
 
     def close(self) -> None:
@@ -93,10 +96,21 @@ class RunLog:
                 pass
 
 
-def _format(value: Any) -> Any:
-    if value.__class__ is float:
-        return "" if value != value else f"{value:.6g}"  # NaN → empty
-    return "" if value is None else value
+def _cells(row: dict[str, Any]) -> list[Any]:
+    """One row's CSV cells in :data:`COLUMNS` order: floats to 6 significant digits, NaN and None empty.
+
+    One loop per row with no call per cell (it runs for every robot in every step).
+    """
+    cells = []
+    get = row.get
+    for column in COLUMNS:
+        value = get(column, "")
+        if value.__class__ is float:
+            value = "" if value != value else format(value, ".6g")  # NaN → empty
+        elif value is None:
+            value = ""
+        cells.append(value)
+    return cells
 
 
 HOLD_TIME = 1.0
@@ -143,6 +157,9 @@ class RobotStats:
     switches: int = 0
     in_obstacle_contact: bool = False
     in_robot_contact: set[str] = field(default_factory=set)
+    pose_error: float = math.nan
+    """m, the last distance between the pose the controller used and the ground truth (mock only)."""
+    max_pose_error: float = 0.0
 
 
 class SummaryBuilder:
@@ -175,6 +192,9 @@ class SummaryBuilder:
                 stats.node = row.get("node")
             else:
                 stats.last_above = row["t"]
+            if "x_true" in row and row.get("x") not in (None, ""):
+                stats.pose_error = math.hypot(row["x"] - row["x_true"], row["y"] - row["y_true"])
+                stats.max_pose_error = max(stats.max_pose_error, stats.pose_error)
             reason = row.get("safety") or ""
             stats.last_stop = stop_kind(reason) if row["mode"] == "stopped" and reason else ""
             if stats.last_stop:
@@ -184,7 +204,11 @@ class SummaryBuilder:
     def record_clearances(
         self, positions: dict[str, tuple[float, float]], obstacles: Sequence[Circle], body: float
     ) -> None:
+        """Note every robot's clearance (m) to the obstacles and to the other robots at these ``positions``
+        (m), and count the contacts that begin now. Bodies are circles of radius ``body`` m."""
         ids = sorted(positions)
+        if len(ids) >= VECTOR_CLEARANCES:
+            self._robot_gaps_at_scale(ids, positions, body)
         for robot_id in ids:
             stats = self.robots.get(robot_id)
             if stats is None:
@@ -196,6 +220,8 @@ class SummaryBuilder:
             if touching and not stats.in_obstacle_contact:
                 self.collisions["robot_obstacle"] += 1
             stats.in_obstacle_contact = touching
+            if len(ids) >= VECTOR_CLEARANCES:
+                continue
             for other in ids:
                 if other == robot_id:
                     continue
@@ -208,6 +234,27 @@ class SummaryBuilder:
                         self.collisions["robot_robot"] += 1
                 elif gap >= 0:
                     stats.in_robot_contact.discard(other)
+
+    def _robot_gaps_at_scale(self, ids: list[str], positions: dict[str, tuple[float, float]], body: float) -> None:
+        """The robot-to-robot part of :meth:`record_clearances` for many robots: all pairs at once (numpy),
+        the same gaps (``hypot``) and the same contact bookkeeping as the loop."""
+        xy = np.array([positions[robot_id] for robot_id in ids], dtype=np.float64)
+        gaps = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) - 2 * body
+        np.fill_diagonal(gaps, np.inf)
+        nearest = gaps.min(axis=1)
+        present = set(ids)
+        for i, robot_id in enumerate(ids):
+            stats = self.robots.get(robot_id)
+            if stats is None:
+                continue
+            stats.min_robot_clearance = min(stats.min_robot_clearance, float(nearest[i]))
+            if nearest[i] >= 0 and not stats.in_robot_contact:
+                continue
+            touching = {ids[j] for j in np.flatnonzero(gaps[i] < 0)}
+            for other in sorted(touching - stats.in_robot_contact):
+                if robot_id < other:
+                    self.collisions["robot_robot"] += 1
+            stats.in_robot_contact = (stats.in_robot_contact - present) | touching
 
     def build(
         self, end_time: float, reason: str, extra: dict[str, Any], stuck: dict[str, float] | None = None
@@ -258,6 +305,9 @@ class SummaryBuilder:
             "min_obstacle_clearance": _finite(stats.min_obstacle_clearance),
             "min_robot_clearance": _finite(stats.min_robot_clearance),
             "switches": stats.switches,
+            "pose_error": None
+            if math.isnan(stats.pose_error)
+            else {"final": round(stats.pose_error, 4), "max": round(stats.max_pose_error, 4)},
         }
 
 

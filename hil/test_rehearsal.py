@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -298,7 +299,7 @@ def test_a_complete_run_checks_pairing_runs_the_formation_and_stops_every_robot(
     assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
     for rid, port in rehearsal.ports.items():
         assert f"robot {rid} on {port}: firmware 3.0, battery 7.90 V, marker {rid} seen" in bridge.out
-    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "summary.json"]
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "run.mcap", "summary.json"]
     result = summary(run)
     assert result["end_reason"] == "duration reached" and result["end_time"] == pytest.approx(7.0)
     assert all(stats["holds_node"] for stats in result["robots"].values()), result["robots"]
@@ -699,3 +700,41 @@ def test_a_signal_while_the_summary_is_written_leaves_it_whole(tmp_path, monkeyp
     monkeypatch.undo()
     assert status == 128 + signal.SIGTERM
     assert summary(tmp_path / "run") == result
+
+
+def test_rehearse_identify_finds_swapped_markers_and_writes_a_configuration_that_passes_the_pairing_check(tmp_path):
+    """robots 1 and 2 wear each other's marker: --identify says so and writes the file that fixes it."""
+    starts = {r["id"]: r["initial_pose"] for r in LAB["robots"]}
+    simulation = {"initial_poses": starts, "markers": {"1": 2, "2": 1}}
+    config = write(tmp_path / "lab.yaml", lab(duration=1.0, simulation=simulation))
+    fixed = tmp_path / "fixed.yaml"
+    bridge = Bridge("--rehearse", "--identify", "--config", str(config), "--write", str(fixed))
+    assert bridge.finish() == 0, bridge.err
+    assert "wears marker 2 (configured: 1)" in bridge.out and "wears marker 1 (configured: 2)" in bridge.out
+    assert "wears marker 3\n" in bridge.out
+    written = yaml.safe_load(fixed.read_text())
+    assert [r["marker"] for r in written["robots"]] == [2, 1, 3]
+    assert all("port" not in r for r in written["robots"])  # the rehearsal's ptys are gone with it
+    assert "Traceback" not in bridge.err
+    run = Bridge("--rehearse", "--config", str(fixed), "--out", str(tmp_path / "run"))
+    run.finish()
+    assert "pairing check: every robot turned its own marker (3 robots)" in run.out, run.err
+    assert_log_ends_with_every_robot_stopped(tmp_path / "run", ["1", "2", "3"])
+
+
+def test_a_moving_obstacle_is_tracked_by_the_camera_stream_and_avoided(tmp_path):
+    """An obstacle wearing marker 20 crosses the table at 3 cm/s across the formation's path; the bridge
+    knows it only from the camera stream (the file says where it starts) and avoids it."""
+    path = {"type": "line", "start": [0.95, 0.05], "heading": 1.5707963, "speed": 0.03, "stop_time": 40.0}
+    obstacle = {"x": 0.95, "y": 0.05, "radius": 0.05, "marker": 20, "path": path}
+    config = write(tmp_path / "lab.yaml", lab(duration=16.0, obstacles=[obstacle]))
+    run = tmp_path / "run"
+    bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run), "--skip-pairing-check")
+    bridge.finish()
+    assert "Traceback" not in bridge.err, bridge.err
+    avoiding = [r for r in rows(run) if r["mode"].startswith("avoid") and r["obstacle"] == "obstacle 0"]
+    # where they avoided it is far from where the file puts it: they avoided where the camera saw it
+    far = [r for r in avoiding if math.hypot(float(r["x"]) - 0.95, float(r["y"]) - 0.05) > 0.3]
+    assert far, bridge.out
+    assert summary(run)["collisions"]["robot_obstacle"] == 0
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])

@@ -116,8 +116,8 @@ class LinkEndpoint:
 
     def disconnected(self, now: float) -> bool:
         """True while a disconnect fault is active."""
-        faults = self.robot.faults_active(now)
-        return bool(faults and faults.disconnect)
+        faults = self.robot.faults  # read on every port call: no FaultPlan.active() call when nothing is injected
+        return faults.disconnect and faults.start <= now < faults.stop
 
     # ------------------------------------------------------------------ input
 
@@ -240,6 +240,11 @@ class LinkEndpoint:
 
     def take(self, t: float, size: int | None = None) -> bytes:
         """Remove and return the answer bytes readable at ``t`` (at most ``size``)."""
+        if not self._out:
+            return b""
+        first = self._out[0]
+        if self._ready(first, t) == first.taken:
+            return b""  # nothing new yet (a host polling between two byte times)
         out = bytearray()
         while self._out and (size is None or len(out) < size):
             answer = self._out[0]

@@ -16,8 +16,9 @@ time costs its byte time, not the idle time.
 
 Not modelled: collisions (bodies pass through each other and through obstacles;
 contacts are counted by whoever checks clearances), wheel slip, floor friction,
-arena walls. Worlds never share state; a world created with a ``name`` is
-registered so that ``kh3sim://<robot>?world=<name>`` links attach to it.
+arena walls. Modelled for odometry: each wheel's true diameter (``wheel_scale``) and the true axle
+track (the robot's ``geometry``) may differ from what the host assumes. Worlds never share state;
+a world created with a ``name`` is registered so that ``kh3sim://<robot>?world=<name>`` links attach to it.
 
 Units: metres, radians, seconds.
 """
@@ -27,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from khepera.clock import Clock
@@ -40,9 +42,13 @@ LONG_GAP = 1.0
 """Seconds: a gap at least this long in which every robot is settled is integrated in one step."""
 
 
-@dataclass(frozen=True)
+@dataclass
 class Obstacle:
-    """A circular obstacle: centre (m), radius (m), marker height above the floor (m)."""
+    """A circular obstacle: centre (m), radius (m), marker height above the floor (m).
+
+    ``motion`` (world time s → centre (x, y) m) makes it move: a box carried across the arena, a
+    robot that does not cooperate. The world moves it whenever it is brought up to date.
+    """
 
     x: float
     y: float
@@ -50,6 +56,7 @@ class Obstacle:
     height: float = 0.10
     name: str = ""
     """What the configuration calls it (a marker's ``name`` in the synthetic camera's table)."""
+    motion: Callable[[float], tuple[float, float]] | None = None
 
     def __post_init__(self) -> None:
         if not self.radius > 0:
@@ -75,6 +82,9 @@ class EmulatedRobot:
     firmware: Khepera3Firmware
     faults: FaultPlan = field(default_factory=FaultPlan)
     distance_travelled: float = 0.0
+    wheel_scale: tuple[float, float] = (1.0, 1.0)
+    """Ground travel per unit of wheel travel the encoders count, (left, right): real wheels differ
+    from their nominal diameter (manufacturing, tyre wear), which is what makes odometry drift."""
 
     def faults_active(self, now: float) -> FaultPlan | None:
         """The robot's fault plan if it is active at ``now``, else ``None``."""
@@ -175,9 +185,22 @@ class World:
             known = ", ".join(sorted(self.robots)) or "none"
             raise SimError(f"no robot {robot_id!r} in this world (robots: {known})") from None
 
-    def add_obstacle(self, x: float, y: float, radius: float, height: float = 0.10, name: str = "") -> Obstacle:
-        """Put a circular obstacle on the floor (centre and radius m, marker height m)."""
-        obstacle = Obstacle(float(x), float(y), float(radius), float(height), name or f"obstacle {len(self.obstacles)}")
+    def add_obstacle(
+        self,
+        x: float,
+        y: float,
+        radius: float,
+        height: float = 0.10,
+        name: str = "",
+        motion: Callable[[float], tuple[float, float]] | None = None,
+    ) -> Obstacle:
+        """Put a circular obstacle on the floor (centre and radius m, marker height m); with ``motion``
+        (world time s → centre m) it moves, and starts where ``motion`` puts it now."""
+        obstacle = Obstacle(
+            float(x), float(y), float(radius), float(height), name or f"obstacle {len(self.obstacles)}", motion
+        )
+        if motion is not None:
+            obstacle.x, obstacle.y = motion(self._t)
         with self.lock:
             self.obstacles.append(obstacle)
         return obstacle
@@ -186,6 +209,8 @@ class World:
         """Integrate the world up to ``clock.now()``."""
         with self.lock:
             target = self.clock.now()
+            if target - self._t < LONG_GAP:
+                self._advance(target)
             while self._t < target - 1e-12:
                 remaining = target - self._t
                 if remaining >= LONG_GAP and self._settled(self._t, target):
@@ -195,6 +220,30 @@ class World:
                 dt = min(self.physics_dt, remaining)
                 self._step(dt)
                 self._t += dt
+            for obstacle in self.obstacles:
+                if obstacle.motion is not None:
+                    obstacle.x, obstacle.y = obstacle.motion(self._t)
+
+    def _advance(self, target: float) -> None:
+        """Integrate a gap shorter than :data:`LONG_GAP` in steps of at most ``physics_dt``: the usual case,
+        a control period. Robot by robot over all the steps when no robot senses the others (the
+        Braitenberg mode), else step by step; the same arithmetic either way."""
+        steps = []
+        t = self._t
+        while t < target - 1e-12:
+            dt = min(self.physics_dt, target - t)
+            steps.append((t, dt))
+            t += dt
+        if not steps:
+            return
+        if any(robot.firmware.braitenberg for robot in self.robots.values()):
+            for start, dt in steps:
+                self._t = start
+                self._step(dt)
+        else:
+            for robot in self.robots.values():
+                _drive(robot, steps)
+        self._t = t
 
     def _settled(self, start: float, end: float) -> bool:
         """True when no robot's motion changes between world times ``start`` and ``end``."""
@@ -208,21 +257,9 @@ class World:
         return True
 
     def _step(self, dt: float) -> None:
+        step = ((self._t, dt),)
         for robot in self.robots.values():
-            left, right = robot.firmware.step(dt, self._t)
-            v = (left + right) / 2.0
-            omega = (right - left) / robot.geometry.axle_track
-            pose = robot.pose
-            if abs(omega) < 1e-9:
-                pose.x += v * dt * math.cos(pose.theta)
-                pose.y += v * dt * math.sin(pose.theta)
-            else:
-                radius = v / omega
-                new_theta = pose.theta + omega * dt
-                pose.x += radius * (math.sin(new_theta) - math.sin(pose.theta))
-                pose.y -= radius * (math.cos(new_theta) - math.cos(pose.theta))
-                pose.theta = wrap_angle(new_theta)
-            robot.distance_travelled += abs(v) * dt
+            _drive(robot, step)
 
     def ranges(self, robot_id: str, bearing: float, half_cone: float, mount_radius: float) -> list[float]:
         """Distances (m) from a body-mounted sensor to the surfaces it sees, nearest first.
@@ -250,3 +287,26 @@ class World:
             if off_axis <= half_cone + math.asin(min(1.0, radius / centre)):
                 found.append(centre - radius)
         return sorted(found)
+
+
+def _drive(robot: EmulatedRobot, steps: list[tuple[float, float]] | tuple[tuple[float, float], ...]) -> None:
+    """Move ``robot`` through physics steps (start time s, duration s): its motors, then an exact arc per step."""
+    firmware, pose, axle_track = robot.firmware, robot.pose, robot.geometry.axle_track
+    scale_left, scale_right = robot.wheel_scale
+    sin, cos = math.sin, math.cos
+    for t, dt in steps:
+        left, right = firmware.step(dt, t)
+        left, right = left * scale_left, right * scale_right
+        v = (left + right) / 2.0
+        omega = (right - left) / axle_track
+        theta = pose.theta
+        if abs(omega) < 1e-9:
+            pose.x += v * dt * cos(theta)
+            pose.y += v * dt * sin(theta)
+        else:
+            radius = v / omega
+            new_theta = theta + omega * dt
+            pose.x += radius * (sin(new_theta) - sin(theta))
+            pose.y -= radius * (cos(new_theta) - cos(theta))
+            pose.theta = wrap_angle(new_theta)
+        robot.distance_travelled += abs(v) * dt

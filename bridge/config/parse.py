@@ -9,12 +9,13 @@ from ..safety import Arena
 from .camera import parse_camera
 from .checker import Bound, Checker
 from .checks import check_setup
+from .distributed import parse_distributed
 from .errors import ConfigError
 from .formation import parse_formation
 from .robots import parse_obstacles, parse_robots
 from .schema import CameraConfig, Config
 from .simulation import parse_simulation
-from .tuning import parse_controller, parse_geometry, parse_safety, parse_watch
+from .tuning import parse_controller, parse_geometry, parse_recording, parse_safety, parse_watch
 
 TOP_KEYS = (
     "control_period",
@@ -31,6 +32,8 @@ TOP_KEYS = (
     "camera",
     "safety",
     "watch",
+    "recording",
+    "distributed",
 )
 REQUIRED_KEYS = ("robots", "formation", "trajectory", "arena")
 ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
@@ -41,8 +44,10 @@ CONTROL_PERIOD = Bound(0.001, 1.0, "s", "seconds, not milliseconds")
 """The paper's T_e is 0.02 s; a period over a second is a unit slip (20 typed for 20 ms)."""
 
 
-def parse_config(data: Any, source: str, *, require_simulation: bool = False) -> Config:
+def parse_config(data: Any, source: str, *, require_simulation: bool = False, identify: bool = False) -> Config:
     """Validate parsed YAML; raise :class:`ConfigError` listing every problem.
+
+    ``identify``: for ``--identify``, robots may have no ``marker`` yet.
 
     Each section is checked first, every problem collected; once all are valid, the checks
     across sections (:mod:`bridge.config.checks`) run on the result.
@@ -56,12 +61,14 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
         values["duration"] = c.number(top["duration"], "duration", positive=True)
     values["arena"] = _arena(c, top.get("arena", {}))
     values["robots"] = parse_robots(c, top.get("robots", []))
-    values["obstacles"], obstacle_markers = parse_obstacles(c, top.get("obstacles"))
+    values["obstacles"], obstacle_markers, values["obstacle_paths"] = parse_obstacles(c, top.get("obstacles"))
     values["formation"], values["assignment"] = parse_formation(c, top.get("formation", {}), top.get("trajectory", {}))
     values["controller"] = parse_controller(c, top.get("controller"))
     values["geometry"] = parse_geometry(c, top.get("robot_geometry"))
     values["safety"] = parse_safety(c, top.get("safety"))
     values["watch"] = parse_watch(c, top.get("watch"))
+    values["recording"] = parse_recording(c, top.get("recording"))
+    values["distributed"] = parse_distributed(c, top.get("distributed"), [r.robot_id for r in values["robots"]])
     if "pose_source" in top:
         values["pose_source"] = c.choice(top["pose_source"], "pose_source", POSE_SOURCES)
     if "camera" in top:
@@ -69,13 +76,14 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False) ->
     elif obstacle_markers:
         values["camera"] = CameraConfig(obstacle_markers=obstacle_markers)
     if "simulation" in top:
-        values["simulation"] = parse_simulation(c, top["simulation"], [r.robot_id for r in values["robots"]])
+        robot_ids = [r.robot_id for r in values["robots"]]
+        values["simulation"] = parse_simulation(c, top["simulation"], robot_ids, len(values["obstacles"]))
     elif require_simulation:
         c.problem("simulation", "missing (a scenario is a configuration plus its simulation section)")
     if c.problems:
         raise ConfigError(source, c.problems)
     config = Config(**values)
-    check_setup(c, config)
+    check_setup(c, config, identify=identify)
     if c.problems:
         raise ConfigError(source, c.problems)
     return config

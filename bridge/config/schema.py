@@ -16,10 +16,11 @@ from typing import Any
 from khepera.units import Geometry
 
 from ..control.avoidance import Circle
-from ..control.formation import Formation
+from ..control.formation import Formation, Trajectory
 from ..control.params import ControllerParams
 from ..safety import Arena, SafetyLimits
 from ..watch import WatchLimits
+from .distributed import DistributedConfig
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,15 @@ class SimulationConfig:
     """robot id → the marker it physically wears, when it differs from the configuration (tests)."""
     battery: dict[str, float] = field(default_factory=dict)
     """robot id → initial battery voltage of the emulated robot, volts."""
+    diameter_error: float = 0.003
+    """ratio, σ of each emulated wheel's true diameter about the nominal one (seeded per robot): 0.3 %
+    is a new tyre's tolerance; it makes odometry drift about 0.1 rad in heading per 3 m driven."""
+    obstacle_places: dict[int, tuple[float, float]] = field(default_factory=dict)
+    """obstacle index → where the emulated world puts it (m), unknown to the bridge (which expects the
+    configured ``x, y``): what a camera must find out."""
+    track_error: float = 0.01
+    """ratio, σ of each emulated robot's true axle track about ``robot_geometry.axle_track`` (the
+    wheels' contact patches are 8 mm wide on an 88.5 mm track)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +87,13 @@ class CameraConfig:
     synthetic_noise: float = 2.0
 
 
+@dataclass(frozen=True)
+class RecordingConfig:
+    """What a run's recording (``run.mcap``) and its live view carry: camera images at ``camera_rate`` Hz (0: none)."""
+
+    camera_rate: float = 5.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class Config:
     """A whole configuration; ``control_period`` and ``duration`` in s, everything else as its type says."""
@@ -88,7 +105,10 @@ class Config:
     control_period: float = 0.02
     duration: float = 60.0
     obstacles: tuple[Circle, ...] = ()
-    """The obstacles, one type from configuration to controller to log (key ``obstacle <index>``)."""
+    """The obstacles, one type from configuration to controller to log (key ``obstacle <index>``);
+    where they are at the start (a camera tracks the marked ones)."""
+    obstacle_paths: dict[str, Trajectory] = field(default_factory=dict)
+    """obstacle key → the trajectory it moves along in the emulated world (``obstacles[].path``)."""
     assignment: str = "greedy"
     controller: ControllerParams = field(default_factory=ControllerParams)
     geometry: Geometry = field(default_factory=Geometry)
@@ -98,6 +118,10 @@ class Config:
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     watch: WatchLimits = field(default_factory=WatchLimits)
     """When the runtime reports a robot stuck or oscillating."""
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    """What the recording and the live view carry (:mod:`bridge.record`)."""
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
+    """How agent processes talk over Zenoh (``--agents zenoh``)."""
 
 
 def default(cls: type, name: str) -> Any:

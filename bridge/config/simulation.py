@@ -7,7 +7,7 @@ import re
 from dataclasses import fields
 from typing import Any
 
-from .checker import Checker, join
+from .checker import Bound, Checker, join
 from .schema import SimulationConfig, default
 
 SIMULATION_KEYS = (
@@ -20,6 +20,8 @@ SIMULATION_KEYS = (
     "camera_faults",
     "markers",
     "battery",
+    "wheels",
+    "obstacle_places",
 )
 FIRMWARE = re.compile(r"([0-9]{1,3})(?:\.([0-9]{1,3}))?")
 KNOWN_FIRMWARE = (2, 3)
@@ -29,12 +31,15 @@ CAMERA_FAULT_KINDS = ("drop", "occlude", "duplicate")
 CAMERA_FAULT_KEYS = ("kind", "start", "stop", "marker", "x", "y")
 MIN_SEPARATION = 0.3
 """m: the default distance between randomly placed robots."""
+WHEEL_ERROR = Bound(0.0, 0.2, "ratio", "a ratio: 0.003 is 0.3 %, not 0.3")
+"""σ of a wheel's or an axle track's true size about the nominal one."""
 PLACEMENT_TRIES = 10_000
 """Random draws per robot before a random placement is declared impossible."""
 
 
-def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationConfig:
-    """The emulated world; absent keys keep the :class:`SimulationConfig` defaults."""
+def parse_simulation(c: Checker, data: Any, robot_ids: list[str], obstacles: int = 0) -> SimulationConfig:
+    """The emulated world (``obstacles``: how many the configuration has); absent keys keep the
+    :class:`SimulationConfig` defaults."""
     s = c.mapping(data, "simulation", SIMULATION_KEYS)
     values: dict[str, Any] = {}
     if "seed" in s:
@@ -54,7 +59,30 @@ def parse_simulation(c: Checker, data: Any, robot_ids: list[str]) -> SimulationC
     values["markers"] = {k: c.integer(v, f"simulation.markers.{k}", 0) for k, v in markers.items()}
     battery = c.by_robot(s.get("battery"), "simulation.battery", robot_ids)
     values["battery"] = {k: c.number(v, f"simulation.battery.{k}", positive=True) for k, v in battery.items()}
+    wheels = c.section(s.get("wheels"), "simulation.wheels", ("diameter_error", "track_error"))
+    for key in ("diameter_error", "track_error"):
+        if key in wheels:
+            values[key] = c.bounded(wheels[key], f"simulation.wheels.{key}", WHEEL_ERROR)
+    values["obstacle_places"] = _obstacle_places(c, s.get("obstacle_places"), obstacles)
     return SimulationConfig(**values)
+
+
+def _obstacle_places(c: Checker, data: Any, count: int) -> dict[int, tuple[float, float]]:
+    """Obstacle index → where the emulated world puts it (m), when that is not its configured ``x, y``."""
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        c.fail("simulation.obstacle_places", "a mapping obstacle index → [x, y]", data)
+        return {}
+    places = {}
+    for key, value in data.items():
+        path = f"simulation.obstacle_places.{key}"
+        if isinstance(key, bool) or not isinstance(key, int) or not 0 <= key < count:
+            c.problem(path, f"expected the index of one of the {count} obstacles (0 to {count - 1})")
+            continue
+        x, y = c.point(value, path)
+        places[key] = (x, y)
+    return places
 
 
 def _initial_poses(

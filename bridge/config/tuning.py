@@ -1,6 +1,6 @@
-"""The ``controller``, ``robot_geometry``, ``safety`` and ``watch`` sections: numbers with ranges that catch unit slips.
+"""The ``controller``, ``robot_geometry``, ``safety``, ``watch`` and ``recording`` sections: numbers with ranges.
 
-Every range is documented in docs/configuration.md (a test holds the two together).
+Each range catches a unit slip. Every range is documented in docs/configuration.md (a test holds the two together).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from ..control.params import ControllerParams
 from ..safety import SafetyLimits
 from ..watch import WatchLimits
 from .checker import Bound, Checker, join
+from .schema import RecordingConfig
 
 MILLISECONDS = "seconds, not milliseconds"
 METRES = "metres, not centimetres or millimetres"
@@ -34,6 +35,7 @@ CONTROLLER_BOUNDS: dict[str, Bound] = {
     "parking_distance": Bound(0.01, 10.0, "m", METRES),
     "exit_margin": Bound(0.0001, 1.0, "m", METRES),
     "perception_range": Bound(0.01, 100.0, "m", METRES),
+    "reaction_time": Bound(0.001, 30.0, "s", MILLISECONDS),
 }
 """The accepted range of every numeric controller parameter (SI units)."""
 
@@ -65,6 +67,11 @@ WATCH_BOUNDS: dict[str, Bound] = {
 """The accepted range of every watch limit but the integer ``oscillation_switches``."""
 OSCILLATION_SWITCHES_MAX = 100_000
 """The largest ``watch.oscillation_switches``."""
+
+RECORDING_BOUNDS: dict[str, Bound] = {
+    "camera_rate": Bound(0.0, 60.0, "Hz", "images per second"),
+}
+"""The accepted range of every recording setting (0 Hz: no camera images in the recording)."""
 
 
 def _bounded_values(c: Checker, data: dict[Any, Any], path: str, bounds: dict[str, Bound]) -> dict[str, float]:
@@ -115,3 +122,9 @@ def parse_watch(c: Checker, data: Any) -> WatchLimits:
             d["oscillation_switches"], "watch.oscillation_switches", 1, OSCILLATION_SWITCHES_MAX
         )
     return WatchLimits(**values)
+
+
+def parse_recording(c: Checker, data: Any) -> RecordingConfig:
+    """What the recording carries; absent keys keep the :class:`RecordingConfig` defaults."""
+    d = c.section(data, "recording", [f.name for f in fields(RecordingConfig)])
+    return RecordingConfig(**_bounded_values(c, d, "recording", RECORDING_BOUNDS))

@@ -65,6 +65,7 @@ class AgentOutput(NamedTuple):
         obstacle: key of the circle avoided (``""`` while attracting).
         d: m, distance to the node (NaN when stopped).
         lyapunov: rad², V = ½ θ̃² of eq. (23).
+        cycle: the limit cycle followed while avoiding: the avoided circle's key and centre (m), R_c (m).
     """
 
     v: float
@@ -76,6 +77,7 @@ class AgentOutput(NamedTuple):
     obstacle: str
     d: float
     lyapunov: float
+    cycle: Circle | None = None
 
 
 class _Setpoint(NamedTuple):
@@ -179,10 +181,12 @@ class RobotAgent:
         node_changed = node_id != memory.node
         memory.node = node_id
         node = nodes[node_id]
-        setpoint, command = self._follow(pose, node, obstacles, others, node_changed)
+        setpoint, command, cycle = self._follow(pose, node, obstacles, others, node_changed)
         d = math.hypot(node.x - x, node.y - y)
         mode, obstacle = setpoint.mode, setpoint.obstacle
-        return AgentOutput(command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov)
+        return AgentOutput(
+            command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov, cycle
+        )
 
     def _follow(
         self,
@@ -191,9 +195,10 @@ class RobotAgent:
         obstacles: list[Circle],
         others: list[PerceivedRobot],
         changed: bool,
-    ) -> tuple[_Setpoint, Command]:
+    ) -> tuple[_Setpoint, Command, Circle | None]:
         """Perception, set-point selection and control law toward ``target`` (a node or a parking
-        point; ``changed``: a different one from the last period's)."""
+        point; ``changed``: a different one from the last period's); the limit cycle followed, if
+        avoiding (its circle's key and centre (m), R_c (m))."""
         x, y, theta = pose
         memory = self._memory
         self._static = obstacles
@@ -202,11 +207,14 @@ class RobotAgent:
         try:
             perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
             self._update_avoidance(x, y, target, perception)
+            cycle = None
             if memory.avoidance is not None:
                 setpoint = self._avoidance_setpoint(x, y, theta, target, memory.avoidance, perception)
+                centre = perception.circle(memory.avoidance.key)
+                cycle = Circle(memory.avoidance.key, centre.x, centre.y, memory.avoidance.rc)
             else:
                 setpoint = self._attraction_setpoint(x, y, theta, target)
-            return setpoint, self._command(theta, setpoint, changed)
+            return setpoint, self._command(theta, setpoint, changed), cycle
         finally:
             self.params = self._moving_params
 
@@ -241,10 +249,11 @@ class RobotAgent:
         memory = self._memory
         changed = memory.node is not None or memory.mode == "stopped"
         memory.node = None
-        setpoint, command = self._follow(pose, point, obstacles, others, changed)
+        setpoint, command, cycle = self._follow(pose, point, obstacles, others, changed)
         mode = "park" if setpoint.mode == "attract" else setpoint.mode
         self._memory.mode = mode
-        return AgentOutput(command.v, command.omega, mode, None, math.nan, math.nan, setpoint.obstacle, math.nan, 0.0)
+        nan = math.nan
+        return AgentOutput(command.v, command.omega, mode, None, nan, nan, setpoint.obstacle, nan, 0.0, cycle)
 
     def _stop(self) -> AgentOutput:
         """No node for this robot: forget the node and any manoeuvre, and stand still."""

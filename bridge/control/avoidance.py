@@ -42,13 +42,16 @@ GAP_FLOOR = 0.001
 
 
 class Circle(NamedTuple):
-    """Something round to avoid: a key naming it, centre (m), radius (m), and the rank that breaks
+    """Something round to avoid: a key naming it, centre (m), radius (m), its velocity (m/s) where
+    it is known to move (a tracked or scripted obstacle; 0 for a fixed one), and the rank that breaks
     ties between equally near circles (a robot's priority; 0 for obstacles, which come first)."""
 
     key: str
     x: float
     y: float
     radius: float
+    vx: float = 0.0
+    vy: float = 0.0
     priority: int = 0
 
 
@@ -306,7 +309,7 @@ def enclose(members: list[Circle]) -> Circle:
         shift = new_r - r
         cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
     key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
-    return Circle(key, cx, cy, r, min(c.priority for c in members))
+    return Circle(key, cx, cy, r, priority=min(c.priority for c in members))
 
 
 def select_obstacle(

@@ -116,7 +116,7 @@ def perceive(
             if math.hypot(other.x - x, other.y - y) - params.robot_radius > reach:
                 continue
             radius = other.radius or params.robot_radius
-            body = Circle(f"robot {other.robot_id}", other.x, other.y, radius, other.priority)
+            body = Circle(f"robot {other.robot_id}", other.x, other.y, radius, priority=other.priority)
             (circles if other.priority < priority else guards).append(body)
     bodies = circles + guards
     return Perception(merge_overlapping(circles, params, node), guards, bodies)

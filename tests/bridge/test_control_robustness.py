@@ -146,8 +146,8 @@ def test_equally_near_obstacles_are_chosen_by_rank_then_key_whatever_their_order
     for order in ([a, b], [b, a]):
         chosen = select_obstacle(0.9, 0.0, 2.0, 0.0, order, PERIOD, PARAMS)
         assert chosen is not None and chosen.key == "obstacle 0"
-    nearer = Circle("robot 3", 0.9, 0.14, 0.065, 3)  # bodies about to touch, 2 mm apart in gap
-    higher = Circle("robot 2", 0.9, -0.142, 0.065, 2)
+    nearer = Circle("robot 3", 0.9, 0.14, 0.065, priority=3)  # bodies about to touch, 2 mm apart in gap
+    higher = Circle("robot 2", 0.9, -0.142, 0.065, priority=2)
     for order in ([nearer, higher], [higher, nearer]):
         urgent = hard_override(0.9, 0.0, 2.0, 0.0, order, PARAMS)
         assert urgent is not None and urgent.key == "robot 2"  # the higher priority, then the id
@@ -156,8 +156,8 @@ def test_equally_near_obstacles_are_chosen_by_rank_then_key_whatever_their_order
 def test_a_second_body_about_to_touch_joins_the_override_instead_of_replacing_it():
     """Main dropped the latched body for the other one every period (each in turn the closest of
     the candidates): the avoided body alternated and the robot spun in place."""
-    first = Circle("robot 2", 1.0, 0.14, 0.065, 2)
-    second = Circle("robot 4", 1.0, -0.141, 0.065, 4)
+    first = Circle("robot 2", 1.0, 0.14, 0.065, priority=2)
+    second = Circle("robot 4", 1.0, -0.141, 0.065, priority=4)
     held = hard_override(1.0, 0.0, 2.0, 0.0, [first], PARAMS)
     assert held is not None and held.key == "robot 2" and not held.group
     joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
@@ -323,7 +323,7 @@ def test_a_hard_override_not_escaped_yet_groups_with_the_next_body():
     """Generated crowded_symmetric seed 11: a robot between two higher-priority robots swapped its
     hard override between them every half second for 7 s (stuck 16 s) while the first, no longer
     about to touch, was still latched. Now the second joins the first as a group."""
-    first = Circle("robot 1", 1.0, 0.16, 0.065, 1)  # 3 cm gap: latched, no longer about to touch
-    second = Circle("robot 2", 1.0, -0.14, 0.065, 2)
+    first = Circle("robot 1", 1.0, 0.16, 0.065, priority=1)  # 3 cm gap: latched, no longer about to touch
+    second = Circle("robot 2", 1.0, -0.14, 0.065, priority=2)
     joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
     assert joined is not None and joined.key == "robot 1+robot 2" and joined.group

@@ -87,6 +87,31 @@ def test_virtual_reads_charge_byte_times_to_the_link_clock():
         assert port.link_clock.overrun() == pytest.approx(19 * 10 / 115200 + 0.5)
 
 
+def test_a_virtual_read_that_waits_returns_at_the_first_byte_and_charges_only_its_time():
+    """Byte by byte, as on a wire: a host's deadline checks between two reads see each byte's own time
+    (the fault suite's figures rest on it: an answer whose end comes after a deadline is late)."""
+    byte = 10 / 115200
+    with sim.World(VirtualClock(), name="bytewise"):
+        port = serial.serial_for_url("kh3sim://1?world=bytewise", baudrate=115200, timeout=0.5)
+        port.write(b"B\r")  # answer b"b,3,0\r\n": 7 bytes, the first readable 3 byte times after the write
+        assert port.in_waiting == 0
+        assert port.read(1) == b"b"
+        assert port.link_clock.overrun() == pytest.approx(3 * byte)
+        assert port.in_waiting == 0  # the second byte has not arrived yet
+        assert port.read(6) == b",3,0\r\n"
+        assert port.link_clock.overrun() == pytest.approx(9 * byte)
+
+
+def test_a_virtual_read_whose_timeout_ends_before_the_answer_does_still_gets_its_first_bytes():
+    byte = 10 / 115200
+    with sim.World(VirtualClock(), name="short"):
+        port = serial.serial_for_url(f"kh3sim://1?world=short&processing={byte / 2}", baudrate=115200)
+        port.timeout = 4.0 * byte  # the line end arrives at 2 byte times, answer bytes at 3.5, 4.5, ... 9.5
+        port.write(b"B\r")
+        assert port.read(7) == b"b"  # only the first byte comes before the timeout
+        assert port.link_clock.overrun() == pytest.approx(4.0 * byte)  # charged to the timeout, not the answer's end
+
+
 def test_input_during_processing_is_discarded():
     world = sim.World(VirtualClock())
     robot = world.add_robot("1")

@@ -1,0 +1,297 @@
+"""Agents as processes over Zenoh, in real time (issue 15): a Fig. 6-like triangle of 3 robots.
+
+Each test runs ``bridge.distributed.coordinator.run_mock``, the code path of
+``formation-bridge --agents zenoh --mock --realtime``: one ``formation-agent`` process per robot,
+each on its emulated robot's TCP port, the bridge a Zenoh router on a free local port. The period
+is 50 ms (the paper's 20 ms leaves little room on a busy 2-core machine) and the runs are short:
+the five take about a minute and a half (``-m slow``: the shipped Fig. 6 and Fig. 7 at their own
+20 ms period, with and without faults, about five minutes).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from bridge.config import load_config
+from bridge.distributed import DistributedError
+from bridge.distributed.coordinator import AgentProcesses, Coordinator, publish_stop, run_agents, run_mock
+from bridge.distributed.lab import TcpLab, free_port
+from bridge.runlog import RunLog
+from bridge.scenarios import scenario_path
+from tests.helpers import stop_process
+
+SCENARIO: dict[str, Any] = {
+    "control_period": 0.05,
+    "duration": 14.0,
+    "arena": {"x_min": 0.0, "x_max": 3.2, "y_min": 0.0, "y_max": 2.0},
+    "robots": [{"id": "1", "priority": 1}, {"id": "2", "priority": 2}, {"id": "3", "priority": 3}],
+    "obstacles": [],
+    "formation": {
+        "assignment": "greedy",
+        "nodes": [
+            {"distance": 0.3, "angle": 0.0},
+            {"distance": 0.3, "angle": 1.5707963},
+            {"distance": 0.3, "angle": -1.5707963},
+        ],
+    },
+    "trajectory": {"type": "circle", "center": [1.6, 1.0], "radius": 0.6, "start_angle": -1.5707963, "speed": 0.042},
+    "controller": {"v_max": 0.15, "sigma": 0.10, "k1": 3.0, "mu": 3.0, "robot_radius": 0.065, "delta": 0.04},
+    "pose_source": "sim",
+    "simulation": {
+        "seed": 6,
+        "pose_noise": {"position": 0.002, "heading": 0.0087},
+        "random_initial_poses": {"region": [0.9, 2.3, 0.15, 0.9], "min_separation": 0.35},
+    },
+}
+CONVERGED = 0.03
+"""m: the largest final distance to the node of a converged robot (settled is 2 cm; a lossy run jitters)."""
+
+
+def run(
+    tmp_path: Path, duration: float, on_step: Any = None, scenario: dict[str, Any] = SCENARIO, **distributed: Any
+) -> tuple[dict[str, Any], Path]:
+    path = tmp_path / "triangle.yaml"
+    path.write_text(yaml.safe_dump({**scenario, "distributed": distributed}))
+    config = load_config(path, require_simulation=True)
+    run_log = RunLog(tmp_path / "run.csv")
+    try:
+        summary, _ = run_mock(config, path, run_log, duration, on_step=on_step)
+    finally:
+        run_log.close()
+    return summary, path
+
+
+def converged(summary: dict[str, Any]) -> dict[str, float]:
+    """Robot id → final distance to its node (m), for the robots that did not converge."""
+    return {
+        rid: stats["final_error"]
+        for rid, stats in summary["robots"].items()
+        if stats["final_error"] is None or stats["final_error"] > CONVERGED
+    }
+
+
+def lab(coordinator: Coordinator) -> TcpLab:
+    assert isinstance(coordinator.feed, TcpLab)
+    return coordinator.feed
+
+
+def wheels_stopped(coordinator: Coordinator) -> bool:
+    robots = lab(coordinator).world.robots.values()
+    return all(wheel.setpoint == 0 for robot in robots for wheel in robot.firmware.wheels)
+
+
+def test_the_triangle_converges_and_a_published_stop_halts_every_robot_within_one_period(tmp_path: Path) -> None:
+    latency: list[float] = []
+
+    def stop_from_another_terminal(coordinator: Coordinator, t: float) -> None:
+        if t < 12.0 or latency:
+            return
+        assert not wheels_stopped(coordinator)  # the robots are holding their moving nodes
+        publish_stop(str(tmp_path / "triangle.yaml"), [coordinator.endpoint])
+        published = time.monotonic()
+        while not wheels_stopped(coordinator) and time.monotonic() - published < 1.0:
+            time.sleep(0.002)
+        latency.append(time.monotonic() - published)
+
+    summary, _ = run(tmp_path, 14.0, stop_from_another_terminal)
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}
+    assert summary["end_reason"].startswith("stop published")
+    # the publishing session waits STOP_SETTLE before it publishes; the agents then stop their robots at once
+    assert latency and latency[0] <= SCENARIO["control_period"], f"robots stopped {latency[0] * 1000:.0f} ms after"
+    assert summary["agent_exit_status"] == {"1": 0, "2": 0, "3": 0}
+
+
+def shipped(name: str, **changes: Any) -> dict[str, Any]:
+    return {**yaml.safe_load(scenario_path(name).read_text()), **changes}
+
+
+def test_fig7_converges_around_its_obstacles_with_50_ms_delay_and_10_percent_loss_on_every_message(
+    tmp_path: Path,
+) -> None:
+    fig7 = shipped("fig7_obstacles", control_period=0.05)
+    summary, _ = run(tmp_path, 20.0, scenario=fig7, delay=0.05, loss=0.1, seed=3)
+    assert summary["messages"]["dropped"] > 0
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+    assert min(stats["min_obstacle_clearance"] for stats in summary["robots"].values()) > 0
+
+
+def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoins_as_a_newcomer(tmp_path: Path) -> None:
+    seen: dict[str, Any] = {}
+
+    def crash_and_restart(coordinator: Coordinator, t: float) -> None:
+        agents = coordinator.agents
+        assert agents is not None
+        robot = lab(coordinator).world.robot("3")
+        if "killed" not in seen and t >= 5.0:
+            agents.kill("3")
+            seen["killed"] = t
+        elif "killed" in seen and "still" not in seen and t >= seen["killed"] + 1.0:
+            seen["still"] = (robot.pose.x, robot.pose.y)
+        elif "still" in seen and "restarted" not in seen and t >= seen["killed"] + 2.5:
+            seen["moved_while_dead"] = math.dist(seen["still"], (robot.pose.x, robot.pose.y))
+            agents.start("3")
+            seen["restarted"] = t
+
+    summary, _ = run(tmp_path, 16.0, crash_and_restart)
+    events = [(e["robot"], e["event"]) for e in summary["events"]]
+    assert any(rid == "3" and what.startswith("agent out") for rid, what in events), events
+    assert ("3", "agent back; rejoining with priority 4") in events, events
+    assert seen["moved_while_dead"] < 0.005  # its motors stopped when its agent's connection went away
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+
+
+def test_a_partitioned_agent_stops_its_robot_and_rejoins_as_a_newcomer_when_the_network_heals(tmp_path: Path) -> None:
+    wheels: dict[float, bool] = {}
+
+    def look(coordinator: Coordinator, t: float) -> None:
+        robot = lab(coordinator).world.robot("2")
+        if 5.9 <= t <= 6.5:
+            wheels[t] = all(wheel.setpoint == 0 for wheel in robot.firmware.wheels)
+
+    summary, _ = run(tmp_path, 15.0, look, partitions={"2": [5.0, 7.0]})
+    events = [(e["robot"], e["event"]) for e in summary["events"]]
+    assert any(rid == "2" and what.startswith("agent out") for rid, what in events), events
+    assert ("2", "agent back; rejoining with priority 4") in events, events
+    assert wheels and all(wheels.values())  # stopped: its structure went stale
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+
+
+def test_an_agent_that_cannot_open_its_link_ends_the_start_at_once_naming_it(tmp_path: Path) -> None:
+    path = tmp_path / "triangle.yaml"
+    path.write_text(yaml.safe_dump(SCENARIO))
+    config = load_config(path, require_simulation=True)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    agents = AgentProcesses(path, {"1": f"socket://127.0.0.1:{free_port()}"}, endpoint)
+    with TcpLab(config) as feed, pytest.raises(DistributedError, match="robot 1's exited with status 1"):
+        run_agents(config, feed, RunLog(None), 1.0, endpoint=endpoint, agents=agents)
+
+
+@pytest.mark.slow
+def test_the_triangle_converges_with_50_ms_delay_and_10_percent_loss_on_every_message(tmp_path: Path) -> None:
+    summary, _ = run(tmp_path, 14.0, delay=0.05, loss=0.1, seed=3)
+    assert summary["messages"]["dropped"] > 0
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["fig6_triangle_to_diamond", "fig7_obstacles"])
+# 50 ms of delay is 2.5 periods of 20 ms: claims must be allowed 8 periods (160 ms) or one lost claim puts
+# a robot out for the others (README, "Agents on several hosts")
+@pytest.mark.parametrize("faults", [{}, {"delay": 0.05, "loss": 0.1, "claim_max_age": 8}], ids=["clean", "delay-loss"])
+def test_the_shipped_figures_at_their_own_period(tmp_path: Path, name: str, faults: dict[str, float]) -> None:
+    scenario = shipped(name)
+    summary, _ = run(tmp_path, scenario["duration"], scenario=scenario, **faults)
+    assert summary["collisions"]["total"] == 0
+    assert converged(summary) == {}, summary["events"]
+    assert summary["ok"], summary["verdict"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("poses", ["camera", "odometry"])
+def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_verdict(
+    tmp_path: Path, poses: str
+) -> None:
+    """``formation-bridge --config lab.yaml --rehearse --agents zenoh``: robots on ptys, poses from the
+    rehearsal's camera through the tracker published by the bridge, or from each robot's encoders
+    published by its agent."""
+    from bridge.cli import main
+    from hil.labs import camera_table, table
+
+    lab = camera_table(control_period=0.05, duration=8.0) if poses == "camera" else table(pose_source="odometry")
+    lab.update(control_period=0.05, duration=8.0)
+    lab["trajectory"] = {**lab["trajectory"], "speed": 0.0}
+    lab["robots"][2]["initial_pose"] = [0.6, 0.6, 0.0]
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(lab, sort_keys=False))
+    assert main(["--config", str(path), "--rehearse", "--agents", "zenoh", "--out", str(tmp_path / "run")]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["agents"] == "zenoh" and summary["ok"], summary["verdict"]
+
+
+@pytest.mark.slow
+def test_agents_started_by_hand_as_on_other_hosts_join_the_bridge_on_the_robots_path(tmp_path: Path) -> None:
+    """``formation-bridge --config lab.yaml --agents zenoh`` prints each robot's agent command; agents
+    started from those commands (here on this host, on the rehearsal's ptys) run the formation."""
+    import subprocess
+    import sys
+
+    from bridge.rehearsal import RehearsalProcess
+    from hil.labs import camera_table
+
+    lab = camera_table(control_period=0.05, duration=8.0)
+    lab["trajectory"] = {**lab["trajectory"], "speed": 0.0}
+    lab["robots"][2]["initial_pose"] = [0.6, 0.6, 0.0]
+    rehearsal_file = tmp_path / "rehearsal.yaml"
+    rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
+    with RehearsalProcess(rehearsal_file) as rehearsal:
+        for robot in lab["robots"]:
+            robot["port"] = rehearsal.ports[robot["id"]]
+        lab["camera"].update(source=rehearsal.camera_url, calibration=rehearsal.calibration)
+        lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60}
+        path = tmp_path / "lab.yaml"
+        path.write_text(yaml.safe_dump(lab, sort_keys=False))
+        command = [
+            sys.executable,
+            "-m",
+            "bridge",
+            "--config",
+            str(path),
+            "--agents",
+            "zenoh",
+            "--out",
+            str(tmp_path / "r"),
+        ]
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}  # this very product
+        bridge = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
+        assert bridge.stdout is not None
+        agents: list[subprocess.Popen[str]] = []
+        try:
+            for line in bridge.stdout:
+                words = line.split()
+                if words[:1] == ["formation-agent"]:  # what a person copies to the robot's host
+                    agent = [sys.executable, "-m", "bridge.distributed.cli", *words[1:]]
+                    agents.append(subprocess.Popen(agent, cwd=tmp_path, env=env, text=True))
+                if len(agents) == 3:
+                    break
+            assert bridge.wait(timeout=60) == 0
+            assert [agent.wait(timeout=10) for agent in agents] == [0, 0, 0]
+        finally:
+            for process in [bridge, *agents]:
+                stop_process(process)
+            bridge.stdout.close()
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["ok"], summary["verdict"]
+
+
+def test_the_command_line_run_with_agents_leaves_one_run_folder_with_its_recording(tmp_path: Path) -> None:
+    """``formation-bridge --mock --realtime --agents zenoh``: the log, the summary and run.mcap come out of
+    the bridge as one run, the recording ending with the run's verdict."""
+    from mcap.reader import make_reader
+
+    from bridge.cli import main
+
+    path = tmp_path / "triangle.yaml"
+    path.write_text(yaml.safe_dump(SCENARIO))
+    run = tmp_path / "run"
+    code = main(
+        ["--mock", "--realtime", "--agents", "zenoh", "--scenario", str(path), "--duration", "3", "--out", str(run)]
+    )
+    assert code in (0, 1)  # 3 s: the verdict may say a robot is not on its node yet
+    assert {"run.csv", "summary.json", "config.yaml", "run.mcap"} <= {p.name for p in run.iterdir()}
+    with (run / "run.mcap").open("rb") as handle:
+        messages = [(channel.topic, message.data) for _, channel, message in make_reader(handle).iter_messages()]
+    assert sum(topic == "/arena" for topic, _ in messages) > 10
+    assert any(topic == "/events" and b"run ended" in data for topic, data in messages)
