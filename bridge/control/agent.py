@@ -14,6 +14,7 @@ change, phase change, node change), where θ_S jumps (docs/controller.md §5.2).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -22,13 +23,31 @@ from khepera.units import DEFAULT_GEOMETRY, Geometry
 
 from .assignment import Claim, OptimalAssigner, greedy_assignment, sorted_distances
 from .attraction import attraction_setpoint
-from .avoidance import Avoidance, Circle, avoidance_setpoint, hard_override, relatch, select_obstacle
+from .avoidance import (
+    Avoidance,
+    Circle,
+    avoidance_setpoint,
+    hard_override,
+    hold_sense,
+    hold_speed,
+    node_unreachable,
+    obstacle_frame,
+    orbit_blocked,
+    relatch,
+    select_obstacle,
+)
 from .control_law import Command, control
 from .formation import TargetState
 from .params import ControllerParams
+from .parking import parking_point, unassigned_rank
 from .perception import PerceivedRobot, Perception, perceive
 
 __all__ = ["AgentOutput", "PerceivedRobot", "RobotAgent"]
+
+STILL_SPEED = 1e-9
+"""m/s: a node slower than this stands still."""
+ATTRACTING = ("attract", "park")
+"""Modes of the attraction controller (toward a node, toward a parking point)."""
 
 
 class AgentOutput(NamedTuple):
@@ -37,9 +56,11 @@ class AgentOutput(NamedTuple):
     Attributes:
         v: m/s, the linear speed command.
         omega: rad/s, the turn rate command.
-        mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"`` or ``"stopped"`` (no node).
-        node: the node followed (None when stopped).
-        node_x: m, the node's position (NaN when stopped).
+        mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"``, ``"avoid-hold"`` (orbiting an
+            obstacle its node is inside), ``"park"`` (no node: toward its parking point) or
+            ``"stopped"`` (no node, parking off).
+        node: the node followed (None when stopped or parking).
+        node_x: m, the node's position (NaN when stopped or parking).
         node_y: m.
         obstacle: key of the circle avoided (``""`` while attracting).
         d: m, distance to the node (NaN when stopped).
@@ -124,6 +145,11 @@ class RobotAgent:
         self.assignment = assignment
         self._optimal = OptimalAssigner()
         self._memory = _Memory()
+        self._moving_params = params
+        margin = min(params.unreachable_margin, params.target_margin)
+        self._still_params = dataclasses.replace(params, unreachable_margin=margin)
+        self._static: list[Circle] = []
+        """The static obstacles of the current step."""
         self.switches = 0
         """Number of controller switches (attraction ↔ avoidance) so far."""
 
@@ -146,38 +172,88 @@ class RobotAgent:
         ``obstacles`` the static circles; ``others`` the other robots; ``claims`` every agent's
         claim of this period, this one's included.
         """
-        x, y, theta = pose
-        node_id = self._assigned_node(claims, nodes)
-        if node_id is None:
-            return self._stop()
+        x, y, _ = pose
+        assignment = self._assignment(claims)
+        node_id = assignment.get(self.robot_id)
+        if node_id is None or node_id not in nodes:
+            return self._park(pose, nodes, obstacles, others, claims, assignment)
         memory = self._memory
         node_changed = node_id != memory.node
         memory.node = node_id
         node = nodes[node_id]
-        perception = perceive(x, y, self.priority, (node.x, node.y), obstacles, others, self.params)
-        self._update_avoidance(x, y, node, perception)
-        cycle = None
-        if memory.avoidance is not None:
-            setpoint = self._avoidance_setpoint(x, y, theta, node, memory.avoidance, perception)
-            centre = perception.circle(memory.avoidance.key)
-            cycle = Circle(memory.avoidance.key, centre.x, centre.y, memory.avoidance.rc)
-        else:
-            setpoint = self._attraction_setpoint(x, y, theta, node)
-        command = self._command(theta, setpoint, node_changed)
+        setpoint, command, cycle = self._follow(pose, node, obstacles, others, node_changed)
         d = math.hypot(node.x - x, node.y - y)
         mode, obstacle = setpoint.mode, setpoint.obstacle
         return AgentOutput(
             command.v, command.omega, mode, node_id, node.x, node.y, obstacle, d, command.lyapunov, cycle
         )
 
-    def _assigned_node(self, claims: list[Claim], nodes: dict[int, TargetState]) -> int | None:
-        """The node this robot follows this period (Algorithm 1 or the optimum), None if none is active."""
+    def _follow(
+        self,
+        pose: tuple[float, float, float],
+        target: TargetState,
+        obstacles: list[Circle],
+        others: list[PerceivedRobot],
+        changed: bool,
+    ) -> tuple[_Setpoint, Command, Circle | None]:
+        """Perception, set-point selection and control law toward ``target`` (a node or a parking
+        point; ``changed``: a different one from the last period's); the limit cycle followed, if
+        avoiding (its circle's key and centre (m), R_c (m))."""
+        x, y, theta = pose
+        memory = self._memory
+        self._static = obstacles
+        # a node that stands still is unreachable only within target_margin (docs/controller.md §13.2)
+        self.params = self._still_params if target.v <= STILL_SPEED else self._moving_params
+        try:
+            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
+            self._update_avoidance(x, y, target, perception)
+            cycle = None
+            if memory.avoidance is not None:
+                setpoint = self._avoidance_setpoint(x, y, theta, target, memory.avoidance, perception)
+                centre = perception.circle(memory.avoidance.key)
+                cycle = Circle(memory.avoidance.key, centre.x, centre.y, memory.avoidance.rc)
+            else:
+                setpoint = self._attraction_setpoint(x, y, theta, target)
+            return setpoint, self._command(theta, setpoint, changed), cycle
+        finally:
+            self.params = self._moving_params
+
+    def _assignment(self, claims: list[Claim]) -> dict[str, int | None]:
+        """Robot id → node (Algorithm 1 or the optimum); the greedy pass stops at this robot unless
+        parking is on (then the robots without a node are all needed, for their ranks)."""
         if self.assignment == "greedy":
-            assignment = greedy_assignment(claims, self.params.hysteresis, until=self.robot_id)
-        else:
-            assignment = self._optimal.assign(claims)
-        node_id = assignment.get(self.robot_id)
-        return node_id if node_id is not None and node_id in nodes else None
+            until = None if self.params.parking else self.robot_id
+            return greedy_assignment(claims, self.params.hysteresis, until=until, tie=self.params.tie_tolerance)
+        return self._optimal.assign(claims)
+
+    def _park(
+        self,
+        pose: tuple[float, float, float],
+        nodes: dict[int, TargetState],
+        obstacles: list[Circle],
+        others: list[PerceivedRobot],
+        claims: list[Claim],
+        assignment: dict[str, int | None],
+    ) -> AgentOutput:
+        """No node for this robot: wait at its parking point behind the structure (:mod:`.parking`),
+        or stop where it is when parking is off or there is no node at all."""
+        if not self.params.parking or not nodes:
+            return self._stop()
+        priorities = {claim.robot_id: claim.priority for claim in claims}
+        unassigned = {rid: (node if node in nodes else None) for rid, node in assignment.items()}
+        unassigned.setdefault(self.robot_id, None)
+        priorities.setdefault(self.robot_id, self.priority)
+        point = parking_point(nodes, unassigned_rank(unassigned, priorities, self.robot_id), self.params)
+        if point is None:
+            return self._stop()
+        memory = self._memory
+        changed = memory.node is not None or memory.mode == "stopped"
+        memory.node = None
+        setpoint, command, cycle = self._follow(pose, point, obstacles, others, changed)
+        mode = "park" if setpoint.mode == "attract" else setpoint.mode
+        self._memory.mode = mode
+        nan = math.nan
+        return AgentOutput(command.v, command.omega, mode, None, nan, nan, setpoint.obstacle, nan, 0.0, cycle)
 
     def _stop(self) -> AgentOutput:
         """No node for this robot: forget the node and any manoeuvre, and stand still."""
@@ -197,11 +273,29 @@ class RobotAgent:
         if memory.avoidance is not None:
             memory.avoidance = self._follow_latched(x, y, node, memory.avoidance, perception)
         if memory.avoidance is None:
-            memory.avoidance = select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
-        latched = memory.avoidance.key if memory.avoidance is not None else None
-        urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(latched), params)
+            memory.avoidance = self._started(
+                x, y, node, perception, select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
+            )
+        latched = memory.avoidance
+        if latched is None:
+            urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(None), params)
+        else:
+            candidates = perception.override_candidates(latched.key, group=latched.group)
+            held = perception.latched(latched) if latched.hard else None
+            urgent = hard_override(x, y, node.x, node.y, candidates, params, latched=held)
         if urgent is not None:
-            memory.avoidance = urgent
+            memory.avoidance = self._started(x, y, node, perception, urgent)
+
+    def _started(
+        self, x: float, y: float, node: TargetState, perception: Perception, state: Avoidance | None
+    ) -> Avoidance | None:
+        """A manoeuvre ``state`` that starts now, its sense the shorter way to the node's exit point
+        when the node is unreachable inside the avoided circle (docs/controller.md §13.2)."""
+        if state is not None and not state.group:
+            circle = perception.circle(state.key)
+            if node_unreachable(circle, node.x, node.y, self.params):
+                state.sense = hold_sense(x, y, circle, node, self.params)
+        return state
 
     def _follow_latched(
         self, x: float, y: float, node: TargetState, state: Avoidance, perception: Perception
@@ -211,11 +305,29 @@ class RobotAgent:
         circle = perception.latched(state)
         if circle is None:
             return None
+        if state.group:
+            return state if self._near_group(x, y, state.key, perception) else None
         if circle.key != state.key:
             relatch(state, circle, x, y, node.x, node.y, self.params)
+        if node_unreachable(circle, node.x, node.y, self.params):
+            return state  # held until the node comes out (docs/controller.md §13.2)
+        if state.phase == "hold" and obstacle_frame(x, y, node.x, node.y, circle.x, circle.y)[0] > 0:
+            return None  # the node came out, on the robot's side: no repulsive spiral away from it
         if math.hypot(x - circle.x, y - circle.y) > state.influence + self.params.exit_margin:
             return None
         return state
+
+    def _near_group(self, x: float, y: float, key: str, perception: Perception) -> bool:
+        """Whether the robot at (``x``, ``y``) (m) is still within R_I + exit_margin of a body of the
+        hard-override group ``key``: the group is left as soon as it is out of every member's
+        influence (its enclosing circle grows as the members move apart)."""
+        members = set(key.split("+"))
+        reach = self.params.exit_margin
+        return any(
+            math.hypot(x - c.x, y - c.y) <= self.params.influence_radius(c.radius) + reach
+            for c in perception.bodies
+            if c.key in members
+        )
 
     def _avoidance_setpoint(
         self, x: float, y: float, theta: float, node: TargetState, state: Avoidance, perception: Perception
@@ -224,11 +336,21 @@ class RobotAgent:
         memory, params = self._memory, self.params
         memory.on_node = False
         circle = perception.circle(state.key)
-        setpoint = avoidance_setpoint(state, x, y, theta, memory.v, circle, node.x, node.y, self.period, params)
+        members = perception.members(state.key) if state.group else None
+        setpoint = avoidance_setpoint(
+            state, x, y, theta, memory.v, circle, node.x, node.y, self.period, params, members
+        )
         d_s = setpoint.d_s
         # eq. (20a) with d_S = |p - c| (docs/controller.md §3.6), kept as sigma**2: for some sigma it
         # differs in the last bit from linear_speed's sigma * sigma
         v = params.v_max - (params.v_max - node.v) * math.exp(-(d_s * d_s) / (params.sigma**2))
+        if state.phase == "hold":
+            held = set(state.key.split("+"))
+            others = [c for c in self._static if c.key not in held]  # robots move on: not a blocked passage
+            if not state.reversed and orbit_blocked(state, x, y, circle, others, params):
+                # a narrow passage ahead: round the other way, once (docs/controller.md §13.2)
+                state.sense, state.reversed, state.detour = -state.sense, True, True
+            v = hold_speed(state, x, y, circle, node, params, others)
         mode = f"avoid-{state.phase}"
         return _Setpoint(setpoint.theta_s, setpoint.omega_s, v, 0.0, mode, state.key, setpoint.phase_changed)
 
@@ -279,6 +401,6 @@ class RobotAgent:
     def _note_mode(self, mode: str) -> None:
         """Remember ``mode``, counting a controller switch (attraction ↔ avoidance; not to or from stopped)."""
         old, new = self._memory.mode, mode
-        if old != "stopped" and new != "stopped" and (old == "attract") != (new == "attract"):
+        if old != "stopped" and new != "stopped" and (old in ATTRACTING) != (new in ATTRACTING):
             self.switches += 1
         self._memory.mode = mode

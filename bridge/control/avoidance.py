@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from .formation import TargetState
 from .params import ControllerParams
 
 CLOCKWISE = 1
@@ -34,11 +35,16 @@ COUNTER_CLOCKWISE = -1
 SHRINK_EPSILON = 0.02
 """m: how far inside the node a shrunken influence circle ends: the convergence tolerance, so a
 robot tracking its node within it (pose noise, lag) never drops into avoidance of that circle."""
+HOLD_LOOKAHEAD = 0.03
+"""m of the hold orbit ahead checked for another body (:func:`hold_speed`)."""
+GAP_FLOOR = 0.001
+"""m: body gaps below this weigh as this in :func:`escape_heading` (touching bodies stay finite)."""
 
 
 class Circle(NamedTuple):
-    """Something round to avoid: a key naming it, centre (m), radius (m), and its velocity (m/s) where
-    it is known to move (a tracked or scripted obstacle; 0 for a fixed one)."""
+    """Something round to avoid: a key naming it, centre (m), radius (m), its velocity (m/s) where
+    it is known to move (a tracked or scripted obstacle; 0 for a fixed one), and the rank that breaks
+    ties between equally near circles (a robot's priority; 0 for obstacles, which come first)."""
 
     key: str
     x: float
@@ -46,6 +52,7 @@ class Circle(NamedTuple):
     radius: float
     vx: float = 0.0
     vy: float = 0.0
+    priority: int = 0
 
 
 @dataclass
@@ -58,8 +65,14 @@ class Avoidance:
             latched at activation.
         influence: m, R_I of the latched circle (shrunk if the node lies inside it).
         rc: m, R_c, the radius of the limit cycle now.
-        phase: ``"attractive"`` (R_c = R_I - ξ) or ``"repulsive"`` (R_c grows by ξ per period).
+        phase: ``"attractive"`` (R_c = R_I - ξ), ``"repulsive"`` (R_c grows by ξ per period) or
+            ``"hold"`` (R_c = R_I while the node is unreachable inside the circle).
         hard: started by the hard override: latched on one body, not on the cluster it may belong to.
+        group: a hard override on several bodies at once (their keys joined with ``+``), followed
+            as the circle enclosing those of them in sight (docs/controller.md §13.3).
+        reversed: the hold turned round once already, its orbit blocked by another body (§13.2).
+        detour: going the long way round to the exit point since it turned round; ends once the
+            robot is behind the exit point again the short way.
     """
 
     key: str
@@ -68,6 +81,9 @@ class Avoidance:
     rc: float
     phase: str = "attractive"
     hard: bool = False
+    group: bool = False
+    reversed: bool = False
+    detour: bool = False
 
 
 class AvoidanceSetpoint(NamedTuple):
@@ -90,13 +106,101 @@ def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: fl
     return rx * ux + ry * uy, ux * ry - uy * rx
 
 
+def node_unreachable(circle: Circle, tx: float, ty: float, params: ControllerParams) -> bool:
+    """Whether the node (tx, ty) (m) lies within R_O + R_r + ``unreachable_margin`` of ``circle``'s
+    centre: no robot body fits there, and no shrunken influence circle can leave it outside
+    (docs/controller.md §13.2)."""
+    reach = circle.radius + params.robot_radius + params.unreachable_margin
+    return math.hypot(tx - circle.x, ty - circle.y) < reach
+
+
 def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerParams) -> float:
-    """R_I (m) of ``circle``, shrunk when the node (tx, ty) (m) lies inside it (docs/controller.md §2.5)."""
+    """R_I (m) of ``circle``, shrunk when the node (tx, ty) (m) lies inside it (docs/controller.md §2.5),
+    but not for a node it makes unreachable (:func:`node_unreachable`): the robot holds the full R_I."""
     full = params.influence_radius(circle.radius)
     node_distance = math.hypot(tx - circle.x, ty - circle.y)
-    if node_distance < full:
+    if node_distance < full and not node_unreachable(circle, tx, ty, params):
         return max(circle.radius + params.robot_radius + params.target_margin, node_distance - SHRINK_EPSILON)
     return full
+
+
+def exit_point(circle: Circle, node: TargetState, params: ControllerParams) -> tuple[float, float]:
+    """Where (m) the node, moving on along its heading, leaves the disc of radius R_O + R_r +
+    ``unreachable_margin`` around ``circle`` (the node itself when it is outside the disc); for a
+    node that stands still, the point of that disc's edge nearest to it (it may stay there)."""
+    reach = circle.radius + params.robot_radius + params.unreachable_margin
+    wx, wy = node.x - circle.x, node.y - circle.y
+    if node.v <= 1e-9:
+        norm = math.hypot(wx, wy)
+        ux, uy = (wx / norm, wy / norm) if norm > 1e-9 else (math.cos(node.theta), math.sin(node.theta))
+        return circle.x + reach * ux, circle.y + reach * uy
+    ux, uy = math.cos(node.theta), math.sin(node.theta)
+    along = wx * ux + wy * uy
+    t = -along + math.sqrt(max(0.0, along * along - (wx * wx + wy * wy) + reach * reach))
+    return node.x + t * ux, node.y + t * uy
+
+
+def hold_lag(sense: int, px: float, py: float, circle: Circle, node: TargetState, params: ControllerParams) -> float:
+    """rad: how far the robot at (px, py) (m) is behind the node's exit point (:func:`exit_point`)
+    around ``circle`` in the sense ``sense``, in (-π, π] (≤ 0: level with it or past it)."""
+    ex, ey = exit_point(circle, node, params)
+    robot_angle = math.atan2(py - circle.y, px - circle.x)
+    exit_angle = math.atan2(ey - circle.y, ex - circle.x)
+    return math.remainder(sense * (robot_angle - exit_angle), math.tau)
+
+
+def hold_sense(px: float, py: float, circle: Circle, node: TargetState, params: ControllerParams) -> int:
+    """The sense of rotation (m of eqs. 17-18) by which the robot at (px, py) (m) reaches the
+    node's exit point around ``circle`` the shorter way."""
+    return CLOCKWISE if hold_lag(CLOCKWISE, px, py, circle, node, params) >= 0 else COUNTER_CLOCKWISE
+
+
+def orbit_blocked(
+    state: Avoidance, px: float, py: float, circle: Circle, others: list[Circle], params: ControllerParams
+) -> bool:
+    """Whether :data:`HOLD_LOOKAHEAD` further along the hold orbit the robot at (px, py) (m) would be
+    about to touch one of ``others``, nearer to it than now."""
+    angle = math.atan2(py - circle.y, px - circle.x) - state.sense * HOLD_LOOKAHEAD / state.rc
+    ax, ay = circle.x + state.rc * math.cos(angle), circle.y + state.rc * math.sin(angle)
+    return any(
+        about_to_touch(ax, ay, c, params) and math.hypot(ax - c.x, ay - c.y) < math.hypot(px - c.x, py - c.y)
+        for c in others
+    )
+
+
+def hold_speed(
+    state: Avoidance,
+    px: float,
+    py: float,
+    circle: Circle,
+    node: TargetState,
+    params: ControllerParams,
+    others: list[Circle] = (),  # type: ignore[assignment]
+) -> float:
+    """m/s: the speed on the hold orbit (docs/controller.md §13.2), toward the node's exit point.
+
+    The robot at (px, py) (m) goes around the orbit, in its latched sense, to the point in the
+    direction of where its node will come out of the obstacle (:func:`exit_point`): behind it,
+    at eq. (20a)'s speed for the arc length to it; level with it or past it, it waits (v = 0,
+    still turning onto the orbit's heading), so it is next to its node when the node comes out,
+    instead of circling the obstacle. Within the hard override's distance of the body (a robot's
+    body can come at it) it goes at eq. (20a)'s speed, onto the orbit, whatever its lag. It also
+    waits where the orbit ahead runs into another of ``others`` (:func:`orbit_blocked`; the agent
+    turns the hold round once first).
+    """
+    d = math.hypot(px - circle.x, py - circle.y)
+    if about_to_touch(px, py, circle, params):  # the body came at the robot (a robot's does): get out
+        return params.v_max - (params.v_max - node.v) * math.exp(-(d * d) / (params.sigma**2))
+    lag = hold_lag(state.sense, px, py, circle, node, params)
+    if state.detour:  # turned round: the exit point lies the long way round until it is ahead again
+        if lag > 0:
+            state.detour = False
+        else:
+            lag += math.tau
+    if lag <= 0 or orbit_blocked(state, px, py, circle, others, params):
+        return 0.0
+    arc = lag * state.rc
+    return params.v_max - (params.v_max - node.v) * math.exp(-(arc * arc) / (params.sigma**2))
 
 
 def relatch(
@@ -115,30 +219,97 @@ def relatch(
     state.rc = max(state.rc, here)
 
 
-def hard_override(
-    px: float, py: float, tx: float, ty: float, circles: list[Circle], params: ControllerParams
-) -> Avoidance | None:
-    """The closest circle whose body the robot at (px, py) is about to touch (d < R_O + R_r + Δ/2), or None.
+def about_to_touch(px: float, py: float, circle: Circle, params: ControllerParams) -> bool:
+    """Whether the robot at (px, py) (m) is within R_O + R_r + Δ/2 of ``circle``'s centre (the hard override)."""
+    return math.hypot(px - circle.x, py - circle.y) < circle.radius + params.robot_radius + params.delta / 2
 
-    Checked every period, also during another avoidance: the latched obstacle is
-    dropped for one that is about to be hit (docs/controller.md §2.5). Starts
-    repulsive with R_c = d + Δ rather than R_c = d: an orbit at the current
-    distance does not open the gap when the other body is a robot coming closer,
-    so the orbit is set outside it and the field points ~50° outwards. The sense
-    comes from y_O toward the node (tx, ty). Positions in m.
+
+def hard_override(
+    px: float,
+    py: float,
+    tx: float,
+    ty: float,
+    circles: list[Circle],
+    params: ControllerParams,
+    *,
+    latched: Circle | None = None,
+) -> Avoidance | None:
+    """The manoeuvre away from the closest of ``circles`` the robot at (px, py) is about to touch
+    (:func:`about_to_touch`), or None.
+
+    Checked every period, also during another avoidance: the latched obstacle is dropped for one
+    that is about to be hit (docs/controller.md §2.5). Bodies whose gaps differ by less than
+    ``tie_tolerance`` are equally near: the one of better rank, then smaller key, wins. When the
+    robot is in a hard override already (its circle ``latched``, not escaped yet), the new
+    manoeuvre avoids both, as the circle enclosing them (key ``a+b``): a robot boxed in by two
+    neighbours then does not flip from one to the other (docs/controller.md §13.3).
+    Starts repulsive with R_c = d + Δ rather than R_c = d: an orbit at the current distance does
+    not open the gap when the other body is a robot coming closer, so the orbit is set outside it
+    and the field points ~50° outwards. The sense comes from y_O toward the node (tx, ty). Positions in m.
     """
-    best: tuple[float, Avoidance] | None = None
-    for circle in circles:
-        d = math.hypot(px - circle.x, py - circle.y)
-        if d >= circle.radius + params.robot_radius + params.delta / 2:
+    close = [(math.hypot(px - c.x, py - c.y) - c.radius, c) for c in circles if about_to_touch(px, py, c, params)]
+    if not close:
+        return None
+    nearest = min(gap for gap, _ in close)
+    circle = min((c for gap, c in close if gap <= nearest + params.tie_tolerance), key=lambda c: (c.priority, c.key))
+    group = latched is not None
+    if latched is not None and group:
+        circle = enclose([latched, circle])
+    d = math.hypot(px - circle.x, py - circle.y)
+    _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+    sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
+    r_i = max(influence_radius(circle, tx, ty, params), d + params.delta)
+    return Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True, group=group)
+
+
+def escape_heading(px: float, py: float, members: list[Circle], theta: float) -> float:
+    """rad: the way out for a robot at (px, py) (m), heading ``theta`` (rad), boxed in by ``members``.
+
+    Away from each body, weighted by 1 / gap (the nearest counts most): e = Σ u_i / g_i. Where the
+    bodies are on opposite sides (a gap between two of them) e is short against Σ 1 / g_i and
+    points across the gap; the way out is then along the gap, to the side of the line through the
+    two nearest bodies the robot is on (its heading's side when on the line):
+    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i.
+    """
+    weighted = []
+    for c in members:
+        dx, dy = px - c.x, py - c.y
+        d = math.hypot(dx, dy) or 1e-12
+        gap = max(GAP_FLOOR, d - c.radius)
+        weighted.append((gap, dx / d / gap, dy / d / gap, c))
+    ex, ey = sum(w[1] for w in weighted), sum(w[2] for w in weighted)
+    total = sum(1.0 / w[0] for w in weighted)
+    norm = math.hypot(ex, ey)
+    share = min(1.0, norm / total) if total > 0 else 1.0
+    if len(weighted) < 2 or share > 1 - 1e-9:
+        return math.atan2(ey, ex)
+    a, b = (w[3] for w in sorted(weighted, key=lambda w: w[0])[:2])
+    lx, ly = b.x - a.x, b.y - a.y
+    nx, ny = -ly, lx
+    side = nx * (px - a.x) + ny * (py - a.y)
+    if abs(side) < 1e-9:
+        side = nx * math.cos(theta) + ny * math.sin(theta)
+    if side < 0:
+        nx, ny = -nx, -ny
+    n_norm = math.hypot(nx, ny) or 1.0
+    ux, uy = (ex / norm, ey / norm) if norm > 0 else (0.0, 0.0)
+    return math.atan2(share * uy + (1 - share) * ny / n_norm, share * ux + (1 - share) * nx / n_norm)
+
+
+def enclose(members: list[Circle]) -> Circle:
+    """The circle enclosing ``members`` (grown from the largest), keyed by their sorted keys joined
+    with ``+``, ranked by the best (smallest) rank among them."""
+    ordered = sorted(members, key=lambda c: (-c.radius, c.priority, c.key))
+    cx, cy, r = ordered[0].x, ordered[0].y, ordered[0].radius
+    for m in ordered[1:]:
+        dist = math.hypot(m.x - cx, m.y - cy)
+        if dist + m.radius <= r:
             continue
-        _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
-        sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        r_i = max(influence_radius(circle, tx, ty, params), d + params.delta)
-        gap = d - circle.radius
-        if best is None or gap < best[0]:
-            best = (gap, Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True))
-    return None if best is None else best[1]
+        new_r = (dist + r + m.radius) / 2.0
+        shift = new_r - r
+        cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+    key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
+    return Circle(key, cx, cy, r, priority=min(c.priority for c in members))
 
 
 def select_obstacle(
@@ -151,19 +322,23 @@ def select_obstacle(
     urgent = hard_override(px, py, tx, ty, obstacles, params)
     if urgent is not None:
         return urgent
-    best: tuple[float, float, Avoidance] | None = None
+    candidates: list[tuple[float, Circle, float]] = []
     for circle in obstacles:
         r_i = influence_radius(circle, tx, ty, params)
         d = math.hypot(px - circle.x, py - circle.y)
-        x_o, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
-        if not (d <= r_i and x_o <= 0):
-            continue  # outside the influence circle, or already past the obstacle
-        sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
-        candidate = Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
-        rank = (d - r_i, d)
-        if best is None or rank < best[:2]:
-            best = (rank[0], rank[1], candidate)
-    return None if best is None else best[2]
+        x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+        if d <= r_i and (x_o <= 0 or node_unreachable(circle, tx, ty, params)):
+            candidates.append((d - r_i, circle, r_i))
+        # else outside the influence circle, or already past the obstacle (and the node is not in it)
+    if not candidates:
+        return None
+    # the closest by d - R_I; those within tie_tolerance of it are equally near: by rank, then key
+    nearest = min(depth for depth, _, _ in candidates)
+    tied = [(c.priority, c.key, c, r_i) for depth, c, r_i in candidates if depth <= nearest + params.tie_tolerance]
+    _, _, circle, r_i = min(tied, key=lambda item: (item[0], item[1]))
+    _, y_o = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
+    sense = CLOCKWISE if y_o >= 0 else COUNTER_CLOCKWISE
+    return Avoidance(circle.key, sense, r_i, r_i - params.xi_rate * period)
 
 
 def avoidance_setpoint(
@@ -177,17 +352,24 @@ def avoidance_setpoint(
     ty: float,
     period: float,
     params: ControllerParams,
+    members: list[Circle] | None = None,
 ) -> AvoidanceSetpoint:
     """Advance the latched manoeuvre ``state`` by one period T_e = ``period`` (s) and return the set-point.
 
     The robot at (px, py) (m) with heading ``theta`` (rad) moves at ``v_robot`` (m/s), avoids
-    ``circle`` and heads for its node (tx, ty) (m).
+    ``circle`` and heads for its node (tx, ty) (m); ``members`` are the bodies of a group
+    (:func:`escape_heading`).
     """
     xi = params.xi_rate * period
     x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
     previous_phase = state.phase
     rc_dot = 0.0
-    if x_o <= 0 and state.phase != "repulsive":
+    if not state.group and node_unreachable(circle, tx, ty, params):
+        state.phase = "hold"  # orbit at R_I until the node comes out (docs/controller.md §13.2)
+        state.influence = max(state.influence, params.influence_radius(circle.radius))
+        state.rc = params.influence_radius(circle.radius)
+    elif x_o <= 0 and state.phase != "repulsive":
+        state.phase = "attractive"
         state.rc = state.influence - xi
     else:
         state.phase = "repulsive"
@@ -197,6 +379,11 @@ def avoidance_setpoint(
             rc_dot = params.xi_rate
         else:
             state.rc = cap
+    d_s = math.hypot(px - circle.x, py - circle.y)
+    if state.group and members:
+        # boxed in by several bodies: straight out, not along a limit cycle, whose turn would lead
+        # into one of them (docs/controller.md §13.3)
+        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, d_s, state.phase != previous_phase)
     m = state.sense
     rc = state.rc
     xb, yb = (px - circle.x) / rc, (py - circle.y) / rc
@@ -211,5 +398,4 @@ def avoidance_setpoint(
     fy_dot = (-m - 2 * params.mu * xb * yb) * xb_dot + (g - 2 * params.mu * yb * yb) * yb_dot
     norm2 = fx * fx + fy * fy
     omega_s = (fx * fy_dot - fy * fx_dot) / norm2 if norm2 > 1e-12 else 0.0
-    d_s = math.hypot(px - circle.x, py - circle.y)
     return AvoidanceSetpoint(theta_s, omega_s, d_s, state.phase != previous_phase)

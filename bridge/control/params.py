@@ -22,6 +22,24 @@ class ControllerParams:
         hysteresis: m, a robot changes node only for one closer by more than this.
         avoid_robots: treat higher-priority robots as moving obstacles (beyond the paper).
         target_margin: m, Δ_min of the shrunken influence circle when a node lies inside one (docs/controller.md §2.5).
+        unreachable_margin: m, a moving node closer than R_O + R_r + unreachable_margin to an
+            obstacle's centre is unreachable: the robot holds the limit cycle at R_I around that
+            obstacle until the node comes out, instead of shrinking the circle onto the obstacle
+            and following the node in (issue 10: a robot safety-stopped 1.5 mm from an obstacle
+            for good). 3 cm: a node moving into the band beyond R_O + R_r + target_margin goes on
+            into the obstacle; a node that stands still is unreachable only within
+            R_O + R_r + target_margin, where the shrunken circle would hold it.
+        tie_tolerance: m, two obstacles whose depths inside their influence circles (d - R_I)
+            differ by less than this are equally near: the one of better rank (obstacles, then
+            robots by priority), then of smaller key, is avoided, so pose noise cannot make the
+            choice flip between two equidistant bodies every period (issue 10: four robots 1.1 cm
+            apart spinning for 50 s); likewise two free nodes in the assignment (the smaller id).
+            Above the 2 mm pose noise of a ceiling camera.
+        parking_distance: m, a robot left without a node waits this far behind the circle holding
+            the structure's nodes, at its own slot (docs/controller.md §13.5), and follows it there,
+            instead of stopping dead where it is, possibly in the structure's path (issue 10:
+            diamond → triangle).
+        parking: whether a robot left without a node parks (``parking_distance``) or stops.
         exit_margin: m, avoidance ends at d > R_I + exit_margin: hysteresis against pose noise, which
             otherwise pushes a robot orbiting at R_I - ξ across R_I and back every few periods.
         perception_range: m, obstacles and robots whose surface is farther than this are ignored
@@ -43,6 +61,10 @@ class ControllerParams:
     hysteresis: float = 0.04
     avoid_robots: bool = True
     target_margin: float = 0.01
+    unreachable_margin: float = 0.03
+    tie_tolerance: float = 0.005
+    parking_distance: float = 0.3
+    parking: bool = True
     exit_margin: float = 0.01
     perception_range: float = 1.0
     reaction_time: float = 2.0

@@ -132,7 +132,8 @@ def test_influence_radius_shrinks_when_the_node_lies_inside():
     assert P.influence_radius(0.05) == pytest.approx(0.155)  # R_I = R_O + R_r + Δ
     assert influence_radius(obstacle, 1.0, 0.0, P) == pytest.approx(0.155)
     assert influence_radius(obstacle, 0.15, 0.0, P) == pytest.approx(0.15 - SHRINK_EPSILON)
-    assert influence_radius(obstacle, 0.0, 0.0, P) == pytest.approx(0.05 + 0.065 + P.target_margin)
+    # a node within R_O + R_r + unreachable_margin is unreachable: no shrink, the robot holds R_I
+    assert influence_radius(obstacle, 0.0, 0.0, P) == pytest.approx(0.155)
 
 
 def test_controller_parameters_must_be_positive_numbers():
@@ -215,7 +216,7 @@ def test_trajectory_pauses_and_stops():
 
 
 def test_a_polyline_runs_leg_by_leg_and_clamps_at_its_ends():
-    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)])
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], corner_radius=0.0)  # the paper's sharp corners
     assert path.length == 2.0
     assert path.at(-1.0) == pytest.approx((0.0, 0.0, 0.0, 0.0))
     assert path.at(0.5) == pytest.approx((0.5, 0.0, 0.0, 0.0))

@@ -65,9 +65,11 @@ def test_an_obstacle_crossing_the_formation_at_2_to_5_cm_s_is_never_touched(spee
 
 
 def test_without_the_swept_circle_the_paper_rule_lets_it_come_within_millimetres():
-    """The paper's static limit cycle around the obstacle's current place: 3 mm at 5 cm/s."""
+    """The paper's static limit cycle around the obstacle's current place: 3 mm at 5 cm/s on the
+    paper's rules, 1.4 cm with the hold and hard-override groups of docs/controller.md §13: under
+    the 2 cm the swept circle keeps."""
     summary = run(crossing(0.05, UP, controller={"reaction_time": 0.001}))
-    assert least_clearance(summary) < 0.01
+    assert least_clearance(summary) < 0.02
 
 
 def test_the_camera_tracks_a_moving_obstacle_and_the_formation_avoids_it(tmp_path):

@@ -1,0 +1,329 @@
+"""The controller's departures from the paper for the failure classes of issue 10, at agent and
+safety level: pure, closed loop on an ideal unicycle (docs/controller.md §13)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+
+from bridge.control.agent import RobotAgent
+from bridge.control.assignment import Claim, greedy_assignment
+from bridge.control.avoidance import (
+    Avoidance,
+    Circle,
+    escape_heading,
+    exit_point,
+    hard_override,
+    node_unreachable,
+    orbit_blocked,
+    select_obstacle,
+)
+from bridge.control.formation import (
+    CORNER_NODE_SPEED,
+    CORNER_RADIUS,
+    Formation,
+    Node,
+    PolylinePath,
+    TargetState,
+    Trajectory,
+)
+from bridge.control.params import ControllerParams
+from bridge.control.parking import parking_point
+from bridge.control.perception import PerceivedRobot
+from bridge.control.pose import Pose
+from bridge.safety import Arena, SafetyLimits, SafetySupervisor
+
+PARAMS = ControllerParams()
+PERIOD = 0.02
+WHEEL_MAX = 0.3
+
+
+def agent(robot_id: str = "1", priority: int = 1) -> RobotAgent:
+    return RobotAgent(robot_id, priority, PARAMS, wheel_max=WHEEL_MAX, period=PERIOD)
+
+
+def claims_for(
+    agents: dict[str, RobotAgent], poses: dict[str, list[float]], nodes: dict[int, TargetState]
+) -> list[Claim]:
+    return [a.claim(poses[rid][0], poses[rid][1], nodes) for rid, a in agents.items()]
+
+
+def move(pose: list[float], v: float, omega: float) -> None:
+    """One period of an ideal unicycle."""
+    pose[0] += v * PERIOD * math.cos(pose[2])
+    pose[1] += v * PERIOD * math.sin(pose[2])
+    pose[2] = math.remainder(pose[2] + omega * PERIOD, math.tau)
+
+
+# --------------------------------------------------------------------------- safety: turn in place
+
+
+def supervisor(obstacles: list[Circle]) -> SafetySupervisor:
+    return SafetySupervisor(SafetyLimits(), Arena(0.0, 3.0, 0.0, 3.0), 0.065, obstacles)
+
+
+def test_a_robot_next_to_an_obstacle_may_turn_in_place_but_not_close_the_gap():
+    obstacle = Circle("obstacle 0", 1.0, 1.0, 0.03)
+    safety = supervisor([obstacle])
+    facing = Pose(1.0 - 0.03 - 0.065 - 0.002, 1.0, 0.0, 0.0)  # 2 mm from it, facing it
+    decision = safety.decide("1", facing, 0.0, 0.1, 2.0, [], PERIOD)
+    assert (decision.v, decision.omega, decision.stopped) == (0.0, 2.0, False)
+    assert "obstacle body" in decision.reason
+    away = Pose(facing.x, facing.y, math.pi, 0.0)
+    assert safety.decide("1", away, 0.0, 0.1, 2.0, [], PERIOD) == (0.1, 2.0, "", False)
+
+
+def test_a_robot_outside_the_arena_may_turn_in_place():
+    safety = supervisor([])
+    out = Pose(0.05, 1.0, math.pi, 0.0)  # its body 1.5 cm over the wall, facing out
+    decision = safety.decide("1", out, 0.0, 0.1, -1.0, [], PERIOD)
+    assert (decision.v, decision.omega, decision.stopped) == (0.0, -1.0, False)
+
+
+def test_a_stale_pose_still_stops_the_robot():
+    decision = supervisor([]).decide("1", Pose(1.0, 1.0, 0.0, -1.0), 0.0, 0.1, 1.0, [], PERIOD)
+    assert decision.stopped and (decision.v, decision.omega) == (0.0, 0.0)
+
+
+# --------------------------------------------------------------------------- a node through an obstacle
+
+
+def follow_through(speed: float, stop_time: float, duration: float) -> tuple[list[float], list[str], list[float]]:
+    """A lone robot on a node that runs along y = 1 m through a 3 cm obstacle at (1, 1) at
+    ``speed`` (m/s) until ``stop_time`` (s): the robot's body gaps (m), modes, and final pose."""
+    obstacle = Circle("obstacle 0", 1.0, 1.0, 0.03)
+    robot = agent()
+    pose = [0.5, 1.0, 0.0]
+    gaps, modes = [], []
+    for k in range(int(duration / PERIOD)):
+        t = k * PERIOD
+        node = TargetState(0.5 + speed * min(t, stop_time), 1.0, 0.0, speed if t < stop_time else 0.0, 0.0)
+        nodes = {0: node}
+        out = robot.step(tuple(pose), nodes, [obstacle], [], claims_for({"1": robot}, {"1": pose}, nodes))
+        modes.append(out.mode)
+        move(pose, out.v, out.omega)
+        gaps.append(math.hypot(pose[0] - 1.0, pose[1] - 1.0) - 0.03 - PARAMS.robot_radius)
+    return gaps, modes, [*pose, node.x, node.y]
+
+
+def switches(modes: list[str]) -> int:
+    return sum(1 for a, b in itertools.pairwise(modes) if a != b)
+
+
+def test_a_node_that_stops_inside_an_obstacle_is_held_at_r_i():
+    """Main shrank the circle onto the obstacle and chattered in and out of avoidance (21 switches
+    in 30 s, ending 2.9 cm from the body in avoid-repulsive); now the robot holds the orbit."""
+    gaps, modes, _ = follow_through(0.04, 12.5, 30.0)  # the node stops on the obstacle's centre
+    assert switches(modes) <= 2
+    assert set(modes[-500:]) == {"avoid-hold"}
+    assert all(abs(gap - PARAMS.delta) < 0.003 for gap in gaps[-250:])  # on R_I = R_O + R_r + delta
+
+
+def test_a_node_passing_through_an_obstacle_is_held_then_rejoined():
+    """At 4 cm/s main switched 8 times; now the robot waits where the node comes out and rejoins it."""
+    gaps, modes, (x, y, _, node_x, node_y) = follow_through(0.04, math.inf, 25.0)
+    assert "avoid-hold" in modes and switches(modes) <= 4
+    assert min(gaps) >= 0.01
+    assert math.hypot(x - node_x, y - node_y) < 0.02
+
+
+def test_the_exit_point_is_where_the_node_leaves_the_unreachable_disc():
+    circle = Circle("o", 0.0, 0.0, 0.03)
+    node = TargetState(-0.05, 0.0, 0.0, 0.04, 0.0)
+    assert node_unreachable(circle, node.x, node.y, PARAMS)
+    x, y = exit_point(circle, node, PARAMS)
+    assert math.isclose(x, 0.03 + PARAMS.robot_radius + PARAMS.unreachable_margin) and y == 0.0
+
+
+# --------------------------------------------------------------------------- symmetric crowds: ties and latches
+
+
+def test_equally_near_obstacles_are_chosen_by_rank_then_key_whatever_their_order():
+    a = Circle("obstacle 1", 0.95, 0.14, 0.05)
+    b = Circle("obstacle 0", 0.95, -0.1415, 0.05)  # 1.5 mm less deep in its circle: within tie_tolerance
+    for order in ([a, b], [b, a]):
+        chosen = select_obstacle(0.9, 0.0, 2.0, 0.0, order, PERIOD, PARAMS)
+        assert chosen is not None and chosen.key == "obstacle 0"
+    nearer = Circle("robot 3", 0.9, 0.14, 0.065, priority=3)  # bodies about to touch, 2 mm apart in gap
+    higher = Circle("robot 2", 0.9, -0.142, 0.065, priority=2)
+    for order in ([nearer, higher], [higher, nearer]):
+        urgent = hard_override(0.9, 0.0, 2.0, 0.0, order, PARAMS)
+        assert urgent is not None and urgent.key == "robot 2"  # the higher priority, then the id
+
+
+def test_a_second_body_about_to_touch_joins_the_override_instead_of_replacing_it():
+    """Main dropped the latched body for the other one every period (each in turn the closest of
+    the candidates): the avoided body alternated and the robot spun in place."""
+    first = Circle("robot 2", 1.0, 0.14, 0.065, priority=2)
+    second = Circle("robot 4", 1.0, -0.141, 0.065, priority=4)
+    held = hard_override(1.0, 0.0, 2.0, 0.0, [first], PARAMS)
+    assert held is not None and held.key == "robot 2" and not held.group
+    joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
+    assert joined is not None and joined.key == "robot 2+robot 4" and joined.group
+
+
+def square(gap: float) -> dict[str, list[float]]:
+    """Four robots on the corners of a square, ``gap`` m body to body, each facing the opposite one."""
+    half = (2 * PARAMS.robot_radius + gap) / 2 * math.sqrt(2)
+    poses = {}
+    for k in range(4):
+        a = math.pi / 4 + k * math.pi / 2
+        poses[str(k + 1)] = [1.5 + half * math.cos(a), 1.5 + half * math.sin(a), math.remainder(a + math.pi, math.tau)]
+    return poses
+
+
+def test_four_robots_in_a_symmetric_square_untangle():
+    """Four robots 1.1 cm apart, each facing the opposite one, nodes on a square 0.35 m from a target
+    1 m away, agents and safety supervisor in the loop: on main each spun in avoid-repulsive, its
+    avoided body alternating every period, for good."""
+    agents = {str(k): agent(str(k), k) for k in range(1, 5)}
+    poses = square(0.011)
+    nodes = {
+        j: TargetState(0.5 + 0.35 * math.cos(j * math.pi / 2), 1.5 + 0.35 * math.sin(j * math.pi / 2), 0.0, 0.0, 0.0)
+        for j in range(4)
+    }
+    bodies: dict[str, list[str]] = {rid: [] for rid in agents}
+    safety = supervisor([])
+    min_gap = math.inf
+    for _ in range(int(40.0 / PERIOD)):
+        claims = claims_for(agents, poses, nodes)
+        outputs = {}
+        for rid, a in agents.items():
+            others = [PerceivedRobot(o, poses[o][0], poses[o][1], agents[o].priority) for o in agents if o != rid]
+            outputs[rid] = a.step(tuple(poses[rid]), nodes, [], others, claims)
+            bodies[rid].append(outputs[rid].obstacle)
+        for rid, out in outputs.items():
+            others_xy = [(p[0], p[1]) for o, p in poses.items() if o != rid]
+            allowed = safety.decide(rid, Pose(*poses[rid], 0.0), 0.0, out.v, out.omega, others_xy, PERIOD)
+            move(poses[rid], allowed.v, allowed.omega)
+        ids = sorted(poses)
+        for i, r1 in enumerate(ids):
+            for r2 in ids[i + 1 :]:
+                gap = math.hypot(poses[r1][0] - poses[r2][0], poses[r1][1] - poses[r2][1]) - 2 * PARAMS.robot_radius
+                min_gap = min(min_gap, gap)
+    assert min_gap > 0.002  # they start 1.1 cm apart
+    for rid, seen in bodies.items():
+        assert switches(seen) <= 6, (rid, switches(seen))
+        out = outputs[rid]
+        assert out.mode == "attract" and out.d < 0.02, (rid, out)
+
+
+# --------------------------------------------------------------------------- polyline corners
+
+
+def node_steps(corner_radius: float) -> float:
+    """The largest move (m) in one period of a node 0.8 m behind a target at 4 cm/s on a 40° corner."""
+    turn = math.radians(40)
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0 + math.cos(turn), math.sin(turn))], corner_radius)
+    formation = Formation(Trajectory(path, 0.04), (Node(0, 0.8, math.pi),))
+    positions = [formation.active_nodes(k * PERIOD)[0] for k in range(int(60.0 / PERIOD))]
+    return max(math.hypot(b.x - a.x, b.y - a.y) for a, b in itertools.pairwise(positions))
+
+
+def test_rounded_polyline_corners_move_nodes_smoothly():
+    """Main's sharp corner moved the node 0.55 m in one period; on the 0.3 m arc, which the target
+    takes slower, it moves at most CORNER_NODE_SPEED v_T T_e = 1.2 mm (unslowed: 2.9 mm)."""
+    assert node_steps(0.0) > 0.5  # the paper's sharp corner, still there with corner_radius 0
+    assert node_steps(CORNER_RADIUS) < CORNER_NODE_SPEED * 0.04 * PERIOD + 1e-6
+
+
+def test_a_corner_arc_is_tangent_to_both_legs_and_shrinks_to_fit_short_legs():
+    path = PolylinePath([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], 0.3)
+    assert path.at(0.7) == pytest.approx((0.7, 0.0, 0.0, 0.0))  # the arc starts 0.3 m before the corner
+    end = 0.7 + 0.3 * math.pi / 2
+    assert path.at(end) == pytest.approx((1.0, 0.3, math.pi / 2, 1 / 0.3))
+    assert path.length == pytest.approx(0.7 + 0.3 * math.pi / 2 + 0.7)
+    short = PolylinePath([(0.0, 0.0), (0.2, 0.0), (0.2, 0.2)], 0.3)  # legs of 0.2 m: rho = 0.1 m
+    assert short.at(0.1 + 0.1 * math.pi / 2) == pytest.approx((0.2, 0.1, math.pi / 2, 10.0))
+
+
+def test_equally_near_free_nodes_go_to_the_smaller_id():
+    """A first choice between two nodes 3 mm apart in distance does not follow the pose noise."""
+    for near, far in ((0, 1), (1, 0)):
+        claim = Claim("1", 1, ((near, 0.500), (far, 0.503)), None)
+        assert greedy_assignment([claim], PARAMS.hysteresis, tie=PARAMS.tie_tolerance) == {"1": 0}
+    assert greedy_assignment([Claim("1", 1, ((1, 0.50), (0, 0.51)), None)], PARAMS.hysteresis, tie=0.005) == {"1": 1}
+
+
+# --------------------------------------------------------------------------- a robot without a node parks
+
+
+def test_parking_points_sit_behind_the_structure_in_slots_across_it():
+    nodes = {
+        j: TargetState(1.0 + 0.3 * math.cos(a), 1.0 + 0.3 * math.sin(a), 0.0, 0.04, 0.0)
+        for j, a in enumerate((0.0, math.pi / 2, -math.pi / 2))
+    }
+    points = [parking_point(nodes, rank, PARAMS) for rank in range(3)]
+    assert all(p is not None for p in points)
+    xs = {round(p.x, 9) for p in points if p is not None}
+    assert len(xs) == 1 and xs.pop() < 1.0 - 0.3 - PARAMS.robot_radius  # behind the rearmost node
+    ys = [p.y for p in points if p is not None]
+    spacing = 2 * (PARAMS.robot_radius + PARAMS.delta)
+    assert ys[1] - ys[0] == pytest.approx(spacing) and ys[0] - ys[2] == pytest.approx(spacing)
+    assert all(p.v == pytest.approx(0.04) and p.theta == pytest.approx(0.0) for p in points if p is not None)
+    assert parking_point({}, 0, PARAMS) is None
+
+
+def test_a_robot_left_without_a_node_goes_to_its_parking_point_and_waits():
+    """Main stopped it dead where it was (mode stopped, v = 0)."""
+    first, second = agent("1", 1), agent("2", 2)
+    poses = {"1": [1.3, 1.0, 0.0], "2": [1.35, 1.2, 0.0]}  # robot 2 in front of the structure
+    nodes = {0: TargetState(1.3, 1.0, 0.0, 0.0, 0.0)}
+    for _ in range(int(20.0 / PERIOD)):
+        claims = claims_for({"1": first, "2": second}, poses, nodes)
+        out = second.step(tuple(poses["2"]), nodes, [], [PerceivedRobot("1", *poses["1"][:2], 1)], claims)
+        move(poses["2"], out.v, out.omega)
+    point = parking_point(nodes, 0, PARAMS)
+    assert point is not None and out.mode == "park" and out.node is None
+    assert math.hypot(poses["2"][0] - point.x, poses["2"][1] - point.y) < 0.02
+
+
+def test_a_robot_boxed_in_escapes_straight_out_and_along_a_gap():
+    """Between two neighbours at right angles: out along the diagonal; in a gap between two bodies
+    on opposite sides: along the gap, to the side it is on (radially away from the centre of the
+    circle enclosing them pointed into the nearer one)."""
+    corner = [Circle("a", -0.14, 0.0, 0.065), Circle("b", 0.0, -0.14, 0.065)]
+    assert escape_heading(0.0, 0.0, corner, 0.0) == pytest.approx(math.pi / 4)
+    gap = [Circle("o0", -0.19, 0.0, 0.09), Circle("o1", 0.11, 0.0, 0.047)]  # the robot 2 mm from o1
+    heading = escape_heading(0.0, 0.005, gap, 0.0)
+    assert math.sin(heading) > 0.9  # out of the gap on its own side (+y), not into o0 or o1
+
+
+def test_a_hold_whose_orbit_runs_into_another_obstacle_turns_round_once():
+    circle = Circle("o0", 0.0, 0.0, 0.05)
+    blocker = Circle("o1", 0.20, -0.05, 0.03)  # in the passage the clockwise orbit runs through
+    state = Avoidance("o0", 1, 0.155, 0.155, "hold")
+    x, y = 0.155, 0.0
+    assert orbit_blocked(state, x, y, circle, [blocker], PARAMS)
+    assert not orbit_blocked(Avoidance("o0", -1, 0.155, 0.155, "hold"), x, y, circle, [blocker], PARAMS)
+
+
+def test_a_node_that_stops_just_outside_the_body_zone_is_reached():
+    """A still node 2.5 cm beyond R_O + R_r is reachable (the 3 cm margin is for moving nodes):
+    with one margin for both the robot waited on the R_I orbit, 0.27 m away (narrow-passage sweep).
+    (Nearer than R_O + R_r + delta/2 the hard override pushes a robot off its node, as on main.)"""
+    obstacle = Circle("obstacle 0", 1.0, 1.0, 0.05)
+    robot = agent()
+    pose = [0.55, 1.0, 0.0]
+    target = (1.0 - 0.05 - PARAMS.robot_radius - 0.025, 1.0)
+    for k in range(int(20.0 / PERIOD)):
+        t = k * PERIOD
+        moving = t < 10.0
+        x = 0.6 + (target[0] - 0.6) * min(t, 10.0) / 10.0
+        node = TargetState(x, target[1], 0.0, (target[0] - 0.6) / 10.0 if moving else 0.0, 0.0)
+        nodes = {0: node}
+        out = robot.step(tuple(pose), nodes, [obstacle], [], claims_for({"1": robot}, {"1": pose}, nodes))
+        move(pose, out.v, out.omega)
+    assert math.hypot(pose[0] - target[0], pose[1] - target[1]) < 0.02
+
+
+def test_a_hard_override_not_escaped_yet_groups_with_the_next_body():
+    """Generated crowded_symmetric seed 11: a robot between two higher-priority robots swapped its
+    hard override between them every half second for 7 s (stuck 16 s) while the first, no longer
+    about to touch, was still latched. Now the second joins the first as a group."""
+    first = Circle("robot 1", 1.0, 0.16, 0.065, priority=1)  # 3 cm gap: latched, no longer about to touch
+    second = Circle("robot 2", 1.0, -0.14, 0.065, priority=2)
+    joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
+    assert joined is not None and joined.key == "robot 1+robot 2" and joined.group
