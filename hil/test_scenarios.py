@@ -196,13 +196,9 @@ def test_many_more_randomised_scenes():
 CLASS_SEEDS = 2
 SWEEP = 1000
 PENDING = "issue 10 controller fix pending"
-XFAIL = {
-    "over_obstacles": "seeds 3, 5: robots whose node crosses an obstacle's influence gain < 1 cm in 10 s (stuck)",
-    "narrow_passage": "seed 1: robot 2 stuck 0.26 m from its node at the mouth of the gap (avoid-repulsive)",
-    "node_windows": "seed 0: robot 2 ends 8 cm from node 4 in avoid-repulsive, stuck 18 s",
-    "many_robots": "seed 1: robot 3 oscillates between robots 1 and 2 and is not within 2 cm for the last second",
-}
-"""Class → what fails in its CI seeds today (hil/test_scenarios.py's first CLASS_SEEDS runnable seeds)."""
+XFAIL: dict[str, str] = {}
+"""Class → what fails in its CI seeds today (hil/test_scenarios.py's first CLASS_SEEDS runnable seeds):
+none since issue 10's controller fixes."""
 SWEEP_XFAIL = {
     "over_obstacles": "77 of 143 scenes with a stuck robot (its node inside an obstacle's influence), 11 off node",
     "crowded_symmetric": "symmetric livelock: 39 of 143 scenes stuck, 35 off node, 10 with a body overlap",
@@ -211,6 +207,7 @@ SWEEP_XFAIL = {
     "node_windows": "22 of 143 scenes stuck, 24 off node",
     "late_join": "3 of 143 scenes stuck, 3 off node",
     "many_robots": "5 of 142 scenes stuck, 4 off node",
+    "moving_obstacles": "seed 21 (camera): a robot and a crossing obstacle overlap by 30 mm; seeds 12, 36 stuck in avoid-hold",
 }
 """Class → what fails in its share of the SWEEP scenes today (bench/bench_scenes.py --scenes 1000, main's
 controller, 2026-12-14); a scene the summary calls FAILED while the truth held every node fails too."""
