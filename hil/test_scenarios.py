@@ -207,7 +207,7 @@ SWEEP_XFAIL = {
     "node_windows": "22 of 143 scenes stuck, 24 off node",
     "late_join": "3 of 143 scenes stuck, 3 off node",
     "many_robots": "5 of 142 scenes stuck, 4 off node",
-    "moving_obstacles": "seed 21 (camera): a robot and a crossing obstacle overlap by 30 mm; seeds 12, 36 stuck in avoid-hold",
+    "moving_obstacles": "seed 21 (camera): a robot and a crossing obstacle overlap 30 mm; 12, 36 stuck in avoid-hold",
 }
 """Class → what fails in its share of the SWEEP scenes today (bench/bench_scenes.py --scenes 1000, main's
 controller, 2026-12-14); a scene the summary calls FAILED while the truth held every node fails too."""
