@@ -39,8 +39,9 @@ structure at 10 cm/s). The classes (:data:`CLASSES`):
     7-10 robots, an arena of 3.6-4.0 m x 2.6-3.0 m, 1-5 obstacles anywhere.
 ``moving_obstacles``
     3-6 robots on a line, 1-2 obstacles (radius 3-8 cm) crossing the target's path at 60°-120° and
-    2-5 cm/s, timed to meet the structure 30-70 % of the way (``obstacles[].path``); the odd seeds
-    see the robots and the obstacles only through the synthetic ceiling camera.
+    2-5 cm/s, timed to meet the structure 30-70 % of the way (``obstacles[].path``), two of them
+    never closer than their influence circles (a robot could not pass between); the odd seeds see
+    the robots and the obstacles only through the synthetic ceiling camera.
 
 A scene impossible by construction is not run: :func:`generate` returns a :class:`Rejected`
 naming the rule it breaks (the bench and the tests count them). The rules, checked for every
@@ -534,8 +535,25 @@ def _moving_obstacles(rng: np.random.Generator) -> _Draft:
             "stop_time": _r(2 * meet * draft.moving),
         }
         draft.obstacles.append((_r(start[0]), _r(start[1]), _r(r)))
+    if len(draft.obstacles) == 2 and _closest_approach(draft) < sum(o[2] for o in draft.obstacles) + 2 * (R_R + DELTA):
+        raise _Retry  # two obstacles crossing each other's way: no robot could pass between them
     draft.starts = _scatter(rng, draft, n, _near_start(draft, path))
     return draft
+
+
+def _closest_approach(draft: _Draft) -> float:
+    """m, the least distance between the centres of the first two obstacles over the run (0.1 s steps)."""
+
+    def place(j: int, t: float) -> Point:
+        x, y, _ = draft.obstacles[j]
+        path = draft.paths.get(j)
+        if path is None:
+            return x, y
+        travelled = path["speed"] * min(t, path["stop_time"])
+        return x + travelled * math.cos(path["heading"]), y + travelled * math.sin(path["heading"])
+
+    times = np.arange(0.0, draft.moving + SETTLE, 0.1)
+    return min(math.dist(place(0, float(t)), place(1, float(t))) for t in times)
 
 
 CLASSES: dict[str, Callable[[np.random.Generator], _Draft]] = {
