@@ -40,29 +40,9 @@ from bridge.control.formation import TargetState
 from bridge.distributed.coordinator import Coordinator, run_mock
 from bridge.distributed.keys import ClaimMessage, PoseMessage, StateMessage, StructureMessage, encode
 from bridge.runlog import RunLog
+from hil.labs import triangle
 
-TRIANGLE: dict[str, Any] = {
-    "control_period": 0.05,
-    "duration": 12.0,
-    "arena": {"x_min": 0.0, "x_max": 3.2, "y_min": 0.0, "y_max": 2.0},
-    "robots": [{"id": "1", "priority": 1}, {"id": "2", "priority": 2}, {"id": "3", "priority": 3}],
-    "formation": {
-        "assignment": "greedy",
-        "nodes": [
-            {"distance": 0.3, "angle": 0.0},
-            {"distance": 0.3, "angle": 1.5707963},
-            {"distance": 0.3, "angle": -1.5707963},
-        ],
-    },
-    "trajectory": {"type": "circle", "center": [1.6, 1.0], "radius": 0.6, "start_angle": -1.5707963, "speed": 0.042},
-    "controller": {"v_max": 0.15, "sigma": 0.10, "k1": 3.0, "mu": 3.0, "robot_radius": 0.065, "delta": 0.04},
-    "pose_source": "sim",
-    "simulation": {
-        "seed": 6,
-        "pose_noise": {"position": 0.002, "heading": 0.0087},
-        "random_initial_poses": {"region": [0.9, 2.3, 0.15, 0.9], "min_separation": 0.35},
-    },
-}
+TRIANGLE: dict[str, Any] = triangle()
 CONVERGED = 0.03
 """m: a robot this close to its node at the end has converged."""
 IN_PROCESS_STEP = 478e-6

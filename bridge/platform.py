@@ -366,14 +366,7 @@ class RealPlatform(Platform):
             raise
 
     def _open(self, robot_id: str) -> Khepera3:
-        port = self.ports[robot_id]
-        driver = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=self.config.geometry, clock=self.clock)
-        try:
-            driver.profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
-        except BaseException:
-            driver.close(stop=False)
-            raise
-        return driver
+        return open_robot(robot_id, self.ports[robot_id], self.config, self.clock)
 
     def _pose_source(self, camera_source: str | None, pace: bool, identify: bool) -> PoseSource:
         from .poses import OdometryPoses
@@ -408,6 +401,18 @@ class RealPlatform(Platform):
             for worker in self._workers.values():
                 if not worker.close(until - self.clock.now()):
                     log.warning("%s is still in a call to its robot; left to its driver's timeout", worker.name)
+
+
+def open_robot(robot_id: str, port: str, config: Config, clock: Clock) -> Khepera3:
+    """A driver on a real robot's ``port`` that has answered (its firmware version read: a dead link
+    fails here, closed again without a stop it could not send)."""
+    driver = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=config.geometry, clock=clock)
+    try:
+        driver.profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
+    except BaseException:
+        driver.close(stop=False)
+        raise
+    return driver
 
 
 def _camera_source(

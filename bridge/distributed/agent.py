@@ -37,7 +37,7 @@ from ..config import Config, ConfigError
 from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
 from ..control.pose import Pose
 from ..links import LinkSupervisor
-from ..platform import Platform
+from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
 from ..safety import SafetySupervisor
 from .keys import (
@@ -77,14 +77,7 @@ class OneRobot(Platform):
         return (self._id,)
 
     def _open(self, robot_id: str) -> Khepera3:
-        port = self.ports[robot_id]
-        driver = Khepera3(port, name=f"robot {robot_id} ({port})", geometry=self.config.geometry, clock=self.clock)
-        try:
-            driver.profile  # noqa: B018  (reads the firmware version: fails early on a dead link)
-        except BaseException:
-            driver.close(stop=False)
-            raise
-        return driver
+        return open_robot(robot_id, self.ports[robot_id], self.config, self.clock)
 
     def poses(self) -> dict[str, Pose]:
         return {}
