@@ -13,24 +13,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
 
 from hil.test_rehearsal import Bridge, Rehearsal, data_rows, lab, rows, wait_for, write
 from tests.foxglove_client import Client
+from tests.helpers import read_mcap
 from tracker.mcap_source import compressed_image, protobuf_fields
-
-
-def read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]]]:
-    """(topic → schema name, topic → [(log time ns, data)]) of a closed MCAP file."""
-    with open(path, "rb") as handle:
-        reader = make_reader(handle)
-        summary = reader.get_summary()
-        assert summary is not None, f"{path}: no summary (not closed)"
-        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
-        messages: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in schemas}
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            messages[channel.topic].append((message.log_time, message.data))
-    return schemas, messages
 
 
 def last_event(messages: dict[str, list[tuple[int, bytes]]]) -> str:
@@ -53,7 +40,7 @@ def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
     after = time.monotonic()
     client.close()
     assert client.received["/camera/image"] and client.received["/arena"]
-    schemas, messages = read(run / "run.mcap")
+    schemas, messages, _ = read_mcap(run / "run.mcap")
     assert set(client.channels) == set(schemas)  # the live view served every channel the file has
     assert schemas["/camera/image"] == "foxglove.CompressedImage"
     images = messages["/camera/image"]
@@ -79,7 +66,7 @@ def test_an_interrupted_rehearsal_leaves_a_readable_recording(tmp_path, signum):
     bridge.signal(signum)
     assert bridge.finish() == 128 + signum, bridge.err
     assert "Traceback" not in bridge.err
-    _, messages = read(run / "run.mcap")
+    _, messages, _ = read_mcap(run / "run.mcap")
     assert len(messages["/arena"]) >= 20 and messages["/camera/image"]
     assert f"run ended: interrupted ({signal.Signals(signum).name})" in last_event(messages)
 

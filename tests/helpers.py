@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import serial
+from mcap.reader import make_reader
 
 import sim
 from khepera import Khepera3
@@ -49,3 +51,17 @@ def stop_process(process: subprocess.Popen[str]) -> None:
     for stream in (process.stdout, process.stderr):
         if stream is not None:
             stream.close()
+
+
+def read_mcap(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]], dict[str, dict[str, str]]]:
+    """(topic → schema name, topic → [(log time ns, data)], metadata name → record) of an MCAP file."""
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        assert summary is not None, f"{path}: no summary section (the file was not closed)"
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        messages: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in schemas}
+        for _schema, channel, message in reader.iter_messages(log_time_order=True):
+            messages[channel.topic].append((message.log_time, message.data))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return schemas, messages, metadata

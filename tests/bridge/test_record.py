@@ -18,7 +18,6 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from mcap.reader import make_reader
 
 from bridge.cli import main
 from bridge.config import ConfigError, load_config, parse_config
@@ -28,24 +27,11 @@ from bridge.control.formation import Formation
 from bridge.record import CONTROL_FIELDS, Recorder, arena_scene, control_message, nanoseconds
 from bridge.runfolder import OutputError
 from bridge.scenarios import scenario_path
+from tests.helpers import read_mcap
 from tracker.mcap_source import compressed_image, double, protobuf_fields
 
 ROOT = Path(__file__).parents[2]
 FIG7 = scenario_path("fig7_obstacles")
-
-
-def read(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, bytes]]], dict[str, dict[str, str]]]:
-    """(topic → schema name, topic → [(log time ns, data)], metadata name → record) of an MCAP file."""
-    with open(path, "rb") as handle:
-        reader = make_reader(handle)
-        summary = reader.get_summary()
-        assert summary is not None, f"{path}: no summary section (the file was not closed)"
-        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
-        messages: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in schemas}
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            messages[channel.topic].append((message.log_time, message.data))
-        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    return schemas, messages, metadata
 
 
 def pose_xy_theta(data: bytes) -> tuple[float, float, float]:
@@ -72,7 +58,7 @@ def mock_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_a_mock_run_records_every_channel_in_foxglove_schemas(mock_run):
-    schemas, _, _ = read(mock_run / "run.mcap")
+    schemas, _, _ = read_mcap(mock_run / "run.mcap")
     expected = {"/tf": "foxglove.FrameTransforms", "/arena": "foxglove.SceneUpdate", "/events": "foxglove.Log"}
     for rid in ("1", "2", "3"):
         expected[f"/robot/{rid}/pose"] = "foxglove.PoseInFrame"
@@ -82,7 +68,7 @@ def test_a_mock_run_records_every_channel_in_foxglove_schemas(mock_run):
 
 
 def test_message_counts_match_the_steps_and_the_log(mock_run):
-    _, messages, _ = read(mock_run / "run.mcap")
+    _, messages, _ = read_mcap(mock_run / "run.mcap")
     summary = json.loads((mock_run / "summary.json").read_text())
     rows = log_rows(mock_run)
     steps = summary["steps"] + 1  # and the last step, every robot stopped
@@ -96,7 +82,7 @@ def test_message_counts_match_the_steps_and_the_log(mock_run):
 
 
 def test_timestamps_are_the_virtual_clock_and_contents_the_log(mock_run):
-    _, messages, _ = read(mock_run / "run.mcap")
+    _, messages, _ = read_mcap(mock_run / "run.mcap")
     rows = [row for row in log_rows(mock_run) if row["robot"] == "2"]
     controls = messages["/robot/2/control"]
     for row, (log_time, data) in zip(rows, controls, strict=True):
@@ -115,7 +101,7 @@ def test_timestamps_are_the_virtual_clock_and_contents_the_log(mock_run):
 
 
 def test_the_configuration_and_the_version_are_metadata(mock_run):
-    _, _, metadata = read(mock_run / "run.mcap")
+    _, _, metadata = read_mcap(mock_run / "run.mcap")
     recorded = yaml.safe_load(metadata["configuration"]["yaml"])
     config = parse_config(recorded, "run.mcap", require_simulation=True)
     assert config.formation == load_config(FIG7).formation
@@ -124,7 +110,7 @@ def test_the_configuration_and_the_version_are_metadata(mock_run):
 
 
 def test_events_say_start_and_end(mock_run):
-    _, messages, _ = read(mock_run / "run.mcap")
+    _, messages, _ = read_mcap(mock_run / "run.mcap")
     texts = [bytes(protobuf_fields(data)[3][0]).decode() for _, data in messages["/events"]]
     assert "run started" in texts[0]
     assert "run ended: duration reached" in texts[-1]
@@ -136,7 +122,7 @@ def test_safety_stops_are_events_once_per_kind_and_when_they_end(tmp_path):
     for k, reason in enumerate(safety):
         recorder.step([{"robot": "1", "t": 0.02 * k, "mode": "stopped" if reason else "attract", "safety": reason}])
     recorder.close()
-    _, messages, _ = read(tmp_path / "run.mcap")
+    _, messages, _ = read_mcap(tmp_path / "run.mcap")
     texts = [bytes(protobuf_fields(data)[3][0]).decode() for _, data in messages["/events"]]
     assert texts == [
         "t=0.00 s: run started",
@@ -170,7 +156,7 @@ def test_the_scene_draws_each_robot_and_the_limit_cycle_it_follows():
 def test_an_avoiding_robot_records_its_limit_cycle(tmp_path):
     folder = tmp_path / "run"
     main(["--mock", "--scenario", str(FIG7), "--duration", "8", "--out", str(folder)])
-    _, messages, _ = read(folder / "run.mcap")
+    _, messages, _ = read_mcap(folder / "run.mcap")
     controls = [json.loads(d) for rid in "123" for _, d in messages[f"/robot/{rid}/control"]]
     avoiding = [m for m in controls if m["mode"].startswith("avoid")]
     assert avoiding, "fig. 7 has robots avoiding within 8 s"
@@ -201,7 +187,7 @@ def camera_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_a_camera_run_records_jpeg_images_and_the_markers_on_them(camera_run):
-    schemas, messages, _ = read(camera_run / "run.mcap")
+    schemas, messages, _ = read_mcap(camera_run / "run.mcap")
     assert schemas["/camera/image"] == "foxglove.CompressedImage"
     assert schemas["/camera/annotations"] == "foxglove.ImageAnnotations"
     images = messages["/camera/image"]
@@ -233,7 +219,7 @@ def test_camera_source_re_tracks_a_recording_with_the_controller_open_loop(tmp_p
             seen += 1
             assert math.hypot(float(after["x"]) - float(before["x"]), float(after["y"]) - float(before["y"])) < 0.005
     assert seen > 0.9 * len(again)
-    schemas, _, _ = read(tmp_path / "again" / "run.mcap")
+    schemas, _, _ = read_mcap(tmp_path / "again" / "run.mcap")
     assert "/robot/1/truth" not in schemas and "/camera/image" in schemas
 
 
@@ -246,7 +232,7 @@ def test_a_camera_source_that_is_not_a_recording_is_refused(tmp_path, capsys):
 
 def test_the_shipped_layout_shows_channels_a_run_has(camera_run):
     layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text(encoding="utf-8"))
-    schemas, _, _ = read(camera_run / "run.mcap")
+    schemas, _, _ = read_mcap(camera_run / "run.mcap")
     panels = layout["configById"]
     topics = {path["value"].split(".")[0] for panel in panels.values() for path in panel.get("paths", [])}
     topics |= set(panels["3D!arena"]["topics"]) | {panels["Image!camera"]["imageMode"]["imageTopic"]}
@@ -272,7 +258,7 @@ def test_a_frame_that_cannot_be_encoded_is_reported_and_the_next_ones_recorded(t
     for k in range(3):
         recorder.step([{"robot": "1", "t": 0.2 * k, "mode": "stopped"}])
     recorder.close()
-    _, messages, _ = read(tmp_path / "run.mcap")
+    _, messages, _ = read_mcap(tmp_path / "run.mcap")
     assert [t for t, _ in messages["/camera/image"]] == [200_000_000, 400_000_000]
     assert "camera image at 0.000 s not recorded" in caplog.text
 
@@ -296,7 +282,7 @@ def test_images_are_recorded_on_schedule_whatever_the_jitter(tmp_path, camera_ra
     for k in range(len(stamps)):
         recorder.step([{"robot": "1", "t": 0.02 * k, "mode": "stopped"}])
     recorder.close()
-    _, messages, _ = read(tmp_path / "run.mcap")
+    _, messages, _ = read_mcap(tmp_path / "run.mcap")
     assert [t * 1e-9 for t, _ in messages["/camera/image"]] == pytest.approx(recorded)
 
 
@@ -306,7 +292,7 @@ def test_camera_rate_zero_records_no_images(tmp_path):
     path = tmp_path / "fig7.yaml"
     path.write_text(yaml.safe_dump(scenario))
     main(["--mock", "--camera", "--scenario", str(path), "--duration", "0.5", "--out", str(tmp_path / "run")])
-    schemas, _, _ = read(tmp_path / "run" / "run.mcap")
+    schemas, _, _ = read_mcap(tmp_path / "run" / "run.mcap")
     assert "/camera/image" not in schemas
 
 
@@ -362,7 +348,7 @@ def test_closing_twice_is_harmless_and_later_steps_are_ignored(tmp_path):
     recorder.close()
     recorder.close()
     recorder.step([{"robot": "1", "t": 0.02, "mode": "stopped"}])
-    _, messages, _ = read(tmp_path / "run.mcap")
+    _, messages, _ = read_mcap(tmp_path / "run.mcap")
     assert len(messages["/arena"]) == 1
 
 
@@ -378,7 +364,7 @@ def test_an_interrupted_run_leaves_a_readable_recording(tmp_path, signum):
     os.kill(process.pid, signum)
     _, err = process.communicate(timeout=10)
     assert process.returncode == 128 + signum, err
-    _, messages, _ = read(folder / "run.mcap")
+    _, messages, _ = read_mcap(folder / "run.mcap")
     assert len(messages["/arena"]) > 5
     last = bytes(protobuf_fields(messages["/events"][-1][1])[3][0]).decode()
     assert f"run ended: interrupted ({signal.Signals(signum).name})" in last
