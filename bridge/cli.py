@@ -589,6 +589,8 @@ POSE_ERROR_SHOWN = 0.01
 
 def _describe_robot(stats: dict[str, Any]) -> str:
     holds = {True: "holds its node", False: "NOT on its node", None: "no node at the end"}[stats["holds_node"]]
+    if stats["holds_node"] is None and stats.get("last_mode") == "park":
+        holds = "parked (no node for it at the end)"
     settle = stats["settle_time_after_start"]
     error = stats["final_error"]
     text = (

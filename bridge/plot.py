@@ -43,6 +43,8 @@ NODE_MATCH = 0.01
 SHADES = {
     "avoid-attractive": ("tab:orange", "avoid-attractive"),
     "avoid-repulsive": ("tab:red", "avoid-repulsive"),
+    "avoid-hold": ("tab:purple", "holding the orbit (node inside an obstacle)"),
+    "park": ("tab:green", "parked (no node)"),
     "stopped": ("0.35", "safety-stopped"),
     "idle": ("tab:blue", "no node"),
 }

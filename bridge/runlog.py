@@ -151,6 +151,8 @@ class RobotStats:
     stopped_reasons: dict[str, float] = field(default_factory=dict)
     """kind of stop (:func:`stop_kind`) → s."""
     last_stop: str = ""
+    last_mode: str = ""
+    """The mode of its last row its controller decided (``park``: it waited out of the structure's way)."""
     """The kind of stop of its last row ('' when it was not stopped by the safety)."""
     min_obstacle_clearance: float = math.inf
     min_robot_clearance: float = math.inf
@@ -190,6 +192,7 @@ class SummaryBuilder:
             if "d" in row:  # the robot was seen and its controller ran
                 self.record_error(row["robot"], row["t"], row["d"])
                 stats.node = row.get("node")
+                stats.last_mode = row["mode"]
             else:
                 stats.last_above = row["t"]
             if "x_true" in row and row.get("x") not in (None, ""):
@@ -302,6 +305,7 @@ class SummaryBuilder:
             "stopped_time": round(stats.stopped_time, 3),
             "stopped_reasons": {kind: round(seconds, 3) for kind, seconds in stats.stopped_reasons.items()},
             "last_stop": stats.last_stop,
+            "last_mode": stats.last_mode,
             "min_obstacle_clearance": _finite(stats.min_obstacle_clearance),
             "min_robot_clearance": _finite(stats.min_robot_clearance),
             "switches": stats.switches,

@@ -246,6 +246,7 @@ def test_a_robot_whose_node_disappears_parks_behind_the_structure():
     last = {row["robot"]: row for row in rows if row["mode"] != "stopped"}
     parked = last["4"]
     assert parked["mode"] == "park" and summary["robots"]["4"]["holds_node"] is None
+    assert summary["robots"]["4"]["last_mode"] == "park"  # the command line says "parked", not "no node"
     rear = last["3"]  # the rear node's robot: the parked one waits behind it, clear of the structure
     assert parked["x_true"] < rear["node_x"] - 2 * BODY
     assert truth_gaps(rows, [])[1] > 0.01
