@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from ..control.formation import CirclePath
 from .checker import Checker
 from .schema import Config
 
@@ -83,9 +84,7 @@ def check_structure_in_arena(c: Checker, config: Config, duration: float) -> Non
     supervisor and the run cannot succeed (the trajectory, its speed or the duration are wrong).
     """
     r, a = config.geometry.body_radius, config.arena
-    steps = int(duration / STRUCTURE_SAMPLE) + 1
-    for k in range(steps + 1):
-        t = min(duration, k * STRUCTURE_SAMPLE)
+    for t in _structure_samples(config, duration):
         for node_id, state in config.formation.active_nodes(t).items():
             if not a.contains(state.x, state.y, margin=r):
                 c.problem(
@@ -95,6 +94,39 @@ def check_structure_in_arena(c: Checker, config: Config, duration: float) -> Non
                     "shorten the duration, slow or stop the trajectory, or enlarge the arena",
                 )
                 return
+
+
+STRUCTURE_TRAVEL = 0.02
+"""m the main target may move between two checked instants (a slow structure is checked less often)."""
+
+
+def _structure_samples(config: Config, duration: float) -> list[float]:
+    """The instants (s) at which to check the nodes: every :data:`STRUCTURE_SAMPLE` s (or every
+    :data:`STRUCTURE_TRAVEL` m of the target's motion, if that is longer), each node window's edges,
+    and no further than the structure changes. After its last window edge and pause it changes no
+    more once the target has stopped for good; a target that never stops has been everywhere it will
+    be after one lap of a circle, or once a line has crossed the arena. So the check ends however long
+    the duration (a mistyped ``duration: 1e9`` is checked as fast as 60 s)."""
+    formation, trajectory = config.formation, config.formation.trajectory
+    edges = [e for n in formation.nodes for e in (n.active_from, n.active_until) if 0 < e < duration]
+    settled = max([*edges, *(end for _, end in trajectory.pauses)], default=0.0)
+    step = STRUCTURE_SAMPLE
+    horizon = duration
+    if trajectory.speed > 0:
+        step = max(STRUCTURE_SAMPLE, STRUCTURE_TRAVEL / trajectory.speed)
+        path = trajectory.path
+        if not math.isfinite(path.length):  # a lap of a circle, or a line across the arena and out
+            a = config.arena
+            across = math.hypot(a.x_max - a.x_min, a.y_max - a.y_min) + 2 * formation.reach
+            lap = 2 * math.pi * path.radius if isinstance(path, CirclePath) else across
+            horizon = min(duration, settled + lap / trajectory.speed + step)
+    samples, t = [], 0.0
+    while t < horizon:
+        samples.append(t)
+        if t > settled and formation.target(t).v == 0.0:  # stopped for good: nothing changes after
+            return sorted({*samples, *edges})
+        t += step
+    return sorted({*samples, *edges, horizon})
 
 
 def check_duration(config: Config, duration: float) -> None:

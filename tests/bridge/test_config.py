@@ -510,3 +510,14 @@ def test_the_watch_section_sets_when_a_robot_is_stuck_or_oscillating():
     assert "watch.stuck_time: expected a number > 0 and <= 3600 (s), got 10000; seconds, not milliseconds" in text
     assert "watch.oscillation_switches: expected an integer >= 1 and <= 100000, got 2.5" in text
     assert "watch.patience: unknown key" in text
+
+
+def test_a_huge_duration_is_checked_as_fast_as_a_short_one():
+    """The structure-in-the-arena check ends where the structure stops changing, not at the duration
+    (a fuzzed ``duration: 1e300`` hung the loader)."""
+    started = time.perf_counter()
+    text = problems(fig7(duration=1e300))
+    assert "formation.nodes[0]: leaves the arena at t = 43.8 s" in text  # found as at any duration past 44 s
+    circling = yaml.safe_load((FIG7.parent / "fig6_triangle_to_diamond.yaml").read_text())
+    parse_config({**circling, "duration": 1e9}, "fig6.yaml", require_simulation=True)  # a lap shows it stays in
+    assert time.perf_counter() - started < 1.0
