@@ -199,18 +199,6 @@ PENDING = "issue 10 controller fix pending"
 XFAIL: dict[str, str] = {}
 """Class → what fails in its CI seeds today (hil/test_scenarios.py's first CLASS_SEEDS runnable seeds):
 none since issue 10's controller fixes."""
-SWEEP_XFAIL = {
-    "over_obstacles": "77 of 143 scenes with a stuck robot (its node inside an obstacle's influence), 11 off node",
-    "crowded_symmetric": "symmetric livelock: 39 of 143 scenes stuck, 35 off node, 10 with a body overlap",
-    "narrow_passage": "68 of 143 scenes stuck at the gap, 21 off node, 2 with a body overlap",
-    "sharp_corners": "5 of 143 scenes stuck after a node jumped at a corner, 1 off node",
-    "node_windows": "22 of 143 scenes stuck, 24 off node",
-    "late_join": "3 of 143 scenes stuck, 3 off node",
-    "many_robots": "5 of 142 scenes stuck, 4 off node",
-    "moving_obstacles": "seed 21 (camera): a robot and a crossing obstacle overlap 30 mm; 12, 36 stuck in avoid-hold",
-}
-"""Class → what fails in its share of the SWEEP scenes today (bench/bench_scenes.py --scenes 1000, main's
-controller, 2026-12-14); a scene the summary calls FAILED while the truth held every node fails too."""
 
 
 def _class_param(scene_class: str, pending: dict[str, str]) -> object:
@@ -476,7 +464,7 @@ def test_scene_class(scene_class):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene_class", [_class_param(c, SWEEP_XFAIL) for c in scenes.CLASSES])
+@pytest.mark.parametrize("scene_class", list(scenes.CLASSES))  # issue 10's goal: fails while any scene does
 def test_a_thousand_scenes(scene_class):
     """SWEEP scenes across the classes, an equal share each, seeds from 0: the scenes of
     ``python bench/bench_scenes.py --scenes 1000`` (the CI seeds among them)."""
