@@ -519,15 +519,30 @@ LINK_FAULTS = (
 )
 
 
-def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge():
-    """The same scenes, each with a link fault on robot 1 from 10 to 12 s (cycling through the kinds)."""
+def link_fault_scenes(first: int, count: int) -> list[str]:
+    """The failures of the accepted scenes ``first`` to ``first + count`` (of the plain sequence), each
+    with a link fault on robot 1 from 10 to 12 s, the kinds taken in turn."""
     accepted, failures, seed = 0, [], 0
-    while accepted < SCENES:
+    while accepted < first + count:
         scene = random_scene(seed)
         if scene is not None:
-            fault = {**LINK_FAULTS[accepted % len(LINK_FAULTS)], "start": 10.0, "stop": 12.0}
-            scene["simulation"]["faults"] = {"1": fault}
-            failures += scene_failures(run_scene(scene, seed), f"seed {seed} {fault}")
+            if accepted >= first:
+                fault = {**LINK_FAULTS[accepted % len(LINK_FAULTS)], "start": 10.0, "stop": 12.0}
+                scene["simulation"]["faults"] = {"1": fault}
+                failures += scene_failures(run_scene(scene, seed), f"seed {seed} {fault}")
             accepted += 1
         seed += 1
+    return failures
+
+
+def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge():
+    """The first 15 scenes, each with a link fault on robot 1 from 10 to 12 s: every kind three times."""
+    failures = link_fault_scenes(0, SCENES // 2)
+    assert not failures, "\n".join(failures)
+
+
+@pytest.mark.slow
+def test_the_other_randomised_scenes_with_a_link_fault_never_collide_and_converge():
+    """Scenes 15 to 30 with their link faults (the suite's time budget keeps them out of CI)."""
+    failures = link_fault_scenes(SCENES // 2, SCENES - SCENES // 2)
     assert not failures, "\n".join(failures)
