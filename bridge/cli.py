@@ -636,6 +636,13 @@ def _plot_main(argv: list[str]) -> int:
     log_path = run / "run.csv" if run.is_dir() else run
     if run.is_dir() and not log_path.exists() and (run / "run.mcap").exists():
         log_path = run / "run.mcap"
+    if not log_path.exists():
+        print(
+            f"formation-bridge plot: {log_path}: no such file; expected a run folder (runs/<stamp>-<name>/), "
+            "its run.csv or its run.mcap",
+            file=sys.stderr,
+        )
+        return 2
     from .replay import ReplayError
 
     try:

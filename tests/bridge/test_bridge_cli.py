@@ -434,3 +434,10 @@ def test_a_structure_that_would_leave_the_arena_is_refused(tmp_path, capsys):
     leaving = _lab(tmp_path, "duration: 200\n" + LAB_ODOMETRY)
     assert main(["--config", str(leaving)]) == 2
     assert "leaves the arena at t = " in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("given", ["nope.mcap", "runs/missing-run", "nope.csv"])
+def test_plot_of_something_that_is_not_there_says_what_it_expected(tmp_path, capsys, given):
+    assert main(["plot", str(tmp_path / given)]) == 2
+    err = capsys.readouterr().err
+    assert "no such file; expected a run folder" in err and "Traceback" not in err
