@@ -81,7 +81,7 @@ from .config import Config
 from .control.avoidance import Circle
 from .control.formation import Formation
 from .runfolder import OutputError
-from .runlog import stop_kind
+from .runlog import COLUMNS, stop_kind
 from .signals import shielded
 
 __all__ = [
@@ -126,31 +126,7 @@ OBSTACLE = (0.84, 0.15, 0.16)
 RED = Color(r=0.84, g=0.15, b=0.16, a=1.0)
 GREY = Color(r=0.3, g=0.3, b=0.3, a=1.0)
 BLACK = Color(r=0.0, g=0.0, b=0.0, a=1.0)
-CONTROL_FIELDS = (
-    "t",
-    "t_actual",
-    "x",
-    "y",
-    "theta",
-    "node",
-    "node_x",
-    "node_y",
-    "d",
-    "V",
-    "v",
-    "omega",
-    "mode",
-    "obstacle",
-    "left",
-    "right",
-    "safety",
-    "x_true",
-    "y_true",
-    "theta_true",
-    "cycle_x",
-    "cycle_y",
-    "cycle_radius",
-)
+CONTROL_FIELDS = (*(c for c in COLUMNS if c != "robot"), "cycle_x", "cycle_y", "cycle_radius")
 """The keys of a ``/robot/<id>/control`` message: the log's columns but ``robot`` (in the topic), and the
 limit cycle followed while avoiding (centre, R_c; m)."""
 _NUMBER = {"type": ["number", "null"]}
