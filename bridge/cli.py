@@ -466,7 +466,7 @@ OBSTACLE_MOVED = 0.1
 def _check_obstacles(platform: Platform) -> str:
     """Every marked obstacle seen by the camera (why not to start, or ''); a word on those far from
     where the configuration expects them (the camera's place is the one used)."""
-    ages = platform.obstacle_ages()
+    placed, ages = platform.obstacle_places()
     markers = {
         f"obstacle {i}": m
         for i, m in (platform.config.camera.obstacle_markers if platform.config.camera else {}).items()
@@ -477,7 +477,7 @@ def _check_obstacles(platform: Platform) -> str:
             f"not seen by the camera: {', '.join(unseen)}; an obstacle the robots cannot see is not avoided: "
             "check its marker is on top and in view, or remove its marker from the configuration; no robot was moved"
         )
-    for seen, expected in zip(platform.obstacles(), platform.config.obstacles, strict=True):
+    for seen, expected in zip(placed, platform.config.obstacles, strict=True):
         off = math.hypot(seen.x - expected.x, seen.y - expected.y)
         if seen.key in ages and off > OBSTACLE_MOVED:
             print(

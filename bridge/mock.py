@@ -177,12 +177,12 @@ class MockPlatform(Platform):
             out.append(Circle(o.name, o.x, o.y, o.radius, vx, vy))
         return out
 
-    def obstacles(self) -> list[Circle]:
+    def obstacle_places(self) -> tuple[list[Circle], dict[str, float]]:
         """As the pose source would know them: with the camera where it sees them, with odometry where
         the configuration says (as on real robots), with ``sim`` where they really are."""
         if hasattr(self._source, "obstacles") or self.config.pose_source == "odometry":
-            return super().obstacles()
-        return self.obstacle_truth()
+            return super().obstacle_places()
+        return self.obstacle_truth(), {}
 
     def wait_until(self, t: float) -> float:
         """Advance virtual time to ``t`` s and integrate the world (late only when ``t`` is already past)."""

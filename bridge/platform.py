@@ -168,24 +168,20 @@ class Platform(ABC):
         """Robot id → stamped pose, for the robots seen now."""
 
     def obstacles(self) -> list[Circle]:
-        """The obstacles the robots must avoid, where they are now, with their velocity (m/s) where known.
+        """The obstacles the robots must avoid, where they are now (see :meth:`obstacle_places`)."""
+        return self.obstacle_places()[0]
+
+    def obstacle_places(self) -> tuple[list[Circle], dict[str, float]]:
+        """The obstacles where they are now, with their velocity (m/s) where known, and for each marked
+        obstacle under a camera the age (s) of the camera's latest sight of it (inf: never seen).
 
         With the camera, marked obstacles are where the tracker sees them (a stale one is kept at its
-        last place: :meth:`obstacle_ages` says how old each place is); otherwise where the
-        configuration puts them.
+        last place); otherwise where the configuration puts them (and no ages).
         """
         source = getattr(self, "_source", None)
         if hasattr(source, "obstacles"):
-            return source.obstacles(self.now(), self.config.obstacles)[0]  # type: ignore[union-attr]
-        return list(self.config.obstacles)
-
-    def obstacle_ages(self) -> dict[str, float]:
-        """Obstacle key → age (s) of the camera's latest sight of its marker (inf: never seen), for the
-        marked obstacles under a camera; empty otherwise."""
-        source = getattr(self, "_source", None)
-        if hasattr(source, "obstacles"):
-            return source.obstacles(self.now(), self.config.obstacles)[1]  # type: ignore[union-attr]
-        return {}
+            return source.obstacles(self.now(), self.config.obstacles)  # type: ignore[union-attr]
+        return list(self.config.obstacles), {}
 
     def obstacle_truth(self) -> list[Circle] | None:
         """Where the obstacles really are (emulated worlds), for clearances; None on real robots."""

@@ -275,10 +275,10 @@ class Runtime:
         """The obstacles where the platform says they are now, for this step's safety and agents (the
         agents avoid moving ones swept: :mod:`bridge.control.moving`); an event when a tracked one's
         place goes stale (older than ``safety.max_pose_age``: kept at its last place) or comes back."""
-        obstacles = self.platform.obstacles()
+        obstacles, ages = self.platform.obstacle_places()
         self.safety.obstacles = obstacles
         self._avoided = [swept(o, self.params.reaction_time) for o in obstacles]
-        for key, age in self.platform.obstacle_ages().items():
+        for key, age in ages.items():
             stale = age > self.config.safety.max_pose_age
             if stale != (key in self._stale_obstacles):
                 self._stale_obstacles ^= {key}

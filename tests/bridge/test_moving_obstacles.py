@@ -91,7 +91,7 @@ def test_in_camera_mode_obstacles_are_where_the_camera_sees_them_not_where_the_f
         platform.wait_until(0.2)
         platform.poses()
         seen = platform.obstacles()[0]
-        assert math.hypot(seen.x - 1.6, seen.y - 1.45) < 0.01 and platform.obstacle_ages() == {"obstacle 0": 0.0}
+        assert math.hypot(seen.x - 1.6, seen.y - 1.45) < 0.01 and platform.obstacle_places()[1] == {"obstacle 0": 0.0}
         assert platform.obstacle_truth()[0][1:3] == (1.6, 1.45)
     # and the run avoids it there, after saying so at start-up
     data["duration"] = 45.0
