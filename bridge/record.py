@@ -220,6 +220,14 @@ class _StaticScene:
         )
         self.arena = [outline, path]
         self.obstacles = {o.key: self.obstacle(o, config) for o in config.obstacles}
+        self._where = {o.key: (o.x, o.y) for o in config.obstacles}
+
+    def placed(self, o: Circle, config: Config) -> dict[str, Any]:
+        """The primitives of obstacle ``o`` where it is now: the ones built at the start while it is
+        still there (most obstacles never move: no new primitives every step)."""
+        if self._where.get(o.key) == (o.x, o.y):
+            return self.obstacles[o.key]
+        return self.obstacle(o, config)
 
     @staticmethod
     def obstacle(o: Circle, config: Config) -> dict[str, Any]:
@@ -254,7 +262,7 @@ def arena_scene(
     static = static or _StaticScene(config, formation)
     time = _stamp(stamp)
     entities = [SceneEntity(timestamp=time, frame_id=ARENA_FRAME, id="arena", lines=static.arena)]
-    placed = static.obstacles if obstacles is None else {o.key: static.obstacle(o, config) for o in obstacles}
+    placed = static.obstacles if obstacles is None else {o.key: static.placed(o, config) for o in obstacles}
     for key, primitives in placed.items():
         entities.append(SceneEntity(timestamp=time, frame_id=ARENA_FRAME, id=key, **primitives))
     entities.append(_structure(formation, t, time))
