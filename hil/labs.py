@@ -7,6 +7,7 @@ structure stays on the table however long a run lasts). ``table()`` gives a fres
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any
 
 TABLE: dict[str, Any] = {
@@ -80,3 +81,35 @@ the distributed suites and their benchmark (agents as processes need the longer 
 def triangle(**changes: Any) -> dict[str, Any]:
     """A copy of :data:`TRIANGLE` with top-level ``changes`` applied."""
     return {**copy.deepcopy(TRIANGLE), **changes}
+
+
+UP, DOWN = math.pi / 2, -math.pi / 2
+CROSSING: dict[str, Any] = {
+    "control_period": 0.02,
+    "duration": 45.0,
+    "arena": {"x_min": 0.0, "x_max": 3.2, "y_min": 0.0, "y_max": 2.0},
+    "robots": [{"id": str(i), "priority": i, "marker": i} for i in (1, 2, 3)],
+    "obstacles": [{"x": 1.6, "y": 0.2, "radius": 0.06, "marker": 20}],
+    "formation": {"nodes": [{"distance": 0.3, "angle": a} for a in (0.0, 2.094, -2.094)]},
+    "trajectory": {"type": "line", "start": [0.6, 1.0], "heading": 0.0, "speed": 0.042, "stop_time": 35.0},
+    "pose_source": "sim",
+    "camera": {"marker_size": 0.10, "rate": 15, "synthetic": {"width": 960, "height": 720}},  # smaller frames: faster
+    "simulation": {
+        "seed": 3,
+        "pose_noise": {"position": 0.002, "heading": 0.0087},
+        "initial_poses": {"1": [0.5, 1.3, 0.0], "2": [0.5, 0.7, 0.0], "3": [0.2, 1.0, 0.0]},
+    },
+}
+"""A triangle crossing the arena along +x at 4.2 cm/s while an obstacle crosses its path along y."""
+
+
+def crossing(speed: float, heading: float = UP, **changes: Any) -> dict[str, Any]:
+    """The obstacle crossing the formation's path at ``speed`` m/s, from the bottom (UP) or the top."""
+    data = copy.deepcopy(CROSSING)
+    y = 0.2 if heading == UP else 1.8
+    obstacle = data["obstacles"][0]
+    obstacle["y"] = y
+    path = {"type": "line", "start": [1.6, y], "heading": heading, "speed": speed, "stop_time": 1.6 / speed}
+    obstacle["path"] = path
+    data.update(changes)
+    return data
