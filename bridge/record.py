@@ -9,11 +9,12 @@ clock (virtual time in mock mode, the real monotonic clock on the lab path), in 
 
 Channels (docs/recording.md):
 
-* ``/tf`` ``foxglove.FrameTransforms``: ``world`` → ``arena`` (identity), every step;
+* ``/tf`` ``foxglove.FrameTransforms``: ``world`` → ``arena`` (identity), with each scene;
 * ``/arena`` ``foxglove.SceneUpdate``: the arena, robots (bodies with heading, red when the safety
   stopped them), the active nodes and which robot holds which, the main target and its path, the
-  obstacles and their influence circles, the limit cycle each avoiding robot follows; every step,
-  the whole scene (previous entities deleted first), so any message alone shows the run;
+  obstacles and their influence circles, the limit cycle each avoiding robot follows; at
+  ``recording.scene_rate`` Hz (and the last step), the whole scene (previous entities deleted
+  first), so any message alone shows the run;
 * ``/robot/<id>/pose`` ``foxglove.PoseInFrame`` (measured) and, in mock mode, ``/robot/<id>/truth``;
 * ``/robot/<id>/control`` JSON: the step's log row (t, node, d, V, v, ω, mode, obstacle, left,
   right, safety, x, y, θ …; NaN as null);
@@ -478,6 +479,13 @@ class Recorder:
         self._image_period = 1.0 / config.recording.camera_rate if config.recording.camera_rate > 0 else math.inf
         self._next_image: float | None = None
         """s, when the next camera image is due (on the frames' clock)."""
+        self._scene_period = 1.0 / config.recording.scene_rate
+        self._scene_slack = min(self._scene_period, config.control_period) / 4
+        """s, how early a step may come and still draw the scene due (steps come with jitter)."""
+        self._next_scene: float | None = None
+        """s, when the next arena scene is due (on the run's clock); None: at the first step."""
+        self._unscened: tuple[list[dict[str, Any]], float] | None = None
+        """The last step's rows and stamp (s) if its scene was not drawn: drawn on closing, so the end shows."""
         self._markers = {r.marker: r.robot_id for r in config.robots if r.marker is not None}
         self._writer: Any = None
         self.steps = 0
@@ -512,18 +520,28 @@ class Recorder:
             self.event(rows[0]["t"], "", "run started", LogLevel.Info)
         self.steps += 1
         time = _stamp(stamp)
-        world = FrameTransform(
-            timestamp=time, parent_frame_id=WORLD_FRAME, child_frame_id=ARENA_FRAME, rotation=_yaw(0.0)
-        )
-        self.tf.log(FrameTransforms(transforms=[world]), log_time=ns)
-        t = rows[0]["t"]
-        obstacles = None if self._obstacles is None else self._obstacles()
-        scene = arena_scene(self.config, self.formation, t, stamp, rows, self._static, obstacles)
-        self.arena.log(scene, log_time=ns)
+        if self._next_scene is None or stamp >= self._next_scene - self._scene_slack:
+            self._scene(rows, stamp)
+            self._unscened = None
+            self._next_scene = max((self._next_scene or stamp) + self._scene_period, stamp + self._scene_slack)
+        else:
+            self._unscened = (rows, stamp)
         for row in rows:
             self._robot(row, time, ns)
         if self._camera is not None:
             self._image()
+
+    def _scene(self, rows: list[dict[str, Any]], stamp: float) -> None:
+        """The arena scene of one step's ``rows`` at ``stamp`` (s, the run's clock), and its frame."""
+        ns = nanoseconds(stamp)
+        time = _stamp(stamp)
+        world = FrameTransform(
+            timestamp=time, parent_frame_id=WORLD_FRAME, child_frame_id=ARENA_FRAME, rotation=_yaw(0.0)
+        )
+        self.tf.log(FrameTransforms(transforms=[world]), log_time=ns)
+        obstacles = None if self._obstacles is None else self._obstacles()
+        scene = arena_scene(self.config, self.formation, rows[0]["t"], stamp, rows, self._static, obstacles)
+        self.arena.log(scene, log_time=ns)
 
     def _robot(self, row: dict[str, Any], time: Timestamp, ns: int) -> None:
         rid = row["robot"]
@@ -585,6 +603,8 @@ class Recorder:
             return
         self.closed = True
         with shielded():
+            if self._unscened is not None:
+                self._scene(*self._unscened)  # the last step: every robot as the run left it
             if self._encoder is not None:
                 self._encoder.close()  # its last images go in before the file ends
             if self._writer is not None:

@@ -53,7 +53,9 @@ def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
     for log_time, _ in messages["/arena"]:  # the run's clock on the lab path: the real (monotonic) one
         assert before <= log_time * 1e-9 <= after
     controls = [json.loads(d) for _, d in messages["/robot/2/control"]]
-    assert len(controls) == len(messages["/arena"]) and controls[-1]["mode"] == "stopped"
+    assert controls[-1]["mode"] == "stopped" and len(controls) > 150  # every step of 4 s at 20 ms
+    assert 30 <= len(messages["/arena"]) <= 50  # recording.scene_rate 10 Hz over 4 s
+    assert messages["/arena"][-1][0] == messages["/robot/2/control"][-1][0]  # and the last step, as it ended
     assert "run ended: duration reached" in last_event(messages)
 
 
@@ -67,7 +69,7 @@ def test_an_interrupted_rehearsal_leaves_a_readable_recording(tmp_path, signum):
     assert bridge.finish() == 128 + signum, bridge.err
     assert "Traceback" not in bridge.err
     _, messages, _ = read_mcap(run / "run.mcap")
-    assert len(messages["/arena"]) >= 20 and messages["/camera/image"]
+    assert len(messages["/arena"]) >= 4 and messages["/camera/image"]  # 20 steps or more, at 10 Hz
     assert f"run ended: interrupted ({signal.Signals(signum).name})" in last_event(messages)
 
 

@@ -89,9 +89,14 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class RecordingConfig:
-    """What a run's recording (``run.mcap``) and its live view carry: camera images at ``camera_rate`` Hz (0: none)."""
+    """What a run's recording (``run.mcap``) and its live view carry: camera images at ``camera_rate`` Hz
+    (0: none), the arena scene (``/arena``, ``/tf``) at ``scene_rate`` Hz; poses and control rows every step."""
 
     camera_rate: float = 5.0
+    scene_rate: float = 10.0
+    """Hz: the arena scene is a picture for a viewer (10 Hz plays smoothly) and costs as much as the
+    rest of the recording at 50 Hz; every pose and control row is in ``/robot/<id>/*`` at the control
+    rate. A rate at or above the control rate draws every step."""
 
 
 @dataclass(frozen=True, kw_only=True)

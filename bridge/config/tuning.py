@@ -70,6 +70,7 @@ OSCILLATION_SWITCHES_MAX = 100_000
 
 RECORDING_BOUNDS: dict[str, Bound] = {
     "camera_rate": Bound(0.0, 60.0, "Hz", "images per second"),
+    "scene_rate": Bound(None, 1000.0, "Hz", "arena scenes per second"),
 }
 """The accepted range of every recording setting (0 Hz: no camera images in the recording)."""
 

@@ -50,7 +50,7 @@ def test_a_client_gets_every_channel_and_the_runs_messages(tmp_path):
         client.close()
     with open(tmp_path / "run.csv", encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["robot"] == "1"]
-    assert len(client.received["/arena"]) == summary["steps"] + 1
+    assert len(client.received["/arena"]) == 12  # 10 Hz over 1 s from t = 0, and the last step
     poses = client.received["/robot/1/pose"]
     with_pose = [r for r in rows if r["x"]]
     assert len(poses) == len(with_pose)
@@ -78,7 +78,7 @@ def test_the_command_line_serves_a_realtime_mock_run(tmp_path):
     out, err = process.communicate(timeout=15)
     client.close()
     assert process.returncode == 1, err  # fig. 7 in 1.5 s: not on the nodes yet
-    assert len(client.received["/arena"]) > 25  # most of 75 steps, paced at real time
+    assert len(client.received["/arena"]) > 10  # most of 16 scenes (10 Hz over 1.5 s), paced at real time
     stamps = [t for t, _ in client.received["/robot/2/pose"]]
     assert stamps == sorted(stamps) and stamps[-1] == pytest.approx(1.5e9, abs=0.05e9)  # virtual time
     assert "recording:" in out  # the recording is written all the same

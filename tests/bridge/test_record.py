@@ -72,13 +72,37 @@ def test_message_counts_match_the_steps_and_the_log(mock_run):
     summary = json.loads((mock_run / "summary.json").read_text())
     rows = log_rows(mock_run)
     steps = summary["steps"] + 1  # and the last step, every robot stopped
-    assert len(messages["/arena"]) == len(messages["/tf"]) == steps
+    assert len(messages["/arena"]) == len(messages["/tf"]) == scenes_at(10.0, 2.0) + 1  # and the last step
     per_robot = Counter(row["robot"] for row in rows)
     with_pose = Counter(row["robot"] for row in rows if row["x"])
     for rid, count in per_robot.items():
         assert len(messages[f"/robot/{rid}/control"]) == count == steps
         assert len(messages[f"/robot/{rid}/pose"]) == with_pose[rid]
         assert len(messages[f"/robot/{rid}/truth"]) == count
+
+
+def scenes_at(rate: float, duration: float) -> int:
+    """How many scenes a run of ``duration`` s draws at ``rate`` Hz from its first step (t = 0)."""
+    return math.floor(duration * rate + 1e-9) + 1
+
+
+def test_the_arena_scene_is_drawn_at_the_scene_rate_and_at_the_last_step(mock_run):
+    _, messages, _ = read_mcap(mock_run / "run.mcap")
+    scenes = [t / 1e9 for t, _ in messages["/arena"]]
+    assert scenes[0] == 0.0
+    assert np.diff(scenes[:-1]) == pytest.approx(0.1, abs=0.021)  # 10 Hz on the 20 ms control clock
+    assert scenes[-1] == messages["/robot/1/control"][-1][0] / 1e9  # the end as the run left it
+    assert [t / 1e9 for t, _ in messages["/tf"]] == scenes
+
+
+def test_a_scene_rate_at_the_control_rate_draws_every_step(tmp_path):
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["recording"] = {"scene_rate": 50}
+    path = tmp_path / "fig7.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    main(["--mock", "--scenario", str(path), "--duration", "0.5", "--out", str(tmp_path / "run")])
+    _, messages, _ = read_mcap(tmp_path / "run" / "run.mcap")
+    assert len(messages["/arena"]) == len(messages["/robot/1/control"]) == 27  # 26 steps in 0.5 s, and the last
 
 
 def test_timestamps_are_the_virtual_clock_and_contents_the_log(mock_run):
@@ -315,7 +339,8 @@ def test_a_bad_camera_rate_is_refused_with_its_key_path(value, problem):
 def test_an_unknown_recording_key_is_refused():
     scenario = yaml.safe_load(FIG7.read_text())
     scenario["recording"] = {"camera_fps": 5}
-    with pytest.raises(ConfigError, match=r"recording.camera_fps: unknown key; expected one of \['camera_rate'\]"):
+    expected = r"recording.camera_fps: unknown key; expected one of \['camera_rate', 'scene_rate'\]"
+    with pytest.raises(ConfigError, match=expected):
         parse_config(scenario, "fig7.yaml")
 
 
@@ -325,7 +350,8 @@ def test_the_documentation_states_the_recording_range():
     doc = (ROOT / "docs" / "configuration.md").read_text()
     for key, bound in RECORDING_BOUNDS.items():
         row = next(line for line in doc.splitlines() if line.startswith(f"| `recording.{key}`"))
-        assert f"[{bound.minimum:g}, {bound.maximum:g}]" in row
+        low = "(0" if bound.minimum is None else f"[{bound.minimum:g}"
+        assert f"{low}, {bound.maximum:g}]" in row
 
 
 def test_an_existing_recording_is_never_overwritten(tmp_path):

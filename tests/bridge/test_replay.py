@@ -37,7 +37,7 @@ def test_a_replay_reproduces_the_same_arena_messages(recording, tmp_path):
     replay.close()
     writer.close()
     arena = messages(recording, "/arena")
-    assert len(arena) == 52  # 51 steps in 1 s, and the last one (stopped)
+    assert len(arena) == 12  # 10 Hz over 1 s from t = 0, and the last step (stopped)
     assert messages(tmp_path / "again.mcap", "/arena") == arena
     assert messages(tmp_path / "again.mcap", "/robot/2/pose") == messages(recording, "/robot/2/pose")
     with open(recording, "rb") as handle:
@@ -69,7 +69,7 @@ def test_a_replay_serves_a_live_client(recording):
         assert live.wait_for_client(5)
         client.listen()
         replay.play(50.0)
-        wait_for(lambda: len(client.received.get("/arena", [])) == 52)
+        wait_for(lambda: len(client.received.get("/arena", [])) == 12)
         client.close()
     replay.close()
     assert client.received["/arena"] == messages(recording, "/arena")
