@@ -6,7 +6,8 @@ TCP port served by ``khepera-sim --tcp``. With ``--khepera-port DEVICE`` (or the
 environment variable ``KHEPERA_PORT``) they run once, against that robot; the
 tests that move it need ``--allow-motion`` too, and every hil test that does not
 use the port (scenarios and fault injection, which run on the emulator only) is
-deselected, so a run against a robot spends its time on the robot.
+deselected, so a run against a robot spends its time on the robot, in one process (the
+suite's parallel workers are turned off: one robot, one link).
 """
 
 from __future__ import annotations
@@ -34,6 +35,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default=os.environ.get("KHEPERA_ALLOW_MOTION") == "1",
         help="let tests move a real robot a few centimetres",
     )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """With a real port, one process: the suite's parallel workers (``-n``) would each open the robot."""
+    if config.getoption("--khepera-port") and getattr(config.option, "dist", "no") != "no":
+        config.option.dist, config.option.tx, config.option.numprocesses = "no", [], 0
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:

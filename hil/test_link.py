@@ -163,3 +163,11 @@ def test_a_real_port_run_collects_only_the_port_tests():
     assert ids and all(line.startswith("hil/test_link.py::") and "[real" in line for line in ids), ids
     assert len(ids) == len(CHECKS) + 3
     assert "run only on the emulator" in result.stdout and "deselected" in result.stdout
+
+
+def test_a_real_port_run_is_one_process_whatever_the_workers_asked():
+    command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "hil/test_link.py", "-n", "2"]
+    command += ["--khepera-port", "/dev/ttyKH3-none", "-k", "reports_every_check"]  # no robot there: it fails, alone
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert "/dev/ttyKH3-none" in result.stdout, result.stdout + result.stderr
+    assert "workers" not in result.stdout and "[gw" not in result.stdout, result.stdout
