@@ -96,7 +96,8 @@ def test_fig7_obstacles(tmp_path):
 ARENA = (0.0, 3.2, 0.0, 2.0)
 SCENES = 30
 CI_SCENES = 10
-"""Of the SCENES plain randomised scenes, the first this many run in CI (all SCENES with a link fault)."""
+"""Of the SCENES plain randomised scenes, the first this many run plain with -m slow (the first SCENES // 2
+run in CI with a link fault each)."""
 MOVING = 35.0
 DURATION = 50.0
 
@@ -167,9 +168,11 @@ def accepted_scenes(count: int, first_seed: int = 0) -> tuple[list[tuple[int, di
     return found, rejected
 
 
+@pytest.mark.slow
 def test_randomised_scenes_never_collide_and_converge():
-    """The first CI_SCENES of the SCENES scenes (the scene classes below cover more in CI; the rest
-    run with -m slow)."""
+    """The first CI_SCENES of the SCENES scenes without a fault. CI runs these scenes with a link fault in
+    each (below), which they survive only by converging, and the harder scene classes plain; the rest
+    run with -m slow."""
     found, rejected = accepted_scenes(CI_SCENES)
     failures = [f for seed, scene in found for f in scene_failures(run_scene(scene, seed), f"seed {seed}")]
     print(f"randomised scenes: {len(found)} run, {rejected} rejected as physically impossible")
