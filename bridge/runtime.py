@@ -53,6 +53,7 @@ from .control.formation import Formation, TargetState
 from .control.moving import swept
 from .control.params import ControllerParams
 from .control.pose import Pose
+from .control.spatial import Grid
 from .links import LinkSupervisor
 from .platform import Platform
 from .runlog import RunLog, SummaryBuilder
@@ -165,6 +166,8 @@ class Runtime:
         self._avoided: list[Circle] = list(config.obstacles)
         """This step's obstacles as the agents avoid them (moving ones swept)."""
         self._stale_obstacles: set[str] = set()
+        self._near: _Neighbours | None = None
+        """This step's robots by place: whom each agent and the safety check need to see."""
         self.t = 0.0
         self.t_actual = 0.0
         """s since the run's start on the run's clock, at the current step's start."""
@@ -245,6 +248,7 @@ class Runtime:
         active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]
         seen = [rid for rid in active if rid not in self.failed and rid in poses]
         claims = [self.agents[rid].claim(poses[rid].x, poses[rid].y, nodes) for rid in seen]
+        self._near = _Neighbours(poses, self.robots, self._reach())
         truth = self.platform.truth()
         rows = []
         for rid in active:
@@ -270,6 +274,12 @@ class Runtime:
         self.summary.record_rows(rows, self.config.control_period)
         self._watch(t, rows)
         self.run_log.write_step(rows)
+
+    def _reach(self) -> float:
+        """m: how far from a robot another robot can matter to its agent (perception range, measured
+        to the other's surface) or to the safety check (bodies within ``min_gap``), with 1 cm to spare."""
+        perceived = self.params.perception_range + self.params.robot_radius
+        return max(perceived, 2 * self.safety.body_radius + self.config.safety.min_gap) + 0.01
 
     def _obstacles(self, t: float) -> list[Circle]:
         """The obstacles where the platform says they are now, for this step's safety and agents (the
@@ -301,19 +311,25 @@ class Runtime:
         pose = poses.get(rid)
         if pose is None:
             return None
+        failed = self.failed
+        wide = self.params.robot_radius + 2 * self.params.delta
         others = [
             # a robot whose link failed is still there, maybe still moving at its last speed:
             # everyone yields to it, and keeps 2 delta more room from it
-            PerceivedRobot(o, p.x, p.y, 0, self.params.robot_radius + 2 * self.params.delta)
-            if o in self.failed
-            else PerceivedRobot(o, p.x, p.y, self.priorities[o])
-            for o, p in poses.items()
-            if o != rid and o in self.robots
+            PerceivedRobot(o, p.x, p.y, 0, wide) if o in failed else PerceivedRobot(o, p.x, p.y, self.priorities[o])
+            for o, p in self._others(rid, poses)
         ]
         agent = self.agents[rid]
         out = agent.step((pose.x, pose.y, pose.theta), nodes, self._avoided, others, claims)
         self.summary.robots[rid].switches = agent.switches
         return out
+
+    def _others(self, rid: str, poses: dict[str, Pose]) -> list[tuple[str, Pose]]:
+        """The other robots of the run near robot ``rid`` (all within :meth:`_reach`, in the poses'
+        order): the agents perceive nothing farther, the safety check stops for nothing farther."""
+        if self._near is None:
+            return [(o, p) for o, p in poses.items() if o != rid and o in self.robots]
+        return [item for item in self._near.around(rid) if item[0] != rid]
 
     def _control(
         self,
@@ -328,7 +344,8 @@ class Runtime:
         out = self._decide(rid, poses, nodes, claims)
         # a robot whose link failed is not a body to freeze next to: it may be moving, so freezing
         # in its way cannot help; the controller flees it instead (everyone yields to it)
-        others_xy = [(p.x, p.y) for o, p in poses.items() if o != rid and o in self.robots and o not in self.failed]
+        failed = self.failed
+        others_xy = [(p.x, p.y) for o, p in self._others(rid, poses) if o not in failed]
         period = self.config.control_period
         v, omega = (out.v, out.omega) if out is not None else (0.0, 0.0)
         decision = self.safety.decide(rid, poses.get(rid), now, v, omega, others_xy, period)
@@ -448,6 +465,21 @@ class Runtime:
             self.run_log.write_step(rows)
         except OSError as error:  # a full disk: the robots are stopped all the same
             log.error("the last rows (robots stopped) could not be written: %s", error)
+
+
+class _Neighbours:
+    """The robots of a run where the poses put them, for finding those near one robot (:class:`Grid`)."""
+
+    def __init__(self, poses: dict[str, Pose], robots: dict[str, Any], reach: float) -> None:
+        self.items = [(o, p) for o, p in poses.items() if o in robots]
+        self.poses = poses
+        self.grid = Grid([(p.x, p.y) for _, p in self.items], reach)
+
+    def around(self, rid: str) -> list[tuple[str, Pose]]:
+        """(id, pose) of the robots within the reach of robot ``rid`` (itself included), in the poses' order."""
+        pose = self.poses[rid]
+        items = self.items
+        return [items[i] for i in self.grid.near(pose.x, pose.y)]
 
 
 def _mark_failed(row: dict[str, Any] | None, why: str) -> None:

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 from khepera.units import DEFAULT_GEOMETRY, Geometry
 
-from .assignment import Claim, OptimalAssigner, greedy_assignment, sorted_distances
+from .assignment import Claim, OptimalAssigner, node_distances, round_assignment
 from .attraction import attraction_setpoint
 from .avoidance import (
     Avoidance,
@@ -155,8 +155,7 @@ class RobotAgent:
 
     def claim(self, x: float, y: float, nodes: dict[int, TargetState]) -> Claim:
         """The message this agent broadcasts this period, for the robot at (``x``, ``y``) (m)."""
-        positions = {node_id: (state.x, state.y) for node_id, state in nodes.items()}
-        return Claim(self.robot_id, self.priority, sorted_distances((x, y), positions), self._memory.node)
+        return Claim(self.robot_id, self.priority, node_distances((x, y), nodes), self._memory.node)
 
     def step(
         self,
@@ -219,11 +218,9 @@ class RobotAgent:
             self.params = self._moving_params
 
     def _assignment(self, claims: list[Claim]) -> dict[str, int | None]:
-        """Robot id → node (Algorithm 1 or the optimum); the greedy pass stops at this robot unless
-        parking is on (then the robots without a node are all needed, for their ranks)."""
+        """Robot id → node (Algorithm 1, once per round of claims for all the agents, or the optimum)."""
         if self.assignment == "greedy":
-            until = None if self.params.parking else self.robot_id
-            return greedy_assignment(claims, self.params.hysteresis, until=until, tie=self.params.tie_tolerance)
+            return round_assignment(claims, self.params.hysteresis, tie=self.params.tie_tolerance)
         return self._optimal.assign(claims)
 
     def _park(

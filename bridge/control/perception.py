@@ -109,17 +109,30 @@ def perceive(
     kept, and decides ties downstream).
     """
     reach = params.perception_range
-    circles = [c for c in obstacles if math.hypot(c.x - x, c.y - y) - c.radius <= reach]
+    hypot = math.hypot
+    circles = [c for c in obstacles if hypot(c.x - x, c.y - y) - c.radius <= reach]
     guards: list[Circle] = []
     if params.avoid_robots:
+        robot_radius = params.robot_radius
+        keys = _ROBOT_KEYS
         for other in others:
-            if math.hypot(other.x - x, other.y - y) - params.robot_radius > reach:
+            ox, oy = other.x, other.y
+            if hypot(ox - x, oy - y) - robot_radius > reach:
                 continue
-            radius = other.radius or params.robot_radius
-            body = Circle(f"robot {other.robot_id}", other.x, other.y, radius, priority=other.priority)
+            key = keys.get(other.robot_id) or _robot_key(other.robot_id)
+            body = Circle(key, ox, oy, other.radius or robot_radius, 0.0, 0.0, other.priority)
             (circles if other.priority < priority else guards).append(body)
     bodies = circles + guards
     return Perception(merge_overlapping(circles, params, node), guards, bodies)
+
+
+_ROBOT_KEYS: dict[str, str] = {}
+"""Robot id → its circle's key (made once, not once per robot per period)."""
+
+
+def _robot_key(robot_id: str) -> str:
+    key = _ROBOT_KEYS[robot_id] = f"robot {robot_id}"
+    return key
 
 
 def merge_overlapping(
@@ -150,8 +163,14 @@ def merge_overlapping(
 
 
 def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
-    """The circles grouped by surfaces closer than ``gap`` (m), transitively; groups and members in input order."""
-    parent = list(range(len(circles)))
+    """The circles grouped by surfaces closer than ``gap`` (m), transitively; groups and members in input order.
+
+    Pairs are swept along x (only circles whose x differ by less than the gap and both radii can be
+    that close), and each pair's gap is computed as in input order, so the groups are those of
+    every pair tested.
+    """
+    count = len(circles)
+    parent = list(range(count))
 
     def root(i: int) -> int:
         while parent[i] != i:
@@ -159,11 +178,20 @@ def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
             i = parent[i]
         return i
 
-    for i, a in enumerate(circles):
-        for j in range(i + 1, len(circles)):
-            b = circles[j]
-            if math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
-                parent[root(i)] = root(j)
+    if count > 1:
+        hypot = math.hypot
+        widest = max(c.radius for c in circles)
+        order = sorted(range(count), key=lambda i: circles[i].x)
+        for rank, i in enumerate(order):
+            a = circles[i]
+            span = gap + a.radius + widest + 1e-9  # beyond it in x, no circle can be within the gap
+            for j in order[rank + 1 :]:
+                b = circles[j]
+                if b.x - a.x > span:
+                    break
+                first, second = (a, b) if i < j else (b, a)  # as in input order: the same rounding
+                if hypot(first.x - second.x, first.y - second.y) - first.radius - second.radius < gap:
+                    parent[root(i)] = root(j)
     clusters: dict[int, list[Circle]] = {}
     for i, circle in enumerate(circles):
         clusters.setdefault(root(i), []).append(circle)

@@ -262,7 +262,7 @@ class FormationAgent:
             self.bus.put(
                 self.keys.claim(self.robot_id),
                 ClaimMessage(
-                    self.robot_id, claim.priority, claim.sorted_distances, claim.current_node, structure.t, now
+                    self.robot_id, claim.priority, tuple(claim.sorted_distances), claim.current_node, structure.t, now
                 ),
             )
             others = self._perceived(poses, fresh, out)

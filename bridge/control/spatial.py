@@ -1,0 +1,53 @@
+"""A uniform grid over points in the plane: which points may lie within a reach of a place. Pure.
+
+At scale (issue 14) a robot perceives only the bodies within its perception range, so the runtime
+need not hand every agent every other robot: :class:`Grid` buckets the positions once per period
+in square cells of the reach, and :meth:`Grid.near` gives the points of the 3 x 3 cells around a
+place: a superset of those within the reach, in their input order (order decides ties downstream),
+found in time independent of the number of points at a fixed density.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+__all__ = ["Grid"]
+
+
+class Grid:
+    """Points (x, y) (m) bucketed in square cells of side ``reach`` (m, > 0).
+
+    A point with a non-finite coordinate is near every place (it cannot be placed in a cell).
+    """
+
+    def __init__(self, points: Sequence[tuple[float, float]], reach: float) -> None:
+        if not (math.isfinite(reach) and reach > 0):
+            raise ValueError(f"grid reach must be a positive number of metres, got {reach!r}")
+        self.reach = reach
+        self._side = reach * (1 + 1e-6)
+        """m: a cell's side, a little more than the reach so that rounding cannot lose a point."""
+        self.count = len(points)
+        self._cells: dict[tuple[int, int], list[int]] = {}
+        self._loose: list[int] = []
+        for i, (x, y) in enumerate(points):
+            if math.isfinite(x) and math.isfinite(y):
+                self._cells.setdefault((math.floor(x / self._side), math.floor(y / self._side)), []).append(i)
+            else:
+                self._loose.append(i)
+
+    def near(self, x: float, y: float) -> list[int]:
+        """Indices, ascending, of every point within ``reach`` (m) of (``x``, ``y``) (m), and of some
+        farther ones (up to about 2√2 reach away); every index when the place is not finite."""
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return list(range(self.count))
+        column, row = math.floor(x / self._side), math.floor(y / self._side)
+        found = list(self._loose)
+        cells = self._cells
+        for i in (column - 1, column, column + 1):
+            for j in (row - 1, row, row + 1):
+                bucket = cells.get((i, j))
+                if bucket is not None:
+                    found += bucket
+        found.sort()
+        return found
