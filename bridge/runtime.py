@@ -248,7 +248,7 @@ class Runtime:
         active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]
         seen = [rid for rid in active if rid not in self.failed and rid in poses]
         claims = [self.agents[rid].claim(poses[rid].x, poses[rid].y, nodes) for rid in seen]
-        self._near = _Neighbours(poses, self.robots, self._reach())
+        self._near = _Neighbours(poses, self.robots, self.priorities, self._reach())
         truth = self.platform.truth()
         rows = []
         for rid in active:
@@ -313,10 +313,13 @@ class Runtime:
             return None
         failed = self.failed
         wide = self.params.robot_radius + 2 * self.params.delta
+        bodies = self._near.bodies if self._near is not None else {}
         others = [
             # a robot whose link failed is still there, maybe still moving at its last speed:
             # everyone yields to it, and keeps 2 delta more room from it
-            PerceivedRobot(o, p.x, p.y, 0, wide) if o in failed else PerceivedRobot(o, p.x, p.y, self.priorities[o])
+            PerceivedRobot(o, p.x, p.y, 0, wide)
+            if o in failed
+            else bodies.get(o) or PerceivedRobot(o, p.x, p.y, self.priorities[o])
             for o, p in self._others(rid, poses)
         ]
         agent = self.agents[rid]
@@ -329,7 +332,7 @@ class Runtime:
         order): the agents perceive nothing farther, the safety check stops for nothing farther."""
         if self._near is None:
             return [(o, p) for o, p in poses.items() if o != rid and o in self.robots]
-        return [item for item in self._near.around(rid) if item[0] != rid]
+        return self._near.around(rid)
 
     def _control(
         self,
@@ -468,18 +471,25 @@ class Runtime:
 
 
 class _Neighbours:
-    """The robots of a run where the poses put them, for finding those near one robot (:class:`Grid`)."""
+    """The robots of a run where the poses put them, for finding those near one robot (:class:`Grid`),
+    and each as the agents perceive it while its link is up (one object a step for all the agents)."""
 
-    def __init__(self, poses: dict[str, Pose], robots: dict[str, Any], reach: float) -> None:
+    def __init__(
+        self, poses: dict[str, Pose], robots: dict[str, Any], priorities: dict[str, int], reach: float
+    ) -> None:
         self.items = [(o, p) for o, p in poses.items() if o in robots]
         self.poses = poses
         self.grid = Grid([(p.x, p.y) for _, p in self.items], reach)
+        self.bodies = {o: PerceivedRobot(o, p.x, p.y, priorities[o]) for o, p in self.items}
+        self._around: dict[str, list[tuple[str, Pose]]] = {}
 
     def around(self, rid: str) -> list[tuple[str, Pose]]:
-        """(id, pose) of the robots within the reach of robot ``rid`` (itself included), in the poses' order."""
-        pose = self.poses[rid]
-        items = self.items
-        return [items[i] for i in self.grid.near(pose.x, pose.y)]
+        """(id, pose) of the other robots within the reach of robot ``rid``, in the poses' order."""
+        found = self._around.get(rid)
+        if found is None:
+            pose, items = self.poses[rid], self.items
+            found = self._around[rid] = [items[i] for i in self.grid.near(pose.x, pose.y) if items[i][0] != rid]
+        return found
 
 
 def _mark_failed(row: dict[str, Any] | None, why: str) -> None:

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import random
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager
 from typing import Any, Protocol
 
@@ -435,6 +435,38 @@ class Khepera3Firmware:
             surface[index] = speed / units_per_mps  # FirmwareProfile.speed_to_mps
         self.used_mah += -self.battery_current() * 1000.0 * dt / 3600.0
         return surface[0], surface[1]
+
+    def speeds_over(self, steps: Sequence[tuple[float, float]]) -> list[tuple[float, float]] | None:
+        """What :meth:`step` returns over each physics step (start time s, duration s) of ``steps``, in
+        one pass, or None (then call :meth:`step`) unless both wheels are in a speed mode and neither
+        a blocked fault nor the Braitenberg mode can act: the same arithmetic in the same order as
+        :meth:`step`, without a call and its look-ups per step (issue 14: many robots)."""
+        left, right = self.wheels
+        if self.braitenberg_depth or self.world.robots[self.robot_id].faults.blocked:
+            return None
+        if left.mode not in ("speed", "open_loop") or right.mode not in ("speed", "open_loop"):
+            return None
+        pulses_per_unit_second = self._pulses_per_unit_second
+        units_per_mps = self.profile.speed_units_per_mps
+        limit = OPEN_LOOP_LIMIT
+        out = []
+        used = self.used_mah
+        for _, dt in steps:
+            if dt != self._lag_dt:
+                self._lag_dt, self._lag = dt, 1.0 - math.exp(-dt / MOTOR_TIME_CONSTANT)
+            lag = self._lag
+            a = left.speed + (left.setpoint - left.speed) * lag
+            a = limit if a > limit else -limit if a < -limit else a
+            b = right.speed + (right.setpoint - right.speed) * lag
+            b = limit if b > limit else -limit if b < -limit else b
+            left.speed, right.speed = a, b
+            left.position += a * pulses_per_unit_second * dt
+            right.position += b * pulses_per_unit_second * dt
+            load = (abs(a) + abs(b)) / (2 * limit)  # battery_current(), inline
+            used += (0.25 + 0.35 * load) * 1000.0 * dt / 3600.0
+            out.append((a / units_per_mps, b / units_per_mps))
+        self.used_mah = used
+        return out
 
     def settled(self, blocked: str = "") -> bool:
         """True when nothing changes in the motors until the next command: the wheels are at their

@@ -294,8 +294,9 @@ def _drive(robot: EmulatedRobot, steps: list[tuple[float, float]] | tuple[tuple[
     firmware, pose, axle_track = robot.firmware, robot.pose, robot.geometry.axle_track
     scale_left, scale_right = robot.wheel_scale
     sin, cos = math.sin, math.cos
-    for t, dt in steps:
-        left, right = firmware.step(dt, t)
+    speeds = firmware.speeds_over(steps)  # the motors over all the steps at once, where they can be
+    for k, (t, dt) in enumerate(steps):
+        left, right = firmware.step(dt, t) if speeds is None else speeds[k]
         left, right = left * scale_left, right * scale_right
         v = (left + right) / 2.0
         omega = (right - left) / axle_track
