@@ -10,18 +10,21 @@ other robots in its reach as the runtime gives them (found with :class:`bridge.c
 not timed: ``bench/bench_scale.py`` times the runtime); the figure per robot is a round's time
 divided by N.
 
-Baseline (issue 14): Robotarium's Python simulator's unicycle barrier certificates
-(``rps.utilities.barrier_certificates.create_unicycle_barrier_certificate``: one cvxopt QP over
-all N robots, N(N-1)/2 pairwise constraints) on the same poses, its CLF position controller toward
-the same nodes giving the nominal commands; the figure per robot is one call's time divided by N.
+Baseline (issue 14): Robotarium's Python simulator's unicycle barrier certificates with the arena
+boundary, as ``bench/bench_robotarium.py`` runs them
+(``rps.utilities.barrier_certificates.create_unicycle_barrier_certificate_with_boundary``, its
+boundary our arena: one cvxopt QP over all N robots, N(N-1)/2 pairwise and 4N boundary
+constraints) on the same poses, its CLF position controller toward the same nodes giving the
+nominal commands; the figure per robot is one call's time divided by N.
 Its dense constraint matrix is N(N-1)/2 x 2N doubles: above ``--qp-max`` robots (default 300; 8 GB
 at 1000) it is not run and the table says so.
 
 Both are measured in this process, alternately, as the median of a few repeats. Printed: the table
 (us per robot per step, ours and Robotarium's, their ratio), the ratio at 10 robots against issue
 14's goal (<= 0.1x), and the growth exponent of our per-robot cost (the slope of log cost over
-log N, fitted from 30 robots up; 0 is a constant cost per robot, O(N log N) a round is a slope
-near 0.1 over this range, O(N^2) a round a slope of 1).
+log N, fitted from 30 robots up, or over every size when fewer than two reach 30; 0 is a constant
+cost per robot, O(N log N) a round is a slope near 0.1 over this range, O(N^2) a round a slope of 1).
+Robotarium's simulator is the ``bench`` extra; without it ``--quick`` (CI) prints ours alone.
 
 Usage: python bench/bench_controller.py [--sizes 4,10,30,100,300,1000] [--repeat 3] [--quick]
 """
@@ -69,6 +72,8 @@ class Flotilla:
     def __init__(self, n: int, seed: int = 14) -> None:
         config = parse_config(_scale_module().scenario(n, PERIOD, 10.0), f"bench_controller N={n}")
         self.params = config.controller
+        a = config.arena
+        self.arena = (a.x_min, a.x_max, a.y_min, a.y_max)
         self.formation = Formation(config.formation.trajectory, config.formation.nodes)
         self.agents = [
             RobotAgent(r.robot_id, r.priority, self.params, wheel_max=WHEEL_MAX, period=PERIOD) for r in config.robots
@@ -113,16 +118,20 @@ def ours_per_robot(flotilla: Flotilla, rounds: int) -> float:
 
 
 def _robotarium() -> tuple[Any, Any, Any]:
+    import numpy as np
+    from rps.utilities.barrier_certificates import create_unicycle_barrier_certificate_with_boundary
+    from rps.utilities.controllers import create_clf_unicycle_position_controller
+
+    return np, create_unicycle_barrier_certificate_with_boundary, create_clf_unicycle_position_controller
+
+
+def robotarium_missing() -> str:
+    """Why Robotarium's simulator cannot be imported ('' when it can)."""
     try:
-        import numpy as np
-        from rps.utilities.barrier_certificates import create_unicycle_barrier_certificate
-        from rps.utilities.controllers import create_clf_unicycle_position_controller
-    except ImportError as exc:  # pragma: no cover - depends on the optional extra
-        raise SystemExit(
-            f"Robotarium's simulator is not installed ({exc}); pip install robotarium-python-simulator cvxopt "
-            "(or pip install -e '.[bench]')"
-        ) from exc
-    return np, create_unicycle_barrier_certificate, create_clf_unicycle_position_controller
+        _robotarium()
+    except ImportError as exc:
+        return f"{exc}; pip install robotarium-python-simulator cvxopt (or pip install -e '.[bench]')"
+    return ""
 
 
 def robotarium_per_robot(flotilla: Flotilla, calls: int) -> float:
@@ -131,8 +140,10 @@ def robotarium_per_robot(flotilla: Flotilla, calls: int) -> float:
     x = np.array(flotilla.poses, dtype=float).T  # 3 x N: x, y, theta
     nodes = flotilla.formation.active_nodes(flotilla.t)
     goals = np.array([[s.x, s.y] for s in nodes.values()], dtype=float).T
-    uni_barrier_cert, position_controller = barrier(), controller()
+    uni_barrier_cert = barrier(boundary_points=np.array(flotilla.arena, dtype=float))
+    position_controller = controller()
     dxu = position_controller(x, goals)
+    uni_barrier_cert(dxu, x)  # warm up: cvxopt's first call
     start = time.perf_counter()
     for _ in range(calls):
         uni_barrier_cert(dxu, x)
@@ -147,10 +158,11 @@ def slope(points: list[tuple[int, float]]) -> float:
 
 
 def measure(n: int, repeat: int, quick: bool, qp_max: int) -> tuple[float, float | None]:
-    """(ours, Robotarium's) median seconds per robot per step at ``n`` robots (None: QP not run)."""
+    """(ours, Robotarium's) median seconds per robot per step at ``n`` robots (None: QP not run;
+    ``qp_max`` 0: never)."""
     flotilla = Flotilla(n)
     rounds = max(2, (200 if quick else 2000) // n)
-    calls = max(1, (20 if quick else 200) // n)
+    calls = max(1, (50 if quick else 500) // n)
     ours_per_robot(flotilla, max(2, rounds // 2))  # warm up: the agents' memory, the lazy imports
     ours: list[float] = []
     theirs: list[float] = []
@@ -166,7 +178,9 @@ def main() -> int:
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="comma-separated robot counts")
     parser.add_argument("--repeat", type=int, default=3, help="alternate repeats; medians are compared")
     parser.add_argument("--qp-max", type=int, default=300, help="largest N Robotarium's dense QP is run at")
-    parser.add_argument("--quick", action="store_true", help="CI: one repeat, few periods, 4 to 100 robots")
+    parser.add_argument(
+        "--quick", action="store_true", help="CI: one repeat, few periods, up to 100 robots, Robotarium if installed"
+    )
     args = parser.parse_args()
     sizes = [int(text) for text in args.sizes.split(",")]
     if args.quick:
@@ -175,17 +189,25 @@ def main() -> int:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}"
     )
+    missing = robotarium_missing()
+    if missing and not args.quick:
+        raise SystemExit(f"Robotarium's simulator is not installed: {missing}")
+    if missing:
+        print(f"Robotarium's simulator is not installed ({missing}): ours only")
+        args.qp_max = 0
     print("robots  ours us/robot-step  Robotarium QP us/robot-step  ratio ours/Robotarium")
     results: dict[int, tuple[float, float | None]] = {}
     for n in sizes:
         ours, theirs = results[n] = measure(n, args.repeat, args.quick, args.qp_max)
-        qp = f"{theirs * 1e6:27.1f}" if theirs is not None else f"{'not run (dense QP)':>27}"
+        qp = f"{theirs * 1e6:27.1f}" if theirs is not None else f"{'not run' if missing else 'not run (dense QP)':>27}"
         ratio = f"{ours / theirs:8.3f}x" if theirs is not None else "       -"
         print(f"{n:6d}  {ours * 1e6:19.1f}  {qp}  {ratio}")
     ten = results.get(10)
     if ten is not None and ten[1] is not None:
         print(f"at 10 robots: ours / Robotarium = {ten[0] / ten[1]:.3f}x (goal <= 0.1x)")
     grown = [(n, ours) for n, (ours, _) in results.items() if n >= 30]
+    if len(grown) < 2:
+        grown = list((n, ours) for n, (ours, _) in results.items())
     if len(grown) >= 2:
         print(
             f"growth of our cost per robot, {grown[0][0]} to {grown[-1][0]} robots: N^{slope(grown):.2f} "

@@ -126,6 +126,8 @@ def perceive(
     return Perception(merge_overlapping(circles, params, node), guards, bodies)
 
 
+SWEEP_FROM = 8
+"""Circles from which :func:`_clusters` sweeps along x instead of testing every pair."""
 _ROBOT_KEYS: dict[str, str] = {}
 """Robot id → its circle's key (made once, not once per robot per period)."""
 
@@ -165,9 +167,9 @@ def merge_overlapping(
 def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
     """The circles grouped by surfaces closer than ``gap`` (m), transitively; groups and members in input order.
 
-    Pairs are swept along x (only circles whose x differ by less than the gap and both radii can be
-    that close), and each pair's gap is computed as in input order, so the groups are those of
-    every pair tested.
+    More than :data:`SWEEP_FROM` circles are swept along x (only circles whose x differ by less than
+    the gap and both radii can be that close are tested); each pair's gap is computed as in input
+    order, so the groups are those of every pair tested.
     """
     count = len(circles)
     parent = list(range(count))
@@ -180,17 +182,23 @@ def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
 
     if count > 1:
         hypot = math.hypot
-        widest = max(c.radius for c in circles)
-        order = sorted(range(count), key=lambda i: circles[i].x)
+        xs, ys, rs = [c.x for c in circles], [c.y for c in circles], [c.radius for c in circles]
+        widest = max(rs)
+        sweep = count > SWEEP_FROM  # few circles: every pair (sorting them would cost more than it saves)
+        order = sorted(range(count), key=xs.__getitem__) if sweep else list(range(count))
         for rank, i in enumerate(order):
-            a = circles[i]
-            span = gap + a.radius + widest + 1e-9  # beyond it in x, no circle can be within the gap
+            xi, yi, ri = xs[i], ys[i], rs[i]
+            span = gap + ri + widest + 1e-9  # beyond it in x, no circle can be within the gap
             for j in order[rank + 1 :]:
-                b = circles[j]
-                if b.x - a.x > span:
+                xj = xs[j]
+                if sweep and xj - xi > span:
                     break
-                first, second = (a, b) if i < j else (b, a)  # as in input order: the same rounding
-                if hypot(first.x - second.x, first.y - second.y) - first.radius - second.radius < gap:
+                # each pair's gap as in input order (the earlier circle first): the same rounding
+                if i < j:
+                    near = hypot(xi - xj, yi - ys[j]) - ri - rs[j] < gap
+                else:
+                    near = hypot(xj - xi, ys[j] - yi) - rs[j] - ri < gap
+                if near:
                     parent[root(i)] = root(j)
     clusters: dict[int, list[Circle]] = {}
     for i, circle in enumerate(circles):
