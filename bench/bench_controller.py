@@ -143,7 +143,8 @@ def robotarium_per_robot(flotilla: Flotilla, calls: int) -> float:
     uni_barrier_cert = barrier(boundary_points=np.array(flotilla.arena, dtype=float))
     position_controller = controller()
     dxu = position_controller(x, goals)
-    uni_barrier_cert(dxu, x)  # warm up: cvxopt's first call
+    if x.shape[1] <= 100:
+        uni_barrier_cert(dxu, x)  # warm up (cvxopt's first call); above 100 robots a call takes seconds
     start = time.perf_counter()
     for _ in range(calls):
         uni_barrier_cert(dxu, x)

@@ -128,15 +128,30 @@ class SortedDistances(Sequence[tuple[int, float]]):
 
     def free(self, taken: np.ndarray | None) -> Iterator[tuple[int, float]]:
         """The (node id, distance m) pairs in order, skipping the nodes ``taken`` (booleans by the
-        table's index; None: none taken)."""
+        table's index; None: none taken): first from the pairs sorted already, then, if the pass
+        needs more, from the others with the taken ones masked."""
         if taken is None:
-            dists, count = self._dists, len(self._dists)
-            done = self._sorted
-        else:
-            dists = np.where(taken, np.inf, self._dists)
-            count = len(dists) - int(np.count_nonzero(taken))
-            done = []
-        yielded, want = 0, FIRST_PREFIX
+            yield from self._pairs(self._dists, len(self._dists), self._sorted, 0)
+            return
+        if not self._sorted:
+            self._sorted[:] = _prefix(self.table.ids, self._dists, min(FIRST_PREFIX, len(self._dists)))
+        index, skipped = self.table.index, 0
+        for pair in self._sorted:
+            if taken[index[pair[0]]]:
+                skipped += 1
+            else:
+                yield pair
+        if len(self._sorted) < len(self._dists):
+            count = len(self._dists) - int(np.count_nonzero(taken))
+            masked = np.where(taken, np.inf, self._dists)
+            yield from self._pairs(masked, count, [], len(self._sorted) - skipped)
+
+    def _pairs(
+        self, dists: np.ndarray, count: int, done: list[tuple[int, float]], yielded: int
+    ) -> Iterator[tuple[int, float]]:
+        """The ``count`` finite ``dists``' pairs in order from the ``yielded``-th, sorting prefixes
+        into ``done`` as they are needed (growing fourfold)."""
+        want = max(FIRST_PREFIX, 4 * yielded)
         while yielded < count:
             if len(done) <= yielded:
                 done[:] = _prefix(self.table.ids, dists, min(want, count))
