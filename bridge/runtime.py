@@ -348,7 +348,13 @@ class Runtime:
         # a robot whose link failed is not a body to freeze next to: it may be moving, so freezing
         # in its way cannot help; the controller flees it instead (everyone yields to it)
         failed = self.failed
-        others_xy = [(p.x, p.y) for o, p in self._others(rid, poses) if o not in failed]
+        pose = poses.get(rid)
+        touch = 2 * self.safety.body_radius + self.config.safety.min_gap + 0.01  # m: nothing farther can touch
+        others_xy = [
+            (p.x, p.y)
+            for o, p in self._others(rid, poses)
+            if o not in failed and (pose is None or _within(p.x - pose.x, p.y - pose.y, touch))
+        ]
         period = self.config.control_period
         v, omega = (out.v, out.omega) if out is not None else (0.0, 0.0)
         decision = self.safety.decide(rid, poses.get(rid), now, v, omega, others_xy, period)
@@ -479,17 +485,31 @@ class _Neighbours:
     ) -> None:
         self.items = [(o, p) for o, p in poses.items() if o in robots]
         self.poses = poses
+        self.reach = reach
         self.grid = Grid([(p.x, p.y) for _, p in self.items], reach)
         self.bodies = {o: PerceivedRobot(o, p.x, p.y, priorities[o]) for o, p in self.items}
         self._around: dict[str, list[tuple[str, Pose]]] = {}
 
     def around(self, rid: str) -> list[tuple[str, Pose]]:
-        """(id, pose) of the other robots within the reach of robot ``rid``, in the poses' order."""
+        """(id, pose) of the other robots within ``reach`` (m) of robot ``rid`` in x and in y, in the
+        poses' order (a pose that is not finite is near everything); all of them when ``rid`` has no pose."""
         found = self._around.get(rid)
         if found is None:
-            pose, items = self.poses[rid], self.items
-            found = self._around[rid] = [items[i] for i in self.grid.near(pose.x, pose.y) if items[i][0] != rid]
+            pose, items = self.poses.get(rid), self.items
+            if pose is None:
+                found = [item for item in items if item[0] != rid]
+            else:
+                x, y, reach = pose.x, pose.y, self.reach
+                found = [item for item in (items[i] for i in self.grid.near(x, y)) if item[0] != rid]
+                found = [(o, p) for o, p in found if _within(p.x - x, p.y - y, reach)]
+            self._around[rid] = found
         return found
+
+
+def _within(dx: float, dy: float, reach: float) -> bool:
+    """Whether an offset (m) is within ``reach`` (m) in x and in y, or not a number (then perception,
+    which compares a NaN distance, keeps the body)."""
+    return not (abs(dx) > reach or abs(dy) > reach) or dx != dx or dy != dy
 
 
 def _mark_failed(row: dict[str, Any] | None, why: str) -> None:
