@@ -95,7 +95,7 @@ class Flotilla:
         nodes = self.formation.active_nodes(self.t)
         grid = Grid([(p[0], p[1]) for p in poses], self.reach)
         bodies = [PerceivedRobot(a.robot_id, p[0], p[1], a.priority) for a, p in zip(agents, poses, strict=True)]
-        near = [[bodies[j] for j in grid.near(p[0], p[1])] for p in poses]
+        near = [[bodies[j] for j in grid.within(p[0], p[1])] for p in poses]
         feeds = [[o for o in others if o.robot_id != a.robot_id] for a, others in zip(agents, near, strict=True)]
         start = time.perf_counter()
         claims = [a.claim(p[0], p[1], nodes) for a, p in zip(agents, poses, strict=True)]

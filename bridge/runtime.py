@@ -350,10 +350,11 @@ class Runtime:
         failed = self.failed
         pose = poses.get(rid)
         touch = 2 * self.safety.body_radius + self.config.safety.min_gap + 0.01  # m: nothing farther can touch
+        x, y = (pose.x, pose.y) if pose is not None and math.isfinite(pose.x + pose.y) else (math.nan, math.nan)
         others_xy = [
             (p.x, p.y)
             for o, p in self._others(rid, poses)
-            if o not in failed and (pose is None or _within(p.x - pose.x, p.y - pose.y, touch))
+            if o not in failed and (x != x or (x - touch <= p.x <= x + touch and y - touch <= p.y <= y + touch))
         ]
         period = self.config.control_period
         v, omega = (out.v, out.omega) if out is not None else (0.0, 0.0)
@@ -499,17 +500,9 @@ class _Neighbours:
             if pose is None:
                 found = [item for item in items if item[0] != rid]
             else:
-                x, y, reach = pose.x, pose.y, self.reach
-                found = [item for item in (items[i] for i in self.grid.near(x, y)) if item[0] != rid]
-                found = [(o, p) for o, p in found if _within(p.x - x, p.y - y, reach)]
+                found = [item for item in (items[i] for i in self.grid.within(pose.x, pose.y)) if item[0] != rid]
             self._around[rid] = found
         return found
-
-
-def _within(dx: float, dy: float, reach: float) -> bool:
-    """Whether an offset (m) is within ``reach`` (m) in x and in y, or not a number (then perception,
-    which compares a NaN distance, keeps the body)."""
-    return not (abs(dx) > reach or abs(dy) > reach) or dx != dx or dy != dy
 
 
 def _mark_failed(row: dict[str, Any] | None, why: str) -> None:

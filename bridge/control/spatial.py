@@ -2,9 +2,10 @@
 
 At scale (issue 14) a robot perceives only the bodies within its perception range, so the runtime
 need not hand every agent every other robot: :class:`Grid` buckets the positions once per period
-in square cells of the reach, and :meth:`Grid.near` gives the points of the 3 x 3 cells around a
-place: a superset of those within the reach, in their input order (order decides ties downstream),
-found in time independent of the number of points at a fixed density.
+in square cells of the reach, and :meth:`Grid.within` gives the points of the 3 x 3 cells around a
+place that lie within the reach of it in x and in y: a superset of those within the reach, in
+their input order (order decides ties downstream), found in time independent of the number of
+points at a fixed density.
 """
 
 from __future__ import annotations
@@ -30,24 +31,28 @@ class Grid:
         self.count = len(points)
         self._cells: dict[tuple[int, int], list[int]] = {}
         self._loose: list[int] = []
+        self._xs = [x for x, _ in points]
+        self._ys = [y for _, y in points]
         for i, (x, y) in enumerate(points):
             if math.isfinite(x) and math.isfinite(y):
                 self._cells.setdefault((math.floor(x / self._side), math.floor(y / self._side)), []).append(i)
             else:
                 self._loose.append(i)
 
-    def near(self, x: float, y: float) -> list[int]:
-        """Indices, ascending, of every point within ``reach`` (m) of (``x``, ``y``) (m), and of some
-        farther ones (up to about 2√2 reach away); every index when the place is not finite."""
+    def within(self, x: float, y: float) -> list[int]:
+        """Indices, ascending, of the points within ``reach`` (m) of (``x``, ``y``) (m) in x and in y
+        (a square around it, which holds the disc), and of those not finite; every index when the
+        place is not finite."""
         if not (math.isfinite(x) and math.isfinite(y)):
             return list(range(self.count))
         column, row = math.floor(x / self._side), math.floor(y / self._side)
         found = list(self._loose)
-        cells = self._cells
+        cells, xs, ys = self._cells, self._xs, self._ys
+        low_x, high_x, low_y, high_y = x - self.reach, x + self.reach, y - self.reach, y + self.reach
         for i in (column - 1, column, column + 1):
             for j in (row - 1, row, row + 1):
                 bucket = cells.get((i, j))
                 if bucket is not None:
-                    found += bucket
+                    found += [k for k in bucket if low_x <= xs[k] <= high_x and low_y <= ys[k] <= high_y]
         found.sort()
         return found

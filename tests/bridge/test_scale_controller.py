@@ -142,12 +142,14 @@ def test_the_grid_finds_every_point_within_reach_in_order(seed: int, count: int,
         points[rng.randrange(count)] = (math.nan, 0.0)  # a body not placed: near everything
     grid = Grid(points, reach)
     for x, y in [(rng.uniform(-4, 4), rng.uniform(-4, 4)) for _ in range(5)] + points[:3]:
-        found = grid.near(x, y)
-        assert found == sorted(set(found))
         within = [i for i, (px, py) in enumerate(points) if not math.hypot(px - x, py - y) > reach]
-        assert set(within) <= set(found)
+        square = grid.within(x, y)
+        assert square == sorted(set(square)) and set(within) <= set(square)
         if not math.isfinite(x):
-            assert found == list(range(count))
+            assert square == list(range(count))
+        else:
+            outside = [i for i in square if abs(points[i][0] - x) > reach or abs(points[i][1] - y) > reach]
+            assert all(not math.isfinite(points[i][0]) for i in outside)
 
 
 def test_a_grid_needs_a_positive_reach() -> None:
