@@ -20,7 +20,8 @@ Its dense constraint matrix is N(N-1)/2 x 2N doubles: above ``--qp-max`` robots 
 at 1000) it is not run and the table says so.
 
 Both are measured in this process, alternately, as the median of a few repeats. Printed: the table
-(us per robot per step, ours and Robotarium's, their ratio), the ratio at 10 robots against issue
+(the mean number of other robots in an agent's reach, us per robot per step, ours and
+Robotarium's, their ratio), the ratio at 10 robots against issue
 14's goal (<= 0.1x), and the growth exponent of our per-robot cost (the slope of log cost over
 log N, fitted from 30 robots up, or over every size when fewer than two reach 30; 0 is a constant
 cost per robot, O(N log N) a round is a slope near 0.1 over this range, O(N^2) a round a slope of 1).
@@ -86,6 +87,8 @@ class Flotilla:
         ]
         self.reach = self.params.perception_range + self.params.robot_radius + 0.01  # as the runtime's
         self.t = 0.0
+        self.neighbours = 0.0
+        """Mean number of other robots handed to an agent in the last round (those in its reach)."""
 
     def round(self) -> float:
         """One control period of every agent; the seconds of the agents' own work (claims, steps),
@@ -97,6 +100,7 @@ class Flotilla:
         bodies = [PerceivedRobot(a.robot_id, p[0], p[1], a.priority) for a, p in zip(agents, poses, strict=True)]
         near = [[bodies[j] for j in grid.within(p[0], p[1])] for p in poses]
         feeds = [[o for o in others if o.robot_id != a.robot_id] for a, others in zip(agents, near, strict=True)]
+        self.neighbours = sum(map(len, feeds)) / len(feeds)
         start = time.perf_counter()
         claims = [a.claim(p[0], p[1], nodes) for a, p in zip(agents, poses, strict=True)]
         outputs = [
@@ -158,9 +162,9 @@ def slope(points: list[tuple[int, float]]) -> float:
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sum((x - mx) ** 2 for x in xs)
 
 
-def measure(n: int, repeat: int, quick: bool, qp_max: int) -> tuple[float, float | None]:
+def measure(n: int, repeat: int, quick: bool, qp_max: int) -> tuple[float, float | None, float]:
     """(ours, Robotarium's) median seconds per robot per step at ``n`` robots (None: QP not run;
-    ``qp_max`` 0: never)."""
+    ``qp_max`` 0: never), and the mean number of robots in an agent's reach."""
     flotilla = Flotilla(n)
     rounds = max(2, (200 if quick else 2000) // n)
     calls = max(1, (50 if quick else 500) // n)
@@ -171,7 +175,7 @@ def measure(n: int, repeat: int, quick: bool, qp_max: int) -> tuple[float, float
         ours.append(ours_per_robot(flotilla, rounds))
         if n <= qp_max:
             theirs.append(robotarium_per_robot(flotilla, calls))
-    return statistics.median(ours), statistics.median(theirs) if theirs else None
+    return statistics.median(ours), statistics.median(theirs) if theirs else None, flotilla.neighbours
 
 
 def main() -> int:
@@ -196,13 +200,14 @@ def main() -> int:
     if missing:
         print(f"Robotarium's simulator is not installed ({missing}): ours only")
         args.qp_max = 0
-    print("robots  ours us/robot-step  Robotarium QP us/robot-step  ratio ours/Robotarium")
+    print("robots  in reach  ours us/robot-step  Robotarium QP us/robot-step  ratio ours/Robotarium")
     results: dict[int, tuple[float, float | None]] = {}
     for n in sizes:
-        ours, theirs = results[n] = measure(n, args.repeat, args.quick, args.qp_max)
+        ours, theirs, neighbours = measure(n, args.repeat, args.quick, args.qp_max)
+        results[n] = ours, theirs
         qp = f"{theirs * 1e6:27.1f}" if theirs is not None else f"{'not run' if missing else 'not run (dense QP)':>27}"
         ratio = f"{ours / theirs:8.3f}x" if theirs is not None else "       -"
-        print(f"{n:6d}  {ours * 1e6:19.1f}  {qp}  {ratio}")
+        print(f"{n:6d}  {neighbours:8.1f}  {ours * 1e6:19.1f}  {qp}  {ratio}")
     ten = results.get(10)
     if ten is not None and ten[1] is not None:
         print(f"at 10 robots: ours / Robotarium = {ten[0] / ten[1]:.3f}x (goal <= 0.1x)")

@@ -19,7 +19,6 @@ of claims (every agent of a synchronous round passes the same list) instead of o
 
 from __future__ import annotations
 
-import operator
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, overload
@@ -55,7 +54,7 @@ def sorted_distances(
 class NodeTable:
     """The active nodes of one period as arrays: ids, x and y (m), and each id's index."""
 
-    __slots__ = ("id_list", "ids", "index", "states", "xs", "ys")
+    __slots__ = ("id_list", "id_tuple", "ids", "index", "states", "xs", "ys")
 
     def __init__(self, nodes: Mapping[int, Any]) -> None:
         self.states = tuple(nodes.values())
@@ -65,6 +64,7 @@ class NodeTable:
         self.ys = np.fromiter((s.y for s in self.states), dtype=np.float64, count=len(nodes))
         self.index = {node_id: i for i, node_id in enumerate(nodes)}
         self.id_list = list(nodes)
+        self.id_tuple = tuple(nodes)
 
 
 _TABLE: list[NodeTable] = []
@@ -76,7 +76,7 @@ def node_table(nodes: Mapping[int, Any]) -> NodeTable:
     states are the same objects (one table per period however many agents claim)."""
     if _TABLE and len(_TABLE[0].states) == len(nodes):
         table = _TABLE[0]
-        if table.states == tuple(nodes.values()) and table.index.keys() == nodes.keys():
+        if table.states == tuple(nodes.values()) and table.id_tuple == tuple(nodes):
             return table
     table = NodeTable(nodes)
     _TABLE[:] = [table]
@@ -116,6 +116,8 @@ class SortedDistances(Sequence[tuple[int, float]]):
         return self.free(None)
 
     def __eq__(self, other: object) -> bool:
+        if isinstance(other, SortedDistances) and np.array_equal(other.table.ids, self.table.ids):
+            return bool(np.array_equal(other._dists, self._dists))  # the same pairs, unsorted: no sort needed
         if not isinstance(other, Sequence):
             return NotImplemented
         return len(other) == len(self) and tuple(self) == tuple(other)
@@ -228,12 +230,13 @@ _ROUND: list[tuple[tuple[Claim, ...], float, float, dict[str, int | None]]] = []
 def round_assignment(claims: list[Claim], hysteresis: float, *, tie: float = 0.0) -> dict[str, int | None]:
     """:func:`greedy_assignment` of every robot (no ``until``), computed once per round of ``claims``:
     the agents of one synchronous round pass the same claims and get the same dict back (read it,
-    do not change it). Claims are frozen, so the same claim objects are the same claims."""
+    do not change it). Claims are frozen: equal claims are the same claims."""
     key = tuple(claims)
     if _ROUND:
         last, last_hysteresis, last_tie, result = _ROUND[0]
-        same = len(last) == len(key) and all(map(operator.is_, last, key))
-        if same and last_hysteresis == hysteresis and last_tie == tie:
+        # equal claims give the same assignment; the same objects compare at once (a new round's
+        # first claim differs from the last round's: lazy claims compare their distances unsorted)
+        if last_hysteresis == hysteresis and last_tie == tie and last == key:
             return result
     result = greedy_assignment(claims, hysteresis, tie=tie)
     _ROUND[:] = [(key, hysteresis, tie, result)]

@@ -79,6 +79,10 @@ def test_a_round_is_assigned_once_and_a_new_round_anew(monkeypatch: pytest.Monke
     assert first == {"a": 0, "b": 1}
     assert round_assignment(list(claims), 0.04, tie=0.005) is first  # the same claims: the same round
     assert len(passes) == 1
+    again = [Claim("a", 1, node_distances((0.9, 0.0), nodes), None), Claim("b", 2, node_distances((0, 0), nodes), None)]
+    assert again == claims and round_assignment(again, 0.04, tie=0.005) is first  # equal claims
+    assert len(passes) == 1
+    assert node_distances((0.9, 0.0), nodes) != node_distances((0.9, 0.01), nodes)
     assert round_assignment(claims, 0.04, tie=0.01) == first and len(passes) == 2  # other parameters
     moved = [Claim("a", 1, node_distances((-0.9, 0.0), nodes), None), claims[1]]
     assert round_assignment(moved, 0.04, tie=0.01) == {"a": 1, "b": 0} and len(passes) == 3
