@@ -12,8 +12,10 @@ the steadier ones.
 The control period is 20 ms (50 Hz) up to 300 robots and 100 ms at 1000 (issue 14's goals: 100
 robots at >= 1x real time at 50 Hz, 1000 at >= 1x with a 100 ms period). Short simulated spans
 (more for small N) keep the whole table within a few minutes on a shared 2-core machine; the
-per-step figures are what matters. The controller (``bridge/control``) dominates from about 30
-robots: its perception and assignment are O(N) per robot, O(N^2) per period.
+per-step figures are what matters. The cost per robot-step grows with N only as far as a larger
+flotilla packs more robots into each robot's perception range (each agent is handed only those,
+``bridge/control/spatial.py``; Algorithm 1 runs once a period): at 100 robots the agents and the
+driver with its bytes are each about 40 % of the loop (README, "Scale", has the table).
 
 Usage: python bench/bench_scale.py [--sizes 4,10,30,100,300,1000] [--quick]
        python bench/bench_scale.py --one N --period S --seconds S   (one size; prints JSON)
