@@ -167,10 +167,13 @@ def _prefix(ids: np.ndarray, dists: np.ndarray, k: int) -> list[tuple[int, float
     """The first ``k`` or more of the (id, distance m) pairs in (distance, id) order (``k`` at most
     the number of finite distances: taken nodes are at inf); all those at the k-th distance are in."""
     if k < len(dists):
-        kth = dists[np.argpartition(dists, k - 1)[:k]].max()
+        kth = dists[np.argpartition(dists, k - 1)[k - 1]]
         chosen = np.flatnonzero(dists <= kth)
     else:
         chosen = np.arange(len(dists))
+    if len(chosen) <= SMALL:  # a few: sorted in Python, cheaper than numpy's calls
+        pairs = sorted(zip(dists[chosen].tolist(), ids[chosen].tolist(), strict=True))
+        return [(node_id, dist) for dist, node_id in pairs]
     chosen = chosen[np.lexsort((ids[chosen], dists[chosen]))]
     return list(zip(ids[chosen].tolist(), dists[chosen].tolist(), strict=True))
 

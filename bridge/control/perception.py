@@ -115,13 +115,12 @@ def perceive(
     if params.avoid_robots:
         robot_radius = params.robot_radius
         keys = _ROBOT_KEYS
-        for other in others:
-            ox, oy = other.x, other.y
+        for robot_id, ox, oy, rank, radius in others:
             if hypot(ox - x, oy - y) - robot_radius > reach:
                 continue
-            key = keys.get(other.robot_id) or _robot_key(other.robot_id)
-            body = Circle(key, ox, oy, other.radius or robot_radius, 0.0, 0.0, other.priority)
-            (circles if other.priority < priority else guards).append(body)
+            key = keys.get(robot_id) or _robot_key(robot_id)
+            body = Circle(key, ox, oy, radius or robot_radius, 0.0, 0.0, rank)
+            (circles if rank < priority else guards).append(body)
     bodies = circles + guards
     return Perception(merge_overlapping(circles, params, node), guards, bodies)
 
