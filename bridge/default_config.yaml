@@ -94,6 +94,7 @@ watch:                        # when a robot is reported stuck (the run FAILS) o
   min_progress: 0.01          # m
   oscillation_switches: 20    # changes of mode or of the body avoided ...
   oscillation_time: 10.0      # s ... within this window
+  hold_time: 30.0             # s waiting in avoid-hold (node inside an obstacle) before it counts as stuck
 
 recording:                    # what run.mcap and the live view (--live) carry
   camera_rate: 5.0            # Hz, camera images recorded (0: none); only with a camera

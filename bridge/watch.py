@@ -11,6 +11,11 @@ node followed, the distance d (m) to it, the mode and the body avoided.
   detour ended (a detour itself counts: one that holds a robot where it is for good is stuck). A
   safety-stopped robot is counted: a robot stopped for good next to an obstacle is exactly the
   deadlock this is for.
+* **holding**: a robot in mode ``avoid-hold`` waits by design next to the obstacle its node is
+  inside (docs/controller.md §13.2: the node cannot be reached until it comes out), so that time
+  does not count toward ``stuck`` either, and its way back is measured from where the hold ended.
+  A hold longer than ``hold_time`` s is reported ``stuck`` all the same (``… holding for 30.0 s
+  (node unreachable)``): a node does not stay inside an obstacle that long unless something is wrong.
 * **oscillating**: more than ``oscillation_switches`` changes of mode or of the body avoided
   (``attract`` → ``avoid-attractive``, ``stopped`` → ``attract``, obstacle 1 → obstacle 2 …)
   within ``oscillation_time`` s. It ends once the window holds half as many.
@@ -25,6 +30,9 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from .runlog import SETTLE_TOLERANCE
+
+HOLD_MODE = "avoid-hold"
+"""The mode of a robot waiting next to the obstacle its node is inside (docs/controller.md §13.2)."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +49,11 @@ class WatchLimits:
     avoidance every few periods makes 20 in a second."""
     oscillation_time: float = 10.0
     """s, the window in which switches are counted."""
+    hold_time: float = 30.0
+    """s a robot may wait in ``avoid-hold`` (its node inside an obstacle's influence, unreachable)
+    before it is stuck all the same: at the shipped speeds (2.5-6 cm/s) a node crosses an
+    obstacle's influence (R_O + R_r + Δ, 2 x 14-19 cm) in 6-10 s, so a hold three times as long
+    hides a deadlock (a node parked on an obstacle for good) rather than a wait."""
 
 
 @dataclass
@@ -54,6 +67,8 @@ class _Track:
     """s, the start of the current stuck episode (None: not stuck)."""
     stuck_total: float = 0.0
     """s, in stuck episodes that ended."""
+    hold_since: float | None = None
+    """s, since when the robot has been holding (``avoid-hold``) for its node (None: not holding)."""
     state: tuple[str, str] | None = None
     switches: deque[float] = field(default_factory=deque)
     oscillating: bool = False
@@ -95,6 +110,9 @@ class Watch:
 
     def _progress(self, track: _Track, t: float, node: int | None, d: float, mode: str) -> str:
         """Update the no-progress stretch; the stuck event text when one begins now ('' otherwise)."""
+        if mode == HOLD_MODE and node is not None and not math.isnan(d):
+            return self._holding(track, t, node, d)
+        track.hold_since = None
         counted = node is not None and not math.isnan(d) and d >= self.tolerance
         since = track.since
         detour_ended = track.state is not None and track.state[0].startswith("avoid") and mode == "attract"
@@ -116,6 +134,21 @@ class Watch:
             return ""
         track.stuck_since = track.since
         return f"stuck: {d:.2f} m from node {node}, no progress for {elapsed:.1f} s ({mode})"
+
+    def _holding(self, track: _Track, t: float, node: int, d: float) -> str:
+        """A sample in ``avoid-hold``: not counted toward ``stuck`` (the way back starts afresh when
+        the hold ends), unless the hold on this node lasts ``hold_time``; the event text then."""
+        if track.hold_since is None or node != track.node:
+            self._end_stuck(track, t)
+            track.hold_since = t
+        track.node, track.reference, track.since = node, d, None
+        if track.stuck_since is not None:
+            return ""
+        elapsed = t - track.hold_since
+        if elapsed < self.limits.hold_time - 1e-9:
+            return ""
+        track.stuck_since = track.hold_since
+        return f"stuck: {d:.2f} m from node {node}, holding for {elapsed:.1f} s (node unreachable)"
 
     @staticmethod
     def _end_stuck(track: _Track, t: float) -> None:

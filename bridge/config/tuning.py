@@ -63,6 +63,7 @@ WATCH_BOUNDS: dict[str, Bound] = {
     "stuck_time": Bound(None, 3600.0, "s", MILLISECONDS),
     "min_progress": Bound(None, 1.0, "m", METRES),
     "oscillation_time": Bound(None, 3600.0, "s", MILLISECONDS),
+    "hold_time": Bound(None, 3600.0, "s", MILLISECONDS),
 }
 """The accepted range of every watch limit but the integer ``oscillation_switches``."""
 OSCILLATION_SWITCHES_MAX = 100_000

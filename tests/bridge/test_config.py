@@ -503,13 +503,16 @@ def test_a_firmware_version_the_driver_has_no_units_for_is_refused(firmware):
 
 def test_the_watch_section_sets_when_a_robot_is_stuck_or_oscillating():
     watch = {"stuck_time": 5.0, "min_progress": 0.02, "oscillation_switches": 4, "oscillation_time": 3.0}
-    config = parse_config(fig7(watch=watch), "s.yaml", require_simulation=True)
-    assert config.watch == WatchLimits(5.0, 0.02, 4, 3.0)
+    config = parse_config(fig7(watch=watch | {"hold_time": 20.0}), "s.yaml", require_simulation=True)
+    assert config.watch == WatchLimits(5.0, 0.02, 4, 3.0, hold_time=20.0)
     assert parse_config(fig7(), "s.yaml", require_simulation=True).watch == WatchLimits()
     text = problems(fig7(watch={"stuck_time": 10000, "oscillation_switches": 2.5, "patience": 1}))
     assert "watch.stuck_time: expected a number > 0 and <= 3600 (s), got 10000; seconds, not milliseconds" in text
     assert "watch.oscillation_switches: expected an integer >= 1 and <= 100000, got 2.5" in text
     assert "watch.patience: unknown key" in text
+    text = problems(fig7(watch={"hold_time": 30000}))
+    assert "watch.hold_time: expected a number > 0 and <= 3600 (s), got 30000; seconds, not milliseconds" in text
+    assert "watch.hold_time: expected a number > 0" in problems(fig7(watch={"hold_time": -1}))
 
 
 def test_a_huge_duration_is_checked_as_fast_as_a_short_one():

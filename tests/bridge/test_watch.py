@@ -106,3 +106,29 @@ def test_ten_switches_in_a_window_are_allowed():
     watch = Watch(WatchLimits(oscillation_switches=10, oscillation_time=10.0))
     samples = [(t, 0, 0.01, "attract" if int(t) % 2 == 0 else "avoid-repulsive") for t in times(0.0, 10.5)]
     assert feed(watch, samples) == []  # a switch every second: 10 in any 10 s
+
+
+def test_a_deliberate_hold_does_not_count_and_the_way_back_starts_where_it_ended():
+    """20 s waiting in avoid-hold 12 cm from its node (more than stuck_time), then 8 s back in
+    attraction closing in from 30 cm to 21 cm: never stuck (the hold is not counted, and the way back
+    is measured from where the hold ended, not from the 12 cm before it)."""
+    watch = Watch(WatchLimits())
+    samples = [(t, 3, 0.12, "avoid-hold", "obstacles[0]") for t in times(0.0, 20.0)]
+    samples += [(t, 3, 0.30 - 0.011 * (t - 20.0), "avoid-attractive", "obstacles[0]") for t in times(20.02, 28.0)]
+    assert feed(watch, samples) == []
+    assert watch.stuck_time("1", 28.0) == 0.0
+
+
+def test_a_hold_longer_than_hold_time_is_stuck_and_says_it_was_holding():
+    watch = Watch(WatchLimits(hold_time=30.0))
+    samples = [(t, 0, 0.5, "attract") for t in times(0.0, 4.0)]
+    samples += [(t, 3, 0.12, "avoid-hold", "obstacles[1]") for t in times(4.02, 40.0)]
+    assert feed(watch, samples) == [(34.02, "stuck: 0.12 m from node 3, holding for 30.0 s (node unreachable)")]
+    assert watch.stuck_time("1", 40.0) == pytest.approx(40.0 - 4.02)  # counted from the hold's start
+
+
+def test_a_hold_then_no_progress_is_stuck_counted_from_the_end_of_the_hold():
+    watch = Watch(WatchLimits())
+    samples = [(t, 3, 0.12, "avoid-hold") for t in times(0.0, 20.0)]
+    samples += [(t, 3, 0.25, "stopped") for t in times(20.02, 31.0)]
+    assert feed(watch, samples) == [(30.02, "stuck: 0.25 m from node 3, no progress for 10.0 s (stopped)")]
