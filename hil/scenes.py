@@ -87,6 +87,7 @@ from typing import Any
 import numpy as np
 
 from bridge.config import Config, ConfigError, parse_config
+from bridge.control.formation import PolylinePath
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
 
@@ -617,7 +618,7 @@ def _spec(draft: _Draft, seed: int) -> dict[str, Any]:
     for j, obstacle_path in draft.paths.items():
         obstacles[j]["path"] = obstacle_path
     spec = {
-        "duration": round(draft.last_change + SETTLE, 2),
+        "duration": round(_settled_from(draft) + SETTLE, 2),
         "arena": {"x_min": 0.0, "x_max": w, "y_min": 0.0, "y_max": h},
         "robots": robots,
         "obstacles": obstacles,
@@ -637,6 +638,17 @@ def _spec(draft: _Draft, seed: int) -> dict[str, Any]:
         spec["pose_source"] = "camera"
         spec["camera"] = CAMERA
     return spec
+
+
+def _settled_from(draft: _Draft) -> float:
+    """s, from when nothing changes any more: the structure's last change, the target's arrival at
+    the end of a polyline (its corner arcs are taken slower, :meth:`PolylinePath.travelled`, so it
+    arrives later than its length / speed) and every moving obstacle's stop."""
+    ends = [draft.last_change, *(path["stop_time"] for path in draft.paths.values())]
+    if draft.trajectory.get("type") == "polyline":
+        path = PolylinePath([tuple(p) for p in draft.trajectory["waypoints"]])
+        ends.append(path.full_speed_length(draft.reach) / draft.trajectory["speed"])
+    return max(ends)
 
 
 def _impossible(draft: _Draft, spec: dict[str, Any]) -> str:

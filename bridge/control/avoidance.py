@@ -269,8 +269,12 @@ def escape_heading(px: float, py: float, members: list[Circle], theta: float) ->
     bodies are on opposite sides (a gap between two of them) e is short against Σ 1 / g_i and
     points across the gap; the way out is then along the gap, to the side of the line through the
     two nearest bodies the robot is on (its heading's side when on the line):
-    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i.
+    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Enclosed by three or more (no free half-plane:
+    :func:`widest_opening`), it heads for the middle of the widest opening between two of them.
     """
+    opening = widest_opening(px, py, members)
+    if opening is not None:
+        return opening
     weighted = []
     for c in members:
         dx, dy = px - c.x, py - c.y
@@ -294,6 +298,38 @@ def escape_heading(px: float, py: float, members: list[Circle], theta: float) ->
     n_norm = math.hypot(nx, ny) or 1.0
     ux, uy = (ex / norm, ey / norm) if norm > 0 else (0.0, 0.0)
     return math.atan2(share * uy + (1 - share) * ny / n_norm, share * ux + (1 - share) * nx / n_norm)
+
+
+def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
+    """rad: the way out of a pocket, or None when the robot at (px, py) (m) is not in one.
+
+    In a pocket the bodies ``members`` surround the robot: three or more, no angle between the
+    directions to neighbouring ones (seen from the robot) wider than π. The gradient rule of
+    :func:`escape_heading` then points nowhere in particular: the nearest two bodies, 4-5 mm apart in
+    gap, change with the camera's noise, and their n̂ with them, so the robot spun in place for good
+    (issue 10: over_obstacles seed 47, 3 cm gaps to three obstacles 15-19 cm apart). The way out
+    goes through the middle of the opening between the two neighbouring bodies whose surfaces are
+    the farthest apart (of static obstacles a fixed choice, whatever the noise; ties to the smaller
+    keys): the point half-way across that opening.
+    """
+    if len(members) < 3:
+        return None
+    around = sorted(members, key=lambda c: math.atan2(c.y - py, c.x - px))
+    angles = [math.atan2(c.y - py, c.x - px) for c in around]
+    spans = [(angles[(i + 1) % len(angles)] - angles[i]) % math.tau for i in range(len(angles))]
+    if max(spans) >= math.pi:
+        return None
+    pairs = [(around[i], around[(i + 1) % len(around)]) for i in range(len(around))]
+
+    def opening(pair: tuple[Circle, Circle]) -> tuple[float, tuple[str, str]]:
+        a, b = pair
+        return -(math.hypot(b.x - a.x, b.y - a.y) - a.radius - b.radius), tuple(sorted((a.key, b.key)))
+
+    a, b = min(pairs, key=opening)
+    span = math.hypot(b.x - a.x, b.y - a.y) or 1e-12
+    middle = a.radius + (span - a.radius - b.radius) / 2
+    mx, my = a.x + (b.x - a.x) / span * middle, a.y + (b.y - a.y) / span * middle
+    return math.atan2(my - py, mx - px)
 
 
 def enclose(members: list[Circle]) -> Circle:

@@ -68,6 +68,11 @@ class Path:
         whose nodes reach ``offset`` m from the target: the path is travelled at full speed."""
         return u, 1.0
 
+    def full_speed_length(self, offset: float) -> float:
+        """m of motion at full speed (:meth:`travelled`'s ``u``) the whole path takes, for nodes up
+        to ``offset`` m from the target (divided by the speed: when the target arrives)."""
+        return self.length
+
 
 @dataclass(frozen=True)
 class LinePath(Path):
@@ -155,16 +160,20 @@ class PolylinePath(Path):
     def travelled(self, u: float, offset: float) -> tuple[float, float]:
         """(s (m), speed factor) after ``u`` m at full speed: each corner arc of radius ρ is
         travelled at min(1, :data:`CORNER_NODE_SPEED` / (1 + ``offset`` / ρ)) of the speed."""
-        factors = [
-            min(1.0, CORNER_NODE_SPEED / (1.0 + offset / leg.radius)) if leg.radius else 1.0 for leg in self.legs
-        ]
         done = 0.0  # m at full speed
-        for i, (leg, factor) in enumerate(zip(self.legs, factors, strict=True)):
+        for i, (leg, factor) in enumerate(zip(self.legs, self._factors(offset), strict=True)):
             needed = leg.length / factor
             if u <= done + needed or i == len(self.legs) - 1:
                 return min(self.length, self.cumulative[i] + (u - done) * factor), factor
             done += needed
         return self.length, 1.0
+
+    def full_speed_length(self, offset: float) -> float:
+        return sum(leg.length / factor for leg, factor in zip(self.legs, self._factors(offset), strict=True))
+
+    def _factors(self, offset: float) -> list[float]:
+        """The speed factor of each leg (1 on straight ones) for nodes up to ``offset`` m from the target."""
+        return [min(1.0, CORNER_NODE_SPEED / (1.0 + offset / leg.radius)) if leg.radius else 1.0 for leg in self.legs]
 
     def at(self, s: float) -> tuple[float, float, float, float]:
         s = min(max(s, 0.0), self.length)

@@ -327,3 +327,22 @@ def test_a_hard_override_not_escaped_yet_groups_with_the_next_body():
     second = Circle("robot 2", 1.0, -0.14, 0.065, priority=2)
     joined = hard_override(1.0, 0.0, 2.0, 0.0, [second], PARAMS, latched=first)
     assert joined is not None and joined.key == "robot 1+robot 2" and joined.group
+
+
+def test_a_robot_in_a_pocket_of_three_obstacles_heads_out_through_the_widest_opening_whatever_the_noise():
+    """over_obstacles seed 47: a hard-override group of three obstacles round a robot 4-5 cm from
+    each; the gradient rule's way out flipped with 2 mm of noise and the robot spun for 30 s."""
+    pocket = [
+        Circle("obstacle 0", 2.2198, 2.119, 0.0598),
+        Circle("obstacle 1", 2.4596, 1.9565, 0.0435),
+        Circle("obstacle 3", 2.5277, 2.2146, 0.0709),
+    ]
+    # the opening between obstacles 0 and 3 (19.2 cm; 0-1: 18.6 cm) is the widest; its middle lies at about 105°
+    headings = [
+        escape_heading(2.386 + 0.002 * math.cos(k), 2.094 + 0.002 * math.sin(k), pocket, 0.3 * k)
+        for k in range(12)
+    ]
+    assert all(math.cos(h - math.radians(105)) > math.cos(math.radians(10)) for h in headings), headings
+    # the robot out of the pocket (no longer surrounded): the gap rule of before
+    outside = escape_heading(2.30, 2.00, pocket[:2] + [Circle("far", 3.5, 3.5, 0.05)], 0.0)
+    assert outside == pytest.approx(escape_heading(2.30, 2.00, pocket[:2], 0.0), abs=0.3)
