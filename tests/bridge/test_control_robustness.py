@@ -344,5 +344,5 @@ def test_a_robot_in_a_pocket_of_three_obstacles_heads_out_through_the_widest_ope
     ]
     assert all(math.cos(h - math.radians(105)) > math.cos(math.radians(10)) for h in headings), headings
     # the robot out of the pocket (no longer surrounded): the gap rule of before
-    outside = escape_heading(2.30, 2.00, pocket[:2] + [Circle("far", 3.5, 3.5, 0.05)], 0.0)
+    outside = escape_heading(2.30, 2.00, [*pocket[:2], Circle("far", 3.5, 3.5, 0.05)], 0.0)
     assert outside == pytest.approx(escape_heading(2.30, 2.00, pocket[:2], 0.0), abs=0.3)
