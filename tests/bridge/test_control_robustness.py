@@ -339,8 +339,7 @@ def test_a_robot_in_a_pocket_of_three_obstacles_heads_out_through_the_widest_ope
     ]
     # the opening between obstacles 0 and 3 (19.2 cm; 0-1: 18.6 cm) is the widest; its middle lies at about 105°
     headings = [
-        escape_heading(2.386 + 0.002 * math.cos(k), 2.094 + 0.002 * math.sin(k), pocket, 0.3 * k)
-        for k in range(12)
+        escape_heading(2.386 + 0.002 * math.cos(k), 2.094 + 0.002 * math.sin(k), pocket, 0.3 * k) for k in range(12)
     ]
     assert all(math.cos(h - math.radians(105)) > math.cos(math.radians(10)) for h in headings), headings
     # the robot out of the pocket (no longer surrounded): the gap rule of before
