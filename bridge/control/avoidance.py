@@ -303,8 +303,10 @@ def escape_heading(px: float, py: float, members: list[Circle], theta: float) ->
 def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
     """rad: the way out of a pocket, or None when the robot at (px, py) (m) is not in one.
 
-    In a pocket the bodies ``members`` surround the robot: three or more, no angle between the
-    directions to neighbouring ones (seen from the robot) wider than π. The gradient rule of
+    In a pocket the bodies ``members`` surround the robot: three or more, all obstacles (rank 0;
+    robots move on, and a pocket of them opens by itself: the gradient rule, which makes way for
+    them, stays), no angle between the directions to neighbouring ones (seen from the robot)
+    wider than π. The gradient rule of
     :func:`escape_heading` then points nowhere in particular: the nearest two bodies, 4-5 mm apart in
     gap, change with the camera's noise, and their n̂ with them, so the robot spun in place for good
     (issue 10: over_obstacles seed 47, 3 cm gaps to three obstacles 15-19 cm apart). The way out
@@ -312,7 +314,7 @@ def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
     the farthest apart (of static obstacles a fixed choice, whatever the noise; ties to the smaller
     keys): the point half-way across that opening.
     """
-    if len(members) < 3:
+    if len(members) < 3 or any(c.priority != 0 for c in members):
         return None
     around = sorted(members, key=lambda c: math.atan2(c.y - py, c.x - px))
     angles = [math.atan2(c.y - py, c.x - px) for c in around]
