@@ -286,6 +286,18 @@ def test_nodes_appear_and_disappear_and_robots_join_late():
         assert scene.spec["duration"] >= max(r["start_time"] for r in late) + scenes.SETTLE
 
 
+def test_a_scene_lasts_15_s_past_the_target_stopping_and_every_obstacle_stopping():
+    """A polyline's target takes its corner arcs slower, so it stops later than length / speed
+    (sharp_corners seed 13: still moving at 5.4 cm/s when its run ended); a moving obstacle may
+    stop after the target (moving_obstacles seed 4: 8 s before the end, next to a node)."""
+    for scene_class, seed in (("sharp_corners", 13), ("moving_obstacles", 4)):
+        scene = scenes.generate(scene_class, seed)
+        config = parse_config(scene.spec, scene.label, require_simulation=True)
+        still = next(t for t in np.arange(0.0, config.duration, 0.05) if config.formation.target(float(t)).v == 0.0)
+        stops = [path.stop_time for path in config.obstacle_paths.values()]
+        assert config.duration >= max([still, *stops]) + scenes.SETTLE - 0.05, scene.label
+
+
 def test_nodes_pass_over_obstacles():
     for scene in _drawn("over_obstacles", 10):
         config = parse_config(scene.spec, scene.label, require_simulation=True)
