@@ -9,9 +9,10 @@ Common to every class (seeded by class name and seed, so a scene is reproducible
 3-10 robots (fewer in some classes, below), an arena of 3.2-4.0 m x 2.0-3.0 m, pose noise of a
 ceiling camera (2 mm, 0.5°), the default controller, a target moving 15-30 s at 2.5-5 cm/s
 (polylines: up to 6 cm/s), the structure kept inside the arena (every node's robot body at least
-5 cm from the walls), and a run that lasts :data:`SETTLE` s past the structure's last change (the
-target's stop, a node appearing or disappearing, a late robot's join plus its way to the
-structure at 10 cm/s). The classes (:data:`CLASSES`):
+5 cm from the walls), and a run that lasts :data:`SETTLE` s past the last change (the target's
+stop, at a polyline's end when its slowed corner arcs bring it there, a node appearing or
+disappearing, a late robot's join plus its way to the structure at 10 cm/s, a moving obstacle's
+stop). The classes (:data:`CLASSES`):
 
 ``over_obstacles``
     3-8 robots, 1-4 obstacles (radius 3-8 cm) put on the paths of the nodes (a random node's
@@ -102,7 +103,7 @@ HOLD_TOLERANCE = 0.02
 HOLD_WINDOW = 1.0
 """s: ... for this long at the end of the run."""
 SETTLE = 15.0
-"""s: how long a run lasts after the structure's last change."""
+"""s: how long a run lasts after the last change (:func:`_settled_from`)."""
 WALL_MARGIN = 0.05
 """m: every node keeps its robot's body at least this far from the walls."""
 NOISE = {"position": 0.002, "heading": 0.0087}
@@ -822,17 +823,20 @@ def judge(scene: Scene, config: Config, summary: dict[str, Any], truth: TruthRec
 
 def _why_stuck(config: Config, event: dict[str, Any]) -> str:
     """What the stuck robot's node did during the stretch without progress, where the event names it:
-    how long it lay inside an obstacle's influence R_O + R_r + Δ (where the controller cannot follow)."""
+    how long it lay inside an obstacle's influence R_O + R_r + Δ (where the controller cannot follow),
+    a moving obstacle taken where its path had taken it then."""
     match = re.search(r"from node (\d+)", event["event"])
     if not match:
         return ""
     node_id, end = int(match.group(1)), float(event["t"])
     inside: dict[int, float] = {}
     step = 0.1
-    for t in np.arange(max(0.0, end - config.watch.stuck_time), end, step):
+    lasted = re.search(r"for (\d+(?:\.\d+)?) s", event["event"])  # no progress for / holding for
+    stretch = float(lasted.group(1)) if lasted else config.watch.stuck_time
+    for t in np.arange(max(0.0, end - stretch), end, step):
         state = config.formation.active_nodes(float(t)).get(node_id)
-        for j, o in enumerate(config.obstacles):
-            if state and math.hypot(state.x - o.x, state.y - o.y) < o.radius + R_R + DELTA:
+        for j, (ox, oy, radius) in enumerate(_places(config, float(t))):
+            if state and math.hypot(state.x - ox, state.y - oy) < radius + R_R + DELTA:
                 inside[j] = inside.get(j, 0.0) + step
     if not inside:
         return " [its node stayed clear of every obstacle's influence meanwhile]"

@@ -558,3 +558,14 @@ def test_the_other_randomised_scenes_with_a_link_fault_never_collide_and_converg
     """Scenes 15 to 30 with their link faults (the suite's time budget keeps them out of CI)."""
     failures = link_fault_scenes(SCENES // 2, SCENES - SCENES // 2)
     assert not failures, "\n".join(failures)
+
+
+def test_why_stuck_places_a_moving_obstacle_where_it_was_and_reads_the_stretch_from_the_event():
+    """moving_obstacles seed 12: robot 4 held for its node while the obstacle crossed it; the
+    judge, looking where the obstacle started, said its node 'stayed clear' of every influence."""
+    scene = scenes.generate("moving_obstacles", 12)
+    config = parse_config(scene.spec, scene.label, require_simulation=True)
+    event = {"t": 33.72, "event": "stuck: 0.09 m from node 3, no progress for 10.0 s (avoid-hold)"}
+    assert "lay inside obstacles[0]'s influence for 8.1 s" in scenes._why_stuck(config, event)
+    held = {"t": 33.72, "event": "stuck: 0.09 m from node 3, holding for 2.0 s (node unreachable)"}
+    assert "for 0.9 s of it" in scenes._why_stuck(config, held)  # of the 2 s the event names, not 10 s
