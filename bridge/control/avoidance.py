@@ -87,7 +87,8 @@ class Avoidance:
 
 
 class AvoidanceSetpoint(NamedTuple):
-    """θ_S (rad), ω_S (rad/s), d_S = |p - c| (m), and whether the phase just changed."""
+    """θ_S (rad), ω_S (rad/s), d_S = |p - c| (m; for a group, to its nearest member's centre c), and
+    whether the phase just changed."""
 
     theta_s: float
     omega_s: float
@@ -356,8 +357,12 @@ def select_obstacle(
     """The obstacle to start avoiding now, latched with its sense and R_c, or None (hard override first).
 
     The robot at (px, py) heads for its node (tx, ty) (m); ``period`` is T_e (s), ξ = xi_rate · T_e.
+    The hard override looks at single bodies only: a merged cluster's enclosing circle (key
+    ``a+b``) is no body to touch, and a robot between its members (on its node, next to the
+    cluster) was "about to touch" it every period, each time a new manoeuvre whose sense flipped
+    with the noise: it spun in place 5 cm from its node for 12 s (generated node_windows seed 42).
     """
-    urgent = hard_override(px, py, tx, ty, obstacles, params)
+    urgent = hard_override(px, py, tx, ty, [c for c in obstacles if "+" not in c.key], params)
     if urgent is not None:
         return urgent
     candidates: list[tuple[float, Circle, float]] = []
@@ -420,8 +425,11 @@ def avoidance_setpoint(
     d_s = math.hypot(px - circle.x, py - circle.y)
     if state.group and members:
         # boxed in by several bodies: straight out, not along a limit cycle, whose turn would lead
-        # into one of them (docs/controller.md §13.3)
-        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, d_s, state.phase != previous_phase)
+        # into one of them (docs/controller.md §13.3); d_S from the nearest member's centre, not the
+        # enclosing circle's, which lies between them next to the robot: eq. (20a) gave it 3-30 mm/s
+        # there, and it crawled out of a gap between two robots for 6-10 s (narrow_passage seed 42)
+        nearest = min(math.hypot(px - c.x, py - c.y) for c in members)
+        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, nearest, state.phase != previous_phase)
     m = state.sense
     rc = state.rc
     xb, yb = (px - circle.x) / rc, (py - circle.y) / rc

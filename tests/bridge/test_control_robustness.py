@@ -13,6 +13,8 @@ from bridge.control.assignment import Claim, greedy_assignment
 from bridge.control.avoidance import (
     Avoidance,
     Circle,
+    avoidance_setpoint,
+    enclose,
     escape_heading,
     exit_point,
     hard_override,
@@ -345,3 +347,15 @@ def test_a_robot_in_a_pocket_of_three_obstacles_heads_out_through_the_widest_ope
     # the robot out of the pocket (no longer surrounded): the gap rule of before
     outside = escape_heading(2.30, 2.00, [*pocket[:2], Circle("far", 3.5, 3.5, 0.05)], 0.0)
     assert outside == pytest.approx(escape_heading(2.30, 2.00, pocket[:2], 0.0), abs=0.3)
+
+
+def test_a_robot_escaping_a_group_from_between_its_bodies_is_not_slowed_to_a_crawl():
+    """narrow_passage seed 42: between an obstacle and a robot, eq. (20a)'s d_S from the enclosing
+    circle's centre (next to the robot) gave 3-30 mm/s, and the robot crawled out for 6-10 s; d_S
+    is now from the nearest member's centre."""
+    members = [Circle("robot 3", -0.14, 0.0, 0.065, priority=3), Circle("obstacle 0", 0.15, 0.0, 0.07)]
+    state = Avoidance("obstacle 0+robot 3", 1, 0.30, 0.30, "repulsive", hard=True, group=True)
+    circle = enclose(members)._replace(key=state.key)
+    setpoint = avoidance_setpoint(state, 0.0, 0.01, 0.0, 0.0, circle, 1.0, 0.0, PERIOD, PARAMS, members)
+    assert setpoint.d_s == pytest.approx(math.hypot(0.14, 0.01))
+    assert PARAMS.v_max * (1 - math.exp(-(setpoint.d_s**2) / PARAMS.sigma**2)) > 0.1  # m/s, eq. (20a) for v_T = 0
