@@ -18,8 +18,9 @@ DT = 0.02
 # Two robots, perfect unicycle kinematics, nodes 0.3 m ahead of and left of a target moving along +x
 # at v_T = 0.042 m/s, one obstacle between robot 1 and its node. Every output of each step where a
 # robot's mode, obstacle or node changes, and of the last step: robot 1 avoids the obstacle in both
-# phases; robot 2 meets the cluster of the obstacle and robot 1 (merged) by the hard override, and the
-# latch follows the cluster as it splits and joins again. Values are pinned to 1e-9: any change in
+# phases; robot 2 avoids the obstacle (once by a hard override on the cluster of the obstacle and
+# robot 1, merged, until the hard override looked at single bodies only: docs/controller.md §13.3;
+# it is back on its node's way at step 132 instead of 364). Values are pinned to 1e-9: any change in
 # the controller's arithmetic shows, last-bit differences between math libraries do not.
 PINNED = {
     ("1", 0): AgentOutput(
@@ -88,60 +89,38 @@ PINNED = {
         d=0.6708203932499369,
         lyapunov=0.0007257375786344638,
     ),
-    ("2", 64): AgentOutput(
-        v=0.08171630041332681,
-        omega=2.5826824765349876,
-        mode="avoid-repulsive",
-        node=0,
-        node_x=0.35375999999999996,
-        node_y=0.0,
-        obstacle="obstacle 1+robot 1",
-        d=0.5286307615173713,
-        lyapunov=0.3705693763667165,
-    ),
-    ("2", 81): AgentOutput(
+    ("2", 77): AgentOutput(
         v=2.7755575615628914e-17,
         omega=4.429378531073446,
         mode="avoid-repulsive",
         node=0,
-        node_x=0.36804,
+        node_x=0.36468,
         node_y=0.0,
         obstacle="obstacle 1",
-        d=0.49924998408484744,
-        lyapunov=1.1582929689824448,
+        d=0.4996966318406442,
+        lyapunov=1.7917492693924704,
     ),
-    ("2", 133): AgentOutput(
-        v=0.14831879183047966,
-        omega=-0.15227227804751164,
-        mode="avoid-repulsive",
-        node=0,
-        node_x=0.41172,
-        node_y=0.0,
-        obstacle="obstacle 1+robot 1",
-        d=0.4895100112974698,
-        lyapunov=0.0012881581478765942,
-    ),
-    ("2", 364): AgentOutput(
-        v=0.14953773742538307,
-        omega=-0.12951229217128873,
+    ("2", 132): AgentOutput(
+        v=0.08581932617599212,
+        omega=-2.489958730486054,
         mode="attract",
         node=0,
-        node_x=0.6057600000000001,
+        node_x=0.41088,
         node_y=0.0,
         obstacle="",
-        d=0.2335327264677013,
-        lyapunov=0.0009318574346367366,
+        d=0.5033341539186513,
+        lyapunov=0.3444385821957623,
     ),
     ("2", 599): AgentOutput(
-        v=0.04724843953963,
-        omega=0.02282245248941526,
+        v=0.04368490864293996,
+        omega=0.010776044401568043,
         mode="attract",
         node=0,
         node_x=0.8031600000000001,
         node_y=0.0,
         obstacle="",
-        d=0.022319764089469635,
-        lyapunov=9.729390934116963e-10,
+        d=0.012539530437964368,
+        lyapunov=4.125280994104221e-11,
     ),
 }
 
