@@ -21,6 +21,7 @@ unmerged) except the one already latched.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -102,11 +103,13 @@ def perceive(
     obstacles: list[Circle],
     others: list[PerceivedRobot],
     params: ControllerParams,
+    together: tuple[str, ...] = (),
 ) -> Perception:
     """What the robot at (``x``, ``y``) (m) of ``priority`` perceives, its own node at ``node`` (m).
 
     ``obstacles`` are the static circles, ``others`` the other robots (any order; the order is
-    kept, and decides ties downstream).
+    kept, and decides ties downstream); the bodies of each key in ``together`` (keys joined with
+    ``+``: a gap found too narrow, ``gap_memory``) are merged whatever their gap (:func:`merge_overlapping`).
     """
     reach = params.perception_range
     circles = [c for c in obstacles if math.hypot(c.x - x, c.y - y) - c.radius <= reach]
@@ -119,11 +122,14 @@ def perceive(
             body = Circle(f"robot {other.robot_id}", other.x, other.y, radius, priority=other.priority)
             (circles if other.priority < priority else guards).append(body)
     bodies = circles + guards
-    return Perception(merge_overlapping(circles, params, node), guards, bodies)
+    return Perception(merge_overlapping(circles, params, node, together), guards, bodies)
 
 
 def merge_overlapping(
-    circles: list[Circle], params: ControllerParams, node: tuple[float, float] | None = None
+    circles: list[Circle],
+    params: ControllerParams,
+    node: tuple[float, float] | None = None,
+    together: tuple[str, ...] = (),
 ) -> list[Circle]:
     """Merge circles whose influence circles overlap into one enclosing circle each (docs/controller.md §8).
 
@@ -133,24 +139,28 @@ def merge_overlapping(
     follow a cluster whose membership changes. A cluster whose enclosing circle
     would make the robot's own ``node`` (m) unreachable (within R_r + ``unreachable_margin``
     of it) stays unmerged: the node may be reachable between its members, and a robot
-    cannot avoid its own target.
+    cannot avoid its own target. Bodies named together in one of ``together`` (keys joined with
+    ``+``) are merged whatever their gap and the node.
     """
     merged = []
-    for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta)):
+    pairs = [set(key.split("+")) for key in together]
+    for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta), pairs):
         if len(members) == 1:
             merged.append(members[0])
             continue
         cluster = enclose(members)
         reach = cluster.radius + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
-        if node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
+        forced = any(len(pair & {c.key for c in members}) >= 2 for pair in pairs)
+        if not forced and node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
             merged.extend(members)
             continue
         merged.append(cluster)
     return merged
 
 
-def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
-    """The circles grouped by surfaces closer than ``gap`` (m), transitively; groups and members in input order."""
+def _clusters(circles: list[Circle], gap: float, pairs: Sequence[set[str]] = ()) -> list[list[Circle]]:
+    """The circles grouped by surfaces closer than ``gap`` (m) or named together in one of ``pairs``
+    (sets of keys), transitively; groups and members in input order."""
     parent = list(range(len(circles)))
 
     def root(i: int) -> int:
@@ -162,7 +172,8 @@ def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
     for i, a in enumerate(circles):
         for j in range(i + 1, len(circles)):
             b = circles[j]
-            if math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
+            joined = any(a.key in pair and b.key in pair for pair in pairs)
+            if joined or math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
                 parent[root(i)] = root(j)
     clusters: dict[int, list[Circle]] = {}
     for i, circle in enumerate(circles):
