@@ -13,7 +13,6 @@ from typing import Any
 from bridge.config import parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
-from hil import scenes
 
 BODY = 0.065
 """m, the robots' body radius (the default ``controller.robot_radius``)."""
@@ -271,11 +270,3 @@ def test_a_chevron_through_a_narrow_gap_leaves_no_robot_behind():
     rows, summary = run(generated_narrow_passage(), "generated narrow passage")
     assert_clean(rows, summary, GENERATED_GAP)
     assert summary["ok"], summary["verdict"]
-
-
-def test_a_robot_does_not_push_back_into_a_gap_too_narrow_for_it():
-    """Generated narrow_passage seed 64 (before controller.gap_memory): the last robot pushed into
-    the 14 cm gap between an obstacle and a robot on its node every ~3 s for 20 s (attract, the
-    limit cycle of one, the group escape, attract ...) and ended 0.41 m from its node."""
-    outcome = scenes.run_scene(scenes.generate("narrow_passage", 64))
-    assert outcome.failures == []

@@ -36,7 +36,6 @@ CONTROLLER_BOUNDS: dict[str, Bound] = {
     "exit_margin": Bound(0.0001, 1.0, "m", METRES),
     "perception_range": Bound(0.01, 100.0, "m", METRES),
     "reaction_time": Bound(0.001, 30.0, "s", MILLISECONDS),
-    "gap_memory": Bound(0.001, 600.0, "s", MILLISECONDS),
 }
 """The accepted range of every numeric controller parameter (SI units)."""
 

@@ -46,8 +46,6 @@ __all__ = ["AgentOutput", "PerceivedRobot", "RobotAgent"]
 
 STILL_SPEED = 1e-9
 """m/s: a node slower than this stands still."""
-GAP_DRIFT = 0.02
-"""m: a remembered narrow gap is forgotten once one of its bodies has moved this far (``gap_memory``)."""
 ATTRACTING = ("attract", "park")
 """Modes of the attraction controller (toward a node, toward a parking point)."""
 
@@ -154,11 +152,6 @@ class RobotAgent:
         """The static obstacles of the current step."""
         self.switches = 0
         """Number of controller switches (attraction ↔ avoidance) so far."""
-        self._clock = 0.0
-        """s of control periods stepped so far."""
-        self._blocked: dict[str, tuple[float, dict[str, tuple[float, float]]]] = {}
-        """Hard-override groups escaped from (their keys) → until when (s, :attr:`_clock`) their
-        bodies are avoided as one merged circle (``gap_memory``), and where (m) those bodies were."""
 
     def claim(self, x: float, y: float, nodes: dict[int, TargetState]) -> Claim:
         """The message this agent broadcasts this period, for the robot at (``x``, ``y``) (m)."""
@@ -180,7 +173,6 @@ class RobotAgent:
         claim of this period, this one's included.
         """
         x, y, _ = pose
-        self._clock += self.period
         assignment = self._assignment(claims)
         node_id = assignment.get(self.robot_id)
         if node_id is None or node_id not in nodes:
@@ -213,8 +205,7 @@ class RobotAgent:
         # a node that stands still is unreachable only within target_margin (docs/controller.md §13.2)
         self.params = self._still_params if target.v <= STILL_SPEED else self._moving_params
         try:
-            together = self._narrow_gaps(obstacles, others)
-            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params, together)
+            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
             self._update_avoidance(x, y, target, perception)
             cycle = None
             if memory.avoidance is not None:
@@ -315,11 +306,7 @@ class RobotAgent:
         if circle is None:
             return None
         if state.group:
-            if self._near_group(x, y, state.key, perception):
-                return state
-            where = {c.key: (c.x, c.y) for c in perception.members(state.key)}
-            self._blocked[state.key] = (self._clock + self.params.gap_memory, where)  # not that gap again at once
-            return None
+            return state if self._near_group(x, y, state.key, perception) else None
         if circle.key != state.key:
             relatch(state, circle, x, y, node.x, node.y, self.params)
         if node_unreachable(circle, node.x, node.y, self.params):
@@ -329,20 +316,6 @@ class RobotAgent:
         if math.hypot(x - circle.x, y - circle.y) > state.influence + self.params.exit_margin:
             return None
         return state
-
-    def _narrow_gaps(self, obstacles: list[Circle], others: list[PerceivedRobot]) -> tuple[str, ...]:
-        """The groups escaped from less than ``gap_memory`` ago whose bodies are still where they were
-        (within :data:`GAP_DRIFT`): their gap proved too narrow (docs/controller.md §13.3). One whose
-        robots moved on is forgotten: its gap may have opened (a crowded start untangling)."""
-        now = {c.key: (c.x, c.y) for c in obstacles}
-        now.update((f"robot {o.robot_id}", (o.x, o.y)) for o in others)
-        kept = {}
-        for key, (until, where) in self._blocked.items():
-            still = all(k not in now or math.dist(now[k], p) <= GAP_DRIFT for k, p in where.items())
-            if until > self._clock and still:
-                kept[key] = (until, where)
-        self._blocked = kept
-        return tuple(kept)
 
     def _near_group(self, x: float, y: float, key: str, perception: Perception) -> bool:
         """Whether the robot at (``x``, ``y``) (m) is still within R_I + exit_margin of a body of the

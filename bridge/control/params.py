@@ -48,13 +48,6 @@ class ControllerParams:
             around where it is now, its radius grown by the distance it covers in this time
             (:func:`bridge.control.moving.swept`): the time a robot needs to leave the obstacle's way
             at the paper's speeds, so one crossing the formation's path at 5 cm/s does not reach it.
-        gap_memory: s, the bodies of a hard-override group the robot escaped from (docs/controller.md
-            §13.3) are avoided as one merged circle for this long afterwards, also where that
-            circle comes within reach of the robot's node (which otherwise keeps a cluster
-            unmerged): the gap between them proved too narrow, and heading straight back into it
-            livelocked (issue 10: a robot pushed into the 10-14 cm gap between two robots on their
-            nodes every ~3 s for 20 s and ended 0.4 m off, generated narrow_passage seed 64 and
-            many_robots seed 33). 10 s: a few such cycles; a gap that opens is tried again then.
     """
 
     v_max: float = 0.15
@@ -75,7 +68,6 @@ class ControllerParams:
     exit_margin: float = 0.01
     perception_range: float = 1.0
     reaction_time: float = 2.0
-    gap_memory: float = 10.0
 
     def __post_init__(self) -> None:
         for field in fields(self):

@@ -21,7 +21,6 @@ unmerged) except the one already latched.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -103,13 +102,11 @@ def perceive(
     obstacles: list[Circle],
     others: list[PerceivedRobot],
     params: ControllerParams,
-    together: tuple[str, ...] = (),
 ) -> Perception:
     """What the robot at (``x``, ``y``) (m) of ``priority`` perceives, its own node at ``node`` (m).
 
     ``obstacles`` are the static circles, ``others`` the other robots (any order; the order is
-    kept, and decides ties downstream); the bodies of each key in ``together`` (keys joined with
-    ``+``: a gap found too narrow, ``gap_memory``) are merged whatever their gap (:func:`merge_overlapping`).
+    kept, and decides ties downstream).
     """
     reach = params.perception_range
     circles = [c for c in obstacles if math.hypot(c.x - x, c.y - y) - c.radius <= reach]
@@ -122,14 +119,11 @@ def perceive(
             body = Circle(f"robot {other.robot_id}", other.x, other.y, radius, priority=other.priority)
             (circles if other.priority < priority else guards).append(body)
     bodies = circles + guards
-    return Perception(merge_overlapping(circles, params, node, together), guards, bodies)
+    return Perception(merge_overlapping(circles, params, node), guards, bodies)
 
 
 def merge_overlapping(
-    circles: list[Circle],
-    params: ControllerParams,
-    node: tuple[float, float] | None = None,
-    together: tuple[str, ...] = (),
+    circles: list[Circle], params: ControllerParams, node: tuple[float, float] | None = None
 ) -> list[Circle]:
     """Merge circles whose influence circles overlap into one enclosing circle each (docs/controller.md §8).
 
@@ -139,28 +133,24 @@ def merge_overlapping(
     follow a cluster whose membership changes. A cluster whose enclosing circle
     would make the robot's own ``node`` (m) unreachable (within R_r + ``unreachable_margin``
     of it) stays unmerged: the node may be reachable between its members, and a robot
-    cannot avoid its own target. Bodies named together in one of ``together`` (keys joined with
-    ``+``) are merged whatever their gap and the node.
+    cannot avoid its own target.
     """
     merged = []
-    pairs = [set(key.split("+")) for key in together]
-    for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta), pairs):
+    for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta)):
         if len(members) == 1:
             merged.append(members[0])
             continue
         cluster = enclose(members)
         reach = cluster.radius + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
-        forced = any(len(pair & {c.key for c in members}) >= 2 for pair in pairs)
-        if not forced and node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
+        if node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
             merged.extend(members)
             continue
         merged.append(cluster)
     return merged
 
 
-def _clusters(circles: list[Circle], gap: float, pairs: Sequence[set[str]] = ()) -> list[list[Circle]]:
-    """The circles grouped by surfaces closer than ``gap`` (m) or named together in one of ``pairs``
-    (sets of keys), transitively; groups and members in input order."""
+def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
+    """The circles grouped by surfaces closer than ``gap`` (m), transitively; groups and members in input order."""
     parent = list(range(len(circles)))
 
     def root(i: int) -> int:
@@ -172,8 +162,7 @@ def _clusters(circles: list[Circle], gap: float, pairs: Sequence[set[str]] = ())
     for i, a in enumerate(circles):
         for j in range(i + 1, len(circles)):
             b = circles[j]
-            joined = any(a.key in pair and b.key in pair for pair in pairs)
-            if joined or math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
+            if math.hypot(a.x - b.x, a.y - b.y) - a.radius - b.radius < gap:
                 parent[root(i)] = root(j)
     clusters: dict[int, list[Circle]] = {}
     for i, circle in enumerate(circles):

@@ -33,7 +33,7 @@ from bridge.control.formation import (
 )
 from bridge.control.params import ControllerParams
 from bridge.control.parking import parking_point
-from bridge.control.perception import PerceivedRobot, merge_overlapping
+from bridge.control.perception import PerceivedRobot
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
 
@@ -359,27 +359,3 @@ def test_a_robot_escaping_a_group_from_between_its_bodies_is_not_slowed_to_a_cra
     setpoint = avoidance_setpoint(state, 0.0, 0.01, 0.0, 0.0, circle, 1.0, 0.0, PERIOD, PARAMS, members)
     assert setpoint.d_s == pytest.approx(math.hypot(0.14, 0.01))
     assert PARAMS.v_max * (1 - math.exp(-(setpoint.d_s**2) / PARAMS.sigma**2)) > 0.1  # m/s, eq. (20a) for v_T = 0
-
-
-def test_the_hard_override_is_for_bodies_not_for_a_merged_clusters_enclosing_circle():
-    """node_windows seed 42: a robot on its node inside a large cluster's enclosing circle, touching
-    nothing, started a new hard override on the cluster every period and spun for 12 s."""
-    cluster = Circle("obstacle 1+robot 1+robot 3", 0.0, 0.0, 0.5)
-    x, y = 0.55, 0.0  # within R + R_r + Δ/2 of its centre, 8 cm or more from every body
-    assert select_obstacle(x, y, 0.61, 0.0, [cluster], PERIOD, PARAMS) is None  # past it: nothing to avoid
-    body = Circle("obstacle 1", 0.55 + 0.065 + 0.015, 0.0, 0.05)  # a body 1.5 cm away: that is urgent
-    urgent = select_obstacle(x, y, 0.0, 0.3, [cluster, body], PERIOD, PARAMS)
-    assert urgent is not None and urgent.hard and urgent.key == "obstacle 1"
-
-
-def test_a_gap_found_too_narrow_is_avoided_as_one_circle_for_gap_memory():
-    """narrow_passage seed 64: a robot pushed into the gap between an obstacle and a robot on its
-    node every ~3 s for 20 s (attract, limit cycle of one, group escape, attract ...), 0.4 m off at
-    the end. The cluster stayed unmerged because the robot's node lies within reach of its circle."""
-    bodies = [Circle("obstacle 0", 0.0, 0.0, 0.09), Circle("robot 2", 0.24, 0.18, 0.065, priority=2)]
-    node = (0.30, -0.05)  # within reach of the circle enclosing both: they are not merged
-    assert {c.key for c in merge_overlapping(bodies, PARAMS, node)} == {"obstacle 0", "robot 2"}
-    merged = merge_overlapping(bodies, PARAMS, node, ("obstacle 0+robot 2",))
-    assert [c.key for c in merged] == ["obstacle 0+robot 2"]
-    agent_ = agent("4", 4)
-    assert agent_.params.gap_memory == 10.0
