@@ -324,7 +324,7 @@ def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
         return None
     pairs = [(around[i], around[(i + 1) % len(around)]) for i in range(len(around))]
 
-    def opening(pair: tuple[Circle, Circle]) -> tuple[float, tuple[str, str]]:
+    def opening(pair: tuple[Circle, Circle]) -> tuple[float, tuple[str, ...]]:
         a, b = pair
         return -(math.hypot(b.x - a.x, b.y - a.y) - a.radius - b.radius), tuple(sorted((a.key, b.key)))
 
