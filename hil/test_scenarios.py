@@ -289,6 +289,18 @@ def test_nodes_appear_and_disappear_and_robots_join_late():
         assert scene.spec["duration"] >= max(r["start_time"] for r in late) + scenes.SETTLE
 
 
+def test_a_scene_lasts_15_s_past_the_target_stopping_and_every_obstacle_stopping():
+    """A polyline's target takes its corner arcs slower, so it stops later than length / speed
+    (sharp_corners seed 13: still moving at 5.4 cm/s when its run ended); a moving obstacle may
+    stop after the target (moving_obstacles seed 4: 8 s before the end, next to a node)."""
+    for scene_class, seed in (("sharp_corners", 13), ("moving_obstacles", 4)):
+        scene = scenes.generate(scene_class, seed)
+        config = parse_config(scene.spec, scene.label, require_simulation=True)
+        still = next(t for t in np.arange(0.0, config.duration, 0.05) if config.formation.target(float(t)).v == 0.0)
+        stops = [path.stop_time for path in config.obstacle_paths.values()]
+        assert config.duration >= max([still, *stops]) + scenes.SETTLE - 0.05, scene.label
+
+
 def test_nodes_pass_over_obstacles():
     for scene in _drawn("over_obstacles", 10):
         config = parse_config(scene.spec, scene.label, require_simulation=True)
@@ -549,3 +561,14 @@ def test_the_other_randomised_scenes_with_a_link_fault_never_collide_and_converg
     """Scenes 15 to 30 with their link faults (the suite's time budget keeps them out of CI)."""
     failures = link_fault_scenes(SCENES // 2, SCENES - SCENES // 2)
     assert not failures, "\n".join(failures)
+
+
+def test_why_stuck_places_a_moving_obstacle_where_it_was_and_reads_the_stretch_from_the_event():
+    """moving_obstacles seed 12: robot 4 held for its node while the obstacle crossed it; the
+    judge, looking where the obstacle started, said its node 'stayed clear' of every influence."""
+    scene = scenes.generate("moving_obstacles", 12)
+    config = parse_config(scene.spec, scene.label, require_simulation=True)
+    event = {"t": 33.72, "event": "stuck: 0.09 m from node 3, no progress for 10.0 s (avoid-hold)"}
+    assert "lay inside obstacles[0]'s influence for 8.1 s" in scenes._why_stuck(config, event)
+    held = {"t": 33.72, "event": "stuck: 0.09 m from node 3, holding for 2.0 s (node unreachable)"}
+    assert "for 0.9 s of it" in scenes._why_stuck(config, held)  # of the 2 s the event names, not 10 s

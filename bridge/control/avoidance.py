@@ -87,7 +87,8 @@ class Avoidance:
 
 
 class AvoidanceSetpoint(NamedTuple):
-    """θ_S (rad), ω_S (rad/s), d_S = |p - c| (m), and whether the phase just changed."""
+    """θ_S (rad), ω_S (rad/s), d_S = |p - c| (m; for a group, to its nearest member's centre c), and
+    whether the phase just changed."""
 
     theta_s: float
     omega_s: float
@@ -269,8 +270,12 @@ def escape_heading(px: float, py: float, members: list[Circle], theta: float) ->
     bodies are on opposite sides (a gap between two of them) e is short against Σ 1 / g_i and
     points across the gap; the way out is then along the gap, to the side of the line through the
     two nearest bodies the robot is on (its heading's side when on the line):
-    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i.
+    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Enclosed by three or more (no free half-plane:
+    :func:`widest_opening`), it heads for the middle of the widest opening between two of them.
     """
+    opening = widest_opening(px, py, members)
+    if opening is not None:
+        return opening
     weighted = []
     for c in members:
         dx, dy = px - c.x, py - c.y
@@ -296,6 +301,40 @@ def escape_heading(px: float, py: float, members: list[Circle], theta: float) ->
     return math.atan2(share * uy + (1 - share) * ny / n_norm, share * ux + (1 - share) * nx / n_norm)
 
 
+def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
+    """rad: the way out of a pocket, or None when the robot at (px, py) (m) is not in one.
+
+    In a pocket the bodies ``members`` surround the robot: three or more, all obstacles (rank 0;
+    robots move on, and a pocket of them opens by itself: the gradient rule, which makes way for
+    them, stays), no angle between the directions to neighbouring ones (seen from the robot)
+    wider than π. The gradient rule of
+    :func:`escape_heading` then points nowhere in particular: the nearest two bodies, 4-5 mm apart in
+    gap, change with the camera's noise, and their n̂ with them, so the robot spun in place for good
+    (issue 10: over_obstacles seed 47, 3 cm gaps to three obstacles 15-19 cm apart). The way out
+    goes through the middle of the opening between the two neighbouring bodies whose surfaces are
+    the farthest apart (of static obstacles a fixed choice, whatever the noise; ties to the smaller
+    keys): the point half-way across that opening.
+    """
+    if len(members) < 3 or any(c.priority != 0 for c in members):
+        return None
+    around = sorted(members, key=lambda c: math.atan2(c.y - py, c.x - px))
+    angles = [math.atan2(c.y - py, c.x - px) for c in around]
+    spans = [(angles[(i + 1) % len(angles)] - angles[i]) % math.tau for i in range(len(angles))]
+    if max(spans) >= math.pi:
+        return None
+    pairs = [(around[i], around[(i + 1) % len(around)]) for i in range(len(around))]
+
+    def opening(pair: tuple[Circle, Circle]) -> tuple[float, tuple[str, ...]]:
+        a, b = pair
+        return -(math.hypot(b.x - a.x, b.y - a.y) - a.radius - b.radius), tuple(sorted((a.key, b.key)))
+
+    a, b = min(pairs, key=opening)
+    span = math.hypot(b.x - a.x, b.y - a.y) or 1e-12
+    middle = a.radius + (span - a.radius - b.radius) / 2
+    mx, my = a.x + (b.x - a.x) / span * middle, a.y + (b.y - a.y) / span * middle
+    return math.atan2(my - py, mx - px)
+
+
 def enclose(members: list[Circle]) -> Circle:
     """The circle enclosing ``members`` (grown from the largest), keyed by their sorted keys joined
     with ``+``, ranked by the best (smallest) rank among them."""
@@ -318,8 +357,12 @@ def select_obstacle(
     """The obstacle to start avoiding now, latched with its sense and R_c, or None (hard override first).
 
     The robot at (px, py) heads for its node (tx, ty) (m); ``period`` is T_e (s), ξ = xi_rate · T_e.
+    The hard override looks at single bodies only: a merged cluster's enclosing circle (key
+    ``a+b``) is no body to touch, and a robot between its members (on its node, next to the
+    cluster) was "about to touch" it every period, each time a new manoeuvre whose sense flipped
+    with the noise: it spun in place 5 cm from its node for 12 s (generated node_windows seed 42).
     """
-    urgent = hard_override(px, py, tx, ty, obstacles, params)
+    urgent = hard_override(px, py, tx, ty, [c for c in obstacles if "+" not in c.key], params)
     if urgent is not None:
         return urgent
     candidates: list[tuple[float, Circle, float]] = []
@@ -382,8 +425,11 @@ def avoidance_setpoint(
     d_s = math.hypot(px - circle.x, py - circle.y)
     if state.group and members:
         # boxed in by several bodies: straight out, not along a limit cycle, whose turn would lead
-        # into one of them (docs/controller.md §13.3)
-        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, d_s, state.phase != previous_phase)
+        # into one of them (docs/controller.md §13.3); d_S from the nearest member's centre, not the
+        # enclosing circle's, which lies between them next to the robot: eq. (20a) gave it 3-30 mm/s
+        # there, and it crawled out of a gap between two robots for 6-10 s (narrow_passage seed 42)
+        nearest = min(math.hypot(px - c.x, py - c.y) for c in members)
+        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, nearest, state.phase != previous_phase)
     m = state.sense
     rc = state.rc
     xb, yb = (px - circle.x) / rc, (py - circle.y) / rc
