@@ -191,6 +191,15 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     try:
         with StopSignals(ignore_after=exiting):  # from before the first port opens to the last byte written
             return _run(args, argv)
+    except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
+        print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
+        return exit_status(interruption.signum)
+    except (ConfigError, OutputError, LiveError) as error:
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 2
+    except (KheperaError, RehearsalError, DistributedError) as error:  # before OSError: LinkTimeout is one
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 1
     except OSError as error:
         if error.errno not in (errno.EPIPE, errno.EIO):
             raise
@@ -198,15 +207,6 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (silence the final flushes)
         signum = received()
         return 0 if signum is None else exit_status(signum)
-    except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
-        print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
-        return exit_status(interruption.signum)
-    except (ConfigError, OutputError, LiveError) as error:
-        print(f"formation-bridge: {error}", file=sys.stderr)
-        return 2
-    except (KheperaError, RehearsalError, DistributedError) as error:
-        print(f"formation-bridge: {error}", file=sys.stderr)
-        return 1
 
 
 def _check_arguments(args: argparse.Namespace) -> str:

@@ -14,6 +14,7 @@ import pytest
 import serial
 import yaml
 
+from bridge import platform as platform_module
 from bridge.cli import default_scenario, main
 from tests.helpers import start_khepera_sim, stop_process
 
@@ -372,6 +373,18 @@ def test_two_robots_on_one_port_are_refused(tmp_path, capsys):
     lab = _lab(tmp_path)
     assert main(["--config", str(lab), "--port", "2=/dev/pts/91"]) == 2
     assert "robots '1' and '2' are both on /dev/pts/91" in capsys.readouterr().err
+
+
+def test_a_port_that_does_not_open_in_time_is_named_without_a_traceback(tmp_path, capsys, monkeypatch):
+    from khepera import LinkTimeout
+
+    def slow(robot_id, port, config, clock):  # an unreachable socket:// host: the open gives up after 1 s
+        raise LinkTimeout(f"robot {robot_id} ({port}): port {port!r} did not open within 1 s")
+
+    monkeypatch.setattr(platform_module, "open_robot", slow)
+    assert main(["--config", str(_lab(tmp_path)), "--out", str(tmp_path / "run")]) == 1  # a TimeoutError, an OSError
+    expected = "formation-bridge: robot 1 (/dev/pts/91): port '/dev/pts/91' did not open within 1 s"
+    assert expected in capsys.readouterr().err
 
 
 def test_unit_slips_in_start_poses_and_periods_are_refused(tmp_path, capsys):
