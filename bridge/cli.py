@@ -497,18 +497,27 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: P
     except OSError as error:
         print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
         status, written = 1, False
-    if out.plots is not None:
-        status = max(status, _plots(out, config))
+    *lines, verdict = _describe(summary, out, summary_written=written, recorded=recorded).splitlines()
+    _say("\n".join(lines))  # before the plots: a signal while plotting must not hide how the run went
     try:
-        print(_describe(summary, out, summary_written=written, recorded=recorded), flush=True)
-    except OSError as error:  # a terminal closed (SIGHUP) or a reader gone: the summary file has it all
-        if error.errno not in (errno.EPIPE, errno.EIO):
-            raise
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
+        if out.plots is not None:
+            status = max(status, _plots(out, config))
+    finally:
+        _say(verdict)  # the last line, whatever ended the plots
     signum = received()
     if signum is not None:
         return exit_status(signum)
     return status if summary["end_reason"] == "duration reached" and summary["ok"] else 1
+
+
+def _say(text: str) -> None:
+    """Print ``text``; a terminal closed (SIGHUP) or a reader gone is no error: the summary file has it all."""
+    try:
+        print(text, flush=True)
+    except OSError as error:
+        if error.errno not in (errno.EPIPE, errno.EIO):
+            raise
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
 
 
 def _plots(out: RunFolder, config: Config) -> int:

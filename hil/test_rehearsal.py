@@ -344,6 +344,8 @@ def _signal_in(phase: str, signum: int, rehearsal: Rehearsal, tmp_path: Path) ->
     if phase == "plotting":
         assert "plots:" not in bridge.out, "the signal came after plotting"
         assert summary(run)["end_reason"] == "duration reached"
+        assert "run ended at t=" in bridge.out and "  robot 3: " in bridge.out  # how it went, printed before plotting
+        assert bridge.out.strip().splitlines()[-1].startswith(("OK", "FAILED")), bridge.out  # and the verdict last
 
 
 ROTATION = [(signum, PHASES[i]) for i, signum in enumerate(SIGNALS)]
