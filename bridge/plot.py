@@ -62,7 +62,11 @@ def _read(log_path: str | Path) -> dict[str, dict[str, list[Any]]]:
 
         return _series(recorded_rows(log_path), log_path)
     with open(log_path, newline="", encoding="utf-8") as handle:
-        return _series(csv.DictReader(handle), log_path)
+        reader = csv.DictReader(handle)
+        missing = [c for c in ("robot", "t", "x", "y") if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{log_path}: not a run log: it has no {', '.join(missing)} column (a run's run.csv has)")
+        return _series(reader, log_path)
 
 
 def _series(rows: Iterable[dict[str, Any]], log_path: str | Path) -> dict[str, dict[str, list[Any]]]:

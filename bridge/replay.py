@@ -130,12 +130,19 @@ def recorded_rows(path: str | Path) -> list[dict[str, Any]]:
 def recorded_config(path: str | Path) -> Config | None:
     """The configuration a recording ran with (its ``configuration`` metadata), or None when it has none.
 
-    Raises :class:`bridge.config.ConfigError` when the recorded configuration no longer loads.
+    Raises :class:`bridge.config.ConfigError` when the recorded configuration no longer loads, and
+    :class:`ReplayError` when the file is not a readable recording.
     """
+    from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    with open(path, "rb") as handle:
-        records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
+    try:
+        with open(path, "rb") as handle:
+            records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
+    except OSError as error:
+        raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
+    except (McapError, ValueError, EOFError, struct.error) as error:
+        raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
     text = records.get("configuration", {}).get("yaml")
     if text is None:
         return None

@@ -454,3 +454,17 @@ def test_plot_of_something_that_is_not_there_says_what_it_expected(tmp_path, cap
     assert main(["plot", str(tmp_path / given)]) == 2
     err = capsys.readouterr().err
     assert "no such file; expected a run folder" in err and "Traceback" not in err
+
+
+def test_plot_of_a_file_that_is_no_run_says_what_it_is_not(tmp_path, capsys):
+    table = tmp_path / "table.csv"
+    table.write_text("a,b\n1,2\n")
+    assert main(["plot", str(table), "--out", str(tmp_path / "p1")]) == 2
+    assert "table.csv: not a run log: it has no robot, t, x, y column" in capsys.readouterr().err
+    assert main(["--mock", "--duration", "0.5", "--out", str(tmp_path / "run")]) == 1  # too short to settle
+    cut = tmp_path / "cut.mcap"  # a recording cut short (a full disk, a copy interrupted)
+    whole = (tmp_path / "run" / "run.mcap").read_bytes()
+    cut.write_bytes(whole[: len(whole) // 2])
+    capsys.readouterr()
+    assert main(["plot", str(cut), "--out", str(tmp_path / "p2")]) == 2
+    assert "cut.mcap: not a readable MCAP recording" in capsys.readouterr().err
