@@ -98,3 +98,4 @@ watch:                        # when a robot is reported stuck (the run FAILS) o
 
 recording:                    # what run.mcap and the live view (--live) carry
   camera_rate: 5.0            # Hz, camera images recorded (0: none); only with a camera
+  scene_rate: 10.0            # Hz, arena scenes (/arena) recorded; poses and control rows every step
