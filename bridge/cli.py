@@ -43,7 +43,7 @@ from .config import Config, ConfigError, check_duration, load_config
 from .config.loader import load_yaml, read_text
 from .distributed.errors import DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
-from .live import DEFAULT_ADDRESS, LiveError, LiveView, parse_address
+from .live import DEFAULT_ADDRESS, LiveError, LiveView, check_free, parse_address
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
 from .record import Recorder
@@ -269,6 +269,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         ports = {} if args.rehearse else resolve_ports(config, args.port)
     if args.identify:
         return _identify(args, source, config, ports)
+    if args.live is not None:
+        check_free(*parse_address(args.live))  # a port in use is said before the robots start, not after
     duration = args.duration or config.duration
     if duration != config.duration:
         check_duration(config, duration)

@@ -10,6 +10,7 @@ recording and the live view); a client that reads too slowly loses its oldest me
 
 from __future__ import annotations
 
+import socket
 import threading
 from types import TracebackType
 from typing import Any
@@ -41,6 +42,20 @@ def parse_address(text: str) -> tuple[str, int]:
     if not 0 <= port <= 65535:
         raise LiveError(f"--live {text}: port {port} is not in 0-65535")
     return host, port
+
+
+def check_free(host: str, port: int) -> None:
+    """Raise :class:`LiveError` now if (host, port) cannot be served, before any robot moves (the view
+    itself starts with the run; port 0 is always free)."""
+    if port == 0:
+        return
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+        with socket.socket(infos[0][0], socket.SOCK_STREAM) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as a server binds: only a listener blocks it
+            probe.bind(infos[0][4])
+    except OSError as error:
+        raise LiveError(f"--live {host}:{port}: cannot serve there ({error.strerror or error})") from error
 
 
 class _Subscriptions(ServerListener):

@@ -117,6 +117,19 @@ def test_the_command_line_refuses_a_bad_live_address_before_anything_runs(tmp_pa
     assert "--realtime is for --mock" in capsys.readouterr().err
 
 
+def test_the_command_line_refuses_a_live_port_in_use_before_any_robot_starts(tmp_path, capsys):
+    import foxglove
+
+    from bridge.cli import main
+
+    with LiveView(foxglove.Context(), "127.0.0.1", 0) as first:
+        port = first.port
+        assert main(["--mock", "--live", f"127.0.0.1:{port}", "--out", str(tmp_path / "run")]) == 2
+    captured = capsys.readouterr()
+    assert f"--live 127.0.0.1:{port}: cannot serve there (Address already in use)" in captured.err
+    assert "robot 1" not in captured.out and not (tmp_path / "run").exists()  # nothing started, no folder left
+
+
 def test_realtime_paces_the_virtual_clock_at_real_time():
     config = load_config(FIG7)
     with MockPlatform(config, realtime=True) as platform:
