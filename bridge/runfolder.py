@@ -93,6 +93,8 @@ class RunFolder:
                 raise OutputError(f"{flag} {path}: is a folder; give a file name")
             if path.exists() and path.parent != self.folder:
                 raise OutputError(f"{flag} {path}: exists already; nothing is overwritten, choose another name")
+            if path.parent != self.folder and not path.parent.is_dir():  # a typo is not a folder to make
+                raise OutputError(f"{flag} {path}: there is no folder {path.parent}; make it first, or give another")
             _writable_folder(path.parent, flag)
         if self.plots is not None:
             _writable_folder(self.plots, "--plot")

@@ -322,14 +322,16 @@ def test_the_default_run_folder_is_new_for_every_run(tmp_path):
         ("--log", "somedir/", "is a folder; give a file name"),
         ("--summary", "/proc/s.json", "--summary /proc: cannot write there"),
         ("--plot", "/proc/plots", "--plot /proc/plots: cannot write there"),
+        ("--log", "{tmp}/typo/run.csv", "--log {tmp}/typo/run.csv: there is no folder {tmp}/typo; make it first"),
         ("--out", "/proc/run", "--out /proc/run: cannot write there"),
     ],
 )
 def test_output_paths_are_checked_before_any_robot_moves(tmp_path, capsys, flag, value, expected):
     (tmp_path / "somedir").mkdir()
-    assert main(["--mock", "--duration", "1", flag, value]) == 2
+    assert main(["--mock", "--duration", "1", flag, value.format(tmp=tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert expected in err and "Traceback" not in err
+    assert expected.format(tmp=tmp_path) in err and "Traceback" not in err
+    assert not (tmp_path / "typo").exists()  # no folder made for a mistyped path
     assert "robot 1 on" not in capsys.readouterr().out  # refused before the platform opened
 
 
