@@ -594,6 +594,11 @@ def _describe(
     return "\n".join(lines)
 
 
+def _metres(value: float | None) -> str:
+    """A clearance for the closing lines: millimetres are what matters; '–' when there was none to measure."""
+    return "–" if value is None else f"{value:.3f} m"
+
+
 POSE_ERROR_SHOWN = 0.01
 """m: a measured pose this far off the truth (odometry drift, a camera error) is worth a word."""
 
@@ -607,7 +612,8 @@ def _describe_robot(stats: dict[str, Any]) -> str:
     text = (
         f"{holds}, settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
         f"final error {error if error is None else round(error, 4)} m, "
-        f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
+        f"min clearance obstacle {_metres(stats['min_obstacle_clearance'])} / robot "
+        f"{_metres(stats['min_robot_clearance'])}, "
         f"switches {stats['switches']}"
     )
     if stats["stopped_time"]:

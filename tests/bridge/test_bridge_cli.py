@@ -54,6 +54,7 @@ def test_mock_run_writes_log_summary_and_plots_and_ends_with_its_verdict(tmp_pat
     assert f"log: {log}" in out and f"summary: {summary}" in out
     assert out.splitlines()[-1] == "OK"
     assert "  robot 2: holds its node, settled 12.1 s after start" in out
+    assert "min clearance obstacle 0.032 m / robot 0.092 m" in out  # millimetres, as README gives them
     with log.open(newline="") as handle:
         header = next(csv.reader(handle))
     for column in (
