@@ -253,9 +253,10 @@ def _distances(series: dict[str, dict[str, list[Any]]], colours: dict[str, str])
         ax.set_ylabel(f"robot {robot}\nd (m)", fontsize=8)
     handles: list[Any] = [Patch(color=colour, alpha=0.25, label=label) for colour, label in SHADES.values()]
     handles.append(plt.Line2D([], [], color="grey", linestyle="--", label=f"{SETTLE_TOLERANCE * 100:.0f} cm"))
-    axes[0, 0].legend(handles=handles, loc="upper right", fontsize=7, ncol=len(handles))
     axes[0, 0].set_title("(c) distance to the node, every mode (shaded), log scale")
     axes[-1, 0].set_xlabel("t (s)")
+    # under the panels, where it hides no curve and the figure's layout makes room for it
+    axes[-1, 0].legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.5), fontsize=7, ncol=4)
     return fig
 
 
