@@ -389,6 +389,8 @@ def _identify(args: argparse.Namespace, source: Path, config: Config, ports: dic
 
 def _not_started(out: RunFolder, reason: str) -> None:
     """A summary for a run that never started (a link that did not answer, a refused check, a signal)."""
+    first, *more = reason.splitlines()  # one line: "2 links did not open: robot 1 …; robot 2 …"
+    reason = " ".join([first, "; ".join(line.strip() for line in more)]) if more else first
     summary = {
         "end_time": 0.0,
         "end_reason": f"not started: {reason}",

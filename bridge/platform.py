@@ -150,13 +150,24 @@ class Platform(ABC):
         """A new driver on the robot's link (raises KheperaError when the link cannot be opened)."""
 
     def _open_all(self, on_open: Callable[[str, Khepera3], None] | None = None) -> None:
-        """Open every robot's link in turn; on a failure stop and close those already open, then raise."""
+        """Open every robot's link in turn; if any fails, stop and close those open and raise one error
+        naming every link that failed (the others are tried all the same: opening moves no robot, and
+        a lab with three unplugged cables hears of the three at once)."""
+        failures: list[KheperaError] = []
         try:
             for robot_id in self.robot_ids:
-                driver = self._open(robot_id)
+                try:
+                    driver = self._open(robot_id)
+                except KheperaError as error:
+                    failures.append(error)
+                    continue
                 self._drivers[robot_id] = driver
                 if on_open is not None:
                     on_open(robot_id, driver)
+            if len(failures) == 1:
+                raise failures[0]
+            if failures:
+                raise type(failures[0])("\n  ".join([f"{len(failures)} links did not open:", *map(str, failures)]))
         except BaseException:
             self.close()
             raise

@@ -725,8 +725,19 @@ def _open_port(url: str, baudrate: int, timeout: float, name: str) -> serial.Ser
     if not opener.finished(timeout):
         raise LinkTimeout(f"{name}: port {url!r} did not open within {timeout:g} s")
     if opener.error is not None:
-        raise LinkClosed(f"{name}: cannot open port {url!r}: {opener.error}") from opener.error
+        raise LinkClosed(f"{name}: cannot open port {url!r}: {_reason(opener.error)}") from opener.error
     return port
+
+
+def _reason(error: BaseException) -> str:
+    """Why a port did not open, in the operating system's words where it gave them (pyserial wraps them
+    in a message that repeats the port twice)."""
+    cause: BaseException | None = error
+    while cause is not None:
+        if isinstance(cause, OSError) and not isinstance(cause, serial.SerialException) and cause.strerror:
+            return cause.strerror
+        cause = cause.__cause__ or cause.__context__
+    return str(error)
 
 
 class _Opener:

@@ -386,8 +386,16 @@ def test_a_port_that_does_not_open_in_time_is_named_without_a_traceback(tmp_path
 
     monkeypatch.setattr(platform_module, "open_robot", slow)
     assert main(["--config", str(_lab(tmp_path)), "--out", str(tmp_path / "run")]) == 1  # a TimeoutError, an OSError
-    expected = "formation-bridge: robot 1 (/dev/pts/91): port '/dev/pts/91' did not open within 1 s"
+    expected = "\n  robot 1 (/dev/pts/91): port '/dev/pts/91' did not open within 1 s"
     assert expected in capsys.readouterr().err
+
+
+def test_every_link_that_does_not_open_is_named_at_once(tmp_path, capsys):
+    assert main(["--config", str(_lab(tmp_path)), "--out", str(tmp_path / "run")]) == 1  # neither pty is there
+    err = capsys.readouterr().err
+    assert "formation-bridge: 2 links did not open:\n" in err
+    assert "  robot 1 (/dev/pts/91): cannot open port '/dev/pts/91': No such file or directory\n" in err
+    assert "  robot 2 (/dev/pts/92): cannot open port '/dev/pts/92': No such file or directory" in err
 
 
 def test_unit_slips_in_start_poses_and_periods_are_refused(tmp_path, capsys):
@@ -417,7 +425,8 @@ def test_a_link_that_fails_at_start_leaves_a_summary_saying_so(tmp_path, capsys)
     code = main(["--config", str(lab), "--port", "1=/dev/no-such-1", "--port", "2=/dev/no-such-2", "--out", "r"])
     assert code == 1
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert summary["ok"] is False and summary["end_reason"].startswith("not started: robot 1 (/dev/no-such-1)")
+    assert summary["ok"] is False and summary["end_reason"].startswith("not started: 2 links did not open: robot 1")
+    assert "; robot 2 (/dev/no-such-2): cannot open port" in summary["end_reason"]
     assert "Traceback" not in capsys.readouterr().err
 
 
