@@ -364,10 +364,11 @@ class RealPlatform(Platform):
         self.clock = clock or RealClock()
         self.ports = dict(ports)
         self._source: PoseSource | None = None
+        calibration = camera_calibration(config, camera_source) if config.pose_source == "camera" else None
         self._workers = {rid: LinkWorker(f"link worker of robot {rid}") for rid in self.robot_ids}
         self._open_all(on_open)
         try:
-            self._source = self._pose_source(camera_source, pace, identify)
+            self._source = self._pose_source(calibration, camera_source, pace, identify)
         except BaseException:
             self.close()
             raise
@@ -375,7 +376,7 @@ class RealPlatform(Platform):
     def _open(self, robot_id: str) -> Khepera3:
         return open_robot(robot_id, self.ports[robot_id], self.config, self.clock)
 
-    def _pose_source(self, camera_source: str | None, pace: bool, identify: bool) -> PoseSource:
+    def _pose_source(self, calibration: Any, camera_source: str | None, pace: bool, identify: bool) -> PoseSource:
         from .poses import OdometryPoses
 
         if self.config.pose_source == "odometry":  # encoders read on each robot's worker: a mute link holds up no one
@@ -383,7 +384,7 @@ class RealPlatform(Platform):
             wait = ODOMETRY_WAIT * self.config.control_period
             first = odometry.poses(self.clock.now())  # at start-up, in turn: every link has just answered
             return WorkerPoses(odometry, self._workers, self.clock, wait, first)
-        return _camera_source(self.config, camera_source, self.clock, pace, identify)
+        return _camera_source(self.config, calibration, camera_source, self.clock, pace, identify)
 
     def submit(self, robot_id: str, job: Callable[[], T]) -> Pending[T]:
         """Hand ``job`` to ``robot_id``'s link worker and return at once (see :meth:`Platform.submit`)."""
@@ -422,28 +423,43 @@ def open_robot(robot_id: str, port: str, config: Config, clock: Clock) -> Kheper
     return driver
 
 
-def _camera_source(
-    config: Config, camera_source: str | None, clock: Clock, pace: bool, identify: bool = False
-) -> PoseSource:
-    """Poses from the live ceiling camera (or a recorded video) through the tracker."""
+def camera_calibration(config: Config, camera_source: str | None) -> Any:
+    """The camera's :class:`tracker.calibration.Calibration`, read before any link opens: a camera
+    section, calibration or source missing, or a calibration that does not load, is a
+    :class:`ConfigError` before a robot is reached."""
     from tracker.calibration import Calibration
     from tracker.errors import TrackerError
-    from tracker.sources import FrameSource, LatestFrameGrabber
-
-    from .poses import camera_poses
 
     cam = config.camera
     if cam is None:
         raise ConfigError(config.source, ["camera: missing; pose_source 'camera' needs a camera section"])
     if not cam.calibration:
         raise ConfigError(config.source, ["camera.calibration: missing; make one with 'tracker-calibrate floor'"])
+    if not camera_source and cam.source is None:
+        raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
     try:
-        calibration = Calibration.load(Path(config.source).parent / cam.calibration)
+        return Calibration.load(Path(config.source).parent / cam.calibration)
+    except TrackerError as error:
+        raise ConfigError(config.source, [f"camera: {error}"]) from error
+
+
+def _camera_source(
+    config: Config, calibration: Any, camera_source: str | None, clock: Clock, pace: bool, identify: bool = False
+) -> PoseSource:
+    """Poses from the live ceiling camera (or a recorded video) through the tracker, with ``calibration``
+    (:func:`camera_calibration`)."""
+    from tracker.errors import TrackerError
+    from tracker.sources import FrameSource, LatestFrameGrabber
+
+    from .poses import camera_poses
+
+    cam = config.camera
+    assert cam is not None and (camera_source or cam.source is not None)  # camera_calibration checked
+    try:
         if camera_source:
             frames: FrameSource = recorded_frames(camera_source, clock, pace)
         else:
-            if cam.source is None:
-                raise ConfigError(config.source, ["camera.source: missing (device index, file or stream URL)"])
+            assert cam.source is not None
             device = int(cam.source) if cam.source.isdigit() else cam.source
             frames = LatestFrameGrabber(device, cam.latency, clock=clock)
     except TrackerError as error:

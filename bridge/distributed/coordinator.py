@@ -101,6 +101,7 @@ class CameraFeed:
 
     def __init__(self, config: Config, camera_source: str | None = None) -> None:
         from ..platform import _camera_source as open_camera  # the real platform's camera, without its links
+        from ..platform import camera_calibration
 
         if config.pose_source != "camera":
             raise ConfigError(
@@ -108,7 +109,7 @@ class CameraFeed:
                 [f"pose_source: {config.pose_source!r}; --agents zenoh on robots needs camera or odometry"],
             )
         self.clock = RealClock()
-        self.source = open_camera(config, camera_source, self.clock, True)
+        self.source = open_camera(config, camera_calibration(config, camera_source), camera_source, self.clock, True)
 
     def sample(self) -> tuple[None, dict[str, Pose]]:
         now, wall = self.clock.now(), time.time()

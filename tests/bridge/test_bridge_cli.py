@@ -390,6 +390,25 @@ def test_a_port_that_does_not_open_in_time_is_named_without_a_traceback(tmp_path
     assert expected in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("camera", "problem"),
+    [
+        ("", "camera: missing; pose_source 'camera' needs a camera section"),
+        ("camera: {source: '0'}\n", "camera.calibration: missing; make one with 'tracker-calibrate floor'"),
+        ("camera: {calibration: floor.yaml}\n", "camera.source: missing"),
+        ("camera: {source: '0', calibration: floor.yaml}\n", "floor.yaml"),
+    ],
+)
+def test_a_camera_that_cannot_work_is_refused_before_any_link_opens(tmp_path, capsys, camera, problem):
+    text = LAB_ODOMETRY.replace("pose_source: odometry", "pose_source: camera").replace(
+        ", initial_pose", ", marker: 1, initial_pose", 1
+    )
+    lab = _lab(tmp_path, text.replace("port: /dev/pts/92,", "port: /dev/pts/92, marker: 2,") + camera)
+    assert main(["--config", str(lab), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert problem in err and "did not open" not in err and "Traceback" not in err  # not after the links
+
+
 def test_every_link_that_does_not_open_is_named_at_once(tmp_path, capsys):
     assert main(["--config", str(_lab(tmp_path)), "--out", str(tmp_path / "run")]) == 1  # neither pty is there
     err = capsys.readouterr().err
