@@ -43,7 +43,7 @@ from .config import Config, ConfigError, check_duration, load_config
 from .config.loader import load_yaml, read_text
 from .distributed.errors import DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
-from .live import DEFAULT_ADDRESS, LiveError, LiveView, parse_address
+from .live import DEFAULT_ADDRESS, LiveError, LiveView, check_free, parse_address
 from .pairing import check_pairing
 from .platform import Platform, RealPlatform, resolve_ports
 from .record import Recorder
@@ -191,6 +191,15 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     try:
         with StopSignals(ignore_after=exiting):  # from before the first port opens to the last byte written
             return _run(args, argv)
+    except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
+        print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
+        return exit_status(interruption.signum)
+    except (ConfigError, OutputError, LiveError) as error:
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 2
+    except (KheperaError, RehearsalError, DistributedError) as error:  # before OSError: LinkTimeout is one
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 1
     except OSError as error:
         if error.errno not in (errno.EPIPE, errno.EIO):
             raise
@@ -198,15 +207,6 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (silence the final flushes)
         signum = received()
         return 0 if signum is None else exit_status(signum)
-    except RunInterrupted as interruption:  # before the loop (opening links, pairing) or after it (plots)
-        print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
-        return exit_status(interruption.signum)
-    except (ConfigError, OutputError, LiveError) as error:
-        print(f"formation-bridge: {error}", file=sys.stderr)
-        return 2
-    except (KheperaError, RehearsalError, DistributedError) as error:
-        print(f"formation-bridge: {error}", file=sys.stderr)
-        return 1
 
 
 def _check_arguments(args: argparse.Namespace) -> str:
@@ -269,6 +269,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         ports = {} if args.rehearse else resolve_ports(config, args.port)
     if args.identify:
         return _identify(args, source, config, ports)
+    if args.live is not None:
+        check_free(*parse_address(args.live))  # a port in use is said before the robots start, not after
     duration = args.duration or config.duration
     if duration != config.duration:
         check_duration(config, duration)
@@ -387,6 +389,8 @@ def _identify(args: argparse.Namespace, source: Path, config: Config, ports: dic
 
 def _not_started(out: RunFolder, reason: str) -> None:
     """A summary for a run that never started (a link that did not answer, a refused check, a signal)."""
+    first, *more = reason.splitlines()  # one line: "2 links did not open: robot 1 …; robot 2 …"
+    reason = " ".join([first, "; ".join(line.strip() for line in more)]) if more else first
     summary = {
         "end_time": 0.0,
         "end_reason": f"not started: {reason}",
@@ -497,18 +501,27 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: P
     except OSError as error:
         print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
         status, written = 1, False
-    if out.plots is not None:
-        status = max(status, _plots(out, config))
+    *lines, verdict = _describe(summary, out, summary_written=written, recorded=recorded).splitlines()
+    _say("\n".join(lines))  # before the plots: a signal while plotting must not hide how the run went
     try:
-        print(_describe(summary, out, summary_written=written, recorded=recorded), flush=True)
-    except OSError as error:  # a terminal closed (SIGHUP) or a reader gone: the summary file has it all
-        if error.errno not in (errno.EPIPE, errno.EIO):
-            raise
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
+        if out.plots is not None:
+            status = max(status, _plots(out, config))
+    finally:
+        _say(verdict)  # the last line, whatever ended the plots
     signum = received()
     if signum is not None:
         return exit_status(signum)
     return status if summary["end_reason"] == "duration reached" and summary["ok"] else 1
+
+
+def _say(text: str) -> None:
+    """Print ``text``; a terminal closed (SIGHUP) or a reader gone is no error: the summary file has it all."""
+    try:
+        print(text, flush=True)
+    except OSError as error:
+        if error.errno not in (errno.EPIPE, errno.EIO):
+            raise
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (silence the interpreter's final flush)
 
 
 def _plots(out: RunFolder, config: Config) -> int:
@@ -583,6 +596,11 @@ def _describe(
     return "\n".join(lines)
 
 
+def _metres(value: float | None) -> str:
+    """A clearance for the closing lines: millimetres are what matters; '–' when there was none to measure."""
+    return "–" if value is None else f"{value:.3f} m"
+
+
 POSE_ERROR_SHOWN = 0.01
 """m: a measured pose this far off the truth (odometry drift, a camera error) is worth a word."""
 
@@ -596,7 +614,8 @@ def _describe_robot(stats: dict[str, Any]) -> str:
     text = (
         f"{holds}, settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
         f"final error {error if error is None else round(error, 4)} m, "
-        f"min clearance obstacle {stats['min_obstacle_clearance']} m / robot {stats['min_robot_clearance']} m, "
+        f"min clearance obstacle {_metres(stats['min_obstacle_clearance'])} / robot "
+        f"{_metres(stats['min_robot_clearance'])}, "
         f"switches {stats['switches']}"
     )
     if stats["stopped_time"]:

@@ -62,7 +62,11 @@ def _read(log_path: str | Path) -> dict[str, dict[str, list[Any]]]:
 
         return _series(recorded_rows(log_path), log_path)
     with open(log_path, newline="", encoding="utf-8") as handle:
-        return _series(csv.DictReader(handle), log_path)
+        reader = csv.DictReader(handle)
+        missing = [c for c in ("robot", "t", "x", "y") if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{log_path}: not a run log: it has no {', '.join(missing)} column (a run's run.csv has)")
+        return _series(reader, log_path)
 
 
 def _series(rows: Iterable[dict[str, Any]], log_path: str | Path) -> dict[str, dict[str, list[Any]]]:
@@ -249,9 +253,10 @@ def _distances(series: dict[str, dict[str, list[Any]]], colours: dict[str, str])
         ax.set_ylabel(f"robot {robot}\nd (m)", fontsize=8)
     handles: list[Any] = [Patch(color=colour, alpha=0.25, label=label) for colour, label in SHADES.values()]
     handles.append(plt.Line2D([], [], color="grey", linestyle="--", label=f"{SETTLE_TOLERANCE * 100:.0f} cm"))
-    axes[0, 0].legend(handles=handles, loc="upper right", fontsize=7, ncol=len(handles))
     axes[0, 0].set_title("(c) distance to the node, every mode (shaded), log scale")
     axes[-1, 0].set_xlabel("t (s)")
+    # under the panels, where it hides no curve and the figure's layout makes room for it
+    axes[-1, 0].legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.5), fontsize=7, ncol=4)
     return fig
 
 

@@ -14,6 +14,7 @@ import pytest
 import serial
 import yaml
 
+from bridge import platform as platform_module
 from bridge.cli import default_scenario, main
 from tests.helpers import start_khepera_sim, stop_process
 
@@ -53,6 +54,7 @@ def test_mock_run_writes_log_summary_and_plots_and_ends_with_its_verdict(tmp_pat
     assert f"log: {log}" in out and f"summary: {summary}" in out
     assert out.splitlines()[-1] == "OK"
     assert "  robot 2: holds its node, settled 12.1 s after start" in out
+    assert "min clearance obstacle 0.032 m / robot 0.092 m" in out  # millimetres, as README gives them
     with log.open(newline="") as handle:
         header = next(csv.reader(handle))
     for column in (
@@ -321,14 +323,16 @@ def test_the_default_run_folder_is_new_for_every_run(tmp_path):
         ("--log", "somedir/", "is a folder; give a file name"),
         ("--summary", "/proc/s.json", "--summary /proc: cannot write there"),
         ("--plot", "/proc/plots", "--plot /proc/plots: cannot write there"),
+        ("--log", "{tmp}/typo/run.csv", "--log {tmp}/typo/run.csv: there is no folder {tmp}/typo; make it first"),
         ("--out", "/proc/run", "--out /proc/run: cannot write there"),
     ],
 )
 def test_output_paths_are_checked_before_any_robot_moves(tmp_path, capsys, flag, value, expected):
     (tmp_path / "somedir").mkdir()
-    assert main(["--mock", "--duration", "1", flag, value]) == 2
+    assert main(["--mock", "--duration", "1", flag, value.format(tmp=tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert expected in err and "Traceback" not in err
+    assert expected.format(tmp=tmp_path) in err and "Traceback" not in err
+    assert not (tmp_path / "typo").exists()  # no folder made for a mistyped path
     assert "robot 1 on" not in capsys.readouterr().out  # refused before the platform opened
 
 
@@ -374,6 +378,45 @@ def test_two_robots_on_one_port_are_refused(tmp_path, capsys):
     assert "robots '1' and '2' are both on /dev/pts/91" in capsys.readouterr().err
 
 
+def test_a_port_that_does_not_open_in_time_is_named_without_a_traceback(tmp_path, capsys, monkeypatch):
+    from khepera import LinkTimeout
+
+    def slow(robot_id, port, config, clock):  # an unreachable socket:// host: the open gives up after 1 s
+        raise LinkTimeout(f"robot {robot_id} ({port}): port {port!r} did not open within 1 s")
+
+    monkeypatch.setattr(platform_module, "open_robot", slow)
+    assert main(["--config", str(_lab(tmp_path)), "--out", str(tmp_path / "run")]) == 1  # a TimeoutError, an OSError
+    expected = "\n  robot 1 (/dev/pts/91): port '/dev/pts/91' did not open within 1 s"
+    assert expected in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("camera", "problem"),
+    [
+        ("", "camera: missing; pose_source 'camera' needs a camera section"),
+        ("camera: {source: '0'}\n", "camera.calibration: missing; make one with 'tracker-calibrate floor'"),
+        ("camera: {calibration: floor.yaml}\n", "camera.source: missing"),
+        ("camera: {source: '0', calibration: floor.yaml}\n", "floor.yaml"),
+    ],
+)
+def test_a_camera_that_cannot_work_is_refused_before_any_link_opens(tmp_path, capsys, camera, problem):
+    text = LAB_ODOMETRY.replace("pose_source: odometry", "pose_source: camera").replace(
+        ", initial_pose", ", marker: 1, initial_pose", 1
+    )
+    lab = _lab(tmp_path, text.replace("port: /dev/pts/92,", "port: /dev/pts/92, marker: 2,") + camera)
+    assert main(["--config", str(lab), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert problem in err and "did not open" not in err and "Traceback" not in err  # not after the links
+
+
+def test_every_link_that_does_not_open_is_named_at_once(tmp_path, capsys):
+    assert main(["--config", str(_lab(tmp_path)), "--out", str(tmp_path / "run")]) == 1  # neither pty is there
+    err = capsys.readouterr().err
+    assert "formation-bridge: 2 links did not open:\n" in err
+    assert "  robot 1 (/dev/pts/91): cannot open port '/dev/pts/91': No such file or directory\n" in err
+    assert "  robot 2 (/dev/pts/92): cannot open port '/dev/pts/92': No such file or directory" in err
+
+
 def test_unit_slips_in_start_poses_and_periods_are_refused(tmp_path, capsys):
     degrees = _lab(tmp_path, LAB_ODOMETRY.replace("[0.5, 0.5, 0.0]", "[0.5, 0.5, 90]"))
     assert main(["--config", str(degrees)]) == 2
@@ -401,7 +444,8 @@ def test_a_link_that_fails_at_start_leaves_a_summary_saying_so(tmp_path, capsys)
     code = main(["--config", str(lab), "--port", "1=/dev/no-such-1", "--port", "2=/dev/no-such-2", "--out", "r"])
     assert code == 1
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert summary["ok"] is False and summary["end_reason"].startswith("not started: robot 1 (/dev/no-such-1)")
+    assert summary["ok"] is False and summary["end_reason"].startswith("not started: 2 links did not open: robot 1")
+    assert "; robot 2 (/dev/no-such-2): cannot open port" in summary["end_reason"]
     assert "Traceback" not in capsys.readouterr().err
 
 
@@ -441,3 +485,17 @@ def test_plot_of_something_that_is_not_there_says_what_it_expected(tmp_path, cap
     assert main(["plot", str(tmp_path / given)]) == 2
     err = capsys.readouterr().err
     assert "no such file; expected a run folder" in err and "Traceback" not in err
+
+
+def test_plot_of_a_file_that_is_no_run_says_what_it_is_not(tmp_path, capsys):
+    table = tmp_path / "table.csv"
+    table.write_text("a,b\n1,2\n")
+    assert main(["plot", str(table), "--out", str(tmp_path / "p1")]) == 2
+    assert "table.csv: not a run log: it has no robot, t, x, y column" in capsys.readouterr().err
+    assert main(["--mock", "--duration", "0.5", "--out", str(tmp_path / "run")]) == 1  # too short to settle
+    cut = tmp_path / "cut.mcap"  # a recording cut short (a full disk, a copy interrupted)
+    whole = (tmp_path / "run" / "run.mcap").read_bytes()
+    cut.write_bytes(whole[: len(whole) // 2])
+    capsys.readouterr()
+    assert main(["plot", str(cut), "--out", str(tmp_path / "p2")]) == 2
+    assert "cut.mcap: not a readable MCAP recording" in capsys.readouterr().err
