@@ -495,19 +495,19 @@ def _check_obstacles(platform: Platform) -> str:
 def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: Path | None = None) -> int:
     """Summary file, plots and the closing lines; the exit status says how the run ended."""
     status, written = 0, True
+    before = received()
     try:
-        with shielded():  # a signal now must not leave an empty or half-written summary
-            write_summary(out.summary, summary)
-    except OSError as error:
-        print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
-        status, written = 1, False
-    *lines, verdict = _describe(summary, out, summary_written=written, recorded=recorded).splitlines()
-    _say("\n".join(lines))  # before the plots: a signal while plotting must not hide how the run went
-    try:
-        if out.plots is not None:
+        with shielded():  # a signal now must not leave a half-written summary, nor hide how the run went
+            try:
+                write_summary(out.summary, summary)
+            except OSError as error:
+                print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
+                status, written = 1, False
+            _say("\n".join(_describe(summary, out, summary_written=written, recorded=recorded).splitlines()[:-1]))
+        if out.plots is not None and received() == before:  # a signal came meanwhile: no plots ('plot' makes them)
             status = max(status, _plots(out, config))
     finally:
-        _say(verdict)  # the last line, whatever ended the plots
+        _say(summary["verdict"])  # the last line, whatever ended the plots
     signum = received()
     if signum is not None:
         return exit_status(signum)
