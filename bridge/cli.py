@@ -179,7 +179,8 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         stream=sys.stderr,
-        format="%(levelname)s %(name)s: %(message)s",
+        # -v: which module said what; else the command's own voice, as its other messages
+        format="%(levelname)s %(name)s: %(message)s" if args.verbose else "formation-bridge: %(message)s",
     )
     if args.print_config:
         print((Path(__file__).parent / "default_config.yaml").read_text(encoding="utf-8"), end="")

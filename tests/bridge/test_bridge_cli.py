@@ -499,3 +499,15 @@ def test_plot_of_a_file_that_is_no_run_says_what_it_is_not(tmp_path, capsys):
     capsys.readouterr()
     assert main(["plot", str(cut), "--out", str(tmp_path / "p2")]) == 2
     assert "cut.mcap: not a readable MCAP recording" in capsys.readouterr().err
+
+
+def test_warnings_speak_as_the_command_and_name_their_module_with_v(tmp_path):
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["simulation"]["faults"] = {"1": {"mute": True, "start": 0.5, "stop": 1.5}}  # a link failure event
+    path = tmp_path / "muted.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    for flags, voice in (([], "formation-bridge: t="), (["-v"], "WARNING bridge.runtime: t=")):
+        command = [sys.executable, "-m", "bridge", "--mock", "--scenario", str(path), "--duration", "2", *flags]
+        done = subprocess.run([*command, "--out", str(tmp_path / f"run{len(flags)}")], capture_output=True, text=True)
+        events = [line for line in done.stderr.splitlines() if " robot 1: link " in line and "t=" in line]
+        assert events and all(line.startswith(voice) for line in events), done.stderr
