@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import atexit
 import logging
+import os
 import threading
 import weakref
 from abc import ABC, abstractmethod
@@ -96,8 +97,15 @@ class Capture(Protocol):
     def release(self) -> None: ...
 
 
+FFMPEG_LOG = "OPENCV_FFMPEG_LOGLEVEL"
+"""FFmpeg's own log level in OpenCV (-8: quiet), read when a capture opens: a stream that is not up
+yet printed FFmpeg's ``[tcp @ 0x…] Connection refused`` beside the grabber's own message, which
+names the source. Set it in the environment to hear FFmpeg again."""
+
+
 def open_capture(source: int | str) -> Capture:
     """A ``cv2.VideoCapture`` on ``source`` that buffers one frame at most (no stale queue)."""
+    os.environ.setdefault(FFMPEG_LOG, "-8")
     capture = cv2.VideoCapture(source)
     capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
     return capture

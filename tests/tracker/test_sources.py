@@ -5,10 +5,12 @@ The properties every source shares are checked in hil/test_frame_sources.py.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -18,6 +20,8 @@ import tracker.sources as sources
 from khepera import VirtualClock
 from tracker.errors import TrackerError
 from tracker.sources import ImageFolder, LatestFrameGrabber, VideoReplay, reconnect_delay
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def wait_for(condition, timeout=2.0):
@@ -280,3 +284,11 @@ def test_an_unreadable_image_is_named(tmp_path):
     (tmp_path / "broken.png").write_bytes(b"not a png")
     with ImageFolder(tmp_path, clock=VirtualClock()) as folder, pytest.raises(TrackerError, match=r"broken\.png"):
         folder.read()
+
+
+def test_a_stream_that_is_not_up_is_not_reported_by_ffmpeg_too():
+    """The grabber names the source itself; FFmpeg's own '[tcp @ 0x…] Connection refused' stays quiet."""
+    code = "from tracker.sources import open_capture; print(open_capture('http://127.0.0.1:1/x.mjpg').isOpened())"
+    env = {k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=60)
+    assert done.stdout.strip() == "False" and "Connection refused" not in done.stderr, done.stderr
