@@ -57,7 +57,7 @@ from .control.spatial import Grid
 from .links import LinkSupervisor
 from .platform import Platform
 from .runlog import RunLog, SummaryBuilder
-from .safety import SafetySupervisor
+from .safety import SafetySupervisor, arena_bounds
 from .signals import RunInterrupted, shielded
 from .watch import Watch
 from .workers import Pending
@@ -186,6 +186,7 @@ class Runtime:
             period=self.config.control_period,
             assignment=self.config.assignment,
             geometry=self.config.geometry,
+            arena=arena_bounds(self.config),
         )
 
     def run(self, duration: float) -> dict[str, Any]:

@@ -25,13 +25,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from .control.avoidance import Circle
 from .control.pose import Pose
 
 BATTERY_CONFIRMATIONS = 3
 """Consecutive low battery readings (one per control period once a low one came) before stopping."""
+
+
+def arena_bounds(config: Any) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) m of a configuration's arena, as the controller takes it."""
+    a = config.arena
+    return a.x_min, a.x_max, a.y_min, a.y_max
 
 
 @dataclass(frozen=True)

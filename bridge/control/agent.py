@@ -30,6 +30,7 @@ from .avoidance import (
     hard_override,
     hold_sense,
     hold_speed,
+    leaves_arena,
     node_unreachable,
     obstacle_frame,
     orbit_blocked,
@@ -121,6 +122,9 @@ class RobotAgent:
         period: s, the control period T_e.
         assignment: ``"greedy"`` (the paper's Algorithm 1) or ``"optimal"``.
         geometry: wheel geometry for saturation.
+        arena: (x_min, x_max, y_min, y_max) m, the floor the robot must stay on (None: unbounded). A
+            limit cycle that would take the robot across its edge is followed the other way round,
+            once a manoeuvre (:func:`bridge.control.avoidance.leaves_arena`).
     """
 
     def __init__(
@@ -133,6 +137,7 @@ class RobotAgent:
         period: float,
         assignment: str = "greedy",
         geometry: Geometry = DEFAULT_GEOMETRY,
+        arena: tuple[float, float, float, float] | None = None,
     ) -> None:
         if assignment not in ("greedy", "optimal"):
             raise ValueError(f"assignment must be 'greedy' or 'optimal', got {assignment!r}")
@@ -143,6 +148,7 @@ class RobotAgent:
         self.period = period
         self.geometry = geometry
         self.assignment = assignment
+        self.arena = arena
         self._optimal = OptimalAssigner()
         self._memory = _Memory()
         self._moving_params = params
@@ -348,6 +354,9 @@ class RobotAgent:
                 # a narrow passage ahead: round the other way, once (docs/controller.md §13.2)
                 state.sense, state.reversed, state.detour = -state.sense, True, True
             v = hold_speed(state, x, y, circle, node, params, others)
+        elif not state.reversed and self.arena is not None and leaves_arena(x, y, setpoint.theta_s, self.arena, params):
+            # the orbit runs off the floor here: round the other way, once (docs/controller.md §13.3)
+            state.sense, state.reversed = -state.sense, True
         mode = f"avoid-{state.phase}"
         return _Setpoint(setpoint.theta_s, setpoint.omega_s, v, 0.0, mode, state.key, setpoint.phase_changed)
 

@@ -351,6 +351,30 @@ def enclose(members: list[Circle]) -> Circle:
     return Circle(key, cx, cy, r, priority=min(c.priority for c in members))
 
 
+ARENA_LOOKAHEAD = 0.03
+"""m along the set-point heading checked against the arena's edge (:func:`leaves_arena`)."""
+
+
+def leaves_arena(
+    px: float, py: float, theta_s: float, arena: tuple[float, float, float, float], params: ControllerParams
+) -> bool:
+    """Whether the robot at (px, py) (m), heading along θ_S = ``theta_s`` (rad), is within
+    :data:`ARENA_LOOKAHEAD` of the edge of ``arena`` (x_min, x_max, y_min, y_max, m; its body, R_r,
+    inside) and heads across it. The paper's controller knows no arena: an orbit around a body near
+    the edge took a robot past it, where the safety lets it only turn in place or move back in,
+    while the orbit kept steering it out, so it stayed there to the end (issue 10: 4 of 1000
+    generated scenes, 0.8-1.1 m from their nodes)."""
+    x_min, x_max, y_min, y_max = arena
+    r = params.robot_radius
+    ahead_x, ahead_y = px + ARENA_LOOKAHEAD * math.cos(theta_s), py + ARENA_LOOKAHEAD * math.sin(theta_s)
+    return (
+        (ahead_x < x_min + r and ahead_x < px)
+        or (ahead_x > x_max - r and ahead_x > px)
+        or (ahead_y < y_min + r and ahead_y < py)
+        or (ahead_y > y_max - r and ahead_y > py)
+    )
+
+
 def select_obstacle(
     px: float, py: float, tx: float, ty: float, obstacles: list[Circle], period: float, params: ControllerParams
 ) -> Avoidance | None:

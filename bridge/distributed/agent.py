@@ -39,7 +39,7 @@ from ..control.pose import Pose
 from ..links import LinkSupervisor
 from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
-from ..safety import SafetySupervisor
+from ..safety import SafetySupervisor, arena_bounds
 from .keys import (
     ClaimMessage,
     EventMessage,
@@ -320,6 +320,7 @@ class FormationAgent:
                 period=self.period,
                 assignment=self.config.assignment,
                 geometry=self.config.geometry,
+                arena=arena_bounds(self.config),
             )
         return self.agent
 

@@ -359,3 +359,31 @@ def test_a_robot_escaping_a_group_from_between_its_bodies_is_not_slowed_to_a_cra
     setpoint = avoidance_setpoint(state, 0.0, 0.01, 0.0, 0.0, circle, 1.0, 0.0, PERIOD, PARAMS, members)
     assert setpoint.d_s == pytest.approx(math.hypot(0.14, 0.01))
     assert PARAMS.v_max * (1 - math.exp(-(setpoint.d_s**2) / PARAMS.sigma**2)) > 0.1  # m/s, eq. (20a) for v_T = 0
+
+
+def drive_past_an_obstacle_at_the_edge(start_y: float, arena: tuple[float, float, float, float] | None) -> list[float]:
+    """A robot heading east for a node beyond an obstacle 6.5 cm from the arena's top edge (its
+    influence circle reaches past the edge), with the safety's arena rule; the robot's last pose."""
+    a = Arena(0.0, 3.0, 0.0, 1.0)
+    safety = SafetySupervisor(SafetyLimits(), a, 0.065, [])
+    robot = RobotAgent("1", 1, PARAMS, wheel_max=WHEEL_MAX, period=PERIOD, arena=arena)
+    obstacle = Circle("0", 1.5, 0.87, 0.05)
+    nodes = {0: TargetState(2.2, 0.87, 0.0, 0.0, 0.0)}
+    pose = [0.8, start_y, 0.0]
+    for k in range(int(40.0 / PERIOD)):
+        claims = [robot.claim(pose[0], pose[1], nodes)]
+        out = robot.step((pose[0], pose[1], pose[2]), nodes, [obstacle], [], claims)
+        decision = safety.decide(
+            "1", Pose(pose[0], pose[1], pose[2], k * PERIOD), k * PERIOD, out.v, out.omega, [], PERIOD
+        )
+        move(pose, decision.v, decision.omega)
+    return pose
+
+
+def test_an_orbit_that_would_leave_the_arena_is_followed_the_other_way_round():
+    """The paper's controller knows no arena: its orbit took the robot over the top edge, where the
+    safety held it for good (issue 10, 4 of 1000 generated scenes); with the arena it goes round below."""
+    stuck = drive_past_an_obstacle_at_the_edge(0.90, None)
+    assert math.hypot(stuck[0] - 2.2, stuck[1] - 0.87) > 0.3 and stuck[1] > 0.93  # at the edge, far off
+    done = drive_past_an_obstacle_at_the_edge(0.90, (0.0, 3.0, 0.0, 1.0))
+    assert math.hypot(done[0] - 2.2, done[1] - 0.87) < 0.02
