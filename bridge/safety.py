@@ -151,22 +151,6 @@ class SafetySupervisor:
             )
         return state.latched
 
-    def check(
-        self,
-        robot_id: str,
-        pose: Pose | None,
-        now: float,
-        v: float,
-        others: list[tuple[float, float]],
-        dt: float,
-    ) -> str:
-        """Why the robot must stop or may only turn in place now ('' if the command ``v`` m/s may go).
-
-        ``now`` (s) is the command time the pose's age is measured at; ``others`` the (x, y) m of
-        the other robots; ``dt`` (s) how long the command ``v`` (m/s) would act.
-        """
-        return self.decide(robot_id, pose, now, v, 0.0, others, dt).reason
-
     def decide(
         self,
         robot_id: str,

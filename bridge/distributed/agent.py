@@ -350,15 +350,17 @@ class FormationAgent:
         """The safety check on the decision, then the command to the robot and the state to the bridge."""
         pose = None if own is None else Pose(own.x, own.y, own.theta, own.stamp)
         others_xy = [(p.x, p.y) for rid, p in poses.items() if rid != self.robot_id and rid not in out]
-        reason = self.safety.check(self.robot_id, pose, now, decided.v if decided else 0.0, others_xy, self.period)
-        fields: dict[str, Any] = {"mode": "stopped", "safety": reason}
+        v, omega = (decided.v, decided.omega) if decided is not None else (0.0, 0.0)
+        decision = self.safety.decide(self.robot_id, pose, now, v, omega, others_xy, self.period)
+        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason}
         v = omega = 0.0
         if decided is not None:
             fields.update(node=decided.node, node_x=decided.node_x, node_y=decided.node_y, d=decided.d)
             fields.update(V=decided.lyapunov)
-            if not reason:
+            if not decision.reason:
                 fields.update(mode=decided.mode, obstacle=decided.obstacle)
-                v, omega = decided.v, decided.omega
+            if not decision.stopped:  # as commanded, or (safety) turning in place, as the in-process runtime
+                v, omega = decision.v, decision.omega
         if pose is not None:
             fields.update(x=pose.x, y=pose.y, theta=pose.theta)
         self._send(t, v, omega, fields)

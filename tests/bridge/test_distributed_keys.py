@@ -295,6 +295,20 @@ def test_an_admitted_agent_claims_and_drives_toward_its_node(agent: Any) -> None
     assert state.mode == "attract" and state.fields["v"] > 0 and state.fields["node"] == 2
 
 
+def test_an_agent_next_to_a_body_may_turn_in_place_as_the_in_process_runtime_does(agent: Any) -> None:
+    from bridge.control.agent import AgentOutput
+
+    formation_agent, bus = agent
+    now = 1000.0
+    own = PoseMessage("2", 0.5, 1.0, 0.0, now)
+    ahead = PoseMessage("1", 0.5 + 0.13 + 0.002, 1.0, 0.0, now)  # 2 mm away, body to body, in front
+    decided = AgentOutput(0.1, 1.0, "attract", 2, 1.0, 1.0, "", 0.5, 0.0, None)
+    formation_agent._act(1.0, now, own, decided, {"1": ahead, "2": own}, [])
+    state = bus.last(StateMessage)
+    assert state.mode == "stopped" and state.fields["safety"].startswith("turn in place only: 0.2 cm from a robot")
+    assert (state.fields["v"], state.fields["omega"]) == (0.0, 1.0)  # it may turn away, not close the gap
+
+
 def test_a_robot_whose_claim_is_old_gets_way_and_room(agent: Any) -> None:
     formation_agent, _ = agent
     now = 1000.0
