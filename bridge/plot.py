@@ -148,11 +148,7 @@ def _formation(series: dict[str, dict[str, list[Any]]], colours: dict[str, str],
         if top is not None:
             ax.annotate(f"t={t_snap:.0f}s", (top[0], top[1] + radius), ha="center", va="bottom", fontsize=8)
         for robot, snap in sorted(snaps.items()):
-            edge = "tab:red" if snap.stopped else colours[robot]
-            ax.add_patch(Disc((snap.x, snap.y), radius, facecolor=colours[robot], alpha=0.3, edgecolor=edge, lw=1.2))
-            if not math.isnan(snap.theta):
-                tip = (snap.x + radius * math.cos(snap.theta), snap.y + radius * math.sin(snap.theta))
-                ax.plot([snap.x, tip[0]], [snap.y, tip[1]], color=edge, linewidth=1)
+            _body(ax, snap, colours[robot], radius, alpha=0.3, widths=(1.2, 1.0))
     _obstacles(ax, config)
     ax.set(title="(a) robots (bodies; red edge: stopped), structure and main target", xlabel="x (m)", ylabel="y (m)")
     ax.set_aspect("equal")
@@ -161,6 +157,16 @@ def _formation(series: dict[str, dict[str, list[Any]]], colours: dict[str, str],
     handles += [Patch(color=colour, alpha=0.3, label=f"robot {robot}") for robot, colour in colours.items()]
     ax.legend(handles=handles, loc="best", fontsize=7)
     return fig
+
+
+def _body(ax: Any, snap: _Snap, colour: str, radius: float, *, alpha: float, widths: tuple[float, float]) -> None:
+    """A robot's body (``radius`` m, its edge red when stopped) and its heading; ``widths``: the edge's
+    and the heading's lines, points."""
+    edge = "tab:red" if snap.stopped else colour
+    ax.add_patch(Disc((snap.x, snap.y), radius, facecolor=colour, alpha=alpha, edgecolor=edge, lw=widths[0]))
+    if not math.isnan(snap.theta):
+        tip = (snap.x + radius * math.cos(snap.theta), snap.y + radius * math.sin(snap.theta))
+        ax.plot([snap.x, tip[0]], [snap.y, tip[1]], color=edge, linewidth=widths[1])
 
 
 def _snapshot(series: dict[str, dict[str, list[Any]]], t_snap: float) -> dict[str, _Snap]:
@@ -347,11 +353,7 @@ def animate_run(
             trail = [i for i, ti in enumerate(s["t"]) if t - TRAIL <= ti <= t]
             ax.plot([s["x"][i] for i in trail], [s["y"][i] for i in trail], color=colours[robot], linewidth=1)
         for robot, snap in sorted(snaps.items()):
-            edge = "tab:red" if snap.stopped else colours[robot]
-            ax.add_patch(Disc((snap.x, snap.y), radius, facecolor=colours[robot], alpha=0.4, edgecolor=edge, lw=1.5))
-            if not math.isnan(snap.theta):
-                tip = (snap.x + radius * math.cos(snap.theta), snap.y + radius * math.sin(snap.theta))
-                ax.plot([snap.x, tip[0]], [snap.y, tip[1]], color=edge, linewidth=1.2)
+            _body(ax, snap, colours[robot], radius, alpha=0.4, widths=(1.5, 1.2))
             ax.annotate(robot, (snap.x, snap.y), ha="center", va="center", fontsize=8)
 
     movie = animation.FuncAnimation(fig, draw, frames=shown, interval=1000 / fps)
