@@ -19,11 +19,10 @@ from bridge.scenarios import scenario_path
 FIG7 = scenario_path("fig7_obstacles")
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("fig7") / "run"
-    main(["--mock", "--scenario", str(FIG7), "--duration", "2", "--out", str(folder)])
-    return folder
+@pytest.fixture
+def run(fig7_run: Path) -> Path:
+    """A 2 s recorded mock run of Fig. 7 (tests/bridge/conftest.py)."""
+    return fig7_run
 
 
 def test_a_recording_gives_the_logs_series(run):

@@ -49,12 +49,10 @@ def log_rows(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-@pytest.fixture(scope="module")
-def mock_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 2 s mock run of Fig. 7 (three robots, two obstacles) through the command line, recorded."""
-    folder = tmp_path_factory.mktemp("fig7") / "run"
-    main(["--mock", "--scenario", str(FIG7), "--duration", "2", "--out", str(folder)])
-    return folder
+@pytest.fixture
+def mock_run(fig7_run: Path) -> Path:
+    """A 2 s recorded mock run of Fig. 7 (tests/bridge/conftest.py)."""
+    return fig7_run
 
 
 def test_a_mock_run_records_every_channel_in_foxglove_schemas(mock_run):
