@@ -95,6 +95,8 @@ class Subject:
     ahead: float = 0.0
     """s: how far past ``clock.now()`` a stamp may be (a recording read faster than recorded)."""
     latency: float = 0.0
+    opened: float = START
+    """s: the clock's reading just before the source was made (a live source may grab at once)."""
 
 
 def open_subject(kind: str, recording: Path) -> Subject:
@@ -107,12 +109,13 @@ def open_subject(kind: str, recording: Path) -> Subject:
 
         # the file ends after FRAMES frames, then it is a dead stream reopened after 0.05 s
         path, real = str(recording / "run.avi"), RealClock()
+        opened = real.now()
         grabber = LatestFrameGrabber(path, LATENCY, clock=real, capture_factory=factory, backoff=(0.05,))
 
         def grabber_released() -> bool:
             return not grabber.running and not any(c.isOpened() for c in captures)
 
-        return Subject(grabber, real, time.sleep, grabber_released, None, latency=LATENCY)
+        return Subject(grabber, real, time.sleep, grabber_released, None, latency=LATENCY, opened=opened)
     clock = VirtualClock(START)
     if kind == "folder":
         folder = ImageFolder(recording / "frames", FPS, clock=clock)
@@ -174,12 +177,11 @@ def test_frames_are_uint8_images_that_show_the_markers(subject):
 
 
 def test_stamps_are_non_decreasing_and_on_the_sources_clock(subject):
-    opened = subject.clock.now()
     frames = take(subject, 5)
     stamps = [f.stamp for f in frames]
     assert len(stamps) == 5
     assert stamps == sorted(stamps)
-    assert stamps[0] >= opened - subject.latency - 1e-9
+    assert stamps[0] >= subject.opened - subject.latency - 1e-9
     assert stamps[-1] <= subject.clock.now() + subject.ahead + 1e-9
 
 
