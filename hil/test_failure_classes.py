@@ -167,6 +167,36 @@ def generated_narrow_passage() -> dict[str, Any]:
     return scene(7, starts, nodes, trajectory, 41.08, GENERATED_GAP, arena=(0.0, 3.3, 0.0, 2.7), seed=4)
 
 
+GRID_OBSTACLES = [
+    (2.2246, 1.8543, 0.0744),
+    (2.1643, 2.6809, 0.0339),
+    (3.2021, 0.7625, 0.0668),
+    (0.2544, 1.5486, 0.0785),
+]
+
+
+def grid_at_the_edge() -> dict[str, Any]:
+    """Generated many_robots seed 32 (hil/scenes.py), copied: eight robots into a 2 × 4 grid of
+    nodes 0.23 m apart (9 cm between bodies on them) whose top row lies 0.14-0.17 m from the arena's
+    edge, too close for a body to pass: a node of the top row is reached from below, between robots
+    already on theirs, or not at all."""
+    nodes = []
+    for distance, angle in ((0.1129, 1.5708), (0.2524, 2.6779), (0.4653, 2.8966), (0.6865, 2.9764)):
+        nodes += [{"distance": distance, "angle": angle}, {"distance": distance, "angle": -angle}]
+    starts = [
+        (2.9765, 2.5802, -2.9017),
+        (2.1742, 1.2888, -1.1148),
+        (1.4988, 2.0063, 0.9433),
+        (2.8265, 2.0838, -0.2792),
+        (1.3733, 1.0635, 1.3993),
+        (1.3772, 2.6755, 1.2824),
+        (2.5103, 1.217, -1.438),
+        (1.0422, 1.9715, -2.091),
+    ]
+    trajectory = {"type": "line", "start": [2.2235, 2.5564], "heading": 0.1021, "speed": 0.0478, "stop_time": 17.3041}
+    return scene(8, starts, nodes, trajectory, 32.3, GRID_OBSTACLES, arena=(0.0, 3.6, 0.0, 2.9), seed=32)
+
+
 # --------------------------------------------------------------------------- 4. polyline corner
 
 
@@ -269,4 +299,13 @@ def test_a_chevron_through_a_narrow_gap_leaves_no_robot_behind():
     the mouth of the gap, 0.50 and 0.59 m from their nodes, stuck 24-30 s; 5 of 7 nodes held."""
     rows, summary = run(generated_narrow_passage(), "generated narrow passage")
     assert_clean(rows, summary, GENERATED_GAP)
+    assert summary["ok"], summary["verdict"]
+
+
+def test_robots_on_their_nodes_make_way_for_one_whose_node_lies_beyond_them():
+    """Main (generated many_robots seed 32): the last robots pushed into the 9 cm gaps between robots
+    on their nodes, were escaped out and tried again until the end, 0.27 and 0.36 m off, and the
+    robots they jostled ended 2-17 cm off: 2 of 8 nodes held."""
+    rows, summary = run(grid_at_the_edge(), "grid at the edge")
+    assert_clean(rows, summary, GRID_OBSTACLES)
     assert summary["ok"], summary["verdict"]

@@ -32,6 +32,7 @@ CONTROLLER_BOUNDS: dict[str, Bound] = {
     "target_margin": Bound(0.0001, 1.0, "m", METRES),
     "unreachable_margin": Bound(0.0001, 1.0, "m", METRES),
     "tie_tolerance": Bound(0.0001, 1.0, "m", METRES),
+    "make_way": Bound(0.0001, 10.0, "m", METRES),
     "parking_distance": Bound(0.01, 10.0, "m", METRES),
     "exit_margin": Bound(0.0001, 1.0, "m", METRES),
     "perception_range": Bound(0.01, 100.0, "m", METRES),

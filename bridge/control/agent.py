@@ -186,7 +186,8 @@ class RobotAgent:
         node_changed = node_id != memory.node
         memory.node = node_id
         node = nodes[node_id]
-        setpoint, command, cycle = self._follow(pose, node, obstacles, others, node_changed)
+        swapped = self._right_of_way(x, y, node, nodes, assignment, others)
+        setpoint, command, cycle = self._follow(pose, node, obstacles, others, node_changed, swapped)
         d = math.hypot(node.x - x, node.y - y)
         mode, obstacle = setpoint.mode, setpoint.obstacle
         return AgentOutput(
@@ -200,17 +201,19 @@ class RobotAgent:
         obstacles: list[Circle],
         others: list[PerceivedRobot],
         changed: bool,
+        swapped: frozenset[str] = frozenset(),
     ) -> tuple[_Setpoint, Command, Circle | None]:
         """Perception, set-point selection and control law toward ``target`` (a node or a parking
-        point; ``changed``: a different one from the last period's); the limit cycle followed, if
-        avoiding (its circle's key and centre (m), R_c (m))."""
+        point; ``changed``: a different one from the last period's; ``swapped``: the robots that
+        make way for this one or it for them); the limit cycle followed, if avoiding (its circle's
+        key and centre (m), R_c (m))."""
         x, y, theta = pose
         memory = self._memory
         self._static = obstacles
         # a node that stands still is unreachable only within target_margin (docs/controller.md §13.2)
         self.params = self._still_params if target.v <= STILL_SPEED else self._moving_params
         try:
-            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params)
+            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params, swapped)
             self._update_avoidance(x, y, target, perception)
             cycle = None
             if memory.avoidance is not None:
@@ -222,6 +225,42 @@ class RobotAgent:
             return setpoint, self._command(theta, setpoint, changed), cycle
         finally:
             self.params = self._moving_params
+
+    def _right_of_way(
+        self,
+        x: float,
+        y: float,
+        node: TargetState,
+        nodes: dict[int, TargetState],
+        assignment: dict[str, int | None],
+        others: list[PerceivedRobot],
+    ) -> frozenset[str]:
+        """The robots near this one (at (``x``, ``y``) m, following ``node``) whose roles swap
+        (docs/controller.md §13.6): a robot of higher priority that makes way for this one, or one
+        of lower priority this one makes way for. Robot A makes way for robot B of lower priority
+        when A stands within ``make_way`` of B's node and is nearer its own node than B is to its
+        own by more than ``hysteresis``. Every agent decides the same from the same poses."""
+        params = self.params
+        near = 2.0 * params.influence_radius(params.robot_radius)  # farther, neither avoids the other
+        reach, margin = params.make_way, params.hysteresis
+        mine = math.hypot(node.x - x, node.y - y)
+        swapped = []
+        hypot = math.hypot
+        for robot_id, ox, oy, rank, _ in others:
+            if rank == self.priority or abs(ox - x) > near or abs(oy - y) > near or hypot(ox - x, oy - y) > near:
+                continue
+            their_id = assignment.get(robot_id)
+            their_node = None if their_id is None else nodes.get(their_id)
+            if their_node is None:
+                continue
+            theirs = hypot(their_node.x - ox, their_node.y - oy)
+            if rank < self.priority:  # it makes way for this robot
+                makes_way = theirs + margin < mine and hypot(ox - node.x, oy - node.y) < reach
+            else:  # this robot makes way for it
+                makes_way = mine + margin < theirs and hypot(x - their_node.x, y - their_node.y) < reach
+            if makes_way:
+                swapped.append(robot_id)
+        return frozenset(swapped)
 
     def _assignment(self, claims: list[Claim]) -> dict[str, int | None]:
         """Robot id → node (Algorithm 1, once per round of claims for all the agents, or the optimum)."""
@@ -280,12 +319,16 @@ class RobotAgent:
                 x, y, node, perception, select_obstacle(x, y, node.x, node.y, perception.circles, self.period, params)
             )
         latched = memory.avoidance
+        held = perception.latched(latched) if latched is not None and latched.hard else None
         if latched is None:
             urgent = hard_override(x, y, node.x, node.y, perception.override_candidates(None), params)
         else:
             candidates = perception.override_candidates(latched.key, group=latched.group)
-            held = perception.latched(latched) if latched.hard else None
             urgent = hard_override(x, y, node.x, node.y, candidates, params, latched=held)
+        if urgent is None and perception.giving_way:
+            # robots making way for this one: only at a quarter of Δ (docs/controller.md §13.6)
+            giving = [c for c in perception.bodies if c.key in perception.giving_way]
+            urgent = hard_override(x, y, node.x, node.y, giving, params, latched=held, gap=params.delta / 4)
         if urgent is not None:
             memory.avoidance = self._started(x, y, node, perception, urgent)
 
@@ -355,7 +398,7 @@ class RobotAgent:
                 state.sense, state.reversed, state.detour = -state.sense, True, True
             v = hold_speed(state, x, y, circle, node, params, others)
         elif not state.reversed and self.arena is not None and leaves_arena(x, y, setpoint.theta_s, self.arena, params):
-            # the orbit runs off the floor here: round the other way, once (docs/controller.md §13.3)
+            # the orbit runs off the floor here: round the other way, once (docs/controller.md §13.2.1)
             state.sense, state.reversed = -state.sense, True
         mode = f"avoid-{state.phase}"
         return _Setpoint(setpoint.theta_s, setpoint.omega_s, v, 0.0, mode, state.key, setpoint.phase_changed)

@@ -43,8 +43,10 @@ GAP_FLOOR = 0.001
 
 class Circle(NamedTuple):
     """Something round to avoid: a key naming it, centre (m), radius (m), its velocity (m/s) where
-    it is known to move (a tracked or scripted obstacle; 0 for a fixed one), and the rank that breaks
-    ties between equally near circles (a robot's priority; 0 for obstacles, which come first)."""
+    it is known to move (a tracked or scripted obstacle; 0 for a fixed one), the rank that breaks
+    ties between equally near circles (a robot's priority; 0 for obstacles, which come first), and
+    whether it is a robot this one makes way for (docs/controller.md §13.6: avoided once inside its
+    influence whether or not the robot has passed it, x_O > 0 too)."""
 
     key: str
     x: float
@@ -53,6 +55,7 @@ class Circle(NamedTuple):
     vx: float = 0.0
     vy: float = 0.0
     priority: int = 0
+    right_of_way: bool = False
 
 
 @dataclass
@@ -110,15 +113,22 @@ def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: fl
 def node_unreachable(circle: Circle, tx: float, ty: float, params: ControllerParams) -> bool:
     """Whether the node (tx, ty) (m) lies within R_O + R_r + ``unreachable_margin`` of ``circle``'s
     centre: no robot body fits there, and no shrunken influence circle can leave it outside
-    (docs/controller.md §13.2)."""
+    (docs/controller.md §13.2). Never for a robot this one makes way for (§13.6): it is not waited
+    for next to the node, in its way, but orbited out of its way."""
+    if circle.right_of_way:
+        return False
     reach = circle.radius + params.robot_radius + params.unreachable_margin
     return math.hypot(tx - circle.x, ty - circle.y) < reach
 
 
 def influence_radius(circle: Circle, tx: float, ty: float, params: ControllerParams) -> float:
     """R_I (m) of ``circle``, shrunk when the node (tx, ty) (m) lies inside it (docs/controller.md §2.5),
-    but not for a node it makes unreachable (:func:`node_unreachable`): the robot holds the full R_I."""
+    but not for a node it makes unreachable (:func:`node_unreachable`): the robot holds the full R_I;
+    nor for a robot it makes way for (§13.6): it gives that robot room, off its own node meanwhile,
+    from R_I + Δ on (it turns out of the way before the other, which drives on, reaches it)."""
     full = params.influence_radius(circle.radius)
+    if circle.right_of_way:
+        return full + params.delta
     node_distance = math.hypot(tx - circle.x, ty - circle.y)
     if node_distance < full and not node_unreachable(circle, tx, ty, params):
         return max(circle.radius + params.robot_radius + params.target_margin, node_distance - SHRINK_EPSILON)
@@ -220,9 +230,11 @@ def relatch(
     state.rc = max(state.rc, here)
 
 
-def about_to_touch(px: float, py: float, circle: Circle, params: ControllerParams) -> bool:
-    """Whether the robot at (px, py) (m) is within R_O + R_r + Δ/2 of ``circle``'s centre (the hard override)."""
-    return math.hypot(px - circle.x, py - circle.y) < circle.radius + params.robot_radius + params.delta / 2
+def about_to_touch(px: float, py: float, circle: Circle, params: ControllerParams, gap: float | None = None) -> bool:
+    """Whether the robot at (px, py) (m) is within R_O + R_r + ``gap`` (m; default Δ/2) of
+    ``circle``'s centre (the hard override)."""
+    margin = params.delta / 2 if gap is None else gap
+    return math.hypot(px - circle.x, py - circle.y) < circle.radius + params.robot_radius + margin
 
 
 def hard_override(
@@ -234,9 +246,10 @@ def hard_override(
     params: ControllerParams,
     *,
     latched: Circle | None = None,
+    gap: float | None = None,
 ) -> Avoidance | None:
     """The manoeuvre away from the closest of ``circles`` the robot at (px, py) is about to touch
-    (:func:`about_to_touch`), or None.
+    (:func:`about_to_touch`, within ``gap``), or None.
 
     Checked every period, also during another avoidance: the latched obstacle is dropped for one
     that is about to be hit (docs/controller.md §2.5). Bodies whose gaps differ by less than
@@ -248,7 +261,7 @@ def hard_override(
     not open the gap when the other body is a robot coming closer, so the orbit is set outside it
     and the field points ~50° outwards. The sense comes from y_O toward the node (tx, ty). Positions in m.
     """
-    close = [(math.hypot(px - c.x, py - c.y) - c.radius, c) for c in circles if about_to_touch(px, py, c, params)]
+    close = [(math.hypot(px - c.x, py - c.y) - c.radius, c) for c in circles if about_to_touch(px, py, c, params, gap)]
     if not close:
         return None
     nearest = min(gap for gap, _ in close)
@@ -348,7 +361,8 @@ def enclose(members: list[Circle]) -> Circle:
         shift = new_r - r
         cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
     key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
-    return Circle(key, cx, cy, r, priority=min(c.priority for c in members))
+    way = any(c.right_of_way for c in members)
+    return Circle(key, cx, cy, r, priority=min(c.priority for c in members), right_of_way=way)
 
 
 ARENA_LOOKAHEAD = 0.03
@@ -394,7 +408,7 @@ def select_obstacle(
         r_i = influence_radius(circle, tx, ty, params)
         d = math.hypot(px - circle.x, py - circle.y)
         x_o, _ = obstacle_frame(px, py, tx, ty, circle.x, circle.y)
-        if d <= r_i and (x_o <= 0 or node_unreachable(circle, tx, ty, params)):
+        if d <= r_i and (x_o <= 0 or circle.right_of_way or node_unreachable(circle, tx, ty, params)):
             candidates.append((d - r_i, circle, r_i))
         # else outside the influence circle, or already past the obstacle (and the node is not in it)
     if not candidates:

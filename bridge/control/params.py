@@ -35,6 +35,13 @@ class ControllerParams:
             choice flip between two equidistant bodies every period (issue 10: four robots 1.1 cm
             apart spinning for 50 s); likewise two free nodes in the assignment (the smaller id).
             Above the 2 mm pose noise of a ceiling camera.
+        make_way: m, a robot that holds its node more closely (by ``hysteresis``) than a robot of
+            lower priority holds its own, and stands within this of that robot's node, makes way for
+            it: it avoids it by the limit cycle, and the other drives on past it (docs/controller.md
+            §13.6). Without it a robot of low priority whose node lay between or beyond robots on
+            theirs (nodes 0.22 m apart leave 9 cm gaps between bodies) pushed into a gap, was
+            escaped out of it and tried again until the run ended 0.3-1.1 m off (issue 10: 22 of
+            1000 generated scenes). 2 R_I of a robot (0.34 m): the structure's neighbouring nodes.
         parking_distance: m, a robot left without a node waits this far behind the circle holding
             the structure's nodes, at its own slot (docs/controller.md §13.5), and follows it there,
             instead of stopping dead where it is, possibly in the structure's path (issue 10:
@@ -63,6 +70,7 @@ class ControllerParams:
     target_margin: float = 0.01
     unreachable_margin: float = 0.03
     tie_tolerance: float = 0.005
+    make_way: float = 0.34
     parking_distance: float = 0.3
     parking: bool = True
     exit_margin: float = 0.01

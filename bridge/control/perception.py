@@ -7,7 +7,9 @@ Robots as obstacles (beyond the paper, docs/controller.md §8), when ``avoid_rob
 robot of higher priority (a smaller number) is avoided like an obstacle, by the limit cycle; one
 of lower priority is a *guard*, avoided only by the hard override (bodies about to touch). A
 newcomer that keeps to its own influence margin never comes that close, so it cannot push a robot
-off its node; one that does is yielded to. A robot is a circle of its perceived radius (R_r unless
+off its node; one that does is yielded to. Near a node, the robot farther from its own node has
+the right of way (``make_way``, docs/controller.md §13.6): the agent names the robots whose roles
+swap. A robot is a circle of its perceived radius (R_r unless
 the runtime gives a larger one, e.g. for a robot out of control), keyed ``"robot <id>"``.
 
 Influence circles that overlap are merged into one enclosing circle (docs/controller.md §8), so
@@ -53,6 +55,9 @@ class Perception:
     circles: list[Circle]
     guards: list[Circle]
     bodies: list[Circle]
+    giving_way: frozenset[str] = frozenset()
+    """Keys of the robots that make way for this one (docs/controller.md §13.6): they start no
+    hard override of this one's; the safety's ``min_gap`` still holds."""
 
     def latched(self, state: Avoidance) -> Circle | None:
         """The circle that holds the obstacle ``state`` is latched on, or None if it is out of sight.
@@ -83,6 +88,7 @@ class Perception:
         """The bodies whose nearness may start a hard override: every single body but those latched
         already (all the members of a hard override's ``group``; the one body of any other latch)."""
         excluded = set() if latched_key is None else set(latched_key.split("+")) if group else {latched_key}
+        excluded |= self.giving_way
         return [c for c in self.bodies if c.key not in excluded]
 
     def circle(self, key: str) -> Circle:
@@ -102,16 +108,20 @@ def perceive(
     obstacles: list[Circle],
     others: list[PerceivedRobot],
     params: ControllerParams,
+    swapped: frozenset[str] = frozenset(),
 ) -> Perception:
     """What the robot at (``x``, ``y``) (m) of ``priority`` perceives, its own node at ``node`` (m).
 
     ``obstacles`` are the static circles, ``others`` the other robots (any order; the order is
-    kept, and decides ties downstream).
+    kept, and decides ties downstream). The robots named in ``swapped`` swap roles
+    (docs/controller.md §13.6): one of higher priority that makes way for this robot is a guard,
+    one of lower priority this robot makes way for is a circle, marked ``right_of_way``.
     """
     reach = params.perception_range
     hypot = math.hypot
     circles = [c for c in obstacles if hypot(c.x - x, c.y - y) - c.radius <= reach]
     guards: list[Circle] = []
+    giving_way: list[str] = []
     if params.avoid_robots:
         robot_radius = params.robot_radius
         keys = _ROBOT_KEYS
@@ -119,10 +129,15 @@ def perceive(
             if hypot(ox - x, oy - y) - robot_radius > reach:
                 continue
             key = keys.get(robot_id) or _robot_key(robot_id)
-            body = Circle(key, ox, oy, radius or robot_radius, 0.0, 0.0, rank)
-            (circles if rank < priority else guards).append(body)
+            avoided = rank < priority
+            if robot_id in swapped:
+                avoided = not avoided
+                if rank < priority:
+                    giving_way.append(key)
+            body = Circle(key, ox, oy, radius or robot_radius, 0.0, 0.0, rank, avoided and rank > priority)
+            (circles if avoided else guards).append(body)
     bodies = circles + guards
-    return Perception(merge_overlapping(circles, params, node), guards, bodies)
+    return Perception(merge_overlapping(circles, params, node), guards, bodies, frozenset(giving_way))
 
 
 SWEEP_FROM = 8

@@ -18,6 +18,7 @@ from bridge.control.avoidance import (
     escape_heading,
     exit_point,
     hard_override,
+    influence_radius,
     node_unreachable,
     orbit_blocked,
     select_obstacle,
@@ -33,11 +34,12 @@ from bridge.control.formation import (
 )
 from bridge.control.params import ControllerParams
 from bridge.control.parking import parking_point
-from bridge.control.perception import PerceivedRobot
+from bridge.control.perception import PerceivedRobot, perceive
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
 
 PARAMS = ControllerParams()
+BODY = PARAMS.robot_radius
 PERIOD = 0.02
 WHEEL_MAX = 0.3
 
@@ -387,3 +389,50 @@ def test_an_orbit_that_would_leave_the_arena_is_followed_the_other_way_round():
     assert math.hypot(stuck[0] - 2.2, stuck[1] - 0.87) > 0.3 and stuck[1] > 0.93  # at the edge, far off
     done = drive_past_an_obstacle_at_the_edge(0.90, (0.0, 3.0, 0.0, 1.0))
     assert math.hypot(done[0] - 2.2, done[1] - 0.87) < 0.02
+
+
+def make_way_scene(
+    newcomer: tuple[float, float],
+) -> tuple[dict[int, TargetState], dict[str, int | None], list[float], list[float]]:
+    """Robot 1 on node 0; robot 2 (lower priority) at ``newcomer`` (m), its node 1 0.23 m beyond
+    node 0 (neighbouring nodes of a grid)."""
+    nodes = {0: TargetState(1.0, 1.0, 0.0, 0.0, 0.0), 1: TargetState(1.0, 1.23, 0.0, 0.0, 0.0)}
+    return nodes, {"1": 0, "2": 1}, [1.0, 1.005, 0.0], [*newcomer, math.pi / 2]
+
+
+@pytest.mark.parametrize(("newcomer", "swapped"), [((1.19, 1.0), True), ((1.0, 1.2), False)])
+def test_a_robot_on_its_node_makes_way_for_a_lower_priority_one_farther_from_its_own(newcomer, swapped):
+    """0.30 m from its node against 0.005 m: swapped; 0.03 m: within ``hysteresis``, not swapped."""
+    nodes, assignment, settled, newcomer = make_way_scene(newcomer)
+    first, second = agent("1", 1), agent("2", 2)
+    seen_by_first = [PerceivedRobot("2", newcomer[0], newcomer[1], 2)]
+    seen_by_second = [PerceivedRobot("1", settled[0], settled[1], 1)]
+    # both agents decide the same from the same poses
+    expected_first, expected_second = ({"2"}, {"1"}) if swapped else (set(), set())
+    assert first._right_of_way(settled[0], settled[1], nodes[0], nodes, assignment, seen_by_first) == expected_first
+    assert (
+        second._right_of_way(newcomer[0], newcomer[1], nodes[1], nodes, assignment, seen_by_second) == expected_second
+    )
+
+
+def test_a_robot_made_way_for_is_avoided_whatever_x_o_and_at_its_full_influence_plus_delta():
+    """The one making way: the newcomer is a circle marked right_of_way, avoided once within R_I + Δ
+    although the robot is past it (x_O > 0), with no shrink and no hold for the node inside it;
+    the newcomer sees it as a guard that starts no hard override before Δ/4."""
+    nodes, _, settled, newcomer = make_way_scene((1.19, 1.0))
+    seen = perceive(
+        *settled[:2], 1, (nodes[0].x, nodes[0].y), [], [PerceivedRobot("2", *newcomer[:2], 2)], PARAMS, frozenset({"2"})
+    )
+    (circle,) = seen.circles
+    assert circle.right_of_way and not seen.guards
+    full = PARAMS.influence_radius(BODY) + PARAMS.delta
+    assert influence_radius(circle, nodes[0].x, nodes[0].y, PARAMS) == pytest.approx(full)
+    assert not node_unreachable(circle, 1.12, 1.0, PARAMS)  # a node 8 cm from its centre: no hold
+    plain = circle._replace(right_of_way=False)
+    assert select_obstacle(*settled[:2], nodes[0].x, nodes[0].y, [plain], PERIOD, PARAMS) is None  # x_O > 0
+    assert select_obstacle(*settled[:2], nodes[0].x, nodes[0].y, [circle], PERIOD, PARAMS) is not None
+    other = perceive(
+        *newcomer[:2], 2, (nodes[1].x, nodes[1].y), [], [PerceivedRobot("1", *settled[:2], 1)], PARAMS, frozenset({"1"})
+    )
+    assert not other.circles and other.giving_way == {"robot 1"}
+    assert other.override_candidates(None) == []
