@@ -276,15 +276,25 @@ def hard_override(
     return Avoidance(circle.key, sense, r_i, d + params.delta, "repulsive", hard=True, group=group)
 
 
-def escape_heading(px: float, py: float, members: list[Circle], theta: float) -> float:
+def escape_heading(
+    px: float,
+    py: float,
+    members: list[Circle],
+    theta: float,
+    node: tuple[float, float] | None = None,
+    passable: float = math.inf,
+) -> float:
     """rad: the way out for a robot at (px, py) (m), heading ``theta`` (rad), boxed in by ``members``.
 
     Away from each body, weighted by 1 / gap (the nearest counts most): e = Σ u_i / g_i. Where the
     bodies are on opposite sides (a gap between two of them) e is short against Σ 1 / g_i and
     points across the gap; the way out is then along the gap, to the side of the line through the
     two nearest bodies the robot is on (its heading's side when on the line):
-    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Enclosed by three or more (no free half-plane:
-    :func:`widest_opening`), it heads for the middle of the widest opening between two of them.
+    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Between two obstacles whose surfaces are at
+    least ``passable`` (m) apart, it is the side of the robot's ``node`` (m): the robot goes through
+    the gap to its node, not back out of it (docs/controller.md §13.3). Enclosed by three or more
+    (no free half-plane: :func:`widest_opening`), it heads for the middle of the widest opening
+    between two of them.
     """
     opening = widest_opening(px, py, members)
     if opening is not None:
@@ -305,6 +315,8 @@ def escape_heading(px: float, py: float, members: list[Circle], theta: float) ->
     lx, ly = b.x - a.x, b.y - a.y
     nx, ny = -ly, lx
     side = nx * (px - a.x) + ny * (py - a.y)
+    if node is not None and a.priority == 0 == b.priority and math.hypot(lx, ly) - a.radius - b.radius >= passable:
+        side = nx * (node[0] - a.x) + ny * (node[1] - a.y)
     if abs(side) < 1e-9:
         side = nx * math.cos(theta) + ny * math.sin(theta)
     if side < 0:
@@ -467,7 +479,9 @@ def avoidance_setpoint(
         # enclosing circle's, which lies between them next to the robot: eq. (20a) gave it 3-30 mm/s
         # there, and it crawled out of a gap between two robots for 6-10 s (narrow_passage seed 42)
         nearest = min(math.hypot(px - c.x, py - c.y) for c in members)
-        return AvoidanceSetpoint(escape_heading(px, py, members, theta), 0.0, nearest, state.phase != previous_phase)
+        passable = 2 * (params.robot_radius + params.delta / 4)
+        heading = escape_heading(px, py, members, theta, (tx, ty), passable)
+        return AvoidanceSetpoint(heading, 0.0, nearest, state.phase != previous_phase)
     m = state.sense
     rc = state.rc
     xb, yb = (px - circle.x) / rc, (py - circle.y) / rc

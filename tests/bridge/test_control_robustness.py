@@ -295,6 +295,24 @@ def test_a_robot_boxed_in_escapes_straight_out_and_along_a_gap():
     assert math.sin(heading) > 0.9  # out of the gap on its own side (+y), not into o0 or o1
 
 
+@pytest.mark.parametrize(
+    ("surface_gap", "node_y", "through"),
+    [(0.16, 1.0, True), (0.16, -1.0, False), (0.14, 1.0, False)],
+)
+def test_a_robot_in_a_gap_between_two_obstacles_goes_through_to_its_node_where_its_body_fits(
+    surface_gap, node_y, through
+):
+    """Generated narrow_passage seed 64: a robot in a 15-21 cm gap between two obstacles (closer than
+    Δ/2 to both) was escaped back out of it every time and retried until the end, 0.78 m off.
+    Through where the gap leaves Δ/4 a side (2 (R_r + Δ/4) = 0.15 m), to the node's side; back out
+    of a narrower one or when the node is on the robot's side."""
+    half = surface_gap / 2 + 0.05
+    gap = [Circle("o0", -half, 0.0, 0.05), Circle("o1", half, 0.0, 0.05)]
+    passable = 2 * (PARAMS.robot_radius + PARAMS.delta / 4)
+    heading = escape_heading(0.0, -0.01, gap, 0.0, (0.0, node_y), passable)
+    assert math.sin(heading) > 0.9 if through else math.sin(heading) < -0.9
+
+
 def test_a_hold_whose_orbit_runs_into_another_obstacle_turns_round_once():
     circle = Circle("o0", 0.0, 0.0, 0.05)
     blocker = Circle("o1", 0.20, -0.05, 0.03)  # in the passage the clockwise orbit runs through
