@@ -37,6 +37,14 @@ SHRINK_EPSILON = 0.02
 robot tracking its node within it (pose noise, lag) never drops into avoidance of that circle."""
 HOLD_LOOKAHEAD = 0.03
 """m of the hold orbit ahead checked for another body (:func:`hold_speed`)."""
+POCKET_SLACK = math.radians(20)
+"""rad: bodies around a robot leave no free half-plane, for :func:`widest_opening`, while no angle
+between neighbouring ones exceeds π by more than this. At π exactly the choice between the pocket's
+heading and the gradient rule's flipped with 2 mm of camera noise for a robot on the line between
+two obstacles with a third on one side: its heading jumped ±90° every period and it spun in place
+for 40 s (generated over_obstacles seed 47, 0.98 m off)."""
+POCKET_BEYOND = 0.1
+"""m: :func:`widest_opening` heads for the point this far outside the middle of the opening."""
 GAP_FLOOR = 0.001
 """m: body gaps below this weigh as this in :func:`escape_heading` (touching bodies stay finite)."""
 
@@ -290,9 +298,9 @@ def escape_heading(
     bodies are on opposite sides (a gap between two of them) e is short against Σ 1 / g_i and
     points across the gap; the way out is then along the gap, to the side of the line through the
     two nearest bodies the robot is on (its heading's side when on the line):
-    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Between two obstacles whose surfaces are at
-    least ``passable`` (m) apart, it is the side of the robot's ``node`` (m): the robot goes through
-    the gap to its node, not back out of it (docs/controller.md §13.3). Enclosed by three or more
+    direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Boxed in by just two obstacles whose surfaces
+    are at least ``passable`` (m) apart, it is the side of the robot's ``node`` (m): the robot goes
+    through the gap to its node, not back out of it (docs/controller.md §13.3). Enclosed by three or more
     (no free half-plane: :func:`widest_opening`), it heads for the middle of the widest opening
     between two of them.
     """
@@ -315,7 +323,8 @@ def escape_heading(
     lx, ly = b.x - a.x, b.y - a.y
     nx, ny = -ly, lx
     side = nx * (px - a.x) + ny * (py - a.y)
-    if node is not None and a.priority == 0 == b.priority and math.hypot(lx, ly) - a.radius - b.radius >= passable:
+    pair = len(weighted) == 2 and a.priority == 0 == b.priority  # a third body may lie beyond the gap
+    if node is not None and pair and math.hypot(lx, ly) - a.radius - b.radius >= passable:
         side = nx * (node[0] - a.x) + ny * (node[1] - a.y)
     if abs(side) < 1e-9:
         side = nx * math.cos(theta) + ny * math.sin(theta)
@@ -338,14 +347,16 @@ def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
     (issue 10: over_obstacles seed 47, 3 cm gaps to three obstacles 15-19 cm apart). The way out
     goes through the middle of the opening between the two neighbouring bodies whose surfaces are
     the farthest apart (of static obstacles a fixed choice, whatever the noise; ties to the smaller
-    keys): the point half-way across that opening.
+    keys): toward the point :data:`POCKET_BEYOND` outside the middle of that opening, away from the
+    other bodies. (Toward the middle itself, a robot standing in the opening headed wherever the
+    noise put that point, a few mm away: generated over_obstacles seed 47 again.)
     """
     if len(members) < 3 or any(c.priority != 0 for c in members):
         return None
     around = sorted(members, key=lambda c: math.atan2(c.y - py, c.x - px))
     angles = [math.atan2(c.y - py, c.x - px) for c in around]
     spans = [(angles[(i + 1) % len(angles)] - angles[i]) % math.tau for i in range(len(angles))]
-    if max(spans) >= math.pi:
+    if max(spans) >= math.pi + POCKET_SLACK:
         return None
     pairs = [(around[i], around[(i + 1) % len(around)]) for i in range(len(around))]
 
@@ -356,8 +367,15 @@ def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
     a, b = min(pairs, key=opening)
     span = math.hypot(b.x - a.x, b.y - a.y) or 1e-12
     middle = a.radius + (span - a.radius - b.radius) / 2
-    mx, my = a.x + (b.x - a.x) / span * middle, a.y + (b.y - a.y) / span * middle
-    return math.atan2(my - py, mx - px)
+    ux, uy = (b.x - a.x) / span, (b.y - a.y) / span
+    mx, my = a.x + ux * middle, a.y + uy * middle
+    # out of the pocket: away from the other bodies, across the line through a and b
+    rest = [c for c in members if c is not a and c is not b]
+    cx, cy = sum(c.x for c in rest) / len(rest), sum(c.y for c in rest) / len(rest)
+    nx, ny = -uy, ux
+    if nx * (cx - mx) + ny * (cy - my) > 0:
+        nx, ny = -nx, -ny
+    return math.atan2(my + POCKET_BEYOND * ny - py, mx + POCKET_BEYOND * nx - px)
 
 
 def enclose(members: list[Circle]) -> Circle:

@@ -367,6 +367,16 @@ def test_a_robot_in_a_pocket_of_three_obstacles_heads_out_through_the_widest_ope
     # the robot out of the pocket (no longer surrounded): the gap rule of before
     outside = escape_heading(2.30, 2.00, [*pocket[:2], Circle("far", 3.5, 3.5, 0.05)], 0.0)
     assert outside == pytest.approx(escape_heading(2.30, 2.00, pocket[:2], 0.0), abs=0.3)
+    # the robot in the widest opening itself, on the line through obstacles 0 and 3 (the angle between
+    # them 179-181° with the noise): out across that line, away from obstacle 1, whatever the noise and
+    # whatever side of the line the noise puts it; with a node beyond the gap (two bodies only go through)
+    node = (2.39, 1.19)
+    passable = 2 * (PARAMS.robot_radius + PARAMS.delta / 4)
+    on_line = [
+        escape_heading(2.368 + 0.002 * math.cos(k), 2.164 + 0.002 * math.sin(k), pocket, 0.3 * k, node, passable)
+        for k in range(12)
+    ]
+    assert all(math.cos(h - math.radians(107)) > math.cos(math.radians(10)) for h in on_line), on_line
 
 
 def test_a_robot_escaping_a_group_from_between_its_bodies_is_not_slowed_to_a_crawl():
