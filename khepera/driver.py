@@ -432,11 +432,24 @@ class Khepera3:
                 if self._clock.now() >= deadline:
                     raise LinkTimeout(f"{self.name}: answer to {letter.upper()!r} did not arrive in time")
                 try:
-                    waiting = self._port.in_waiting
-                    chunk = self._port.read(waiting if waiting > 0 else 1)
+                    chunk = self._read_part(deadline, len(buffer))
                 except SERIAL_ERRORS as error:
                     raise LinkClosed(f"{self.name}: link lost while waiting for {letter!r}: {error}") from error
                 buffer += chunk
+
+    def _read_part(self, deadline: float, line: int) -> bytes:
+        """The next bytes toward a line end: those waiting, else one read's (a byte, or none once
+        :data:`POLL_INTERVAL` passed). A port that knows when its bytes arrive on this driver's clock
+        (``kh3sim://`` on a virtual clock: ``read_line_part``) hands over at once what these reads,
+        checking ``deadline`` and :data:`MAX_LINE` before each, would bring byte by byte (``line``:
+        bytes of the line held already)."""
+        port = self._port
+        part = getattr(port, "read_line_part", None)
+        chunk = None if part is None else part(self._clock, deadline, line, MAX_LINE)
+        if chunk is None:
+            waiting = port.in_waiting
+            chunk = port.read(waiting if waiting > 0 else 1)
+        return chunk
 
     def _ack(self, command: bytes, *, idempotent: bool, stopping: bool = False) -> None:
         letter = command[:1].decode("ascii")

@@ -258,6 +258,45 @@ class LinkEndpoint:
             self._out.popleft()
         return bytes(out)
 
+    def take_line(self, t: float, wait: float, deadline: float, line: int, longest: int) -> tuple[bytes, float] | None:
+        """What a host that reads one byte at a time takes from ``t`` (s) on toward a line end, in one call.
+
+        That host reads while its clock is before ``deadline`` (s) and its line holds at most
+        ``longest`` bytes (``line``: the bytes it holds already); each read waits at most ``wait`` (s)
+        for the next byte; it stops after a line end (``\\r`` or ``\\n``) that ends a non-empty line
+        and skips empty ones. Returns the bytes, and when the last of them is readable (s): the
+        bytes and times :meth:`next_ready` and :meth:`take` give byte by byte. ``None`` (nothing
+        taken) when a byte is readable at ``t`` already or none within ``wait`` of it: the host's
+        own read decides then.
+        """
+        out = bytearray()
+        now = t
+        byte_time = self.byte_time
+        queue = self._out
+        while queue:
+            answer = queue[0]
+            k = answer.taken
+            due = answer.start + (k + 1) * byte_time  # as next_ready()
+            if due > now + wait or self._ready(answer, now) > k:
+                break  # not within one read, or readable already (the host reads what is waiting)
+            byte = answer.data[k]
+            out.append(byte)
+            now = due
+            answer.taken = k + 1
+            self._pending -= 1
+            if k + 1 == len(answer.data):
+                queue.popleft()
+            if byte == 13 or byte == 10:  # CR, LF
+                if line:
+                    break
+            else:
+                line += 1
+            if now >= deadline or line > longest:
+                break
+        if not out:
+            return None
+        return bytes(out), now
+
     def take_answers(self, t: float) -> list[bytes]:
         """Remove and return the answers readable whole at ``t``, each in one piece."""
         answers = []

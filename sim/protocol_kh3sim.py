@@ -212,6 +212,34 @@ class Serial(SerialBase):
                 break
         return bytes(out)
 
+    def read_line_part(self, clock: object, deadline: float, line: int, longest: int) -> bytes | None:
+        """In one call, what a host reading byte by byte on this port's virtual link clock would take.
+
+        That host (:class:`khepera.Khepera3`) reads what is waiting, or else one byte within the
+        port's timeout, again and again while ``clock`` (its own clock) is before ``deadline`` (s)
+        and its line holds at most ``longest`` bytes (``line``: bytes it holds already), up to a line
+        end that ends a non-empty line (empty lines skipped). Here the bytes, one byte time apart,
+        come in one piece, and the link clock is charged up to the last of them, as that host's reads
+        would have charged it (:meth:`sim.link.LinkEndpoint.take_line`). ``None``, having read
+        nothing, when ``clock`` is not this port's virtual link clock, a disconnect is planned (each
+        of that host's reads would check it), or bytes are waiting already or none comes within the
+        timeout: then the host's own reads decide.
+        """
+        link = self._live_link()
+        link_clock = self.link_clock
+        timeout = self._timeout
+        if clock is not link_clock or not isinstance(link_clock, LinkClock) or link.robot.faults.disconnect:
+            return None
+        if not timeout:  # None (blocking) or 0 (non-blocking): not the reads modelled here
+            return None
+        with link.world.lock:
+            taken = link.take_line(link_clock.now(), timeout, deadline, line, longest)
+        if taken is None:
+            return None
+        data, last = taken
+        link_clock.wait_until(last)
+        return data
+
     def reset_input_buffer(self) -> None:
         link = self._live_link()
         with link.world.lock:
