@@ -313,16 +313,19 @@ class Runtime:
         if pose is None:
             return None
         failed = self.failed
-        wide = self.params.robot_radius + 2 * self.params.delta
-        bodies = self._near.bodies if self._near is not None else {}
-        others = [
-            # a robot whose link failed is still there, maybe still moving at its last speed:
-            # everyone yields to it, and keeps 2 delta more room from it
-            PerceivedRobot(o, p.x, p.y, 0, wide)
-            if o in failed
-            else bodies.get(o) or PerceivedRobot(o, p.x, p.y, self.priorities[o])
-            for o, p in self._others(rid, poses)
-        ]
+        if self._near is not None and not failed:
+            others = self._near.perceived(rid)  # each as every agent perceives it (its link is up)
+        else:
+            wide = self.params.robot_radius + 2 * self.params.delta
+            bodies = self._near.bodies if self._near is not None else {}
+            others = [
+                # a robot whose link failed is still there, maybe still moving at its last speed:
+                # everyone yields to it, and keeps 2 delta more room from it
+                PerceivedRobot(o, p.x, p.y, 0, wide)
+                if o in failed
+                else bodies.get(o) or PerceivedRobot(o, p.x, p.y, self.priorities[o])
+                for o, p in self._others(rid, poses)
+            ]
         agent = self.agents[rid]
         out = agent.step((pose.x, pose.y, pose.theta), nodes, self._avoided, others, claims)
         self.summary.robots[rid].switches = agent.switches
@@ -489,19 +492,35 @@ class _Neighbours:
         self.poses = poses
         self.reach = reach
         self.grid = Grid([(p.x, p.y) for _, p in self.items], reach)
-        self.bodies = {o: PerceivedRobot(o, p.x, p.y, priorities[o]) for o, p in self.items}
-        self._around: dict[str, list[tuple[str, Pose]]] = {}
+        self._perceived = [PerceivedRobot(o, p.x, p.y, priorities[o]) for o, p in self.items]
+        self.bodies = {body.robot_id: body for body in self._perceived}
+        self._index = {o: i for i, (o, _) in enumerate(self.items)}
+        self._around: dict[str, list[int]] = {}
+        self._items_around: dict[str, list[tuple[str, Pose]]] = {}
 
     def around(self, rid: str) -> list[tuple[str, Pose]]:
         """(id, pose) of the other robots within ``reach`` (m) of robot ``rid`` in x and in y, in the
         poses' order (a pose that is not finite is near everything); all of them when ``rid`` has no pose."""
+        found = self._items_around.get(rid)
+        if found is None:
+            items = self.items
+            found = self._items_around[rid] = [items[i] for i in self._near(rid)]
+        return found
+
+    def perceived(self, rid: str) -> list[PerceivedRobot]:
+        """The robots :meth:`around` robot ``rid``, each as :attr:`bodies` has it."""
+        bodies = self._perceived
+        return [bodies[i] for i in self._near(rid)]
+
+    def _near(self, rid: str) -> list[int]:
+        """The indices in :attr:`items` of the robots :meth:`around` robot ``rid`` (found once a step)."""
         found = self._around.get(rid)
         if found is None:
-            pose, items = self.poses.get(rid), self.items
+            pose, me = self.poses.get(rid), self._index.get(rid)
             if pose is None:
-                found = [item for item in items if item[0] != rid]
+                found = [i for i in range(len(self.items)) if i != me]
             else:
-                found = [item for item in (items[i] for i in self.grid.within(pose.x, pose.y)) if item[0] != rid]
+                found = [i for i in self.grid.within(pose.x, pose.y) if i != me]
             self._around[rid] = found
         return found
 

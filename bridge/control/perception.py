@@ -115,12 +115,16 @@ def perceive(
     if params.avoid_robots:
         robot_radius = params.robot_radius
         keys = _ROBOT_KEYS
+        new = tuple.__new__  # Circle(...) without its Python-level __new__: the same tuple
         for robot_id, ox, oy, rank, radius in others:
             if hypot(ox - x, oy - y) - robot_radius > reach:
                 continue
             key = keys.get(robot_id) or _robot_key(robot_id)
-            body = Circle(key, ox, oy, radius or robot_radius, 0.0, 0.0, rank)
-            (circles if rank < priority else guards).append(body)
+            body = new(Circle, (key, ox, oy, radius or robot_radius, 0.0, 0.0, rank))
+            if rank < priority:
+                circles.append(body)
+            else:
+                guards.append(body)
     bodies = circles + guards
     return Perception(merge_overlapping(circles, params, node), guards, bodies)
 
@@ -171,37 +175,44 @@ def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
     order, so the groups are those of every pair tested.
     """
     count = len(circles)
+    if count < 2:
+        return [[circle] for circle in circles]
     parent = list(range(count))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    if count > 1:
-        hypot = math.hypot
-        xs, ys, rs = [c.x for c in circles], [c.y for c in circles], [c.radius for c in circles]
-        widest = max(rs)
-        sweep = count > SWEEP_FROM  # few circles: every pair (sorting them would cost more than it saves)
-        order = sorted(range(count), key=xs.__getitem__) if sweep else list(range(count))
-        for rank, i in enumerate(order):
-            xi, yi, ri = xs[i], ys[i], rs[i]
-            span = gap + ri + widest + 1e-9  # beyond it in x, no circle can be within the gap
-            for j in order[rank + 1 :]:
-                xj = xs[j]
-                if sweep and xj - xi > span:
-                    break
-                # each pair's gap as in input order (the earlier circle first): the same rounding
-                if i < j:
-                    near = hypot(xi - xj, yi - ys[j]) - ri - rs[j] < gap
-                else:
-                    near = hypot(xj - xi, ys[j] - yi) - rs[j] - ri < gap
-                if near:
-                    parent[root(i)] = root(j)
+    hypot = math.hypot
+    xs, ys, rs = [c.x for c in circles], [c.y for c in circles], [c.radius for c in circles]
+    sweep = count > SWEEP_FROM  # few circles: every pair (sorting them would cost more than it saves)
+    order = sorted(range(count), key=xs.__getitem__) if sweep else range(count)
+    widest = max(rs)
+    for rank, i in enumerate(order):
+        xi, yi, ri = xs[i], ys[i], rs[i]
+        span = gap + ri + widest + 1e-9  # beyond it in x, no circle can be within the gap
+        for j in order[rank + 1 :]:
+            xj = xs[j]
+            if sweep and xj - xi > span:
+                break
+            # each pair's gap as in input order (the earlier circle first): the same rounding
+            if i < j:
+                near = hypot(xi - xj, yi - ys[j]) - ri - rs[j] < gap
+            else:
+                near = hypot(xj - xi, ys[j] - yi) - rs[j] - ri < gap
+            if near:  # join the two groups (by their roots, halving the paths on the way)
+                a = i
+                while parent[a] != a:
+                    parent[a] = a = parent[parent[a]]
+                b = j
+                while parent[b] != b:
+                    parent[b] = b = parent[parent[b]]
+                parent[a] = b
     clusters: dict[int, list[Circle]] = {}
     for i, circle in enumerate(circles):
-        clusters.setdefault(root(i), []).append(circle)
+        a = i
+        while parent[a] != a:
+            a = parent[a]
+        group = clusters.get(a)
+        if group is None:
+            clusters[a] = [circle]
+        else:
+            group.append(circle)
     return list(clusters.values())
 
 

@@ -31,6 +31,8 @@ class Grid:
         self.count = len(points)
         self._cells: dict[tuple[int, int], list[int]] = {}
         self._loose: list[int] = []
+        self._around: dict[tuple[int, int], list[int]] = {}
+        """Cell → :meth:`_candidates` of it, as they are asked for."""
         self._xs = [x for x, _ in points]
         self._ys = [y for _, y in points]
         for i, (x, y) in enumerate(points):
@@ -45,14 +47,24 @@ class Grid:
         place is not finite."""
         if not (math.isfinite(x) and math.isfinite(y)):
             return list(range(self.count))
-        column, row = math.floor(x / self._side), math.floor(y / self._side)
-        found = list(self._loose)
-        cells, xs, ys = self._cells, self._xs, self._ys
-        low_x, high_x, low_y, high_y = x - self.reach, x + self.reach, y - self.reach, y + self.reach
+        cell = (math.floor(x / self._side), math.floor(y / self._side))
+        candidates = self._around.get(cell)
+        if candidates is None:
+            candidates = self._around[cell] = self._candidates(*cell)
+        xs, ys, reach = self._xs, self._ys, self.reach
+        low_x, high_x, low_y, high_y = x - reach, x + reach, y - reach, y + reach
+        found = [k for k in candidates if low_x <= xs[k] <= high_x and low_y <= ys[k] <= high_y]
+        if self._loose:
+            found = sorted(found + self._loose)
+        return found
+
+    def _candidates(self, column: int, row: int) -> list[int]:
+        """Indices, ascending, of the finite points in the 3 x 3 cells around cell (``column``, ``row``)
+        (found once per cell: the places asked about in one cell share them)."""
+        cells = self._cells
+        found: list[int] = []
         for i in (column - 1, column, column + 1):
             for j in (row - 1, row, row + 1):
-                bucket = cells.get((i, j))
-                if bucket is not None:
-                    found += [k for k in bucket if low_x <= xs[k] <= high_x and low_y <= ys[k] <= high_y]
+                found += cells.get((i, j), ())
         found.sort()
         return found

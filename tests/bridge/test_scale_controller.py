@@ -159,3 +159,21 @@ def test_the_grid_finds_every_point_within_reach_in_order(seed: int, count: int,
 def test_a_grid_needs_a_positive_reach() -> None:
     with pytest.raises(ValueError, match="grid reach must be a positive number of metres, got 0"):
         Grid([], 0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 60))
+def test_places_in_one_cell_each_get_exactly_their_square(seed: int, count: int) -> None:
+    """The cells around a cell are gathered once and shared by every place asked about in it."""
+    rng = random.Random(seed)
+    reach = 0.5
+    points = [(rng.uniform(-2, 2), rng.uniform(-2, 2)) for _ in range(count)]
+    points[0] = (math.inf, 1.0)
+    grid = Grid(points, reach)
+    for x, y in [(0.1 + rng.uniform(0, 0.3), 0.1 + rng.uniform(0, 0.3)) for _ in range(6)]:
+        square = [
+            i
+            for i, (px, py) in enumerate(points)
+            if not math.isfinite(px) or (x - reach <= px <= x + reach and y - reach <= py <= y + reach)
+        ]
+        assert grid.within(x, y) == square
