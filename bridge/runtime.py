@@ -355,11 +355,14 @@ class Runtime:
         pose = poses.get(rid)
         touch = 2 * self.safety.body_radius + self.config.safety.min_gap + 0.01  # m: nothing farther can touch
         x, y = (pose.x, pose.y) if pose is not None and math.isfinite(pose.x + pose.y) else (math.nan, math.nan)
-        others_xy = [
-            (p.x, p.y)
-            for o, p in self._others(rid, poses)
-            if o not in failed and (x != x or (x - touch <= p.x <= x + touch and y - touch <= p.y <= y + touch))
-        ]
+        if self._near is not None and not failed:
+            others_xy = self._near.places_around(rid, x, y, touch)
+        else:
+            others_xy = [
+                (p.x, p.y)
+                for o, p in self._others(rid, poses)
+                if o not in failed and (x != x or (x - touch <= p.x <= x + touch and y - touch <= p.y <= y + touch))
+            ]
         period = self.config.control_period
         v, omega = (out.v, out.omega) if out is not None else (0.0, 0.0)
         decision = self.safety.decide(rid, poses.get(rid), now, v, omega, others_xy, period)
@@ -495,6 +498,8 @@ class _Neighbours:
         self._perceived = [PerceivedRobot(o, p.x, p.y, priorities[o]) for o, p in self.items]
         self.bodies = {body.robot_id: body for body in self._perceived}
         self._index = {o: i for i, (o, _) in enumerate(self.items)}
+        self._xs = [p.x for _, p in self.items]
+        self._ys = [p.y for _, p in self.items]
         self._around: dict[str, list[int]] = {}
         self._items_around: dict[str, list[tuple[str, Pose]]] = {}
 
@@ -511,6 +516,16 @@ class _Neighbours:
         """The robots :meth:`around` robot ``rid``, each as :attr:`bodies` has it."""
         bodies = self._perceived
         return [bodies[i] for i in self._near(rid)]
+
+    def places_around(self, rid: str, x: float, y: float, span: float) -> list[tuple[float, float]]:
+        """(x, y) (m) of the robots :meth:`around` robot ``rid`` that lie within ``span`` (m) of
+        (``x``, ``y``) in x and in y (all of them when ``x`` is NaN)."""
+        xs, ys = self._xs, self._ys
+        near = self._near(rid)
+        if x != x:
+            return [(xs[i], ys[i]) for i in near]
+        low_x, high_x, low_y, high_y = x - span, x + span, y - span, y + span
+        return [(xs[i], ys[i]) for i in near if low_x <= xs[i] <= high_x and low_y <= ys[i] <= high_y]
 
     def _near(self, rid: str) -> list[int]:
         """The indices in :attr:`items` of the robots :meth:`around` robot ``rid`` (found once a step)."""

@@ -242,10 +242,7 @@ class LinkEndpoint:
         """Remove and return the answer bytes readable at ``t`` (at most ``size``)."""
         if not self._out:
             return b""
-        first = self._out[0]
-        if self._ready(first, t) == first.taken:
-            return b""  # nothing new yet (a host polling between two byte times)
-        out = bytearray()
+        out = bytearray()  # stays empty when nothing new is readable (a host polling between two byte times)
         while self._out and (size is None or len(out) < size):
             answer = self._out[0]
             ready = self._ready(answer, t)
@@ -273,26 +270,34 @@ class LinkEndpoint:
         now = t
         byte_time = self.byte_time
         queue = self._out
-        while queue:
+        stop = False
+        while queue and not stop:
             answer = queue[0]
-            k = answer.taken
-            due = answer.start + (k + 1) * byte_time  # as next_ready()
-            if due > now + wait or self._ready(answer, now) > k:
+            data, begin, taken = answer.data, answer.start, answer.taken
+            due = begin + (taken + 1) * byte_time  # as next_ready()
+            if due > now + wait or self._ready(answer, now) > taken:
                 break  # not within one read, or readable already (the host reads what is waiting)
-            byte = answer.data[k]
-            out.append(byte)
-            now = due
-            answer.taken = k + 1
-            self._pending -= 1
-            if k + 1 == len(answer.data):
-                queue.popleft()
-            if byte == 13 or byte == 10:  # CR, LF
-                if line:
+            k, end = taken, len(data)
+            while True:  # the answer's bytes, one byte time apart (none readable before its time)
+                byte = data[k]
+                now = due
+                k += 1
+                if byte == 13 or byte == 10:  # CR, LF
+                    stop = line > 0
+                else:
+                    line += 1
+                stop = stop or now >= deadline or line > longest
+                if stop or k == end:
                     break
-            else:
-                line += 1
-            if now >= deadline or line > longest:
-                break
+                due = begin + (k + 1) * byte_time
+                if due > now + wait:
+                    stop = True
+                    break
+            out += data[taken:k]
+            self._pending -= k - taken
+            answer.taken = k
+            if k == end:
+                queue.popleft()
         if not out:
             return None
         return bytes(out), now
