@@ -7,7 +7,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
@@ -43,6 +43,10 @@ SETTLE_TOLERANCE = 0.02
 """m: the distance error a robot must stay under to count as settled."""
 VECTOR_CLEARANCES = 16
 """Robots from which the robot-to-robot clearances of a step are computed for all pairs at once."""
+NEAREST_CLEARANCES = 200
+"""Robots from which each robot's nearest gap is found among its :data:`NEAREST_CANDIDATES` nearest
+(a k-d tree) instead of all pairs: the same ``hypot``, on fewer pairs (issue 14: 1000 robots)."""
+NEAREST_CANDIDATES = 8
 
 
 class RowListener(Protocol):
@@ -164,6 +168,39 @@ class RobotStats:
     max_pose_error: float = 0.0
 
 
+def nearest_gaps(xy: np.ndarray, body: float) -> tuple[np.ndarray, Callable[[int], np.ndarray]]:
+    """Each robot's gap (m) to its nearest other robot, centres ``xy`` (m, one row each), bodies of
+    radius ``body`` (m); and a function of a robot's index giving its gaps to every robot (its own: inf).
+
+    All pairs at once up to :data:`NEAREST_CLEARANCES` robots (or when a centre is not finite); beyond,
+    each robot's gap is the smallest among its :data:`NEAREST_CANDIDATES` nearest centres (a k-d
+    tree), unless the farthest of them is not clearly farther than that gap (then all its pairs):
+    either way ``np.hypot(x_i - x_j, y_i - y_j) - 2 body``, the same floats as all pairs give.
+    """
+    count = len(xy)
+    if count < NEAREST_CLEARANCES or not np.isfinite(xy).all():
+        gaps = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) - 2 * body
+        np.fill_diagonal(gaps, np.inf)
+        return gaps.min(axis=1), gaps.__getitem__
+
+    def row(i: int) -> np.ndarray:
+        out = np.hypot(xy[i, 0] - xy[:, 0], xy[i, 1] - xy[:, 1]) - 2 * body
+        out[i] = np.inf
+        return out
+
+    from scipy.spatial import cKDTree  # only at scale: its import is not paid by small runs
+
+    reach, index = cKDTree(xy).query(xy, k=NEAREST_CANDIDATES)
+    gaps = np.hypot(xy[:, None, 0] - xy[index, 0], xy[:, None, 1] - xy[index, 1]) - 2 * body
+    gaps[index == np.arange(count)[:, None]] = np.inf
+    nearest = gaps.min(axis=1)
+    # a centre beyond the candidates is at least the farthest candidate's distance away: trust the
+    # candidates' smallest gap only when that distance clearly exceeds it (rounding of either)
+    for i in np.flatnonzero(~(reach[:, -1] > (nearest + 2 * body) * (1 + 1e-9) + 1e-12)):
+        nearest[i] = row(int(i)).min()
+    return nearest, row
+
+
 class SummaryBuilder:
     """Accumulates the summary while the run goes."""
 
@@ -242,9 +279,7 @@ class SummaryBuilder:
         """The robot-to-robot part of :meth:`record_clearances` for many robots: all pairs at once (numpy),
         the same gaps (``hypot``) and the same contact bookkeeping as the loop."""
         xy = np.array([positions[robot_id] for robot_id in ids], dtype=np.float64)
-        gaps = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) - 2 * body
-        np.fill_diagonal(gaps, np.inf)
-        nearest = gaps.min(axis=1)
+        nearest, gaps = nearest_gaps(xy, body)
         present = set(ids)
         for i, robot_id in enumerate(ids):
             stats = self.robots.get(robot_id)
@@ -253,7 +288,7 @@ class SummaryBuilder:
             stats.min_robot_clearance = min(stats.min_robot_clearance, float(nearest[i]))
             if nearest[i] >= 0 and not stats.in_robot_contact:
                 continue
-            touching = {ids[j] for j in np.flatnonzero(gaps[i] < 0)}
+            touching = {ids[j] for j in np.flatnonzero(gaps(i) < 0)}
             for other in sorted(touching - stats.in_robot_contact):
                 if robot_id < other:
                     self.collisions["robot_robot"] += 1

@@ -161,3 +161,32 @@ def test_clearances_of_many_robots_at_once_are_those_of_the_pair_loop(monkeypatc
     one_by_one = SummaryBuilder()
     assert feed(one_by_one) == expected
     assert at_once.collisions == one_by_one.collisions and at_once.collisions["robot_robot"] > 5
+
+
+def test_nearest_gaps_among_a_few_candidates_are_the_all_pairs_gaps(monkeypatch):
+    """At scale each robot's nearest gap is looked for among its nearest centres (a k-d tree): the same
+    floats as all pairs, with crowds, twins on one spot, a lone robot and a ring of equally near ones."""
+    import math
+    import random
+
+    import numpy as np
+
+    import bridge.runlog
+
+    rng = random.Random(3)
+    points = [(rng.uniform(0, 3), rng.uniform(0, 3)) for _ in range(250)]
+    points += [points[0], (40.0, 40.0)]  # twins, and one far from everyone
+    points += [(10 + 0.2 * math.cos(a * math.pi / 6), 10 + 0.2 * math.sin(a * math.pi / 6)) for a in range(12)]
+    points.append((10.0, 10.0))  # 12 equally near robots around it: more than the candidates
+    xy = np.array(points)
+    body = 0.065
+    all_pairs = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) - 2 * body
+    np.fill_diagonal(all_pairs, np.inf)
+    assert len(xy) >= bridge.runlog.NEAREST_CLEARANCES
+    nearest, gaps = bridge.runlog.nearest_gaps(xy, body)
+    assert nearest.tobytes() == all_pairs.min(axis=1).tobytes()
+    for i in (0, 1, 250, 251, len(xy) - 1):
+        assert gaps(i).tobytes() == all_pairs[i].tobytes()
+    monkeypatch.setattr(bridge.runlog, "NEAREST_CLEARANCES", 10**9)  # the all-pairs path itself
+    nearest_all, gaps_all = bridge.runlog.nearest_gaps(xy, body)
+    assert nearest_all.tobytes() == nearest.tobytes() and gaps_all(5).tobytes() == all_pairs[5].tobytes()
