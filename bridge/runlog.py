@@ -211,7 +211,10 @@ class SummaryBuilder:
         self.steps = 0
 
     def robot(self, robot_id: str, start_time: float) -> RobotStats:
-        return self.robots.setdefault(robot_id, RobotStats(start_time))
+        stats = self.robots.get(robot_id)
+        if stats is None:  # made only when new (called for every robot every step)
+            stats = self.robots[robot_id] = RobotStats(start_time)
+        return stats
 
     def record_error(self, robot_id: str, t: float, d: float) -> None:
         """Note the distance ``d`` (m, NaN: unknown) of the robot to its node at ``t`` (s)."""
