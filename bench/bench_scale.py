@@ -14,8 +14,9 @@ robots at >= 1x real time at 50 Hz, 1000 at >= 1x with a 100 ms period). Short s
 (more for small N) keep the whole table within a few minutes on a shared 2-core machine; the
 per-step figures are what matters. The cost per robot-step grows with N only as far as a larger
 flotilla packs more robots into each robot's perception range (each agent is handed only those,
-``bridge/control/spatial.py``; Algorithm 1 runs once a period): at 100 robots the agents and the
-driver with its bytes are each about 40 % of the loop (README, "Scale", has the table).
+``bridge/control/spatial.py``; Algorithm 1 runs once a period): at 100 robots the agents' step is
+about 42 % of the loop and the link exchange (driver, bytes, firmware) about 29 % (README, "Scale",
+has the table).
 
 Usage: python bench/bench_scale.py [--sizes 4,10,30,100,300,1000] [--quick]
        python bench/bench_scale.py --one N --period S --seconds S   (one size; prints JSON)
