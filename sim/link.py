@@ -242,10 +242,7 @@ class LinkEndpoint:
         """Remove and return the answer bytes readable at ``t`` (at most ``size``)."""
         if not self._out:
             return b""
-        first = self._out[0]
-        if self._ready(first, t) == first.taken:
-            return b""  # nothing new yet (a host polling between two byte times)
-        out = bytearray()
+        out = bytearray()  # stays empty when nothing new is readable (a host polling between two byte times)
         while self._out and (size is None or len(out) < size):
             answer = self._out[0]
             ready = self._ready(answer, t)
@@ -257,6 +254,53 @@ class LinkEndpoint:
                 break
             self._out.popleft()
         return bytes(out)
+
+    def take_line(self, t: float, wait: float, deadline: float, line: int, longest: int) -> tuple[bytes, float] | None:
+        """What a host that reads one byte at a time takes from ``t`` (s) on toward a line end, in one call.
+
+        That host reads while its clock is before ``deadline`` (s) and its line holds at most
+        ``longest`` bytes (``line``: the bytes it holds already); each read waits at most ``wait`` (s)
+        for the next byte; it stops after a line end (``\\r`` or ``\\n``) that ends a non-empty line
+        and skips empty ones. Returns the bytes, and when the last of them is readable (s): the
+        bytes and times :meth:`next_ready` and :meth:`take` give byte by byte. ``None`` (nothing
+        taken) when a byte is readable at ``t`` already or none within ``wait`` of it: the host's
+        own read decides then.
+        """
+        out = bytearray()
+        now = t
+        byte_time = self.byte_time
+        queue = self._out
+        stop = False
+        while queue and not stop:
+            answer = queue[0]
+            data, begin, taken = answer.data, answer.start, answer.taken
+            due = begin + (taken + 1) * byte_time  # as next_ready()
+            if due > now + wait or self._ready(answer, now) > taken:
+                break  # not within one read, or readable already (the host reads what is waiting)
+            k, end = taken, len(data)
+            while True:  # the answer's bytes, one byte time apart (none readable before its time)
+                byte = data[k]
+                now = due
+                k += 1
+                if byte == 13 or byte == 10:  # CR, LF
+                    stop = line > 0
+                else:
+                    line += 1
+                stop = stop or now >= deadline or line > longest
+                if stop or k == end:
+                    break
+                due = begin + (k + 1) * byte_time
+                if due > now + wait:
+                    stop = True
+                    break
+            out += data[taken:k]
+            self._pending -= k - taken
+            answer.taken = k
+            if k == end:
+                queue.popleft()
+        if not out:
+            return None
+        return bytes(out), now
 
     def take_answers(self, t: float) -> list[bytes]:
         """Remove and return the answers readable whole at ``t``, each in one piece."""
