@@ -242,12 +242,15 @@ class RobotAgent:
         own by more than ``hysteresis``. Every agent decides the same from the same poses."""
         params = self.params
         near = 2.0 * params.influence_radius(params.robot_radius)  # farther, neither avoids the other
+        close = [o for o in others if -near <= o[1] - x <= near and -near <= o[2] - y <= near]
+        if not close:
+            return frozenset()
         reach, margin = params.make_way, params.hysteresis
         mine = math.hypot(node.x - x, node.y - y)
         swapped = []
         hypot = math.hypot
-        for robot_id, ox, oy, rank, _ in others:
-            if rank == self.priority or abs(ox - x) > near or abs(oy - y) > near or hypot(ox - x, oy - y) > near:
+        for robot_id, ox, oy, rank, _ in close:
+            if rank == self.priority or hypot(ox - x, oy - y) > near:
                 continue
             their_id = assignment.get(robot_id)
             their_node = None if their_id is None else nodes.get(their_id)

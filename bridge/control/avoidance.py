@@ -269,11 +269,19 @@ def hard_override(
     not open the gap when the other body is a robot coming closer, so the orbit is set outside it
     and the field points ~50° outwards. The sense comes from y_O toward the node (tx, ty). Positions in m.
     """
-    close = [(math.hypot(px - c.x, py - c.y) - c.radius, c) for c in circles if about_to_touch(px, py, c, params, gap)]
+    # about_to_touch inlined (the same floats): this runs for every body in range, every period
+    hypot, robot_radius = math.hypot, params.robot_radius
+    margin = params.delta / 2 if gap is None else gap
+    close = []
+    for c in circles:
+        d = hypot(px - c.x, py - c.y)
+        if d < c.radius + robot_radius + margin:
+            close.append((d - c.radius, c))
     if not close:
         return None
-    nearest = min(gap for gap, _ in close)
-    circle = min((c for gap, c in close if gap <= nearest + params.tie_tolerance), key=lambda c: (c.priority, c.key))
+    nearest = min(depth for depth, _ in close)
+    tied = (c for depth, c in close if depth <= nearest + params.tie_tolerance)
+    circle = min(tied, key=lambda c: (c.priority, c.key))
     group = latched is not None
     if latched is not None and group:
         circle = enclose([latched, circle])
