@@ -131,6 +131,9 @@ STOP_KINDS = (
     ("motor blocked", "motor blocked"),
 )
 """(words in a ``safety`` reason, the kind of stop it is) for the summary's ``stopped_reasons``."""
+UNSEEN_STOPS = ("not seen", "pose too old")
+"""Kinds of stop of a robot whose place is not known: stopped so at the end, it is not known to hold
+its node (the summary says so, rather than that it is off)."""
 
 
 def stop_kind(reason: str) -> str:
@@ -371,6 +374,9 @@ def _why_off(stats: dict[str, Any], link_down: bool) -> str:
     if link_down:
         return "link down"
     error = stats["final_error"]
+    if stats["last_stop"] in UNSEEN_STOPS:
+        last = "" if error is None else f"; last seen {error:.2f} m from it"
+        return f"{stats['last_stop']} at the end, so not known to hold it{last}"
     if error is None:
         where = "distance unknown"
     elif error < SETTLE_TOLERANCE:

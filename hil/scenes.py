@@ -90,7 +90,7 @@ import numpy as np
 from bridge.config import Config, ConfigError, parse_config
 from bridge.control.formation import PolylinePath
 from bridge.mock import run_mock
-from bridge.runlog import RunLog
+from bridge.runlog import UNSEEN_STOPS, RunLog
 
 R_R = 0.065
 """m: robot body radius (the default ``robot_geometry.body_radius`` and ``controller.robot_radius``)."""
@@ -816,9 +816,23 @@ def judge(scene: Scene, config: Config, summary: dict[str, Any], truth: TruthRec
             failures.append(f"{label}: stuck: robot {rid} stuck {stats['stuck_time']:.1f} s in all{first}")
     if summary["ok"] and failures:
         failures.append(f"{label}: summary: verdict OK, but the truth shows the failures above")
-    elif not summary["ok"] and not failures:
+    elif not summary["ok"] and not failures and not unseen_only(summary):
         failures.append(f"{label}: summary: {summary['verdict']}")
     return failures
+
+
+def unseen_only(summary: dict[str, Any]) -> bool:
+    """Whether a FAILED summary fails only robots it could not see at the end (safety-stopped for
+    a pose missing or too old, e.g. a marker hidden by a moving obstacle): it says it does not know
+    whether they hold their nodes, which is no disagreement with a truth that shows they do."""
+    robots = summary["robots"].values()
+    return (
+        summary.get("end_reason", "duration reached") == "duration reached"
+        and summary.get("collisions", {}).get("total", 0) == 0
+        and all(stats.get("stuck_time", 0.0) == 0 for stats in robots)
+        and any(stats.get("holds_node") is False for stats in robots)
+        and all(stats.get("holds_node") is not False or stats.get("last_stop") in UNSEEN_STOPS for stats in robots)
+    )
 
 
 def _why_stuck(config: Config, event: dict[str, Any]) -> str:

@@ -432,6 +432,15 @@ def test_the_judge_passes_held_nodes_and_reports_stuck_robots_and_a_failed_verdi
     assert [scenes.failure_kind(f) for f in failures] == ["stuck"] and "12.0 s" in failures[0]
     failures = scenes.judge(scene, config, _summary(ok=False, robots=ids), truth)
     assert failures == [f"{scene.label}: summary: FAILED: robot 1 stuck 12 s"]
+    # a FAILED verdict only for a robot the camera lost at the end: the summary says it cannot tell
+    unseen = _summary(ok=False, robots=ids)
+    unseen["robots"] = {rid: {"stuck_time": 0.0, "holds_node": True, "last_stop": ""} for rid in ids}
+    unseen["robots"][ids[0]] = {"stuck_time": 0.0, "holds_node": False, "last_stop": "not seen"}
+    assert scenes.unseen_only(unseen) and scenes.judge(scene, config, unseen, truth) == []
+    unseen["robots"][ids[0]]["last_stop"] = "next to a robot"  # seen, and said to be off: a disagreement
+    assert not scenes.unseen_only(unseen) and [
+        scenes.failure_kind(f) for f in scenes.judge(scene, config, unseen, truth)
+    ] == ["summary"]
 
 
 def test_a_robot_parked_before_it_joins_is_a_body():

@@ -46,6 +46,15 @@ def test_a_robot_that_arrives_in_the_last_second_does_not_hold_yet():
     assert result["verdict"] == "FAILED: robot 1 not on its node (within 2 cm for less than the last 1 s)"
 
 
+def test_a_robot_the_camera_lost_at_the_end_is_not_known_to_hold_its_node():
+    """Not "within 2 cm for less than the last 1 s": its place is not known, and the verdict says so."""
+    _, result = run(
+        lambda t: [attract("1", t, 0.01) if t < 9.5 else stopped("1", t, math.nan, "no pose: robot not seen")], 10.0
+    )
+    assert result["robots"]["1"]["holds_node"] is False
+    assert result["verdict"] == ("FAILED: robot 1 not on its node (not seen at the end, so not known to hold it)")
+
+
 def test_a_run_shorter_than_a_second_holds_a_node_it_never_left():
     _, result = run(lambda t: [attract("1", t, 0.003)], 0.6)
     assert result["robots"]["1"]["holds_node"] is True and result["ok"]
