@@ -464,3 +464,19 @@ def test_a_robot_made_way_for_is_avoided_whatever_x_o_and_at_its_full_influence_
     )
     assert not other.circles and other.giving_way == {"robot 1"}
     assert other.override_candidates(None) == []
+
+
+def test_a_robot_overriding_one_that_makes_way_for_it_latches_it_once():
+    """The hard override on a robot making way (within Δ/4) joined the latched body to itself every
+    period: its key grew ``robot 1+robot 1+…`` (generated narrow_passage seed 116), a new obstacle
+    each period for the control law."""
+    nodes, _, settled, _ = make_way_scene((1.19, 1.0))
+    newcomer = [1.0, 1.005 - 0.135, math.pi / 2]  # 5 mm from robot 1's body, 0.36 m from its node
+    second = agent("2", 2)
+    first_claim = agent("1", 1).claim(settled[0], settled[1], nodes)
+    keys = []
+    for _ in range(5):
+        claims = [first_claim, second.claim(newcomer[0], newcomer[1], nodes)]
+        out = second.step(tuple(newcomer), nodes, [], [PerceivedRobot("1", settled[0], settled[1], 1)], claims)
+        keys.append(out.obstacle)
+    assert keys[0] == "robot 1" and all(len(k.split("+")) == len(set(k.split("+"))) for k in keys), keys
