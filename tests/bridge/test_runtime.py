@@ -268,7 +268,8 @@ def test_a_robot_that_makes_no_progress_is_reported_stuck_as_it_happens(caplog):
     assert robot["holds_node"] is False and robot["stuck_time"] == pytest.approx(11.0)
     assert robot["stopped_time"] == pytest.approx(11.02) and set(robot["stopped_reasons"]) == {"pose too old"}
     assert summary["ok"] is False and summary["verdict"].startswith("FAILED: robot 2 not on its node (")
-    assert "stopped: pose too old), robot 2 stuck 11 s" in summary["verdict"]
+    assert "(pose too old at the end, so not known to hold it; last seen 0.6" in summary["verdict"]
+    assert summary["verdict"].endswith("m from it), robot 2 stuck 11 s")
     assert summary["robots"]["1"]["holds_node"] is True and summary["robots"]["1"]["stuck_time"] == 0.0
 
 
