@@ -121,6 +121,8 @@ class Rehearsal:
         self.camera: str | None = None
         self.calibration: str | None = None
         self.unplugged: set[str] = set()
+        self._placeholders: list[int] = []
+        """Descriptors of the ptys that hold the numbers of unplugged ones (:meth:`unplug`)."""
         watchdog = threading.Timer(30, self.process.kill)
         watchdog.start()
         assert self.process.stdout is not None
@@ -154,6 +156,12 @@ class Rehearsal:
         self.process.stdin.flush()
         assert self.process.stdout.readline() == f"unplugged {robot_id}\n"
         self.unplugged.add(robot_id)
+        # The kernel hands the freed pty number to the next pty opened anywhere: under pytest-xdist
+        # another test's emulator, which the bridge's reconnect attempts then reached and drove as
+        # this robot ("link back", the run's verdict changed). Taking that number at once leaves it
+        # to a port on which nothing answers, as on a pulled adapter's name.
+        master, slave = os.openpty()
+        self._placeholders += [master, slave]
 
     def wheels(self, robot_id: str, timeout: float = 0.5) -> tuple[int, int]:
         """The robot's measured wheel speeds, once both are under STOPPED or ``timeout`` s have passed."""
@@ -181,6 +189,9 @@ class Rehearsal:
         err = self.process.stderr.read()  # type: ignore[union-attr]
         for stream in (self.process.stdout, self.process.stderr):
             stream.close()  # type: ignore[union-attr]
+        for fd in self._placeholders:
+            os.close(fd)
+        self._placeholders = []
         return err
 
 
