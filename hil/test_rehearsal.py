@@ -156,12 +156,30 @@ class Rehearsal:
         self.process.stdin.flush()
         assert self.process.stdout.readline() == f"unplugged {robot_id}\n"
         self.unplugged.add(robot_id)
-        # The kernel hands the freed pty number to the next pty opened anywhere: under pytest-xdist
-        # another test's emulator, which the bridge's reconnect attempts then reached and drove as
-        # this robot ("link back", the run's verdict changed). Taking that number at once leaves it
-        # to a port on which nothing answers, as on a pulled adapter's name.
-        master, slave = os.openpty()
-        self._placeholders += [master, slave]
+        self._hold_name(self.ports[robot_id])
+
+    def _hold_name(self, device: str) -> None:
+        """Take the freed pty ``device`` with a pty of this process on which nothing answers.
+
+        The kernel hands a freed pty number to the next pty opened anywhere: under pytest-xdist
+        another test's emulator, which the bridge's reconnect attempts then reached and drove as the
+        unplugged robot ("link back"; the other test's robot hijacked). The lowest free number comes
+        first, so lower ones are held for a moment until ``device``'s comes (or another took it).
+        """
+        spare: list[int] = []
+        try:
+            for _ in range(256):
+                master, slave = os.openpty()
+                name = os.ttyname(slave)
+                if name == device:
+                    self._placeholders += [master, slave]
+                    return
+                spare += [master, slave]
+                if int(name.rsplit("/", 1)[1]) > int(device.rsplit("/", 1)[1]):
+                    return  # another process has it already
+        finally:
+            for fd in spare:
+                os.close(fd)
 
     def wheels(self, robot_id: str, timeout: float = 0.5) -> tuple[int, int]:
         """The robot's measured wheel speeds, once both are under STOPPED or ``timeout`` s have passed."""
