@@ -36,11 +36,23 @@ LAB = odometry_table(control_period=PERIOD)
 def test_one_dead_link_of_three_stretches_no_other_robots_period_beyond_one_period(tmp_path: Path, fault: int):
     robots = {rid: start_khepera_sim("--pty") for rid in ("1", "2", "3")}
     victim = robots["2"][0]
+    # each port by a link, as a lab names its adapters (/dev/serial/by-id/…); a killed robot's link
+    # goes with it: a bare pty number goes to the next pty opened anywhere (under pytest-xdist another
+    # test's emulator, which robot 2's reconnect attempts would reach and drive)
+    links = {rid: tmp_path / f"robot-{rid}" for rid in robots}
+    for rid, (_, lines) in robots.items():
+        os.symlink(lines[0][1], links[rid])
+
+    def fail() -> None:
+        if fault == signal.SIGKILL:
+            links["2"].unlink()
+        os.kill(victim.pid, fault)
+
     try:
         config = parse_config(LAB, "lab.yaml")
-        with RealPlatform(config, {rid: lines[0][1] for rid, (_, lines) in robots.items()}) as platform:
+        with RealPlatform(config, {rid: str(link) for rid, link in links.items()}) as platform:
             log = RunLog(tmp_path / "run.csv")
-            dies = threading.Timer(1.0, os.kill, (victim.pid, fault))
+            dies = threading.Timer(1.0, fail)
             dies.start()
             try:
                 summary = Runtime(config, platform, log).run(3.0)

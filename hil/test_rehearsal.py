@@ -121,8 +121,8 @@ class Rehearsal:
         self.camera: str | None = None
         self.calibration: str | None = None
         self.unplugged: set[str] = set()
-        self._placeholders: list[int] = []
-        """Descriptors of the ptys that hold the numbers of unplugged ones (:meth:`unplug`)."""
+        self._links: dict[str, Path] = {}
+        """Robot id → its by-id link (:meth:`port_args`)."""
         watchdog = threading.Timer(30, self.process.kill)
         watchdog.start()
         assert self.process.stdout is not None
@@ -147,39 +147,29 @@ class Rehearsal:
             data["camera"].update(source=self.camera, calibration=self.calibration)
         return write(path, data)
 
-    def port_args(self) -> list[str]:
-        return [arg for rid, dev in self.ports.items() for arg in ("--port", f"{rid}={dev}")]
+    def port_args(self, by_id: Path | None = None) -> list[str]:
+        """``--port ID=DEVICE`` for every robot; with ``by_id``, each DEVICE a link made in that folder
+        to the robot's pty, as a lab names its adapters (``/dev/serial/by-id/…``): :meth:`unplug`
+        removes it, as the adapter's name goes with the adapter."""
+        devices = dict(self.ports)
+        if by_id is not None:
+            for rid, dev in self.ports.items():
+                devices[rid] = str(by_id / f"robot-{rid}")
+                os.symlink(dev, devices[rid])
+                self._links[rid] = Path(devices[rid])
+        return [arg for rid, dev in devices.items() for arg in ("--port", f"{rid}={dev}")]
 
     def unplug(self, robot_id: str) -> None:
+        """Close the robot's pty, and remove its by-id link (:meth:`port_args`). A bare pty number is
+        handed to the next pty opened anywhere: under pytest-xdist another test's emulator, which the
+        bridge's reconnect attempts then reached and drove as this robot."""
         assert self.process.stdin is not None and self.process.stdout is not None
+        if robot_id in self._links:
+            self._links.pop(robot_id).unlink()
         self.process.stdin.write(f"unplug {robot_id}\n")
         self.process.stdin.flush()
         assert self.process.stdout.readline() == f"unplugged {robot_id}\n"
         self.unplugged.add(robot_id)
-        self._hold_name(self.ports[robot_id])
-
-    def _hold_name(self, device: str) -> None:
-        """Take the freed pty ``device`` with a pty of this process on which nothing answers.
-
-        The kernel hands a freed pty number to the next pty opened anywhere: under pytest-xdist
-        another test's emulator, which the bridge's reconnect attempts then reached and drove as the
-        unplugged robot ("link back"; the other test's robot hijacked). The lowest free number comes
-        first, so lower ones are held for a moment until ``device``'s comes (or another took it).
-        """
-        spare: list[int] = []
-        try:
-            for _ in range(256):
-                master, slave = os.openpty()
-                name = os.ttyname(slave)
-                if name == device:
-                    self._placeholders += [master, slave]
-                    return
-                spare += [master, slave]
-                if int(name.rsplit("/", 1)[1]) > int(device.rsplit("/", 1)[1]):
-                    return  # another process has it already
-        finally:
-            for fd in spare:
-                os.close(fd)
 
     def wheels(self, robot_id: str, timeout: float = 0.5) -> tuple[int, int]:
         """The robot's measured wheel speeds, once both are under STOPPED or ``timeout`` s have passed."""
@@ -207,9 +197,6 @@ class Rehearsal:
         err = self.process.stderr.read()  # type: ignore[union-attr]
         for stream in (self.process.stdout, self.process.stderr):
             stream.close()  # type: ignore[union-attr]
-        for fd in self._placeholders:
-            os.close(fd)
-        self._placeholders = []
         return err
 
 
@@ -484,7 +471,8 @@ ODOMETRY = {key: value for key, value in lab(pose_source="odometry").items() if 
 def test_a_link_killed_mid_run_stops_only_that_robot_and_the_others_finish(rehearsal, tmp_path):
     config = rehearsal.lab_file(tmp_path / "lab.yaml", {**ODOMETRY, "duration": 5.0})
     run = tmp_path / "run"
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(run))
+    (tmp_path / "by-id").mkdir()
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(tmp_path / "by-id"), "--out", str(run))
     wait_for(lambda: data_rows(run) >= 3 * 75, "1.5 s of log rows")
     rehearsal.unplug("2")
     assert bridge.finish() == 1, bridge.err  # the run reached its duration without robot 2: FAILED
