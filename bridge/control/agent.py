@@ -329,10 +329,9 @@ class RobotAgent:
             candidates = perception.override_candidates(latched.key, group=latched.group)
             urgent = hard_override(x, y, node.x, node.y, candidates, params, latched=held)
         if urgent is None and perception.giving_way:
-            # robots making way for this one: only at a quarter of Δ (docs/controller.md §13.6); not
-            # those latched already (a group's members, a hard override's body), as override_candidates
-            latched_keys = set() if latched is None else set(latched.key.split("+")) if latched.group else {latched.key}
-            giving = [c for c in perception.bodies if c.key in perception.giving_way and c.key not in latched_keys]
+            # robots making way for this one: only at a quarter of Δ (docs/controller.md §13.6)
+            key, group = (None, False) if latched is None else (latched.key, latched.group)
+            giving = perception.giving_way_candidates(key, group=group)
             urgent = hard_override(x, y, node.x, node.y, giving, params, latched=held, gap=params.delta / 4)
         if urgent is not None:
             memory.avoidance = self._started(x, y, node, perception, urgent)

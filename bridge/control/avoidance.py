@@ -238,11 +238,9 @@ def relatch(
     state.rc = max(state.rc, here)
 
 
-def about_to_touch(px: float, py: float, circle: Circle, params: ControllerParams, gap: float | None = None) -> bool:
-    """Whether the robot at (px, py) (m) is within R_O + R_r + ``gap`` (m; default Δ/2) of
-    ``circle``'s centre (the hard override)."""
-    margin = params.delta / 2 if gap is None else gap
-    return math.hypot(px - circle.x, py - circle.y) < circle.radius + params.robot_radius + margin
+def about_to_touch(px: float, py: float, circle: Circle, params: ControllerParams) -> bool:
+    """Whether the robot at (px, py) (m) is within R_O + R_r + Δ/2 of ``circle``'s centre (the hard override)."""
+    return math.hypot(px - circle.x, py - circle.y) < circle.radius + params.robot_radius + params.delta / 2
 
 
 def hard_override(
@@ -257,7 +255,7 @@ def hard_override(
     gap: float | None = None,
 ) -> Avoidance | None:
     """The manoeuvre away from the closest of ``circles`` the robot at (px, py) is about to touch
-    (:func:`about_to_touch`, within ``gap``), or None.
+    (:func:`about_to_touch`; within R_O + R_r + ``gap``, m, when it is given), or None.
 
     Checked every period, also during another avoidance: the latched obstacle is dropped for one
     that is about to be hit (docs/controller.md §2.5). Bodies whose gaps differ by less than
@@ -309,8 +307,8 @@ def escape_heading(
     direction = m ê + (1 - m) n̂, m = |e| / Σ 1 / g_i. Boxed in by just two obstacles whose surfaces
     are at least ``passable`` (m) apart, it is the side of the robot's ``node`` (m): the robot goes
     through the gap to its node, not back out of it (docs/controller.md §13.3). Enclosed by three or more
-    (no free half-plane: :func:`widest_opening`), it heads for the middle of the widest opening
-    between two of them.
+    (no free half-plane: :func:`widest_opening`), it heads out through the widest opening between
+    two of them.
     """
     opening = widest_opening(px, py, members)
     if opening is not None:

@@ -56,8 +56,9 @@ class Perception:
     guards: list[Circle]
     bodies: list[Circle]
     giving_way: frozenset[str] = frozenset()
-    """Keys of the robots that make way for this one (docs/controller.md §13.6): they start no
-    hard override of this one's; the safety's ``min_gap`` still holds."""
+    """Keys of the robots that make way for this one (docs/controller.md §13.6): they start a hard
+    override of this one's only nearer (:meth:`giving_way_candidates`); the safety's ``min_gap``
+    still holds."""
 
     def latched(self, state: Avoidance) -> Circle | None:
         """The circle that holds the obstacle ``state`` is latched on, or None if it is out of sight.
@@ -87,9 +88,16 @@ class Perception:
     def override_candidates(self, latched_key: str | None, *, group: bool = False) -> list[Circle]:
         """The bodies whose nearness may start a hard override: every single body but those latched
         already (all the members of a hard override's ``group``; the one body of any other latch)."""
-        excluded = set() if latched_key is None else set(latched_key.split("+")) if group else {latched_key}
-        excluded |= self.giving_way
+        excluded = _latched_keys(latched_key, group) | self.giving_way
         return [c for c in self.bodies if c.key not in excluded]
+
+    def giving_way_candidates(self, latched_key: str | None, *, group: bool = False) -> list[Circle]:
+        """The robots making way for this one whose nearness may start a hard override (within a
+        smaller gap than :meth:`override_candidates`'), but those latched already, likewise."""
+        if not self.giving_way:
+            return []
+        excluded = _latched_keys(latched_key, group)
+        return [c for c in self.bodies if c.key in self.giving_way and c.key not in excluded]
 
     def circle(self, key: str) -> Circle:
         """The perceived circle named ``key``: the single body of that name before a merged cluster,
@@ -98,6 +106,13 @@ class Perception:
         if found is None:
             raise KeyError(key)
         return found
+
+
+def _latched_keys(latched_key: str | None, group: bool) -> set[str]:
+    """The bodies a latch holds: all the members of a hard override's ``group``, else the one key."""
+    if latched_key is None:
+        return set()
+    return set(latched_key.split("+")) if group else {latched_key}
 
 
 def perceive(
