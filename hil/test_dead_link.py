@@ -70,6 +70,7 @@ def test_one_dead_link_of_three_stretches_no_other_robots_period_beyond_one_peri
     assert {e["robot"] for e in summary["events"] if "link failed" in e["event"]} == {"2"}
     for rid in ("1", "3"):
         sent = [float(r["t_actual"]) for r in rows if r["robot"] == rid and r["left"]]
-        periods = [b - a for a, b in itertools.pairwise(sent)]
-        assert sent[-1] > 2.9 and max(periods) <= 2 * PERIOD, (rid, max(periods))
+        periods = [(b - a, a) for a, b in itertools.pairwise(sent)]
+        longest, after = max(periods)
+        assert sent[-1] > 2.9 and longest <= 2 * PERIOD, f"robot {rid}: {longest:.3f} s after the send at {after:.2f} s"
     assert deadman == {"1": 0, "3": 0}

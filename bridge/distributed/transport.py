@@ -9,6 +9,12 @@ hear each other.
 Injected faults act on the sending side, message by message: each is dropped with probability
 ``loss`` (seeded) and otherwise sent ``delay`` seconds late by a scheduler thread, in order.
 :meth:`Bus.partition` cuts the session off (nothing sent, nothing taken in) until a given time.
+
+Zenoh's congestion control drops a message it cannot queue within a millisecond (its default for a
+put), which a loaded machine's scheduler can cause in a burst. The periodic messages (poses, claims,
+states, the structure) keep that: the next period's copy supersedes a lost one. A stop and an event
+are sent with ``BLOCK`` (a stop also at ``REAL_TIME`` priority): they are sent once, and losing one
+would leave a robot moving or a report out of the log.
 """
 
 from __future__ import annotations
@@ -27,11 +33,22 @@ from typing import Any
 import zenoh
 
 from .errors import DistributedError, MessageError
-from .keys import Message, decode, encode
+from .keys import EventMessage, Message, StopMessage, decode, encode
 
 __all__ = ["Bus", "BusStats"]
 
 log = logging.getLogger(__name__)
+
+
+def delivery(message: Message) -> dict[str, Any]:
+    """Zenoh put options for ``message``: express always; ``BLOCK`` congestion control for a stop
+    (at ``REAL_TIME`` priority) and an event, which are never superseded (module docstring)."""
+    if isinstance(message, StopMessage):
+        return {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.REAL_TIME}
+    if isinstance(message, EventMessage):
+        return {"congestion_control": zenoh.CongestionControl.BLOCK}
+    return {}
+
 
 Handler = Callable[[Message, float], None]
 """Called with a decoded message and its receipt time (s, wall clock), on a Zenoh thread."""
@@ -101,7 +118,7 @@ class Bus:
         self.loss = loss
         self._rng = random.Random(seed)
         self._lock = threading.Condition()
-        self._queue: list[tuple[float, int, str, bytes]] = []
+        self._queue: list[tuple[float, int, str, bytes, dict[str, Any]]] = []
         self._order = itertools.count()
         self._cut_until = 0.0
         self._closed = False
@@ -121,6 +138,7 @@ class Bus:
     def put(self, key: str, message: Message) -> None:
         """Send ``message`` on ``key`` (maybe dropped or held back, when injected)."""
         payload = encode(message)
+        options = delivery(message)
         with self._lock:
             if self._closed or self.cut() or (self.loss > 0 and self._rng.random() < self.loss):
                 self.stats.dropped += 1
@@ -128,14 +146,15 @@ class Bus:
             self.stats.sent += 1
             self.stats.sent_bytes += len(payload)
             if self.delay > 0:
-                heapq.heappush(self._queue, (time.monotonic() + self.delay, next(self._order), key, payload))
+                late = (time.monotonic() + self.delay, next(self._order), key, payload, options)
+                heapq.heappush(self._queue, late)
                 self._lock.notify()
                 return
-        self._put(key, payload)
+        self._put(key, payload, options)
 
-    def _put(self, key: str, payload: bytes) -> None:
+    def _put(self, key: str, payload: bytes, options: dict[str, Any]) -> None:
         try:
-            self.session.put(key, payload, express=True)
+            self.session.put(key, payload, express=True, **options)
         except zenoh.ZError as error:  # a session closing under a late message
             log.info("message on %s not sent: %s", key, error)
 
@@ -147,8 +166,8 @@ class Bus:
                     self._lock.wait(wait)
                 if self._closed:
                     return
-                _, _, key, payload = heapq.heappop(self._queue)
-            self._put(key, payload)
+                _, _, key, payload, options = heapq.heappop(self._queue)
+            self._put(key, payload, options)
 
     def subscribe(self, key_expr: str, handler: Handler) -> None:
         """Call ``handler`` with every message on ``key_expr`` (undecodable ones are counted and logged)."""

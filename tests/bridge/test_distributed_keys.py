@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 import yaml
+import zenoh
 
 from bridge.config import ConfigError, load_config
 from bridge.config.distributed import DISTRIBUTED_BOUNDS, DistributedConfig
@@ -32,7 +33,7 @@ from bridge.distributed.keys import (
 )
 from bridge.distributed.lab import free_port
 from bridge.distributed.timing import SKEW_SAMPLES, SkewTracker, message_age, split_claims
-from bridge.distributed.transport import Bus
+from bridge.distributed.transport import Bus, delivery
 from bridge.mock import MockPlatform
 from bridge.scenarios import scenario_path
 
@@ -231,6 +232,19 @@ def test_injected_loss_drops_that_share_and_injected_delay_holds_messages_back()
     assert 10 <= agent.stats.dropped <= 30
     assert len(heard) == agent.stats.sent
     assert min(heard) - sent >= 0.1
+
+
+def test_stops_and_events_are_never_dropped_by_zenoh_congestion_control_and_periodic_messages_may_be() -> None:
+    """Zenoh drops a put it cannot queue within 1 ms (its default): on a loaded machine the test above
+    heard 2 of 25 stops in 3 of 20 runs. A stop or an event is sent once and must arrive; a pose, a
+    claim, a state or the structure is superseded by the next period's."""
+    assert delivery(StopMessage(0.0, "test")) == {
+        "congestion_control": zenoh.CongestionControl.BLOCK,
+        "priority": zenoh.Priority.REAL_TIME,
+    }
+    assert delivery(EventMessage("1", 0.0, "stuck")) == {"congestion_control": zenoh.CongestionControl.BLOCK}
+    assert delivery(PoseMessage("1", 0.0, 0.0, 0.0, 0.0)) == {}
+    assert delivery(StateMessage("1", 0.0, 0.0, "attract", {})) == {}
 
 
 # ---------------------------------------------------------------------- the agent's rules, on an emulated robot
