@@ -559,9 +559,11 @@ def link_fault_scenes(first: int, count: int) -> list[str]:
     return failures
 
 
-def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge():
-    """The first 15 scenes, each with a link fault on robot 1 from 10 to 12 s: every kind three times."""
-    failures = link_fault_scenes(0, SCENES // 2)
+@pytest.mark.parametrize("first", range(0, SCENES // 2, len(LINK_FAULTS)))
+def test_randomised_scenes_with_a_link_fault_in_each_never_collide_and_converge(first: int):
+    """The first 15 scenes, each with a link fault on robot 1 from 10 to 12 s: every kind three times
+    (five scenes a test, one of each kind, so that parallel workers share them)."""
+    failures = link_fault_scenes(first, len(LINK_FAULTS))
     assert not failures, "\n".join(failures)
 
 

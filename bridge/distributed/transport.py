@@ -13,8 +13,9 @@ Injected faults act on the sending side, message by message: each is dropped wit
 Zenoh's congestion control drops a message it cannot queue within a millisecond (its default for a
 put), which a loaded machine's scheduler can cause in a burst. The periodic messages (poses, claims,
 states, the structure) keep that: the next period's copy supersedes a lost one. A stop and an event
-are sent with ``BLOCK`` (a stop also at ``REAL_TIME`` priority): they are sent once, and losing one
-would leave a robot moving or a report out of the log.
+are sent with ``BLOCK`` (a stop also at ``REAL_TIME`` priority): nothing supersedes them (a stop is
+published a few times in a burst, an event once), and losing them would leave a robot moving or a
+report out of the log.
 """
 
 from __future__ import annotations

@@ -296,16 +296,19 @@ def test_a_collision_fails_a_run_that_reached_its_duration(tmp_path, capsys):
     from bridge.control.avoidance import Circle
     from bridge.runfolder import RunFolder
     from bridge.runlog import SummaryBuilder
+    from bridge.signals import StopSignals
 
     builder = SummaryBuilder()
     builder.robot("1", 0.0)
     builder.record_rows([{"t": 0.0, "robot": "1", "mode": "attract", "node": 0, "d": 0.001}], 0.02)
     ok = builder.build(0.0, "duration reached", {"events": []})
-    assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "a"), "fig7"), ok) == 0
+    with StopSignals():  # as the command runs it (a signal an earlier test took is not this run's)
+        assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "a"), "fig7"), ok) == 0
     assert capsys.readouterr().out.splitlines()[-1] == "OK"
     builder.record_clearances({"1": (1.0, 1.0)}, [Circle("obstacle 0", 1.0, 1.1, 0.05)], 0.065)
     collided = builder.build(0.0, "duration reached", {"events": []})
-    assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "b"), "fig7"), collided) == 1
+    with StopSignals():
+        assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "b"), "fig7"), collided) == 1
     assert capsys.readouterr().out.splitlines()[-1] == "FAILED: 1 collision"
 
 
