@@ -197,6 +197,31 @@ def grid_at_the_edge() -> dict[str, Any]:
     return scene(8, starts, nodes, trajectory, 32.3, GRID_OBSTACLES, arena=(0.0, 3.6, 0.0, 2.9), seed=32)
 
 
+def chevron_into_a_corner() -> dict[str, Any]:
+    """Generated crowded_symmetric seed 42 (hil/scenes.py), copied: nine robots in a ring, a chevron
+    whose target drives into the arena's corner, its arms 0.25 m from the two edges, and the last
+    robots' nodes at the vertex, reached along the outside of an arm (between it and the edge)."""
+    nodes = [{"distance": 0.0, "angle": 0.0}]
+    for k in range(1, 5):
+        nodes += [
+            {"distance": round(0.2922 * k, 4), "angle": 2.4228},
+            {"distance": round(0.2922 * k, 4), "angle": -2.4228},
+        ]
+    starts = [
+        (0.8393, 0.5055, -1.9761),
+        (0.9978, 0.4966, -1.278),
+        (1.125, 0.5917, -0.5799),
+        (1.1614, 0.7463, 0.1183),
+        (1.0898, 0.888, 0.8164),
+        (0.9439, 0.9507, 1.5145),
+        (0.7918, 0.9048, 2.2127),
+        (0.7048, 0.772, 2.9108),
+        (0.7236, 0.6143, -2.6743),
+    ]
+    trajectory = {"type": "line", "start": [0.9683, 0.7587], "heading": -2.3252, "speed": 0.0401, "stop_time": 15.5648}
+    return scene(9, starts, nodes, trajectory, 30.56, arena=(0.0, 3.4, 0.0, 2.3), seed=42)
+
+
 # --------------------------------------------------------------------------- 4. polyline corner
 
 
@@ -308,4 +333,14 @@ def test_robots_on_their_nodes_make_way_for_one_whose_node_lies_beyond_them():
     robots they jostled ended 2-17 cm off: 2 of 8 nodes held."""
     rows, summary = run(grid_at_the_edge(), "grid at the edge")
     assert_clean(rows, summary, GRID_OBSTACLES)
+    assert summary["ok"], summary["verdict"]
+
+
+def test_a_robot_between_an_arm_and_the_arenas_edge_goes_round_its_members():
+    """Main (generated crowded_symmetric seed 42): a robot outside the chevron's arm orbited the arm's
+    merged circle, whose orbit runs off the floor on its side, the other way was the other arm: it
+    went back and forth for 15 s, Algorithm 1 then gave its node to the robot behind, 5 s before the
+    end: 0.34 and 0.96 m off, 7 of 9 nodes held."""
+    rows, summary = run(chevron_into_a_corner(), "chevron into a corner")
+    assert_clean(rows, summary, [])
     assert summary["ok"], summary["verdict"]

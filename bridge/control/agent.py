@@ -213,7 +213,9 @@ class RobotAgent:
         # a node that stands still is unreachable only within target_margin (docs/controller.md §13.2)
         self.params = self._still_params if target.v <= STILL_SPEED else self._moving_params
         try:
-            perception = perceive(x, y, self.priority, (target.x, target.y), obstacles, others, self.params, swapped)
+            perception = perceive(
+                x, y, self.priority, (target.x, target.y), obstacles, others, self.params, swapped, self.arena
+            )
             self._update_avoidance(x, y, target, perception)
             cycle = None
             if memory.avoidance is not None:

@@ -124,8 +124,10 @@ def perceive(
     others: list[PerceivedRobot],
     params: ControllerParams,
     swapped: frozenset[str] = frozenset(),
+    arena: tuple[float, float, float, float] | None = None,
 ) -> Perception:
-    """What the robot at (``x``, ``y``) (m) of ``priority`` perceives, its own node at ``node`` (m).
+    """What the robot at (``x``, ``y``) (m) of ``priority`` perceives, its own node at ``node`` (m),
+    on the floor ``arena`` (x_min, x_max, y_min, y_max, m; None: unbounded).
 
     ``obstacles`` are the static circles, ``others`` the other robots (any order; the order is
     kept, and decides ties downstream). The robots named in ``swapped`` swap roles
@@ -157,7 +159,7 @@ def perceive(
             else:
                 guards.append(body)
     bodies = circles + guards
-    return Perception(merge_overlapping(circles, params, node), guards, bodies, frozenset(giving_way))
+    return Perception(merge_overlapping(circles, params, node, arena), guards, bodies, frozenset(giving_way))
 
 
 SWEEP_FROM = 8
@@ -172,7 +174,10 @@ def _robot_key(robot_id: str) -> str:
 
 
 def merge_overlapping(
-    circles: list[Circle], params: ControllerParams, node: tuple[float, float] | None = None
+    circles: list[Circle],
+    params: ControllerParams,
+    node: tuple[float, float] | None = None,
+    arena: tuple[float, float, float, float] | None = None,
 ) -> list[Circle]:
     """Merge circles whose influence circles overlap into one enclosing circle each (docs/controller.md §8).
 
@@ -182,7 +187,9 @@ def merge_overlapping(
     follow a cluster whose membership changes. A cluster whose enclosing circle
     would make the robot's own ``node`` (m) unreachable (within R_r + ``unreachable_margin``
     of it) stays unmerged: the node may be reachable between its members, and a robot
-    cannot avoid its own target.
+    cannot avoid its own target. So does one whose orbit would leave ``arena`` (x_min, x_max,
+    y_min, y_max, m) where no member's orbit would: round the members, the robot passes between
+    them and the edge; round the cluster it could pass neither way (docs/controller.md §13.2.1).
     """
     merged = []
     for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta)):
@@ -194,8 +201,22 @@ def merge_overlapping(
         if node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
             merged.extend(members)
             continue
+        if (
+            arena is not None
+            and _off_floor(cluster, arena, params)
+            and not any(_off_floor(m, arena, params) for m in members)
+        ):
+            merged.extend(members)
+            continue
         merged.append(cluster)
     return merged
+
+
+def _off_floor(circle: Circle, arena: tuple[float, float, float, float], params: ControllerParams) -> bool:
+    """Whether a robot orbiting ``circle`` at R_I = R + R_r + Δ would put its body off ``arena``."""
+    reach = circle.radius + 2.0 * params.robot_radius + params.delta
+    x_min, x_max, y_min, y_max = arena
+    return circle.x - reach < x_min or circle.x + reach > x_max or circle.y - reach < y_min or circle.y + reach > y_max
 
 
 def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:

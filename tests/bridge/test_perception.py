@@ -64,6 +64,17 @@ def test_a_cluster_that_would_cover_the_robots_node_stays_unmerged():
     assert keys(merge_overlapping([a, b], P, node=(0.1, 1.0))) == ["a+b"]
 
 
+def test_a_cluster_whose_orbit_leaves_the_floor_where_its_members_orbits_do_not_stays_unmerged():
+    """An arm of three robots 0.29 m apart, 0.4 m from the edge: a robot orbiting the merged circle
+    (R 0.355 m, orbit 0.525 m from its centre with the body) would leave the floor; round each member
+    (0.235 m) it stays on it. Nearer the edge than a member's own orbit, merging is kept."""
+    arm = [Circle(k, 0.6, y, 0.065) for k, y in (("a", 0.8), ("b", 1.09), ("c", 1.38))]
+    assert keys(merge_overlapping(arm, P)) == ["a+b+c"]
+    assert keys(merge_overlapping(arm, P, arena=(0.0, 3.0, 0.0, 3.0))) == ["a+b+c"]
+    assert keys(merge_overlapping(arm, P, arena=(0.2, 3.0, 0.0, 3.0))) == ["a", "b", "c"]
+    assert keys(merge_overlapping(arm, P, arena=(0.45, 3.0, 0.0, 3.0))) == ["a+b+c"]
+
+
 def test_circles_just_far_enough_apart_stay_single():
     gap = 2 * (P.robot_radius + P.delta)
     a, b = Circle("a", 0.0, 0.0, 0.05), Circle("b", 0.1 + gap + 1e-6, 0.0, 0.05)
