@@ -298,6 +298,10 @@ def test_a_call_waiting_for_the_command_in_flight_still_ends_within_its_timeout(
 CHILD = """
 import signal, sys, time
 from khepera import Khepera3
+# the dispositions a shell gives a program it starts: the suite may itself run under nohup, whose
+# ignored SIGHUP a child inherits (the driver then rightly leaves it ignored)
+signal.signal(signal.SIGHUP, signal.SIG_DFL)
+signal.signal(signal.SIGTERM, signal.SIG_DFL)
 {before}
 robot = Khepera3(sys.argv[1], deadman=None, timeout=0.5)
 robot.set_speed(1000, 1000)
@@ -320,6 +324,7 @@ def run_child(fake: FakeRobot, *, before: str = "", after: str = "", send: int |
         _, errors = child.communicate(timeout=10)
     finally:
         child.kill()
+        child.communicate()  # reaped and its pipes closed, whatever happened
     assert "Traceback" not in errors or "RuntimeError: controller crashed" in errors, errors
     return child.returncode
 
