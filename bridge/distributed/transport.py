@@ -36,7 +36,7 @@ import zenoh
 from .errors import DistributedError, MessageError
 from .keys import EventMessage, Message, StopMessage, decode, encode
 
-__all__ = ["Bus", "BusStats"]
+__all__ = ["Bus", "BusStats", "delivery"]
 
 log = logging.getLogger(__name__)
 
