@@ -198,25 +198,27 @@ def merge_overlapping(
             continue
         cluster = enclose(members)
         reach = cluster.radius + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
-        if node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach:
+        covers_node = node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach
+        if covers_node or (arena is not None and _only_cluster_off_floor(cluster, members, arena, params)):
             merged.extend(members)
-            continue
-        if (
-            arena is not None
-            and _off_floor(cluster, arena, params)
-            and not any(_off_floor(m, arena, params) for m in members)
-        ):
-            merged.extend(members)
-            continue
-        merged.append(cluster)
+        else:
+            merged.append(cluster)
     return merged
 
 
-def _off_floor(circle: Circle, arena: tuple[float, float, float, float], params: ControllerParams) -> bool:
-    """Whether a robot orbiting ``circle`` at R_I = R + R_r + Δ would put its body off ``arena``."""
-    reach = circle.radius + 2.0 * params.robot_radius + params.delta
+def _only_cluster_off_floor(
+    cluster: Circle, members: list[Circle], arena: tuple[float, float, float, float], params: ControllerParams
+) -> bool:
+    """Whether a robot orbiting ``cluster`` at R_I = R + R_r + Δ would put its body off ``arena``
+    (x_min, x_max, y_min, y_max, m) while orbiting each of its ``members`` would not."""
+    body, delta = 2.0 * params.robot_radius, params.delta  # R_I beyond R is R_r + Δ, then the robot's body
     x_min, x_max, y_min, y_max = arena
-    return circle.x - reach < x_min or circle.x + reach > x_max or circle.y - reach < y_min or circle.y + reach > y_max
+
+    def off(c: Circle) -> bool:
+        reach = c.radius + body + delta
+        return c.x - reach < x_min or c.x + reach > x_max or c.y - reach < y_min or c.y + reach > y_max
+
+    return off(cluster) and not any(off(m) for m in members)
 
 
 def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
