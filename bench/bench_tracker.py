@@ -10,7 +10,12 @@ Then the time of one tracker step (detect + poses + tracks) on one core
 (cv2.setNumThreads(1)) at 1280x960 and 1920x1080. Baseline: the issue's
 targets (1 mm, 0.5 deg, 99 %, 8 ms).
 
-Usage: python bench/bench_tracker.py [--scenes 30]
+Then small markers: one 0.1 m marker at random poses under the mock's synthetic camera of a
+3.5 m x 2.1 m arena at 960x720 (~24 px across, 4 px a cell; generated scene classes use such
+cameras), read at OpenCV's default 4 px a cell and at the tracker's 8, on the same frames: the
+share of frames the marker is missed in.
+
+Usage: python bench/bench_tracker.py [--scenes 30] [--poses 3000]
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from khepera import VirtualClock
 from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera
 from tracker.camera import CameraModel, Intrinsics, look_down_pose, marker_pose
-from tracker.detect import REFINEMENTS, MarkerDetector
+from tracker.detect import PIXELS_PER_CELL, REFINEMENTS, MarkerDetector
 from tracker.markers import MarkerSpec
 from tracker.pipeline import MarkerTracker, expected_marker_pixels
 from tracker.tracks import Tracker
@@ -103,9 +108,49 @@ def step_time(width: int, height: int, refinement: str, repeats: int = 40) -> fl
     return statistics.median(times) * 1000
 
 
+def small_marker_misses(poses: int) -> dict[int, int]:
+    """Pixels per cell → frames (of ``poses``) in which one 0.1 m marker at a random pose is missed."""
+    from bridge.config.parse import parse_config
+    from bridge.mock import synthetic_camera
+    from bridge.poses import marker_table
+
+    config = parse_config(
+        {
+            "arena": {"x_min": 0.0, "x_max": 3.5, "y_min": 0.0, "y_max": 2.1},
+            "robots": [{"id": "4", "marker": 4}],
+            "formation": {"nodes": [{"distance": 0.0, "angle": 0.0}]},
+            "trajectory": {"type": "line", "start": [1.0, 1.0], "heading": 0.0, "speed": 0.0},
+            "pose_source": "camera",
+            "camera": {"marker_size": 0.1, "rate": 15, "synthetic": {"width": 960, "height": 720}},
+            "simulation": {"initial_poses": {"4": [1.0, 1.0, 0.0]}},
+        },
+        "bench",
+        require_simulation=True,
+    )
+    world = sim.World(VirtualClock())
+    world.add_robot("4", 1.0, 1.0, 0.0)
+    synthetic = synthetic_camera(config, world)
+    specs = marker_table(config)
+    size = expected_marker_pixels(synthetic.camera, specs)
+    detectors = {
+        cells: MarkerDetector(allowed_ids=specs, marker_pixels=size, pixels_per_cell=cells)
+        for cells in (4, PIXELS_PER_CELL)
+    }
+    missed = dict.fromkeys(detectors, 0)
+    rng = np.random.default_rng(0)
+    pose = world.robot("4").pose
+    for _ in range(poses):
+        pose.x, pose.y, pose.theta = rng.uniform(0.1, 3.4), rng.uniform(0.1, 2.0), rng.uniform(-math.pi, math.pi)
+        frame, _ = synthetic.render()
+        for cells, detector in detectors.items():
+            missed[cells] += not any(d.marker_id == 4 for d in detector.detect(frame))
+    return missed
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=30, help="random scenes (10 markers each) per method")
+    parser.add_argument("--poses", type=int, default=3000, help="random poses of the small marker")
     args = parser.parse_args()
     cv2.setNumThreads(1)
     print(
@@ -126,6 +171,9 @@ def main() -> int:
             f"tracker step (detect + poses + tracks), {width}x{height}, contour: "
             f"{step_time(width, height, 'contour'):.1f} ms per frame"
         )
+    print(f"small markers (0.1 m at 960x720 over 3.5 m x 2.1 m, ~24 px), {args.poses} random poses:")
+    for cells, missed in small_marker_misses(args.poses).items():
+        print(f"  read at {cells} px a cell: missed in {missed} frames ({missed / args.poses:.2%})")
     return 0
 
 

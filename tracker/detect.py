@@ -6,6 +6,11 @@ SUBPIX 0.96, NONE 0.82, APRILTAG 0.22 at 19x the time), and one adaptive
 threshold window of about a quarter of the marker's side in pixels instead of
 OpenCV's three (3, 13, 23) cuts detection from 8.8 to 2.1 ms with no marker
 lost. Only the ids the configuration issues are accepted.
+
+Bits are read from the candidate unwarped at 8 pixels per cell instead of OpenCV's 4: at 4, OpenCV's
+ignored cell margin (0.13 of a cell) truncates to 0 pixels, so each cell's vote takes in its
+neighbours' edges and a ~24 px marker (4 px per cell) can misread a bit at some poses, for every
+frame while it stands there (0 correctable bits in 4X4_50 at the default error-correction rate).
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ REFINEMENTS = {
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
 DEFAULT_REFINEMENT = "contour"
+PIXELS_PER_CELL = 8
+"""Pixels per cell of the unwarped candidate its bits are read from (OpenCV's default is 4)."""
 
 
 def threshold_window(marker_pixels: float) -> int:
@@ -51,6 +58,8 @@ class MarkerDetector:
         allowed_ids: ids to accept (the ones the configuration issues); None accepts all.
         marker_pixels: the markers' expected side in pixels: one threshold window sized to it
             (see :func:`threshold_window`); None keeps OpenCV's three windows (slower, any size).
+        pixels_per_cell: pixels per marker cell of the unwarped candidate its bits are read from
+            (:data:`PIXELS_PER_CELL`; OpenCV's default is 4).
     """
 
     def __init__(
@@ -59,11 +68,13 @@ class MarkerDetector:
         refinement: str = DEFAULT_REFINEMENT,
         allowed_ids: Iterable[int] | None = None,
         marker_pixels: float | None = None,
+        pixels_per_cell: int = PIXELS_PER_CELL,
     ) -> None:
         if refinement not in REFINEMENTS:
             raise TrackerError(f"unknown corner refinement {refinement!r}; expected one of {sorted(REFINEMENTS)}")
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = REFINEMENTS[refinement]
+        params.perspectiveRemovePixelPerCell = pixels_per_cell
         if marker_pixels is not None:
             window = threshold_window(marker_pixels)
             params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = window
