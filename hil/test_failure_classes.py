@@ -222,6 +222,37 @@ def chevron_into_a_corner() -> dict[str, Any]:
     return scene(9, starts, nodes, trajectory, 30.56, arena=(0.0, 3.4, 0.0, 2.3), seed=42)
 
 
+def ring_round_a_slot() -> dict[str, Any]:
+    """Generated node_windows seed 24 (hil/scenes.py), copied: ten robots, a chevron of nine nodes
+    that at 11.78 s becomes a ring of nine, 0.25 m apart on a 0.37 m radius (0.12 m between bodies
+    on their nodes), one robot's node a slot across the ring from it, the tenth robot parked."""
+    chevron = [{"distance": 0.0, "angle": 0.0, "active_until": 11.78}]
+    for distance in (0.2392, 0.4783, 0.7175, 0.9567):
+        chevron += [
+            {"distance": distance, "angle": 2.4228, "active_until": 11.78},
+            {"distance": distance, "angle": -2.4228, "active_until": 11.78},
+        ]
+    ring = [
+        {"distance": 0.3709, "angle": round(math.remainder(k * math.radians(40), math.tau), 4), "active_from": 11.78}
+        for k in range(9)
+    ]
+    starts = [
+        (1.4147, 0.6072, -3.0371),
+        (1.2666, 1.4194, -1.6541),
+        (1.9965, 0.5924, 2.9848),
+        (1.7785, 1.7046, -2.7006),
+        (0.2415, 0.7349, -2.7432),
+        (2.1811, 0.3491, 0.1157),
+        (1.9045, 0.899, 1.8744),
+        (1.7035, 1.2443, -1.2406),
+        (0.4984, 1.7472, 1.1476),
+        (2.4113, 0.5817, 1.5888),
+    ]
+    trajectory = {"type": "line", "start": [1.6209, 0.9388], "heading": -0.1799, "speed": 0.0471, "stop_time": 17.329}
+    obstacles = [(1.3337, 0.3884, 0.0446), (1.9376, 1.4923, 0.0412)]
+    return scene(10, starts, chevron + ring, trajectory, 32.33, obstacles, arena=(0.0, 3.6, 0.0, 2.2), seed=24)
+
+
 # --------------------------------------------------------------------------- 4. polyline corner
 
 
@@ -343,4 +374,13 @@ def test_a_robot_between_an_arm_and_the_arenas_edge_goes_round_its_members():
     end: 0.34 and 0.96 m off, 7 of 9 nodes held."""
     rows, summary = run(chevron_into_a_corner(), "chevron into a corner")
     assert_clean(rows, summary, [])
+    assert summary["ok"], summary["verdict"]
+
+
+def test_a_robot_whose_node_is_a_slot_in_a_closed_ring_goes_round_the_ring():
+    """Main (generated node_windows seed 24): the ring's enclosing circle holds the slot, so the ring
+    stayed unmerged; the robot, on the far side 0.8 m off, went between two members 0.12 m apart and
+    wedged there to the end, 0.82 m off, both members pushed 4 cm off theirs: 6 of 9 nodes held."""
+    rows, summary = run(ring_round_a_slot(), "ring round a slot")
+    assert_clean(rows, summary, [(1.3337, 0.3884, 0.0446), (1.9376, 1.4923, 0.0412)])
     assert summary["ok"], summary["verdict"]

@@ -27,6 +27,7 @@ from .avoidance import (
     Avoidance,
     Circle,
     avoidance_setpoint,
+    cluster_sense,
     hard_override,
     hold_sense,
     hold_speed,
@@ -347,6 +348,10 @@ class RobotAgent:
             circle = perception.circle(state.key)
             if node_unreachable(circle, node.x, node.y, self.params):
                 state.sense = hold_sense(x, y, circle, node, self.params)
+            elif not state.hard and "+" in state.key:  # a merged cluster: round its members' shorter side
+                sense = cluster_sense(x, y, node.x, node.y, perception.members(state.key), self.params)
+                if sense is not None:
+                    state.sense = sense
         return state
 
     def _follow_latched(
@@ -354,13 +359,18 @@ class RobotAgent:
     ) -> Avoidance | None:
         """The latched manoeuvre ``state``, moved onto the circle that holds its obstacle now, or
         None once the robot at (``x``, ``y``) (m) has escaped it or no longer perceives it."""
-        circle = perception.latched(state)
+        circle = perception.latched(state, x, y)
         if circle is None:
             return None
         if state.group:
             return state if self._near_group(x, y, state.key, perception) else None
         if circle.key != state.key:
             relatch(state, circle, x, y, node.x, node.y, self.params)
+            if not state.hard and "+" in circle.key and not node_unreachable(circle, node.x, node.y, self.params):
+                # the cluster changed: round the other side if it has become shorter by a passage's width
+                sense = cluster_sense(x, y, node.x, node.y, perception.members(circle.key), self.params)
+                if sense is not None:
+                    state.sense = sense
         if node_unreachable(circle, node.x, node.y, self.params):
             return state  # held until the node comes out (docs/controller.md §13.2)
         if state.phase == "hold" and obstacle_frame(x, y, node.x, node.y, circle.x, circle.y)[0] > 0:

@@ -174,6 +174,43 @@ def hold_sense(px: float, py: float, circle: Circle, node: TargetState, params: 
     return CLOCKWISE if hold_lag(CLOCKWISE, px, py, circle, node, params) >= 0 else COUNTER_CLOCKWISE
 
 
+def cluster_sense(
+    px: float,
+    py: float,
+    tx: float,
+    ty: float,
+    members: list[Circle],
+    params: ControllerParams,
+) -> int | None:
+    """The sense of rotation (m of eqs. 17-18) by which the robot at (px, py) (m) goes round a merged
+    cluster of ``members`` toward its node (tx, ty) (m): on the side of the line from the robot to
+    the node that their influence circles reach less far across (members behind the robot or
+    beyond the node left out), if it is shorter by a passage's width, 2 (R_r + Δ); None when it is
+    not, or no member lies between: then the sense the robot has, or the paper's rule (by the side
+    of the enclosing circle's axis) for a manoeuvre that starts.
+
+    The paper's rule looks at one circle's centre; a cluster's enclosing circle can stand far from
+    where its members are: a robot level with the middle of a column whose enclosing circle sat by
+    its lower end went round the upper end, a 10 s detour (docs/controller.md §13.2.2)."""
+    ux, uy = tx - px, ty - py
+    length = math.hypot(ux, uy)
+    if length < 1e-9:
+        return None
+    ux, uy = ux / length, uy / length
+    left = right = -math.inf
+    for c in members:
+        rx, ry = c.x - px, c.y - py
+        reach = params.influence_radius(c.radius)
+        along = rx * ux + ry * uy
+        if along < -reach or along > length + reach:
+            continue
+        across = ux * ry - uy * rx
+        left, right = max(left, across + reach), max(right, reach - across)
+    if left == -math.inf or abs(left - right) < 2.0 * (params.robot_radius + params.delta):
+        return None
+    return CLOCKWISE if left < right else COUNTER_CLOCKWISE  # passing on the left: the cluster on the right
+
+
 def orbit_blocked(
     state: Avoidance, px: float, py: float, circle: Circle, others: list[Circle], params: ControllerParams
 ) -> bool:

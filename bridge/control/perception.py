@@ -60,17 +60,18 @@ class Perception:
     override of this one's only nearer (:meth:`giving_way_candidates`); the safety's ``min_gap``
     still holds."""
 
-    def latched(self, state: Avoidance) -> Circle | None:
+    def latched(self, state: Avoidance, x: float | None = None, y: float | None = None) -> Circle | None:
         """The circle that holds the obstacle ``state`` is latched on, or None if it is out of sight.
 
         A hard-override latch holds one body, or the bodies of its group (:meth:`group`); any other
-        latch follows its cluster as it merges and splits (:func:`find_latched`).
+        latch follows its cluster as it merges and splits (:func:`find_latched`; with the robot at
+        (``x``, ``y``) m, the part of a split cluster nearest to it).
         """
         if state.group:
             return self.group(state.key)
         if state.hard:
             return next((c for c in self.bodies if c.key == state.key), None)
-        return find_latched(state.key, self.circles + self.guards)
+        return find_latched(state.key, self.circles + self.guards, x, y)
 
     def members(self, key: str) -> list[Circle]:
         """The single bodies in sight named in ``key`` (keys joined with ``+``)."""
@@ -159,7 +160,7 @@ def perceive(
             else:
                 guards.append(body)
     bodies = circles + guards
-    return Perception(merge_overlapping(circles, params, node, arena), guards, bodies, frozenset(giving_way))
+    return Perception(merge_overlapping(circles, params, node, arena, (x, y)), guards, bodies, frozenset(giving_way))
 
 
 SWEEP_FROM = 8
@@ -178,6 +179,7 @@ def merge_overlapping(
     params: ControllerParams,
     node: tuple[float, float] | None = None,
     arena: tuple[float, float, float, float] | None = None,
+    robot: tuple[float, float] | None = None,
 ) -> list[Circle]:
     """Merge circles whose influence circles overlap into one enclosing circle each (docs/controller.md §8).
 
@@ -187,38 +189,104 @@ def merge_overlapping(
     follow a cluster whose membership changes. A cluster whose enclosing circle
     would make the robot's own ``node`` (m) unreachable (within R_r + ``unreachable_margin``
     of it) stays unmerged: the node may be reachable between its members, and a robot
-    cannot avoid its own target. So does one whose orbit would leave ``arena`` (x_min, x_max,
-    y_min, y_max, m) where no member's orbit would: round the members, the robot passes between
-    them and the edge; round the cluster it could pass neither way (docs/controller.md §13.2.1).
+    cannot avoid its own target; for a ``robot`` (its position, m) farther than ``make_way``
+    from its node it is merged in parts that leave the node reachable (:func:`_parts_clear_of`):
+    a closed ring round a slot is gone round, not pushed through (docs/controller.md §13.2.2).
+    A cluster also stays unmerged where its orbit would leave ``arena`` (x_min, x_max, y_min,
+    y_max, m) and no member's orbit would: round the members, the robot passes between them and
+    the edge; round the cluster it could pass neither way (docs/controller.md §13.2.1).
     """
     merged = []
-    for members in _clusters(circles, 2.0 * (params.robot_radius + params.delta)):
+    gap = 2.0 * (params.robot_radius + params.delta)
+    for members in _clusters(circles, gap):
         if len(members) == 1:
             merged.append(members[0])
             continue
         cluster = enclose(members)
-        reach = cluster.radius + params.robot_radius + params.unreachable_margin  # as avoidance.node_unreachable
-        covers_node = node is not None and math.hypot(node[0] - cluster.x, node[1] - cluster.y) < reach
-        if covers_node or (arena is not None and _only_cluster_off_floor(cluster, members, arena, params)):
+        if node is not None and _covers(cluster.x, cluster.y, cluster.radius, node, params):
+            if robot is not None and math.hypot(robot[0] - node[0], robot[1] - node[1]) > params.make_way:
+                merged.extend(_parts_clear_of(node, members, gap, params, arena))
+            else:
+                merged.extend(members)
+        elif arena is not None and _only_cluster_off_floor(cluster, members, arena, params):
             merged.extend(members)
         else:
             merged.append(cluster)
     return merged
 
 
+def _covers(x: float, y: float, radius: float, node: tuple[float, float], params: ControllerParams) -> bool:
+    """Whether a circle at (``x``, ``y``) of ``radius`` (m) makes ``node`` (m) unreachable: within
+    R + R_r + ``unreachable_margin`` of its centre (as :func:`~.avoidance.node_unreachable`)."""
+    return math.hypot(node[0] - x, node[1] - y) < radius + params.robot_radius + params.unreachable_margin
+
+
+def _parts_clear_of(
+    node: tuple[float, float],
+    members: list[Circle],
+    gap: float,
+    params: ControllerParams,
+    arena: tuple[float, float, float, float] | None,
+) -> list[Circle]:
+    """A cluster whose enclosing circle holds the ``node`` (m), split into parts whose enclosing
+    circles do not (docs/controller.md §13.2.2): from the member farthest from the node, a part takes
+    on the members within ``gap`` (m) of it, farthest first, while its circle leaves the node
+    reachable; the members left start the next part. A part of one member is that member; one whose
+    orbit would leave ``arena`` stays its members (:func:`_orbit_off_floor`), as the whole cluster
+    would."""
+    nx, ny = node
+    hypot = math.hypot
+    rest = sorted(members, key=lambda c: (-hypot(c.x - nx, c.y - ny), c.key))
+    parts: list[Circle] = []
+    while rest:
+        part = [rest.pop(0)]
+        cx, cy, r = part[0].x, part[0].y, part[0].radius
+        grown = True
+        while grown:
+            grown = False
+            for m in rest:
+                if not any(hypot(m.x - p.x, m.y - p.y) - m.radius - p.radius < gap for p in part):
+                    continue
+                dist = hypot(m.x - cx, m.y - cy)
+                if dist + m.radius <= r:
+                    gx, gy, gr = cx, cy, r
+                else:  # the enclosing circle grown to hold m, as enclose grows it
+                    gr = (dist + r + m.radius) / 2.0
+                    gx, gy = cx + (m.x - cx) / dist * (gr - r), cy + (m.y - cy) / dist * (gr - r)
+                if _covers(gx, gy, gr, node, params):
+                    continue
+                part.append(m)
+                rest.remove(m)
+                cx, cy, r = gx, gy, gr
+                grown = True
+                break
+        if len(part) == 1:
+            parts.append(part[0])
+            continue
+        key = "+".join(sorted(member_key for c in part for member_key in c.key.split("+")))
+        way = any(c.right_of_way for c in part)
+        circle = Circle(key, cx, cy, r, priority=min(c.priority for c in part), right_of_way=way)
+        if arena is not None and _orbit_off_floor(circle, arena, params):
+            parts.extend(part)
+        else:
+            parts.append(circle)
+    return parts
+
+
 def _only_cluster_off_floor(
     cluster: Circle, members: list[Circle], arena: tuple[float, float, float, float], params: ControllerParams
 ) -> bool:
-    """Whether a robot orbiting ``cluster`` at R_I = R + R_r + Δ would put its body off ``arena``
-    (x_min, x_max, y_min, y_max, m) while orbiting each of its ``members`` would not."""
-    body, delta = 2.0 * params.robot_radius, params.delta  # R_I beyond R is R_r + Δ, then the robot's body
+    """Whether a robot orbiting ``cluster`` would put its body off ``arena`` while orbiting each of
+    its ``members`` would not (:func:`_orbit_off_floor`)."""
+    return _orbit_off_floor(cluster, arena, params) and not any(_orbit_off_floor(m, arena, params) for m in members)
+
+
+def _orbit_off_floor(circle: Circle, arena: tuple[float, float, float, float], params: ControllerParams) -> bool:
+    """Whether a robot orbiting ``circle`` at R_I = R + R_r + Δ would put its body off ``arena``
+    (x_min, x_max, y_min, y_max, m)."""
+    reach = circle.radius + 2.0 * params.robot_radius + params.delta  # R_I beyond R is R_r + Δ, then the body
     x_min, x_max, y_min, y_max = arena
-
-    def off(c: Circle) -> bool:
-        reach = c.radius + body + delta
-        return c.x - reach < x_min or c.x + reach > x_max or c.y - reach < y_min or c.y + reach > y_max
-
-    return off(cluster) and not any(off(m) for m in members)
+    return circle.x - reach < x_min or circle.x + reach > x_max or circle.y - reach < y_min or circle.y + reach > y_max
 
 
 def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
@@ -270,10 +338,20 @@ def _clusters(circles: list[Circle], gap: float) -> list[list[Circle]]:
     return list(clusters.values())
 
 
-def find_latched(key: str, circles: list[Circle]) -> Circle | None:
-    """The first of ``circles`` that holds any member of the latched ``key`` (clusters merge and split)."""
+def find_latched(key: str, circles: list[Circle], x: float | None = None, y: float | None = None) -> Circle | None:
+    """The circle of ``circles`` that holds any member of the latched ``key`` (clusters merge and
+    split): the first, or with the robot's position (``x``, ``y``) (m), the one whose surface is
+    nearest to it: a cluster split in parts is followed by the part next to the robot, not by one
+    across the cluster, whose orbit (R_c is never set below the robot's distance) would lead the
+    robot far round (docs/controller.md §13.2.2)."""
     members = set(key.split("+"))
+    found = None
+    nearest = math.inf
     for circle in circles:
         if members & set(circle.key.split("+")):
-            return circle
-    return None
+            if x is None or y is None:
+                return circle
+            gap = math.hypot(circle.x - x, circle.y - y) - circle.radius
+            if gap < nearest:
+                found, nearest = circle, gap
+    return found

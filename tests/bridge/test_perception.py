@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from bridge.control.avoidance import Avoidance, Circle
+from bridge.control.avoidance import CLOCKWISE, COUNTER_CLOCKWISE, Avoidance, Circle, cluster_sense
 from bridge.control.params import ControllerParams
 from bridge.control.perception import PerceivedRobot, find_latched, merge_overlapping, perceive
 
@@ -73,6 +73,58 @@ def test_a_cluster_whose_orbit_leaves_the_floor_where_its_members_orbits_do_not_
     assert keys(merge_overlapping(arm, P, arena=(0.0, 3.0, 0.0, 3.0))) == ["a+b+c"]
     assert keys(merge_overlapping(arm, P, arena=(0.2, 3.0, 0.0, 3.0))) == ["a", "b", "c"]
     assert keys(merge_overlapping(arm, P, arena=(0.45, 3.0, 0.0, 3.0))) == ["a+b+c"]
+
+
+def ring_with_a_slot() -> tuple[list[Circle], tuple[float, float]]:
+    """Eight robots on a ring of radius 0.37 m, 40° apart (0.12 m between bodies: no robot passes),
+    and the ninth slot, at angle 0, the node."""
+    ring = [
+        Circle(f"robot {k}", 0.37 * math.cos(math.radians(40 * k)), 0.37 * math.sin(math.radians(40 * k)), 0.065)
+        for k in range(1, 9)
+    ]
+    return ring, (0.37, 0.0)
+
+
+def unreachable(circle: Circle, node: tuple[float, float]) -> bool:
+    return math.dist((circle.x, circle.y), node) < circle.radius + P.robot_radius + P.unreachable_margin
+
+
+def test_a_ring_round_the_node_of_a_robot_outside_it_is_merged_in_parts_that_leave_the_node_reachable():
+    """The ring's enclosing circle holds the node: unmerged, a robot on the far side (0.8 m from the
+    node) went between two members 0.12 m apart and wedged there (generated node_windows seed 24).
+    In parts: the far side merged, from the members farthest from the node (4 and 5), then what is
+    left; no part makes the node unreachable."""
+    ring, node = ring_with_a_slot()
+    far_side = (-0.55, 0.0)
+    parts = merge_overlapping(ring, P, node=node, robot=far_side)
+    assert keys(parts) == ["robot 3+robot 4+robot 5+robot 6+robot 7", "robot 1+robot 2", "robot 8"]
+    assert not any(unreachable(c, node) for c in parts)
+    near_node = (0.55, 0.05)  # within make_way of its node: among its neighbours, as before
+    assert keys(merge_overlapping(ring, P, node=node, robot=near_node)) == keys(ring)
+    assert keys(merge_overlapping(ring, P, node=node)) == keys(ring)
+
+
+def test_a_split_cluster_is_followed_by_the_part_nearest_the_robot():
+    parts = [Circle("a+b", 0.0, 0.0, 0.2), Circle("c", 1.0, 0.0, 0.065), Circle("d+e", 2.0, 0.0, 0.2)]
+    assert find_latched("a+c+e", parts) == parts[0]  # without a position: the first
+    assert find_latched("a+c+e", parts, 2.5, 0.0) == parts[2]
+    assert find_latched("a+c+e", parts, 1.1, 0.3) == parts[1]
+
+
+def test_a_cluster_is_passed_on_the_side_its_members_reach_less_far():
+    """A column at x = 0.5 from y = -0.2 to y = 1.0 between the robot at the origin and its node at
+    (1, 0): round its lower end (the robot's right, counter-clockwise) is the short way; the paper's
+    rule, by the side of the enclosing circle's axis, would pick by the column's centre."""
+    column = [Circle(f"m{k}", 0.5, -0.2 + 0.2 * k, 0.065) for k in range(7)]
+    assert cluster_sense(0.0, 0.0, 1.0, 0.0, column, P) == COUNTER_CLOCKWISE
+    mirrored = [c._replace(y=-c.y) for c in column]
+    assert cluster_sense(0.0, 0.0, 1.0, 0.0, mirrored, P) == CLOCKWISE
+    symmetric = [Circle(f"m{k}", 0.5, -0.6 + 0.2 * k, 0.065) for k in range(7)]
+    assert cluster_sense(0.0, 0.0, 1.0, 0.0, symmetric, P) is None  # a tie: the paper's rule
+    shorter = [Circle(f"m{k}", 0.5, -0.6 + 0.2 * k, 0.065) for k in range(8)]  # longer by 0.2 m < 0.21 m
+    assert cluster_sense(0.0, 0.0, 1.0, 0.0, shorter, P) is None
+    behind = [c._replace(x=-0.5) for c in column]
+    assert cluster_sense(0.0, 0.0, 1.0, 0.0, behind, P) is None  # nothing between the robot and its node
 
 
 def test_circles_just_far_enough_apart_stay_single():
