@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 import sim
+from hil.labs import small_marker_camera
 from khepera import VirtualClock
 from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera
@@ -110,27 +111,7 @@ def step_time(width: int, height: int, refinement: str, repeats: int = 40) -> fl
 
 def small_marker_misses(poses: int) -> dict[int, int]:
     """Pixels per cell → frames (of ``poses``) in which one 0.1 m marker at a random pose is missed."""
-    from bridge.config.parse import parse_config
-    from bridge.mock import synthetic_camera
-    from bridge.poses import marker_table
-
-    config = parse_config(
-        {
-            "arena": {"x_min": 0.0, "x_max": 3.5, "y_min": 0.0, "y_max": 2.1},
-            "robots": [{"id": "4", "marker": 4}],
-            "formation": {"nodes": [{"distance": 0.0, "angle": 0.0}]},
-            "trajectory": {"type": "line", "start": [1.0, 1.0], "heading": 0.0, "speed": 0.0},
-            "pose_source": "camera",
-            "camera": {"marker_size": 0.1, "rate": 15, "synthetic": {"width": 960, "height": 720}},
-            "simulation": {"initial_poses": {"4": [1.0, 1.0, 0.0]}},
-        },
-        "bench",
-        require_simulation=True,
-    )
-    world = sim.World(VirtualClock())
-    world.add_robot("4", 1.0, 1.0, 0.0)
-    synthetic = synthetic_camera(config, world)
-    specs = marker_table(config)
+    world, synthetic, specs = small_marker_camera(1.0, 1.0, 0.0)
     size = expected_marker_pixels(synthetic.camera, specs)
     detectors = {
         cells: MarkerDetector(allowed_ids=specs, marker_pixels=size, pixels_per_cell=cells)

@@ -10,9 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import sim
-from bridge.config.parse import parse_config
-from bridge.mock import synthetic_camera
-from bridge.poses import marker_table
+from hil.labs import small_marker_camera
 from khepera import VirtualClock
 from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera
@@ -129,23 +127,7 @@ def test_a_small_marker_is_read_at_a_pose_where_four_pixels_a_cell_misread_a_bit
     cell. Unwarped at OpenCV's default 4 px a cell, its ignored cell margin truncates to 0 px: at
     this pose one black cell read white, in every frame while the robot stood there, so a robot
     stopped there was never seen again (generated moving_obstacles seed 91). Read at 8 px a cell."""
-    config = parse_config(
-        {
-            "arena": {"x_min": 0.0, "x_max": 3.5, "y_min": 0.0, "y_max": 2.1},
-            "robots": [{"id": "4", "marker": 4}],
-            "formation": {"nodes": [{"distance": 0.0, "angle": 0.0}]},
-            "trajectory": {"type": "line", "start": [1.0, 1.0], "heading": 0.0, "speed": 0.0},
-            "pose_source": "camera",
-            "camera": {"marker_size": 0.1, "rate": 15, "synthetic": {"width": 960, "height": 720}},
-            "simulation": {"initial_poses": {"4": [1.1589, 1.4877, 3.0304]}},
-        },
-        "test",
-        require_simulation=True,
-    )
-    world = sim.World(VirtualClock())
-    world.add_robot("4", 1.1589, 1.4877, 3.0304)
-    camera = synthetic_camera(config, world)
-    specs = marker_table(config)
+    _world, camera, specs = small_marker_camera(1.1589, 1.4877, 3.0304)
     detector = MarkerDetector(allowed_ids=specs, marker_pixels=expected_marker_pixels(camera.camera, specs))
     frame, _ = camera.render()
     assert [d.marker_id for d in detector.detect(frame)] == [4]
