@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 import sim
-from hil.labs import small_marker_camera
+from hil.small_camera import small_marker_camera
 from khepera import VirtualClock
 from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera

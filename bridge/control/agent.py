@@ -366,8 +366,14 @@ class RobotAgent:
             return state if self._near_group(x, y, state.key, perception) else None
         if circle.key != state.key:
             relatch(state, circle, x, y, node.x, node.y, self.params)
-            if not state.hard and "+" in circle.key and not node_unreachable(circle, node.x, node.y, self.params):
-                # the cluster changed: round the other side if it has become shorter by a passage's width
+            if (
+                not state.hard
+                and not state.reversed
+                and "+" in circle.key
+                and not node_unreachable(circle, node.x, node.y, self.params)
+            ):
+                # the cluster changed: round the other side if it has become shorter by a passage's
+                # width (not after turning round at the arena's edge or a blocked passage: that sense stays)
                 sense = cluster_sense(x, y, node.x, node.y, perception.members(circle.key), self.params)
                 if sense is not None:
                     state.sense = sense

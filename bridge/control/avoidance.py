@@ -191,7 +191,7 @@ def cluster_sense(
 
     The paper's rule looks at one circle's centre; a cluster's enclosing circle can stand far from
     where its members are: a robot level with the middle of a column whose enclosing circle sat by
-    its lower end went round the upper end, a 10 s detour (docs/controller.md §13.2.2)."""
+    its lower end went round the upper end, 11 s without coming nearer (docs/controller.md §13.2.2)."""
     ux, uy = tx - px, ty - py
     length = math.hypot(ux, uy)
     if length < 1e-9:
@@ -422,17 +422,32 @@ def widest_opening(px: float, py: float, members: list[Circle]) -> float | None:
 
 
 def enclose(members: list[Circle]) -> Circle:
-    """The circle enclosing ``members`` (grown from the largest), keyed by their sorted keys joined
-    with ``+``, ranked by the best (smallest) rank among them."""
+    """The circle enclosing ``members`` (grown from the largest, :func:`grow`), keyed by their
+    sorted keys joined with ``+``, ranked by the best (smallest) rank among them."""
     ordered = sorted(members, key=lambda c: (-c.radius, c.priority, c.key))
     cx, cy, r = ordered[0].x, ordered[0].y, ordered[0].radius
     for m in ordered[1:]:
-        dist = math.hypot(m.x - cx, m.y - cy)
-        if dist + m.radius <= r:
-            continue
-        new_r = (dist + r + m.radius) / 2.0
-        shift = new_r - r
-        cx, cy, r = cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+        cx, cy, r = grow(cx, cy, r, m)
+    return cluster_circle(members, cx, cy, r)
+
+
+def grow(cx: float, cy: float, r: float, m: Circle) -> tuple[float, float, float]:
+    """Centre (m) and radius (m) of a circle enclosing both the circle at (``cx``, ``cy``) of radius
+    ``r`` and ``m``: either one if it holds the other, else the smallest holding both."""
+    dist = math.hypot(m.x - cx, m.y - cy)
+    if dist + m.radius <= r:
+        return cx, cy, r
+    if dist + r <= m.radius:  # m holds the circle (its centre may be the same: dist 0)
+        return m.x, m.y, m.radius
+    new_r = (dist + r + m.radius) / 2.0
+    shift = new_r - r
+    return cx + (m.x - cx) / dist * shift, cy + (m.y - cy) / dist * shift, new_r
+
+
+def cluster_circle(members: list[Circle], cx: float, cy: float, r: float) -> Circle:
+    """The circle at (``cx``, ``cy``) of radius ``r`` (m) that encloses ``members``, keyed by their
+    sorted keys joined with ``+``, ranked by the best (smallest) rank among them, giving way if
+    any of them does."""
     key = "+".join(sorted(member_key for c in members for member_key in c.key.split("+")))
     way = any(c.right_of_way for c in members)
     return Circle(key, cx, cy, r, priority=min(c.priority for c in members), right_of_way=way)

@@ -22,11 +22,14 @@ unmerged) except the one already latched.
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .avoidance import Avoidance, Circle, enclose
+import numpy as np
+
+from .avoidance import Avoidance, Circle, cluster_circle, enclose, grow
 from .params import ControllerParams
 
 
@@ -230,42 +233,55 @@ def _parts_clear_of(
 ) -> list[Circle]:
     """A cluster whose enclosing circle holds the ``node`` (m), split into parts whose enclosing
     circles do not (docs/controller.md §13.2.2): from the member farthest from the node, a part takes
-    on the members within ``gap`` (m) of it, farthest first, while its circle leaves the node
+    on the members within ``gap`` (m) of its members, farthest first, while its circle leaves the node
     reachable; the members left start the next part. A part of one member is that member; one whose
-    orbit would leave ``arena`` stays its members (:func:`_orbit_off_floor`), as the whole cluster
-    would."""
+    orbit would leave ``arena`` stays its members (:func:`_orbit_off_floor`): stricter than for a
+    whole cluster (:func:`_only_cluster_off_floor`), a part near the edge falls back to what the
+    robot did before parts, round the single members.
+
+    Cost: the members' contacts in one numpy pass (k² pairs for a cluster of k), then each part
+    grows over a heap of its members' neighbours, each tried once a part; it runs only for a robot
+    farther than ``make_way`` from a node its cluster holds."""
     nx, ny = node
-    hypot = math.hypot
-    rest = sorted(members, key=lambda c: (-hypot(c.x - nx, c.y - ny), c.key))
+    count = len(members)
+    order = sorted(range(count), key=lambda i: (-math.hypot(members[i].x - nx, members[i].y - ny), members[i].key))
+    rank = [0] * count
+    for position, i in enumerate(order):
+        rank[i] = position
+    xs = np.array([c.x for c in members])
+    ys = np.array([c.y for c in members])
+    rs = np.array([c.radius for c in members])
+    touching = np.hypot(xs[:, None] - xs[None, :], ys[:, None] - ys[None, :]) - rs[:, None] - rs[None, :] < gap
+    neighbours = [np.flatnonzero(row).tolist() for row in touching]
+    taken = [False] * count
     parts: list[Circle] = []
-    while rest:
-        part = [rest.pop(0)]
+    for seed in order:
+        if taken[seed]:
+            continue
+        taken[seed] = True
+        part = [members[seed]]
         cx, cy, r = part[0].x, part[0].y, part[0].radius
-        grown = True
-        while grown:
-            grown = False
-            for m in rest:
-                if not any(hypot(m.x - p.x, m.y - p.y) - m.radius - p.radius < gap for p in part):
-                    continue
-                dist = hypot(m.x - cx, m.y - cy)
-                if dist + m.radius <= r:
-                    gx, gy, gr = cx, cy, r
-                else:  # the enclosing circle grown to hold m, as enclose grows it
-                    gr = (dist + r + m.radius) / 2.0
-                    gx, gy = cx + (m.x - cx) / dist * (gr - r), cy + (m.y - cy) / dist * (gr - r)
-                if _covers(gx, gy, gr, node, params):
-                    continue
-                part.append(m)
-                rest.remove(m)
-                cx, cy, r = gx, gy, gr
-                grown = True
-                break
+        tried = {seed}
+        frontier = [(rank[j], j) for j in neighbours[seed] if not taken[j]]
+        heapq.heapify(frontier)
+        while frontier:  # the farthest from the node first, each tried once for this part
+            _, j = heapq.heappop(frontier)
+            if taken[j] or j in tried:
+                continue
+            tried.add(j)
+            gx, gy, gr = grow(cx, cy, r, members[j])
+            if _covers(gx, gy, gr, node, params):
+                continue
+            taken[j] = True
+            part.append(members[j])
+            cx, cy, r = gx, gy, gr
+            for k in neighbours[j]:
+                if not taken[k] and k not in tried:
+                    heapq.heappush(frontier, (rank[k], k))
         if len(part) == 1:
             parts.append(part[0])
             continue
-        key = "+".join(sorted(member_key for c in part for member_key in c.key.split("+")))
-        way = any(c.right_of_way for c in part)
-        circle = Circle(key, cx, cy, r, priority=min(c.priority for c in part), right_of_way=way)
+        circle = cluster_circle(part, cx, cy, r)
         if arena is not None and _orbit_off_floor(circle, arena, params):
             parts.extend(part)
         else:

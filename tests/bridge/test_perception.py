@@ -104,6 +104,15 @@ def test_a_ring_round_the_node_of_a_robot_outside_it_is_merged_in_parts_that_lea
     assert keys(merge_overlapping(ring, P, node=node)) == keys(ring)
 
 
+def test_a_part_grows_over_a_wider_body_on_the_same_centre():
+    """A robot out of control (a wider circle) on the centre of the member a part starts from: the
+    part's circle widens to it (it grew by dividing by the distance between the centres)."""
+    start, wide, near = Circle("a", 0.0, 0.0, 0.065), Circle("b", 0.0, 0.0, 0.145), Circle("c", 0.3, 0.0, 0.065)
+    parts = merge_overlapping([start, wide, near], P, node=(0.45, 0.0), robot=(-1.0, 0.0))
+    assert keys(parts) == ["a+b", "c"]
+    assert (parts[0].x, parts[0].y, parts[0].radius) == (0.0, 0.0, 0.145)
+
+
 def test_a_split_cluster_is_followed_by_the_part_nearest_the_robot():
     parts = [Circle("a+b", 0.0, 0.0, 0.2), Circle("c", 1.0, 0.0, 0.065), Circle("d+e", 2.0, 0.0, 0.2)]
     assert find_latched("a+c+e", parts) == parts[0]  # without a position: the first

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import sim
-from hil.labs import small_marker_camera
+from hil.small_camera import small_marker_camera
 from khepera import VirtualClock
 from khepera.units import wrap_angle
 from sim.camera import SyntheticCamera
