@@ -349,10 +349,17 @@ class RobotAgent:
             if node_unreachable(circle, node.x, node.y, self.params):
                 state.sense = hold_sense(x, y, circle, node, self.params)
             elif not state.hard and "+" in state.key:  # a merged cluster: round its members' shorter side
-                sense = cluster_sense(x, y, node.x, node.y, perception.members(state.key), self.params)
-                if sense is not None:
-                    state.sense = sense
+                self._round_shorter_side(x, y, node, state, perception)
         return state
+
+    def _round_shorter_side(
+        self, x: float, y: float, node: TargetState, state: Avoidance, perception: Perception
+    ) -> None:
+        """Set the sense of ``state``, latched on a merged cluster, to its members' shorter side
+        toward ``node`` from (``x``, ``y``) (m) (:func:`~.avoidance.cluster_sense`), if one is."""
+        sense = cluster_sense(x, y, node.x, node.y, perception.members(state.key), self.params)
+        if sense is not None:
+            state.sense = sense
 
     def _follow_latched(
         self, x: float, y: float, node: TargetState, state: Avoidance, perception: Perception
@@ -374,9 +381,7 @@ class RobotAgent:
             ):
                 # the cluster changed: round the other side if it has become shorter by a passage's
                 # width (not after turning round at the arena's edge or a blocked passage: that sense stays)
-                sense = cluster_sense(x, y, node.x, node.y, perception.members(circle.key), self.params)
-                if sense is not None:
-                    state.sense = sense
+                self._round_shorter_side(x, y, node, state, perception)
         if node_unreachable(circle, node.x, node.y, self.params):
             return state  # held until the node comes out (docs/controller.md §13.2)
         if state.phase == "hold" and obstacle_frame(x, y, node.x, node.y, circle.x, circle.y)[0] > 0:

@@ -118,6 +118,12 @@ def obstacle_frame(px: float, py: float, tx: float, ty: float, cx: float, cy: fl
     return rx * ux + ry * uy, ux * ry - uy * rx
 
 
+def unreachable_reach(radius: float, params: ControllerParams) -> float:
+    """R_O + R_r + ``unreachable_margin`` (m) for a circle of ``radius`` R_O (m): a node nearer its
+    centre is unreachable (:func:`node_unreachable`)."""
+    return radius + params.robot_radius + params.unreachable_margin
+
+
 def node_unreachable(circle: Circle, tx: float, ty: float, params: ControllerParams) -> bool:
     """Whether the node (tx, ty) (m) lies within R_O + R_r + ``unreachable_margin`` of ``circle``'s
     centre: no robot body fits there, and no shrunken influence circle can leave it outside
@@ -125,7 +131,7 @@ def node_unreachable(circle: Circle, tx: float, ty: float, params: ControllerPar
     for next to the node, in its way, but orbited out of its way."""
     if circle.right_of_way:
         return False
-    reach = circle.radius + params.robot_radius + params.unreachable_margin
+    reach = unreachable_reach(circle.radius, params)
     return math.hypot(tx - circle.x, ty - circle.y) < reach
 
 
@@ -147,7 +153,7 @@ def exit_point(circle: Circle, node: TargetState, params: ControllerParams) -> t
     """Where (m) the node, moving on along its heading, leaves the disc of radius R_O + R_r +
     ``unreachable_margin`` around ``circle`` (the node itself when it is outside the disc); for a
     node that stands still, the point of that disc's edge nearest to it (it may stay there)."""
-    reach = circle.radius + params.robot_radius + params.unreachable_margin
+    reach = unreachable_reach(circle.radius, params)
     wx, wy = node.x - circle.x, node.y - circle.y
     if node.v <= 1e-9:
         norm = math.hypot(wx, wy)

@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .avoidance import Avoidance, Circle, cluster_circle, enclose, grow
+from .avoidance import Avoidance, Circle, cluster_circle, enclose, grow, unreachable_reach
 from .params import ControllerParams
 
 
@@ -221,7 +221,7 @@ def merge_overlapping(
 def _covers(x: float, y: float, radius: float, node: tuple[float, float], params: ControllerParams) -> bool:
     """Whether a circle at (``x``, ``y``) of ``radius`` (m) makes ``node`` (m) unreachable: within
     R + R_r + ``unreachable_margin`` of its centre (as :func:`~.avoidance.node_unreachable`)."""
-    return math.hypot(node[0] - x, node[1] - y) < radius + params.robot_radius + params.unreachable_margin
+    return math.hypot(node[0] - x, node[1] - y) < unreachable_reach(radius, params)
 
 
 def _parts_clear_of(
