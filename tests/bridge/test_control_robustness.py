@@ -38,6 +38,8 @@ from bridge.control.perception import PerceivedRobot, perceive
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
 
+pytestmark = pytest.mark.virtual_clock
+
 PARAMS = ControllerParams()
 BODY = PARAMS.robot_radius
 PERIOD = 0.02

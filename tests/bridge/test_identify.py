@@ -9,6 +9,8 @@ import yaml
 
 from bridge.cli import main
 
+pytestmark = pytest.mark.virtual_clock
+
 SCENE = {
     "control_period": 0.02,
     "duration": 10.0,

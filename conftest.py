@@ -1,0 +1,76 @@
+"""How the suite shares a small machine: the wall-clock tests in two lanes, the rest at idle priority.
+
+The real-time tests (rehearsals, links on ptys and TCP, distributed agents, recordings) run the
+product's own processes on the wall clock and must keep their periods: a bridge starved of its CPU
+for 100 ms declares a link lagging, as it should. The scenario and fault tests run on a virtual
+clock and only need CPU time. So:
+
+- the modules of :data:`WALL_CLOCK_LANES` run in two lanes (``xdist_group``; with ``--dist
+  loadgroup`` each lane is one worker's, one test at a time): never more than two of them at once,
+  as on two workers, however many workers the suite has;
+- a test marked ``virtual_clock`` runs its body (and whatever processes and threads it starts)
+  under Linux's ``SCHED_IDLE`` policy: it takes only CPU that no wall-clock test wants.
+
+The other workers then fill the cores with the virtual-clock tests without taking a rehearsal's
+period. Elsewhere (no ``SCHED_IDLE``), or with the environment variable ``TESTS_IDLE_PRIORITY=0``
+(to measure what the policy buys: ``bench/bench_suite.py``), the mark changes nothing.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+WALL_CLOCK_LANES = {
+    # lane 1: about 100 s of wall clock on a 2-core machine
+    "hil/test_rehearsal.py": 1,
+    "hil/test_link.py": 1,
+    "hil/test_frame_sources.py": 1,
+    "tests/bridge/test_bridge_cli.py": 1,
+    "tests/bridge/test_replay.py": 1,
+    "tests/bridge/test_workers.py": 1,
+    "tests/sim/test_sim_cli.py": 1,
+    "tests/sim/test_stream.py": 1,
+    "tests/sim/test_link.py": 1,
+    "tests/sim/test_world.py": 1,
+    # lane 2: about 100 s
+    "hil/test_distributed.py": 2,
+    "hil/test_recording.py": 2,
+    "hil/test_dead_link.py": 2,
+    "hil/test_platforms.py": 2,
+    "tests/khepera/test_link_guarantees.py": 2,
+    "tests/khepera/test_driver.py": 2,
+    "tests/bridge/test_record.py": 2,
+    "tests/bridge/test_live.py": 2,
+    "tests/bridge/test_distributed_keys.py": 2,
+    "tests/bridge/test_config.py": 2,
+    "tests/tracker/test_sources.py": 2,
+}
+"""Test module (relative to the checkout) → its wall-clock lane (see the module's docstring)."""
+
+_IDLE = getattr(os, "SCHED_IDLE", None) if os.environ.get("TESTS_IDLE_PRIORITY", "1") != "0" else None
+_ROOT = os.path.dirname(os.path.abspath(__file__))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Put each test of a wall-clock module in its lane."""
+    for item in items:
+        lane = WALL_CLOCK_LANES.get(os.path.relpath(item.path, _ROOT).replace(os.sep, "/"))
+        if lane is not None:
+            item.add_marker(pytest.mark.xdist_group(f"wall-clock-{lane}"))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item: pytest.Item) -> Iterator[None]:
+    """Run a ``virtual_clock`` test's body at idle CPU priority, then restore the policy it had."""
+    if _IDLE is None or item.get_closest_marker("virtual_clock") is None:
+        yield
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    os.sched_setscheduler(0, _IDLE, os.sched_param(0))
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy, param)
