@@ -33,12 +33,17 @@ log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
+_DONE = threading.Event()
+_DONE.set()
+"""The event of every pending done where it is made (:meth:`Pending.run`, :meth:`Pending.failed`):
+one for all, never cleared (an inline run makes one pending per exchange)."""
+
 
 class Pending(Generic[T]):
     """The outcome of one job on a robot's link: its value or its error, once :meth:`done`."""
 
-    def __init__(self) -> None:
-        self._done = threading.Event()
+    def __init__(self, done: threading.Event | None = None) -> None:
+        self._done = threading.Event() if done is None else done
         self._value: T | None = None
         self._error: BaseException | None = None
         self._cancelled = False
@@ -50,20 +55,18 @@ class Pending(Generic[T]):
         A link error is kept in the pending; anything else (a signal's RunInterrupted, a bug) is
         raised here, as a direct call would.
         """
-        pending: Pending[T] = cls()
+        pending: Pending[T] = cls(_DONE)
         try:
             pending._value = job()
         except KheperaError as error:
             pending._error = error
-        pending._done.set()
         return pending
 
     @classmethod
     def failed(cls, error: BaseException) -> Pending[T]:
         """A pending that is done already, with ``error``."""
-        pending: Pending[T] = cls()
+        pending: Pending[T] = cls(_DONE)
         pending._error = error
-        pending._done.set()
         return pending
 
     def _execute(self, job: Callable[[], T], where: str) -> None:

@@ -167,7 +167,7 @@ def _prefix(ids: np.ndarray, dists: np.ndarray, k: int) -> list[tuple[int, float
     """The first ``k`` or more of the (id, distance m) pairs in (distance, id) order (``k`` at most
     the number of finite distances: taken nodes are at inf); all those at the k-th distance are in."""
     if k < len(dists):
-        kth = dists[np.argpartition(dists, k - 1)[k - 1]]
+        kth = dists[dists.argpartition(k - 1)[k - 1]]
         chosen = np.flatnonzero(dists <= kth)
     else:
         chosen = np.arange(len(dists))

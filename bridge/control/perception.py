@@ -106,7 +106,13 @@ class Perception:
     def circle(self, key: str) -> Circle:
         """The perceived circle named ``key``: the single body of that name before a merged cluster,
         then a hard-override group (:meth:`group`)."""
-        found = {c.key: c for c in self.circles + self.guards + self.bodies}.get(key) or self.group(key)
+        for circle in self.bodies:
+            if circle.key == key:
+                return circle
+        for circle in self.circles:
+            if circle.key == key:
+                return circle
+        found = self.group(key)
         if found is None:
             raise KeyError(key)
         return found
