@@ -12,8 +12,9 @@ clock and only need CPU time. So:
   under Linux's ``SCHED_IDLE`` policy: it takes only CPU that no wall-clock test wants.
 
 The other workers then fill the cores with the virtual-clock tests without taking a rehearsal's
-period. Elsewhere (no ``SCHED_IDLE``), or with the environment variable ``TESTS_IDLE_PRIORITY=0``
-(to measure what the policy buys: ``bench/bench_suite.py``), the mark changes nothing.
+period: ``-n auto`` is four workers. Elsewhere (no ``SCHED_IDLE``), or with the environment
+variable ``TESTS_IDLE_PRIORITY=0`` (to measure what the policy buys: ``bench/bench_suite.py``), the
+mark changes nothing and ``-n auto`` is two workers, the lanes alone.
 """
 
 from __future__ import annotations
@@ -52,6 +53,12 @@ WALL_CLOCK_LANES = {
 
 _IDLE = getattr(os, "SCHED_IDLE", None) if os.environ.get("TESTS_IDLE_PRIORITY", "1") != "0" else None
 _ROOT = os.path.dirname(os.path.abspath(__file__))
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto`` (the default): four workers where the virtual-clock tests can yield the CPU
+    (``SCHED_IDLE``), else two, as many as the lanes (four at one priority starve the lanes)."""
+    return 4 if _IDLE is not None else 2
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
