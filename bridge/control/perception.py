@@ -370,7 +370,8 @@ def find_latched(key: str, circles: list[Circle], x: float | None = None, y: flo
     found = None
     nearest = math.inf
     for circle in circles:
-        if members & set(circle.key.split("+")):
+        held = circle.key  # a single body's key, or a cluster's members joined by "+"
+        if (held in members) if "+" not in held else not members.isdisjoint(held.split("+")):
             if x is None or y is None:
                 return circle
             gap = math.hypot(circle.x - x, circle.y - y) - circle.radius
