@@ -123,7 +123,9 @@ def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoin
             agents.start("3")
             seen["restarted"] = t
 
-    summary, _ = run(tmp_path, 16.0, crash_and_restart)
+    # an agent counts as gone after 1 s without a state, not the default 0.5 s: the restarted agent's
+    # start (a Python process, Zenoh) starved another agent for 528 ms on the 2-core CI machine once
+    summary, _ = run(tmp_path, 16.0, crash_and_restart, agent_timeout=1.0)
     events = [(e["robot"], e["event"]) for e in summary["events"]]
     assert any(rid == "3" and what.startswith("agent out") for rid, what in events), events
     assert ("3", "agent back; rejoining with priority 4") in events, events
