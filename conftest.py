@@ -8,6 +8,8 @@ clock and only need CPU time. So:
 - the modules of :data:`WALL_CLOCK_LANES` run in two lanes (``xdist_group``; with ``--dist
   loadgroup`` each lane is one worker's, one test at a time): never more than two of them at once,
   as on two workers, however many workers the suite has;
+- the modules of :data:`WALL_CLOCK_ALONE` measure the periods themselves: each of their tests waits
+  for the other lane's test to end and holds the other lane until it ends (a file lock);
 - a test marked ``virtual_clock`` runs its body (and whatever processes and threads it starts)
   under Linux's ``SCHED_IDLE`` policy: it takes only CPU that no wall-clock test wants.
 
@@ -20,9 +22,16 @@ mark changes nothing and ``-n auto`` is two workers, the lanes alone.
 from __future__ import annotations
 
 import os
+import tempfile
+import uuid
 from collections.abc import Iterator
 
 import pytest
+
+try:
+    import fcntl
+except ImportError:  # not POSIX
+    fcntl = None  # type: ignore[assignment]
 
 WALL_CLOCK_LANES = {
     # lane 1: about 100 s of wall clock on a 2-core machine
@@ -50,9 +59,31 @@ WALL_CLOCK_LANES = {
     "tests/tracker/test_sources.py": 2,
 }
 """Test module (relative to the checkout) → its wall-clock lane (see the module's docstring)."""
+WALL_CLOCK_ALONE = {"hil/test_dead_link.py"}
+"""Wall-clock modules whose tests run with the other lane idle: they assert the other robots'
+periods within one period, and a camera rehearsal beside them on two cores stretched one to 150 ms."""
 
 _IDLE = getattr(os, "SCHED_IDLE", None) if os.environ.get("TESTS_IDLE_PRIORITY", "1") != "0" else None
 _ROOT = os.path.dirname(os.path.abspath(__file__))
+
+
+def _lanes_lock(config: pytest.Config) -> str:
+    """The lanes' shared lock file of this run (one per run, named by pytest-xdist's run id): every
+    wall-clock test holds it shared, a :data:`WALL_CLOCK_ALONE` test alone."""
+    workerinput = getattr(config, "workerinput", None)
+    run = workerinput["testrunuid"] if workerinput else getattr(config.option, "testrunuid", None)
+    return os.path.join(tempfile.gettempdir(), f"pytest-wall-clock-{run or os.getpid()}.lock")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The main process names the run (pytest-xdist hands the id to its workers), so that it finds
+    the lock file its workers share."""
+    if not hasattr(config, "workerinput") and getattr(config.option, "testrunuid", "") is None:
+        config.option.testrunuid = uuid.uuid4().hex
+
+
+def _module(item: pytest.Item) -> str:
+    return os.path.relpath(item.path, _ROOT).replace(os.sep, "/")
 
 
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
@@ -64,9 +95,32 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Put each test of a wall-clock module in its lane."""
     for item in items:
-        lane = WALL_CLOCK_LANES.get(os.path.relpath(item.path, _ROOT).replace(os.sep, "/"))
+        lane = WALL_CLOCK_LANES.get(_module(item))
         if lane is not None:
             item.add_marker(pytest.mark.xdist_group(f"wall-clock-{lane}"))
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """The main process, once every worker has ended: the lanes' lock file goes."""
+    lock = _lanes_lock(config)
+    if not hasattr(config, "workerinput") and os.path.exists(lock):
+        os.remove(lock)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item) -> Iterator[None]:
+    """Hold the lanes' lock around a wall-clock test (set-up, call and teardown): shared, or alone
+    for a :data:`WALL_CLOCK_ALONE` one. Without ``fcntl`` (not POSIX) the tests run unlocked."""
+    module = _module(item)
+    if module not in WALL_CLOCK_LANES or fcntl is None:
+        yield
+        return
+    with open(_lanes_lock(item.config), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX if module in WALL_CLOCK_ALONE else fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 @pytest.hookimpl(hookwrapper=True)

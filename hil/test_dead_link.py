@@ -12,6 +12,7 @@ measures the same at 20 ms for README.
 from __future__ import annotations
 
 import csv
+import gc
 import itertools
 import os
 import signal
@@ -54,9 +55,13 @@ def test_one_dead_link_of_three_stretches_no_other_robots_period_beyond_one_peri
             log = RunLog(tmp_path / "run.csv")
             dies = threading.Timer(1.0, fail)
             dies.start()
+            # the runtime runs in the pytest worker: a full collection of the worker's heap (every
+            # collected test: 46 ms on a quiet machine) is not a pause of the bridge's
+            gc.freeze()
             try:
                 summary = Runtime(config, platform, log).run(3.0)
             finally:
+                gc.unfreeze()
                 dies.cancel()
                 log.close()
             deadman = {rid: platform.driver(rid).deadman_stops for rid in ("1", "3")}
