@@ -10,13 +10,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import pytest
-
 from bridge.config import parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
-
-pytestmark = pytest.mark.virtual_clock
 
 BODY = 0.065
 """m, the robots' body radius (the default ``controller.robot_radius``)."""

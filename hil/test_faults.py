@@ -19,8 +19,6 @@ from hil.faults import (
     time_to_stop,
 )
 
-pytestmark = pytest.mark.virtual_clock
-
 BY_NAME = {f.name.split(" (")[0]: f for f in FAULTS}
 OTHERS = ("2", "3")
 

@@ -26,8 +26,6 @@ from bridge.runlog import RunLog
 from bridge.scenarios import FOLDER
 from hil import scenes
 
-pytestmark = pytest.mark.virtual_clock
-
 SCENARIOS = FOLDER
 TOLERANCE = 0.02
 

@@ -23,6 +23,7 @@ unmerged) except the one already latched.
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -106,10 +107,7 @@ class Perception:
     def circle(self, key: str) -> Circle:
         """The perceived circle named ``key``: the single body of that name before a merged cluster,
         then a hard-override group (:meth:`group`)."""
-        for circle in self.bodies:
-            if circle.key == key:
-                return circle
-        for circle in self.circles:
+        for circle in itertools.chain(self.bodies, self.circles):
             if circle.key == key:
                 return circle
         found = self.group(key)

@@ -38,8 +38,6 @@ from bridge.control.perception import PerceivedRobot, perceive
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
 
-pytestmark = pytest.mark.virtual_clock
-
 PARAMS = ControllerParams()
 BODY = PARAMS.robot_radius
 PERIOD = 0.02

@@ -9,8 +9,6 @@ import yaml
 
 from bridge.cli import main
 
-pytestmark = pytest.mark.virtual_clock
-
 SCENE = {
     "control_period": 0.02,
     "duration": 10.0,

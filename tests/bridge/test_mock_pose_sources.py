@@ -13,8 +13,6 @@ from bridge.config import ConfigError, parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
 
-pytestmark = pytest.mark.virtual_clock
-
 
 def scene(pose_source: str, **wheels: float) -> dict:
     """Two robots driving a line formation for 12 s."""

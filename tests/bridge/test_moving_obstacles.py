@@ -14,8 +14,6 @@ from bridge.mock import MockPlatform, run_mock
 from bridge.runlog import RunLog
 from hil.labs import CROSSING, DOWN, UP, crossing
 
-pytestmark = pytest.mark.virtual_clock
-
 
 def run(data: dict, camera: bool = False, log=None) -> dict:
     run_log = RunLog(log)

@@ -20,8 +20,6 @@ from bridge.runlog import RunLog
 from bridge.runtime import scale_speeds
 from bridge.scenarios import scenario_path
 
-pytestmark = pytest.mark.virtual_clock
-
 
 @pytest.fixture(scope="module")
 def blocked_run(tmp_path_factory):

@@ -16,8 +16,6 @@ from bridge import plot
 from bridge.cli import main
 from bridge.scenarios import scenario_path
 
-pytestmark = pytest.mark.virtual_clock
-
 FIG7 = scenario_path("fig7_obstacles")
 
 

@@ -20,8 +20,6 @@ from tracker.cli import main
 from tracker.errors import CalibrationError
 from tracker.markers import MarkerSpec, render_sheet, sheet_layout
 
-pytestmark = pytest.mark.virtual_clock
-
 K = np.array([[900.0, 0, 639.5], [0, 900.0, 479.5], [0, 0, 1]])
 D = np.array([-0.22, 0.06, 0.0, 0.0, 0.0])
 INTRINSICS = Intrinsics(K, D, 1280, 960)

@@ -6,12 +6,9 @@ import json
 import math
 import re
 
-import pytest
 import yaml
 
 from tracker.cli import main
-
-pytestmark = pytest.mark.virtual_clock
 
 
 def test_a_rehearsal_calibrates_and_every_step_reads_its_error_against_truth(tmp_path, capsys):
