@@ -10,8 +10,9 @@ clock and only need CPU time. So:
   as on two workers, however many workers the suite has;
 - the modules of :data:`WALL_CLOCK_ALONE` measure the periods themselves: each of their tests waits
   for the other lane's test to end and holds the other lane until it ends (a file lock);
-- a test marked ``virtual_clock`` runs its body (and whatever processes and threads it starts)
-  under Linux's ``SCHED_IDLE`` policy: it takes only CPU that no wall-clock test wants.
+- the tests of :data:`VIRTUAL_CLOCK` (marked ``virtual_clock`` here, or by hand elsewhere) run
+  their bodies (and whatever processes and threads they start) under Linux's ``SCHED_IDLE``
+  policy: they take only CPU that no wall-clock test wants.
 
 The other workers then fill the cores with the virtual-clock tests without taking a rehearsal's
 period: ``-n auto`` is four workers. Elsewhere (no ``SCHED_IDLE``), or with the environment
@@ -59,6 +60,21 @@ WALL_CLOCK_LANES = {
     "tests/tracker/test_sources.py": 2,
 }
 """Test module (relative to the checkout) → its wall-clock lane (see the module's docstring)."""
+VIRTUAL_CLOCK = {
+    "hil/test_scenarios.py",
+    "hil/test_failure_classes.py",
+    "hil/test_faults.py",
+    "tests/bridge/test_moving_obstacles.py",
+    "tests/bridge/test_mock_pose_sources.py",
+    "tests/bridge/test_control_robustness.py",
+    "tests/bridge/test_identify.py",
+    "tests/bridge/test_plot.py",
+    "tests/bridge/test_plot_recording.py",
+    "tests/tracker/test_calibration.py",
+    "tests/tracker/test_rehearsal.py",
+}
+"""Test modules on a virtual clock only, with the most CPU (hypothesis modules are not here: their
+deadlines are wall clock)."""
 WALL_CLOCK_ALONE = {"hil/test_dead_link.py"}
 """Wall-clock modules whose tests run with the other lane idle: they assert the other robots'
 periods within one period, and a camera rehearsal beside them on two cores stretched one to 150 ms."""
@@ -93,11 +109,14 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Put each test of a wall-clock module in its lane."""
+    """Put each test of a wall-clock module in its lane, and mark each of a virtual-clock module."""
     for item in items:
-        lane = WALL_CLOCK_LANES.get(_module(item))
+        module = _module(item)
+        lane = WALL_CLOCK_LANES.get(module)
         if lane is not None:
             item.add_marker(pytest.mark.xdist_group(f"wall-clock-{lane}"))
+        elif module in VIRTUAL_CLOCK:
+            item.add_marker(pytest.mark.virtual_clock)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
