@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import logging
+import math
 import multiprocessing
 import os
 import platform
@@ -103,13 +104,21 @@ def table(tallies: dict[str, ClassTally]) -> list[str]:
             total.wall += tally.wall
             for kind, n in tally.kinds.items():
                 total.kinds[kind] = total.kinds.get(kind, 0) + n
-        rate = f"{100 * tally.passed / tally.run:.0f} %" if tally.run else "-"
+        rate = pass_rate(tally.passed, tally.run)
         k = tally.kinds
         lines.append(
             f"| {name} | {tally.run} | {tally.rejected} | {k.get('collision', 0)} | {k.get('stuck', 0)} | "
             f"{k.get('not on node', 0)} | {k.get('summary', 0)} | {rate} | {tally.wall:.0f} s |"
         )
     return lines
+
+
+def pass_rate(passed: int, run: int) -> str:
+    """The share of scenes passed, in %, to 0.1 and rounded down: "100 %" only when none failed
+    (997 of 1000 is "99.7 %", not "100 %")."""
+    if not run:
+        return "-"
+    return f"{math.floor(1000 * passed / run) / 10:g} %"
 
 
 def machine() -> str:

@@ -477,6 +477,13 @@ def test_the_sweep_shares_scenes_between_classes_counts_rejections_and_writes_re
     assert yaml.safe_load(text.split("```yaml\n")[1].split("```")[0]) == failing.spec  # the scene itself
     tally = bench.ClassTally(run=4, rejected=1, kinds={"stuck": 2, "collision": 1}, passed=2, wall=12.0)
     assert bench.table({"over_obstacles": tally})[2] == "| over_obstacles | 4 | 1 | 1 | 2 | 0 | 0 | 50 % | 12 s |"
+    # rounded down: a sweep with a failure never reads "100 %"
+    assert [bench.pass_rate(*counts) for counts in ((997, 1000), (1000, 1000), (2, 3), (0, 0))] == [
+        "99.7 %",
+        "100 %",
+        "66.6 %",
+        "-",
+    ]
 
 
 @pytest.mark.parametrize("scene_class", [_class_param(c, XFAIL) for c in scenes.CLASSES])
