@@ -89,12 +89,17 @@ def truth_gaps(rows: list[dict[str, Any]], obstacles: list[tuple[float, float, f
 
 
 def final_true_errors(rows: list[dict[str, Any]]) -> dict[str, float]:
-    """Robot id → true distance (m) to its node in its last controlled row (NaN: it had no node)."""
+    """Robot id → true distance (m) to its node in its last controlled row, for the robots that had
+    a node then (a robot parked at the end is not judged by the node it had before)."""
     last: dict[str, dict[str, Any]] = {}
     for row in rows:
-        if row.get("d") is not None and not math.isnan(row.get("d", math.nan)) and "x_true" in row:
+        if row["mode"] != "stopped" and "x_true" in row:
             last[row["robot"]] = row
-    return {rid: math.hypot(r["x_true"] - r["node_x"], r["y_true"] - r["node_y"]) for rid, r in last.items()}
+    return {
+        rid: math.hypot(r["x_true"] - r["node_x"], r["y_true"] - r["node_y"])
+        for rid, r in last.items()
+        if r.get("d") is not None and not math.isnan(r["d"])
+    }
 
 
 def events(summary: dict[str, Any], word: str) -> list[dict[str, Any]]:
@@ -285,6 +290,42 @@ def diamond_to_triangle() -> dict[str, Any]:
     return scene(4, starts, nodes, trajectory, 60.0)
 
 
+def parking_line_in_the_way() -> dict[str, Any]:
+    """Generated node_windows seed 26 (hil/scenes.py), copied: eight robots, eight nodes opening and
+    closing, two left at the end; six robots parked in a line behind the two, one of them (robot 7,
+    its node gone at 24.2 s) between the structure and that line, its slot at the line's far end."""
+    windows = [
+        (0.1114, 1.5708, None, 20.55),
+        (0.1114, -1.5708, None, 17.54),
+        (0.2491, 2.6779, 3.64, 14.14),
+        (0.2491, -2.6779, 19.38, None),
+        (0.4592, 2.8966, None, 18.08),
+        (0.4592, -2.8966, None, None),
+        (0.6775, 2.9764, 13.04, 24.2),
+        (0.6775, -2.9764, 5.33, 11.55),
+    ]
+    nodes = []
+    for distance, angle, active_from, active_until in windows:
+        node: dict[str, float] = {"distance": distance, "angle": angle}
+        if active_from is not None:
+            node["active_from"] = active_from
+        if active_until is not None:
+            node["active_until"] = active_until
+        nodes.append(node)
+    starts = [
+        (0.2292, 0.459, -0.5621),
+        (2.0412, 1.8383, -2.4597),
+        (1.17, 2.3341, -2.8153),
+        (0.6566, 1.3488, 2.4602),
+        (0.9914, 1.5576, 2.0758),
+        (0.8539, 1.9807, -1.7291),
+        (1.3313, 0.292, 1.4888),
+        (2.0398, 1.2402, 0.52),
+    ]
+    trajectory = {"type": "line", "start": [1.0849, 0.9771], "heading": 1.9364, "speed": 0.0366, "stop_time": 29.7}
+    return scene(8, starts, nodes, trajectory, 44.7, arena=(0.0, 3.3, 0.0, 2.9), seed=26)
+
+
 # --------------------------------------------------------------------------- the tests
 
 
@@ -383,4 +424,15 @@ def test_a_robot_whose_node_is_a_slot_in_a_closed_ring_goes_round_the_ring():
     wedged there to the end, 0.82 m off, both members pushed 4 cm off theirs: 6 of 9 nodes held."""
     rows, summary = run(ring_round_a_slot(), "ring round a slot")
     assert_clean(rows, summary, [(1.3337, 0.3884, 0.0446), (1.9376, 1.4923, 0.0412)])
+    assert summary["ok"], summary["verdict"]
+
+
+def test_a_robot_parking_behind_the_line_of_parked_robots_goes_between_them():
+    """Main (generated node_windows seed 26): the parked robots stood one wall (a body and 2 Δ apart),
+    merged with the two robots on their nodes into one cluster; robot 7, between the structure and
+    the wall, orbited it toward its slot at the wall's far end, pushed robot 2 2.3 cm off its node
+    and was still going round at the end (oscillating); 1 of 2 nodes held."""
+    rows, summary = run(parking_line_in_the_way(), "parking line in the way")
+    assert_clean(rows, summary, [])
+    assert {rid for rid, robot in summary["robots"].items() if robot["last_mode"] == "park"} == set("345678")
     assert summary["ok"], summary["verdict"]

@@ -5,9 +5,10 @@ assignment leaves without a node do not stop dead where they are, possibly in th
 path (issue 10): each goes to its own parking point and waits there, following the structure if it
 moves (docs/controller.md §13.5). The points sit on a line across the structure's heading, at
 ``parking_distance`` behind the circle that holds its nodes (around their centroid); the k-th
-robot without a node (by priority, then id) takes slot 0, +1, -1, +2, … of that line, one robot
-diameter plus 2 Δ apart. A parking point is driven to like a node, with the same limit cycles
-around obstacles and other robots.
+robot without a node (by priority, then id) takes slot 0, +1, -1, +2, … of that line,
+:func:`slot_spacing` apart: the bodies parked there leave a passage between them, so a robot whose
+slot lies beyond the line goes between them, not round the whole line. A parking point is driven
+to like a node, with the same limit cycles around obstacles and other robots.
 """
 
 from __future__ import annotations
@@ -18,9 +19,20 @@ from .formation import TargetState
 from .params import ControllerParams
 
 
-def parking_point(nodes: dict[int, TargetState], rank: int, params: ControllerParams) -> TargetState | None:
+def parking_point(
+    nodes: dict[int, TargetState],
+    rank: int,
+    params: ControllerParams,
+    arena: tuple[float, float, float, float] | None = None,
+) -> TargetState | None:
     """The parking point (a target moving with the structure) of the robot without a node of
-    ``rank`` (0 = first) among those without one, or None when there is no node to park behind."""
+    ``rank`` (0 = first) among those without one, or None when there is no node to park behind.
+
+    With ``arena`` (x_min, x_max, y_min, y_max, m), only the slots whose robot would stand on the
+    floor count (its body and Δ inside every edge, :func:`floor_slots`): the ranks fill them from
+    the one nearest the middle of the line outwards; when the floor holds fewer than ``rank`` + 1,
+    the point is the slot's own, moved onto the floor (two robots may then share it).
+    """
     if not nodes:
         return None
     states = list(nodes.values())
@@ -35,11 +47,68 @@ def parking_point(nodes: dict[int, TargetState], rank: int, params: ControllerPa
         heading = math.atan2(sum(math.sin(s.theta) for s in states), sum(math.cos(s.theta) for s in states))
     extent = max(math.hypot(s.x - cx, s.y - cy) for s in states)
     back = extent + params.robot_radius + params.parking_distance
+    bx, by = cx - back * math.cos(heading), cy - back * math.sin(heading)  # slot 0
+    ax, ay = -math.sin(heading) * slot_spacing(params), math.cos(heading) * slot_spacing(params)  # one slot on
     slot = (rank + 1) // 2 * (1 if rank % 2 else -1) if rank else 0
-    side = slot * 2 * (params.robot_radius + params.delta)
-    x = cx - back * math.cos(heading) - side * math.sin(heading)
-    y = cy - back * math.sin(heading) + side * math.cos(heading)
+    inset = None if arena is None else _inset(arena, params.robot_radius + params.delta)
+    if inset is not None:
+        on_floor = floor_slots(bx, by, ax, ay, inset)
+        if on_floor is not None and rank < on_floor[1] - on_floor[0] + 1:
+            slot = _ranked(rank, *on_floor)
+    x, y = bx + slot * ax, by + slot * ay
+    if inset is not None:
+        x, y = min(max(x, inset[0]), inset[1]), min(max(y, inset[2]), inset[3])
     return TargetState(x, y, heading, speed, 0.0)
+
+
+def floor_slots(
+    bx: float, by: float, ax: float, ay: float, floor: tuple[float, float, float, float]
+) -> tuple[int, int] | None:
+    """The slots j (lowest, highest) whose points (bx + j ax, by + j ay) (m) lie in ``floor`` (x_min,
+    x_max, y_min, y_max, m): a run of consecutive slots, the line being straight and the floor
+    convex; None when none does."""
+    lo, hi = -math.inf, math.inf
+    for base, step, low, high in ((bx, ax, floor[0], floor[1]), (by, ay, floor[2], floor[3])):
+        if abs(step) < 1e-12:
+            if not low <= base <= high:
+                return None
+            continue
+        a, b = (low - base) / step, (high - base) / step
+        lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+    first, last = math.ceil(lo - 1e-9), math.floor(hi + 1e-9)
+    return (first, last) if first <= last else None
+
+
+def _ranked(rank: int, lo: int, hi: int) -> int:
+    """The ``rank``-th slot of lo..hi in the order of the line's middle outwards: from the slot
+    nearest to 0, then +1, -1, +2, … from it, skipping those beyond lo..hi."""
+    middle = min(max(0, lo), hi)
+    order = [middle]
+    step = 1
+    while len(order) <= rank:
+        for j in (middle + step, middle - step):
+            if lo <= j <= hi and len(order) <= rank:
+                order.append(j)
+        step += 1
+    return order[rank]
+
+
+def _inset(arena: tuple[float, float, float, float], margin: float) -> tuple[float, float, float, float] | None:
+    """``arena`` shrunk by ``margin`` (m) on every side (None: nothing left)."""
+    x_min, x_max, y_min, y_max = arena[0] + margin, arena[1] - margin, arena[2] + margin, arena[3] - margin
+    return (x_min, x_max, y_min, y_max) if x_min <= x_max and y_min <= y_max else None
+
+
+def slot_spacing(params: ControllerParams) -> float:
+    """m, between neighbouring parking points: a body's diameter 2 R_r, the passage 2 (R_r + Δ) below
+    which perception merges two bodies into one cluster (:func:`.perception.merge_overlapping`), and
+    Δ more, so that two robots parked within Δ/2 of their slots stay two bodies, not a cluster that
+    merges and splits as they settle. One diameter plus 2 Δ (the spacing before) made the parked
+    robots one wall: a robot left without a node between the structure and that wall (generated
+    node_windows seed 26) orbited the cluster of the wall and the robots on their nodes to reach
+    its slot at the wall's far end, pushed a robot 2.3 cm off its node and was still going round
+    when the run ended."""
+    return 4.0 * params.robot_radius + 3.0 * params.delta
 
 
 def unassigned_rank(assignment: dict[str, int | None], priorities: dict[str, int], robot_id: str) -> int:

@@ -34,7 +34,7 @@ from bridge.control.formation import (
 )
 from bridge.control.params import ControllerParams
 from bridge.control.parking import parking_point
-from bridge.control.perception import PerceivedRobot, perceive
+from bridge.control.perception import PerceivedRobot, merge_overlapping, perceive
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
 
@@ -264,10 +264,45 @@ def test_parking_points_sit_behind_the_structure_in_slots_across_it():
     xs = {round(p.x, 9) for p in points if p is not None}
     assert len(xs) == 1 and xs.pop() < 1.0 - 0.3 - PARAMS.robot_radius  # behind the rearmost node
     ys = [p.y for p in points if p is not None]
-    spacing = 2 * (PARAMS.robot_radius + PARAMS.delta)
+    spacing = 4 * PARAMS.robot_radius + 3 * PARAMS.delta  # a body, a passage between two bodies and Δ
     assert ys[1] - ys[0] == pytest.approx(spacing) and ys[0] - ys[2] == pytest.approx(spacing)
+    # the robots parked there are bodies a robot goes between, not one wall it has to go round,
+    # even with the outer two 0.9 Δ off their slots toward the middle one
+    closer = [1.0 + (y - 1.0) * (1.0 - 0.9 * PARAMS.delta / spacing) for y in ys]
+    parked = [Circle(f"robot {k}", 0.0, y, PARAMS.robot_radius) for k, y in enumerate(closer)]
+    assert len(merge_overlapping(parked, PARAMS)) == len(parked)
+    nearer = [1.0 + (y - 1.0) * (1.0 - 1.1 * PARAMS.delta / spacing) for y in ys]  # beyond Δ: one cluster
+    assert (
+        len(
+            merge_overlapping([Circle(f"robot {k}", 0.0, y, PARAMS.robot_radius) for k, y in enumerate(nearer)], PARAMS)
+        )
+        == 1
+    )
     assert all(p.v == pytest.approx(0.04) and p.theta == pytest.approx(0.0) for p in points if p is not None)
     assert parking_point({}, 0, PARAMS) is None
+
+
+def test_parking_points_stay_on_the_floor_each_robot_its_own():
+    """A structure 0.4 m from the arena's lower edge, heading +x: the line behind it runs across the
+    edge. Main put slot -1 off the floor (a robot drove to the edge and was held there by the
+    safety, 8 s in generated node_windows seed 26); now the ranks fill the slots on the floor, from
+    the middle outwards, and only when the floor holds too few do two share a point at its edge."""
+    nodes = {j: TargetState(1.5, 0.3 + 0.2 * j, 0.0, 0.0, 0.0) for j in range(2)}
+    arena = (0.0, 3.0, 0.0, 1.7)
+    inside = PARAMS.robot_radius + PARAMS.delta
+
+    def on_floor(point: TargetState | None) -> bool:
+        return point is not None and inside - 1e-9 <= point.y <= arena[3] - inside + 1e-9
+
+    unbounded = parking_point(nodes, 2, PARAMS)  # slot -1, below slot 0: off this floor
+    assert unbounded is not None and not on_floor(unbounded)
+    points = [parking_point(nodes, rank, PARAMS, arena) for rank in range(4)]  # the floor holds 4 slots
+    assert all(on_floor(p) for p in points)
+    ys = [p.y for p in points if p is not None]
+    spacing = 4 * PARAMS.robot_radius + 3 * PARAMS.delta
+    assert ys[0] == pytest.approx(0.4) and ys[1:] == pytest.approx([0.4 + k * spacing for k in (1, 2, 3)])
+    crowded = [parking_point(nodes, rank, PARAMS, arena) for rank in range(4, 6)]  # more ranks than slots
+    assert all(on_floor(p) for p in crowded)
 
 
 def test_a_robot_left_without_a_node_goes_to_its_parking_point_and_waits():
