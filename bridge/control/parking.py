@@ -80,17 +80,10 @@ def floor_slots(
 
 
 def _ranked(rank: int, lo: int, hi: int) -> int:
-    """The ``rank``-th slot of lo..hi in the order of the line's middle outwards: from the slot
-    nearest to 0, then +1, -1, +2, … from it, skipping those beyond lo..hi."""
+    """The ``rank``-th (0 = first, below hi - lo + 1) slot of lo..hi from the line's middle outwards:
+    the slot nearest to 0, then +1, -1, +2, … from it, skipping those beyond lo..hi."""
     middle = min(max(0, lo), hi)
-    order = [middle]
-    step = 1
-    while len(order) <= rank:
-        for j in (middle + step, middle - step):
-            if lo <= j <= hi and len(order) <= rank:
-                order.append(j)
-        step += 1
-    return order[rank]
+    return sorted(range(lo, hi + 1), key=lambda j: (abs(j - middle), j < middle))[rank]
 
 
 def _inset(arena: tuple[float, float, float, float], margin: float) -> tuple[float, float, float, float] | None:
