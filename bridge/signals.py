@@ -26,8 +26,14 @@ HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 """A closed terminal or a dropped SSH session (SIGHUP) must stop the robots as surely as Ctrl-C."""
 
 
-class RunInterrupted(Exception):
-    """A signal ended the run; ``signum`` says which (the exit status is 128 + signum)."""
+class RunInterrupted(BaseException):
+    """A signal ended the run; ``signum`` says which (the exit status is 128 + signum).
+
+    A :class:`BaseException`, as :class:`KeyboardInterrupt` is: the handler raises it wherever the
+    main thread is, and an ``except Exception`` there (matplotlib's optional imports, a logging
+    handler's ``emit``) would otherwise swallow the one signal that raises, leaving every later
+    one only noted, and the robots driving to the end of the run.
+    """
 
     def __init__(self, message: str, signum: int = signal.SIGINT) -> None:
         super().__init__(message)

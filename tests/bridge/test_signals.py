@@ -27,6 +27,18 @@ def test_each_handled_signal_interrupts_with_its_exit_status(signum):
     )
 
 
+def test_the_first_signal_is_not_swallowed_by_a_library_catching_exception():
+    """Main's RunInterrupted was an Exception: matplotlib's optional import of Axes3D (``except
+    Exception``) caught a Ctrl-C during plotting, and every later Ctrl-C was only noted."""
+    caught_by_library = []
+    with StopSignals(), pytest.raises(RunInterrupted):
+        try:
+            _send(signal.SIGINT)
+        except Exception as error:  # what a library's "optional feature" guard does
+            caught_by_library.append(error)
+    assert caught_by_library == []
+
+
 def test_later_signals_only_wait_while_the_first_is_being_handled():
     with StopSignals():
         with pytest.raises(RunInterrupted):
