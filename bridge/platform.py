@@ -298,6 +298,7 @@ class Platform(ABC):
 def resolve_ports(config: Config, overrides: list[str]) -> dict[str, str]:
     """Robot id → device, from ``robots[].port`` and ``--port [ID=]DEVICE`` overrides (which win)."""
     ports = {r.robot_id: r.port for r in config.robots}
+    given: dict[str, str] = {}  # robot id → the --port that named it
     for spec in overrides:
         robot_id, sep, device = spec.partition("=")
         if not sep:
@@ -309,6 +310,11 @@ def resolve_ports(config: Config, overrides: list[str]) -> dict[str, str]:
             raise ConfigError(config.source, [f"--port {spec}: no robot {robot_id!r} in the file (robots: {known})"])
         if not device:
             raise ConfigError(config.source, [f"--port {spec}: no device after '='"])
+        if robot_id in given:  # a slip for another robot's id: that robot would run on the file's port
+            raise ConfigError(
+                config.source, [f"--port {spec}: robot {robot_id!r} is given twice (first --port {given[robot_id]})"]
+            )
+        given[robot_id] = spec
         ports[robot_id] = device
     missing = [rid for rid, port in ports.items() if not port]
     if missing:

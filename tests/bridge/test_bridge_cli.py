@@ -381,6 +381,14 @@ def test_two_robots_on_one_port_are_refused(tmp_path, capsys):
     assert "robots '1' and '2' are both on /dev/pts/91" in capsys.readouterr().err
 
 
+def test_a_robot_given_twice_in_port_is_refused(tmp_path, capsys):
+    """Main took the last --port of a robot given twice: a slip of "3=" for "1=" ran robot 1 on its
+    file's port, or on a device meant for another, without a word."""
+    lab = _lab(tmp_path)
+    assert main(["--config", str(lab), "--port", "2=/dev/pts/93", "--port", "2=/dev/pts/94"]) == 2
+    assert "--port 2=/dev/pts/94: robot '2' is given twice (first --port 2=/dev/pts/93)" in capsys.readouterr().err
+
+
 def test_a_port_that_does_not_open_in_time_is_named_without_a_traceback(tmp_path, capsys, monkeypatch):
     from khepera import LinkTimeout
 
