@@ -576,7 +576,8 @@ def _describe(
     """The closing lines: how the run ended, each robot, the events, the outputs; last the verdict."""
     lines = [
         f"run ended at t={summary['end_time']:.2f} s: {summary['end_reason']}; "
-        f"collisions: {summary['collisions']['total']}; overruns: {summary['overruns']}"
+        f"collisions: {summary['collisions']['total']} ({_measured_on(summary['collisions'])}); "
+        f"overruns: {summary['overruns']}"
     ]
     lines.extend(f"  robot {robot_id}: {_describe_robot(stats)}" for robot_id, stats in summary["robots"].items())
     lines.extend(
@@ -597,6 +598,12 @@ def _describe(
     return "\n".join(lines)
 
 
+def _measured_on(collisions: dict[str, Any]) -> str:
+    """What the collisions were counted on, for the closing lines."""
+    source = collisions.get("measured_on", "truth")
+    return "on the ground truth" if source == "truth" else f"on the {source} poses: no ground truth on a real floor"
+
+
 def _metres(value: float | None) -> str:
     """A clearance for the closing lines: millimetres are what matters; '–' when there was none to measure."""
     return "–" if value is None else f"{value:.3f} m"
@@ -614,7 +621,7 @@ def _describe_robot(stats: dict[str, Any]) -> str:
     error = stats["final_error"]
     text = (
         f"{holds}, settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
-        f"final error {error if error is None else round(error, 4)} m, "
+        f"final error {'–' if error is None else f'{round(error, 4)} m'}, "
         f"min clearance obstacle {_metres(stats['min_obstacle_clearance'])} / robot "
         f"{_metres(stats['min_robot_clearance'])}, "
         f"switches {stats['switches']}"

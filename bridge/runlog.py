@@ -210,6 +210,10 @@ class SummaryBuilder:
     def __init__(self) -> None:
         self.robots: dict[str, RobotStats] = {}
         self.collisions = {"robot_robot": 0, "robot_obstacle": 0}
+        self.measured_on = "truth"
+        """What the clearances and collisions are measured on: ``truth`` (the mock's world), else
+        the pose source's own estimates (``camera``, ``odometry``): on a real floor nothing else
+        knows where the robots are."""
         self.overruns = {"compute": 0, "link": 0}
         self.steps = 0
 
@@ -248,10 +252,16 @@ class SummaryBuilder:
                 stats.stopped_reasons[stats.last_stop] = stats.stopped_reasons.get(stats.last_stop, 0.0) + period
 
     def record_clearances(
-        self, positions: dict[str, tuple[float, float]], obstacles: Sequence[Circle], body: float
+        self,
+        positions: dict[str, tuple[float, float]],
+        obstacles: Sequence[Circle],
+        body: float,
+        measured_on: str = "truth",
     ) -> None:
         """Note every robot's clearance (m) to the obstacles and to the other robots at these ``positions``
-        (m), and count the contacts that begin now. Bodies are circles of radius ``body`` m."""
+        (m), and count the contacts that begin now. Bodies are circles of radius ``body`` m;
+        ``measured_on``: what the positions are (:attr:`measured_on`)."""
+        self.measured_on = measured_on
         ids = sorted(positions)
         if len(ids) >= VECTOR_CLEARANCES:
             self._robot_gaps_at_scale(ids, positions, body)
@@ -313,8 +323,9 @@ class SummaryBuilder:
         for robot_id, stats in sorted(self.robots.items()):
             robots[robot_id] = self._robot_summary(stats, end_time, robot_id in failed)
             robots[robot_id]["stuck_time"] = round((stuck or {}).get(robot_id, 0.0), 3)
-        collisions = {**self.collisions, "total": sum(self.collisions.values())}
-        failures = _failures(reason, robots, collisions["total"], failed)
+        total = sum(self.collisions.values())
+        collisions = {**self.collisions, "total": total, "measured_on": self.measured_on}
+        failures = _failures(reason, robots, total, failed)
         return {
             "end_time": round(end_time, 6),
             "end_reason": reason,

@@ -381,6 +381,7 @@ class Coordinator:
             },
             list(self.config.obstacles),
             self.config.controller.robot_radius,
+            "truth" if truth is not None else self.config.pose_source,
         )
         self.summary.steps += 1
         self.summary.record_rows(rows, self.period)

@@ -309,7 +309,15 @@ def test_a_collision_fails_a_run_that_reached_its_duration(tmp_path, capsys):
     collided = builder.build(0.0, "duration reached", {"events": []})
     with StopSignals():
         assert _finish(load_config(FIG7), RunFolder.choose(str(tmp_path / "b"), "fig7"), collided) == 1
-    assert capsys.readouterr().out.splitlines()[-1] == "FAILED: 1 collision"
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == "FAILED: 1 collision" and "collisions: 1 (on the ground truth)" in out[0]
+    # on a real floor the count is the pose source's, and the line says so (main said "collisions: 0")
+    builder.record_clearances({"1": (2.0, 2.0)}, [Circle("obstacle 0", 1.0, 1.1, 0.05)], 0.065, "camera")
+    with StopSignals():
+        _finish(
+            load_config(FIG7), RunFolder.choose(str(tmp_path / "c"), "fig7"), builder.build(0.0, "x", {"events": []})
+        )
+    assert "collisions: 1 (on the camera poses: no ground truth on a real floor)" in capsys.readouterr().out
 
 
 def test_the_default_run_folder_is_new_for_every_run(tmp_path):

@@ -221,8 +221,10 @@ def test_clearances_come_from_ground_truth_when_the_platform_offers_it():
             now = self.clock.now()
             return {"1": Pose(1.0, 1.0, 0.0, now), "2": Pose(1.05, 1.0, 0.0, now)}  # bodies overlap
 
-    assert Runtime(_config(), Truthful(_config()), RunLog(None)).run(0.1)["collisions"]["robot_robot"] == 1
-    assert Runtime(_config(), FakePlatform(_config()), RunLog(None)).run(0.1)["collisions"]["robot_robot"] == 0
+    truthful = Runtime(_config(), Truthful(_config()), RunLog(None)).run(0.1)["collisions"]
+    assert truthful["robot_robot"] == 1 and truthful["measured_on"] == "truth"
+    estimated = Runtime(_config(), FakePlatform(_config()), RunLog(None)).run(0.1)["collisions"]
+    assert estimated["robot_robot"] == 0 and estimated["measured_on"] == _config().pose_source  # its own poses
 
 
 def test_speed_scale_slows_the_controller_and_the_trajectory():
