@@ -15,8 +15,8 @@ SHOWN_CHARS = 80
 class Bound:
     """The accepted range of a number: ``minimum`` to ``maximum`` inclusive, in ``unit``.
 
-    ``minimum`` None means any number > 0. ``hint`` follows the problem of a value above the
-    range: the likely unit slip ("seconds, not milliseconds").
+    ``minimum`` None means any number > 0. ``hint`` follows the problem of a value larger in size
+    than ``maximum``: the likely unit slip ("seconds, not milliseconds", "radians, not degrees").
     """
 
     minimum: float | None
@@ -138,7 +138,7 @@ class Checker:
         before = self.count
         number = self.number(value, path)
         if self.count == before and not bound.holds(number):
-            hint = f"; {bound.hint}" if bound.hint and number > bound.maximum else ""
+            hint = f"; {bound.hint}" if bound.hint and abs(number) > bound.maximum else ""
             self.problem(path, f"expected {bound.describe()}, got {shown(value)}{hint}")
         return number
 

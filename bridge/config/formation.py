@@ -6,7 +6,7 @@ import math
 from typing import Any
 
 from ..control.formation import CORNER_RADIUS, CirclePath, Formation, LinePath, Node, Path, PolylinePath, Trajectory
-from .checker import Checker
+from .checker import Bound, Checker
 from .schema import Config, default
 
 FORMATION_KEYS = ("nodes", "assignment")
@@ -23,6 +23,8 @@ LINE_START = (0.0, 0.0)
 """m: where a line starts when ``trajectory.start`` is not given (LinePath itself has no default)."""
 LINE_HEADING = 0.0
 """rad: a line's heading when ``trajectory.heading`` is not given."""
+ANGLE = Bound(-math.tau, math.tau, "rad", "radians, not degrees")
+"""A node's angle, a line's heading, a circle's start angle: one turn either way (90 is a slip for π/2)."""
 
 
 def parse_formation(c: Checker, formation: Any, trajectory: Any) -> tuple[Formation, str]:
@@ -48,7 +50,8 @@ def _node(c: Checker, item: Any, index: int) -> Node:
         values["active_from"] = c.number(n["active_from"], f"{path}.active_from", minimum=0.0)
     if "active_until" in n:
         values["active_until"] = c.number(n["active_until"], f"{path}.active_until", positive=True)
-    node = Node(index, c.number_in(n, "distance", path, minimum=0.0), c.number_in(n, "angle", path), **values)
+    angle = c.bounded(n["angle"], f"{path}.angle", ANGLE) if "angle" in n else math.nan
+    node = Node(index, c.number_in(n, "distance", path, minimum=0.0), angle, **values)
     if c.count == before and not node.active_until > node.active_from:
         c.problem(path, f"expected active_until > active_from, got {node.active_until} <= {node.active_from}")
     return node
@@ -93,7 +96,7 @@ def _path(c: Checker, kind: str, t: dict[Any, Any], where: str) -> Path:
     if kind == "polyline":
         return _polyline(c, t, where)
     x, y = c.point(t["start"], f"{where}.start") if "start" in t else LINE_START
-    heading = c.number(t["heading"], f"{where}.heading") if "heading" in t else LINE_HEADING
+    heading = c.bounded(t["heading"], f"{where}.heading", ANGLE) if "heading" in t else LINE_HEADING
     return LinePath(x, y, heading)
 
 
@@ -102,7 +105,7 @@ def _circle(c: Checker, t: dict[Any, Any], where: str) -> CirclePath:
     radius = c.number_in(t, "radius", where, positive=True)
     values: dict[str, Any] = {}
     if "start_angle" in t:
-        values["start_angle"] = c.number(t["start_angle"], f"{where}.start_angle")
+        values["start_angle"] = c.bounded(t["start_angle"], f"{where}.start_angle", ANGLE)
     if "clockwise" in t:
         values["clockwise"] = c.boolean(t["clockwise"], f"{where}.clockwise")
     return CirclePath(cx, cy, radius if radius > 0 else 1.0, **values)

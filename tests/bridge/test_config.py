@@ -267,6 +267,19 @@ def test_safety_times_typed_in_milliseconds_are_refused_with_a_hint(key):
     assert f"safety.{key}: expected a number > 0 and <= 1 (s), got 200; seconds, not milliseconds" in text, text
 
 
+def test_angles_typed_in_degrees_are_refused_with_a_hint():
+    """A newcomer's node at `angle: 90` (a slip for π/2) ran, the node 90 rad round."""
+    data = fig7()
+    data["formation"]["nodes"][1]["angle"] = 90
+    data["trajectory"] = {"type": "line", "start": [0.5, 1.0], "heading": -180, "speed": 0.02}
+    text = problems(data)
+    for path, value in (("formation.nodes[1].angle", 90), ("trajectory.heading", -180)):
+        assert f"{path}: expected a number from -6.28319 to 6.28319 (rad), got {value}; radians, not degrees" in text
+    data = fig7()
+    data["trajectory"] = {"type": "circle", "center": [1.5, 1.0], "radius": 0.5, "start_angle": 270}
+    assert "trajectory.start_angle: expected a number from -6.28319 to 6.28319 (rad), got 270" in problems(data)
+
+
 def bound_cases():
     for key, bound in CONTROLLER_BOUNDS.items():
         yield pytest.param(key, bound.minimum / 10, id=f"{key} too small")
