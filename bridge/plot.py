@@ -141,14 +141,23 @@ def _formation(series: dict[str, dict[str, list[Any]]], colours: dict[str, str],
     radius = config.geometry.body_radius if config is not None else BODY_RADIUS
     formation = Formation(config.formation.trajectory, config.formation.nodes) if config is not None else None
     t_end = max(t for s in series.values() for t in s["t"])
+    labels: list[tuple[tuple[float, float], list[float]]] = []  # where, and the snapshots' times there
     for k in range(SNAPSHOTS):
         t_snap = t_end * k / (SNAPSHOTS - 1)
         snaps = _snapshot(series, t_snap)
         top = _structure(ax, snaps, formation, t_snap, labelled=k == 0)
         if top is not None:
-            ax.annotate(f"t={t_snap:.0f}s", (top[0], top[1] + radius), ha="center", va="bottom", fontsize=8)
+            # a structure that stood still between snapshots: one label with both times, not two on top of each other
+            same = next((times for at, times in labels if math.dist(at, top) < radius), None)
+            if same is None:
+                labels.append(((top[0], top[1]), [t_snap]))
+            else:
+                same.append(t_snap)
         for robot, snap in sorted(snaps.items()):
             _body(ax, snap, colours[robot], radius, alpha=0.3, widths=(1.2, 1.0))
+    for (x, y), times in labels:
+        text = "t=" + ", ".join(f"{t:.0f}" for t in times) + "s"
+        ax.annotate(text, (x, y + radius), ha="center", va="bottom", fontsize=8)
     _obstacles(ax, config)
     ax.set(title="(a) robots (bodies; red edge: stopped), structure and main target", xlabel="x (m)", ylabel="y (m)")
     ax.set_aspect("equal")

@@ -84,6 +84,21 @@ def test_the_formation_panel_draws_bodies_the_structure_and_its_target(blocked_r
     assert sum(isinstance(p, Polygon) for p in ax.patches) == plot.SNAPSHOTS  # the nodes the robots followed
 
 
+def test_snapshots_of_a_structure_standing_still_share_one_label(tmp_path):
+    """A newcomer's plot of a run whose target had stopped: the snapshots' labels "t=38s" and "t=50s"
+    were printed on top of each other; now one label names both times."""
+    data = yaml.safe_load(scenario_path("fig7_obstacles").read_text())
+    data["trajectory"]["speed"] = 0.0  # the structure never moves
+    config = parse_config(data, "fig7-still.yaml", require_simulation=True)
+    run_log = RunLog(tmp_path / "run.csv")
+    try:
+        run_mock(dataclasses.replace(config, duration=8.0), run_log)
+    finally:
+        run_log.close()
+    ax = plot._formation(plot._read(tmp_path / "run.csv"), {"1": "C0", "2": "C1", "3": "C2"}, config).axes[0]
+    assert [text.get_text() for text in ax.texts] == ["t=0, 2, 4, 6, 8s"]
+
+
 def stars(ax):
     """The main targets drawn (the scatters of size 80)."""
     return [c for c in ax.collections if list(c.get_sizes()) == [80]]
