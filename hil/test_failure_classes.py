@@ -326,6 +326,23 @@ def parking_line_in_the_way() -> dict[str, Any]:
     return scene(8, starts, nodes, trajectory, 44.7, arena=(0.0, 3.3, 0.0, 2.9), seed=26)
 
 
+def parking_in_a_corridor() -> dict[str, Any]:
+    """A newcomer's scene: seven robots in a corridor 0.9 m wide, a triangle and four nodes on its
+    axis that close at 20 s; across the corridor the floor holds one parking slot a row."""
+    nodes = [
+        {"distance": 0.3, "angle": 0.0},
+        {"distance": 0.3, "angle": math.pi / 2},
+        {"distance": 0.3, "angle": -math.pi / 2},
+        {"distance": 0.6, "angle": 0.0, "active_until": 20.0},
+        {"distance": 0.3, "angle": math.pi, "active_until": 20.0},
+        {"distance": 0.6, "angle": math.pi, "active_until": 20.0},
+        {"distance": 0.9, "angle": math.pi, "active_until": 20.0},
+    ]
+    starts = [(x, 0.2, 0.0) for x in (0.3, 0.7, 1.1, 1.5)] + [(x, 0.7, 0.0) for x in (0.3, 0.7, 1.1)]
+    trajectory = {"type": "line", "start": [1.4, 0.45], "heading": 0.0, "speed": 0.02, "stop_time": 40.0}
+    return scene(7, starts, nodes, trajectory, 50.0, arena=(0.0, 3.2, 0.0, 0.9))
+
+
 # --------------------------------------------------------------------------- the tests
 
 
@@ -435,4 +452,18 @@ def test_a_robot_parking_behind_the_line_of_parked_robots_goes_between_them():
     rows, summary = run(parking_line_in_the_way(), "parking line in the way")
     assert_clean(rows, summary, [])
     assert {rid for rid, robot in summary["robots"].items() if robot["last_mode"] == "park"} == set("345678")
+    assert summary["ok"], summary["verdict"]
+
+
+def test_robots_parking_in_a_corridor_each_get_a_place_on_the_floor():
+    """Main (a newcomer's trial): the four robots left without a node had slots across a corridor
+    that holds one; two were moved onto one point at the edge, one was pushed 0.4 cm off the
+    floor and safety-stopped there 11 s, and the run said `OK`. Now they park in rows."""
+    rows, summary = run(parking_in_a_corridor(), "parking in a corridor")
+    assert_clean(rows, summary, [])
+    parked = {rid for rid, robot in summary["robots"].items() if robot["last_mode"] == "park"}
+    assert parked == set("4567")
+    assert all(robot["stopped_time"] == 0.0 for robot in summary["robots"].values()), summary["robots"]
+    ends = {row["robot"]: (row["x_true"], row["y_true"]) for row in rows if row["mode"] != "stopped"}
+    assert all(BODY < y < 0.9 - BODY for _, y in ends.values()), ends
     assert summary["ok"], summary["verdict"]

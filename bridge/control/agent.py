@@ -291,7 +291,8 @@ class RobotAgent:
         unassigned = {rid: (node if node in nodes else None) for rid, node in assignment.items()}
         unassigned.setdefault(self.robot_id, None)
         priorities.setdefault(self.robot_id, self.priority)
-        point = parking_point(nodes, unassigned_rank(unassigned, priorities, self.robot_id), self.params, self.arena)
+        rank = unassigned_rank(unassigned, priorities, self.robot_id)
+        point = parking_point(nodes, rank, self.params, self.arena, obstacles)
         if point is None:
             return self._stop()
         memory = self._memory

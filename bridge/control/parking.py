@@ -7,16 +7,23 @@ moves (docs/controller.md §13.5). The points sit on a line across the structure
 ``parking_distance`` behind the circle that holds its nodes (around their centroid); the k-th
 robot without a node (by priority, then id) takes slot 0, +1, -1, +2, … of that line,
 :func:`slot_spacing` apart: the bodies parked there leave a passage between them, so a robot whose
-slot lies beyond the line goes between them, not round the whole line. A parking point is driven
-to like a node, with the same limit cycles around obstacles and other robots.
+slot lies beyond the line goes between them, not round the whole line. Given the arena and the
+obstacles, only places a robot can stand count, filled row by row (:func:`parking_point`). A
+parking point is driven to like a node, with the same limit cycles around obstacles and other
+robots.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
+from .avoidance import Circle
 from .formation import TargetState
 from .params import ControllerParams
+
+ROWS = 8
+"""Rows of slots behind the structure a parking robot may be given, the first row first."""
 
 
 def parking_point(
@@ -24,14 +31,19 @@ def parking_point(
     rank: int,
     params: ControllerParams,
     arena: tuple[float, float, float, float] | None = None,
+    obstacles: Sequence[Circle] = (),
 ) -> TargetState | None:
     """The parking point (a target moving with the structure) of the robot without a node of
-    ``rank`` (0 = first) among those without one, or None when there is no node to park behind.
+    ``rank`` (0 = first) among those without one, or None when there is no node to park behind,
+    or no place for this rank.
 
-    With ``arena`` (x_min, x_max, y_min, y_max, m), only the slots whose robot would stand on the
-    floor count (its body and Δ inside every edge, :func:`floor_slots`): the ranks fill them from
-    the one nearest the middle of the line outwards; when the floor holds fewer than ``rank`` + 1,
-    the point is the slot's own, moved onto the floor (two robots may then share it).
+    Without ``arena`` and ``obstacles``, the slots of one line (:func:`slot_spacing` apart) in the
+    order 0, +1, -1, +2, …. With them, only the places a robot can stand count: its body and Δ
+    inside every edge of ``arena`` (x_min, x_max, y_min, y_max, m) and outside every obstacle's
+    influence circle R_O + R_r + Δ; the ranks fill the first row's places from the one nearest
+    the line's middle outwards, then a second row a slot farther back, and so on (:data:`ROWS`).
+    A rank beyond the places there are gets None: that robot stands where it is (as with
+    ``parking: false``) rather than share a point with another.
     """
     if not nodes:
         return None
@@ -47,18 +59,30 @@ def parking_point(
         heading = math.atan2(sum(math.sin(s.theta) for s in states), sum(math.cos(s.theta) for s in states))
     extent = max(math.hypot(s.x - cx, s.y - cy) for s in states)
     back = extent + params.robot_radius + params.parking_distance
-    bx, by = cx - back * math.cos(heading), cy - back * math.sin(heading)  # slot 0
-    ax, ay = -math.sin(heading) * slot_spacing(params), math.cos(heading) * slot_spacing(params)  # one slot on
-    slot = (rank + 1) // 2 * (1 if rank % 2 else -1) if rank else 0
+    spacing = slot_spacing(params)
+    ux, uy = math.cos(heading), math.sin(heading)
+    bx, by = cx - back * ux, cy - back * uy  # row 0, slot 0
+    ax, ay = -uy * spacing, ux * spacing  # one slot on, across the heading
+    if arena is None and not obstacles:
+        slot = (rank + 1) // 2 * (1 if rank % 2 else -1) if rank else 0
+        return TargetState(bx + slot * ax, by + slot * ay, heading, speed, 0.0)
     inset = None if arena is None else _inset(arena, params.robot_radius + params.delta)
-    if inset is not None:
-        on_floor = floor_slots(bx, by, ax, ay, inset)
-        if on_floor is not None and rank < on_floor[1] - on_floor[0] + 1:
-            slot = _ranked(rank, *on_floor)
-    x, y = bx + slot * ax, by + slot * ay
-    if inset is not None:
-        x, y = min(max(x, inset[0]), inset[1]), min(max(y, inset[2]), inset[3])
-    return TargetState(x, y, heading, speed, 0.0)
+    if arena is not None and inset is None:
+        return None  # a floor narrower than a robot: nowhere to park
+    found = 0
+    for row in range(ROWS):
+        rx, ry = bx - row * spacing * ux, by - row * spacing * uy
+        span = (-rank - 1, rank + 1) if inset is None else floor_slots(rx, ry, ax, ay, inset)
+        if span is None:
+            continue
+        for slot in _middle_out(*span):
+            x, y = rx + slot * ax, ry + slot * ay
+            if any(math.hypot(x - c.x, y - c.y) <= params.influence_radius(c.radius) for c in obstacles):
+                continue
+            if found == rank:
+                return TargetState(x, y, heading, speed, 0.0)
+            found += 1
+    return None
 
 
 def floor_slots(
@@ -79,11 +103,11 @@ def floor_slots(
     return (first, last) if first <= last else None
 
 
-def _ranked(rank: int, lo: int, hi: int) -> int:
-    """The ``rank``-th (0 = first, below hi - lo + 1) slot of lo..hi from the line's middle outwards:
-    the slot nearest to 0, then +1, -1, +2, … from it, skipping those beyond lo..hi."""
+def _middle_out(lo: int, hi: int) -> list[int]:
+    """The slots lo..hi from the line's middle outwards: the slot nearest to 0, then +1, -1, +2, …
+    from it, skipping those beyond lo..hi."""
     middle = min(max(0, lo), hi)
-    return sorted(range(lo, hi + 1), key=lambda j: (abs(j - middle), j < middle))[rank]
+    return sorted(range(lo, hi + 1), key=lambda j: (abs(j - middle), j < middle))
 
 
 def _inset(arena: tuple[float, float, float, float], margin: float) -> tuple[float, float, float, float] | None:

@@ -33,7 +33,7 @@ from bridge.control.formation import (
     Trajectory,
 )
 from bridge.control.params import ControllerParams
-from bridge.control.parking import parking_point
+from bridge.control.parking import ROWS, parking_point
 from bridge.control.perception import PerceivedRobot, merge_overlapping, perceive
 from bridge.control.pose import Pose
 from bridge.safety import Arena, SafetyLimits, SafetySupervisor
@@ -282,27 +282,41 @@ def test_parking_points_sit_behind_the_structure_in_slots_across_it():
     assert parking_point({}, 0, PARAMS) is None
 
 
-def test_parking_points_stay_on_the_floor_each_robot_its_own():
+def test_parking_points_stay_on_the_floor_and_off_obstacles_each_robot_its_own():
     """A structure 0.4 m from the arena's lower edge, heading +x: the line behind it runs across the
     edge. Main put slot -1 off the floor (a robot drove to the edge and was held there by the
-    safety, 8 s in generated node_windows seed 26); now the ranks fill the slots on the floor, from
-    the middle outwards, and only when the floor holds too few do two share a point at its edge."""
+    safety, 8 s in generated node_windows seed 26), and, when the floor held too few slots, moved
+    two robots' slots onto one point at the edge (a newcomer's 0.9 m wide arena: one robot pushed
+    0.4 cm off the floor, safety-stopped 11 s, the run `OK`), and put a slot on an obstacle (the
+    robot held an orbit round it for 68 s). Now the ranks fill the places on the floor and off the
+    obstacles, row by row, from the middle outwards; beyond the last place, no point."""
     nodes = {j: TargetState(1.5, 0.3 + 0.2 * j, 0.0, 0.0, 0.0) for j in range(2)}
     arena = (0.0, 3.0, 0.0, 1.7)
     inside = PARAMS.robot_radius + PARAMS.delta
+    spacing = 4 * PARAMS.robot_radius + 3 * PARAMS.delta
 
     def on_floor(point: TargetState | None) -> bool:
-        return point is not None and inside - 1e-9 <= point.y <= arena[3] - inside + 1e-9
+        return (
+            point is not None
+            and inside - 1e-9 <= point.x <= arena[1] - inside + 1e-9
+            and inside - 1e-9 <= point.y <= arena[3] - inside + 1e-9
+        )
 
     unbounded = parking_point(nodes, 2, PARAMS)  # slot -1, below slot 0: off this floor
     assert unbounded is not None and not on_floor(unbounded)
-    points = [parking_point(nodes, rank, PARAMS, arena) for rank in range(4)]  # the floor holds 4 slots
+    points = [parking_point(nodes, rank, PARAMS, arena) for rank in range(12)]
     assert all(on_floor(p) for p in points)
-    ys = [p.y for p in points if p is not None]
-    spacing = 4 * PARAMS.robot_radius + 3 * PARAMS.delta
-    assert ys[0] == pytest.approx(0.4) and ys[1:] == pytest.approx([0.4 + k * spacing for k in (1, 2, 3)])
-    crowded = [parking_point(nodes, rank, PARAMS, arena) for rank in range(4, 6)]  # more ranks than slots
-    assert all(on_floor(p) for p in crowded)
+    spots = [(round(p.x, 6), round(p.y, 6)) for p in points if p is not None]
+    assert len(set(spots)) == len(spots)  # each robot its own
+    first_row = points[0].x if points[0] is not None else math.nan
+    row = [p.y for p in points[:4] if p is not None]  # the floor holds 4 slots a row here
+    assert row == pytest.approx([0.4 + k * spacing for k in range(4)])
+    assert all(p is not None and p.x == pytest.approx(first_row) for p in points[:4])
+    assert all(p is not None and p.x == pytest.approx(first_row - spacing) for p in points[4:8])  # the next row
+    assert parking_point(nodes, 4 * ROWS, PARAMS, arena) is None  # beyond every place: none
+    # an obstacle on slot 0 of the first row: that place is skipped, the ranks move on by one
+    blocked = parking_point(nodes, 0, PARAMS, arena, [Circle("obstacle 0", first_row, 0.45, 0.05)])
+    assert blocked is not None and blocked.y == pytest.approx(0.4 + spacing) and blocked.x == pytest.approx(first_row)
 
 
 def test_a_robot_left_without_a_node_goes_to_its_parking_point_and_waits():
