@@ -748,6 +748,8 @@ def _replay_main(argv: list[str]) -> int:
     context = foxglove.Context()
     try:
         replay = Replay(path, context)
+        if replay.cut_short:
+            print(f"formation-bridge replay: warning: {replay.cut_short}", file=sys.stderr)
         with LiveView(context, *parse_address(args.live)) as live:
             print(f"replaying {path} ({replay.duration:.1f} s) on {live.url}", flush=True)
             if not args.now:

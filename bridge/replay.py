@@ -10,9 +10,11 @@ start is not lost; ``--now`` to begin at once) and ends after the last message.
 from __future__ import annotations
 
 import json
+import logging
 import struct
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -23,9 +25,69 @@ from .config.loader import load_yaml
 
 __all__ = ["Replay", "ReplayError", "recorded_config", "recorded_rows"]
 
+log = logging.getLogger(__name__)
+
 
 class ReplayError(Exception):
     """A recording that cannot be replayed (missing, not an MCAP, no messages) or a bad ``--speed``."""
+
+
+@dataclass
+class _Salvage:
+    """What a recording cut short (its writer killed before it wrote the summary) holds whole:
+    schemas and channels by id, metadata by name, messages in log-time order, and why it stopped."""
+
+    schemas: dict[int, Any] = field(default_factory=dict)
+    channels: dict[int, Any] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: list[Any] = field(default_factory=list)
+    stopped: str = ""
+
+    def note(self, path: str | Path) -> str:
+        """The warning a reader of the salvage prints: what was kept, and why the rest is not."""
+        span = (self.messages[-1].log_time - self.messages[0].log_time) * 1e-9 if self.messages else 0.0
+        return (
+            f"{path}: the recording is cut short (its run was killed before it closed the file: {self.stopped}); "
+            f"read the {len(self.messages)} messages written whole before that, {span:.1f} s"
+        )
+
+
+def _why(error: BaseException) -> str:
+    """An exception's text, or what its type means when it has none (mcap's EndOfFile)."""
+    from mcap.exceptions import EndOfFile
+
+    if isinstance(error, EndOfFile):
+        return "the file ends in the middle of a record"
+    return str(error) or type(error).__name__
+
+
+def _salvage(handle: BinaryIO) -> _Salvage:
+    """Read ``handle`` from its start record by record, as far as the records are whole.
+
+    A bridge killed by SIGKILL or a power cut leaves its ``run.mcap`` without the summary and the
+    footer that the indexed reader needs, and its last chunk unfinished; every chunk before is
+    whole (docs/recording.md). The scan stops at the first record it cannot read, whatever the
+    reason (a record's length past the end, a chunk that does not decompress), and says why.
+    """
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    found = _Salvage()
+    handle.seek(0)
+    try:
+        for record in StreamReader(handle).records:
+            if isinstance(record, Message):
+                found.messages.append(record)
+            elif isinstance(record, Channel):
+                found.channels[record.id] = record
+            elif isinstance(record, Schema):
+                found.schemas[record.id] = record
+            elif isinstance(record, Metadata):
+                found.metadata[record.name] = dict(record.metadata)
+    except Exception as error:  # any unreadable record ends the scan: what came before is whole
+        found.stopped = _why(error)
+    found.messages.sort(key=lambda message: message.log_time)
+    return found
 
 
 class Replay:
@@ -43,30 +105,48 @@ class Replay:
             self._file: BinaryIO = open(self.path, "rb")  # noqa: SIM115 (closed in close())
         except OSError as error:
             raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
+        self._salvage: _Salvage | None = None
+        """A recording cut short: its whole messages, read at once (no index to seek by)."""
+        self.cut_short = ""
+        """Empty, or the warning that the recording is cut short and what of it is replayed."""
         try:
             self._reader = make_reader(self._file)
             summary = self._reader.get_summary()
+            if summary is None:
+                raise McapError("no summary section")
+            schemas, channels = summary.schemas, summary.channels
+            stats = summary.statistics
+            self.duration = (stats.message_end_time - stats.message_start_time) * 1e-9 if stats else 0.0
+            """s from the first message to the last."""
         except (McapError, ValueError, EOFError, struct.error) as error:
-            self._file.close()
-            raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
-        if summary is None or not summary.channels:
+            self._salvage = _salvage(self._file)
+            if not self._salvage.messages:
+                self._file.close()
+                raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+            self.cut_short = self._salvage.note(path)
+            schemas, channels = self._salvage.schemas, self._salvage.channels
+            messages = self._salvage.messages
+            self.duration = (messages[-1].log_time - messages[0].log_time) * 1e-9
+        if not channels:
             self._file.close()
             raise ReplayError(f"{path}: no channels (a recording cut short before it was closed?)")
         self.channels: dict[int, foxglove.Channel] = {}
-        for channel_id, channel in summary.channels.items():
-            recorded = summary.schemas.get(channel.schema_id)
+        for channel_id, channel in channels.items():
+            recorded = schemas.get(channel.schema_id)
             schema = None
             if recorded is not None:
                 schema = foxglove.Schema(name=recorded.name, encoding=recorded.encoding, data=recorded.data)
             self.channels[channel_id] = foxglove.Channel(
                 channel.topic, schema=schema, message_encoding=channel.message_encoding, context=context
             )
-        stats = summary.statistics
-        self.duration = (stats.message_end_time - stats.message_start_time) * 1e-9 if stats else 0.0
-        """s from the first message to the last."""
 
     def messages(self) -> Iterator[tuple[int, int, bytes]]:
         """(channel id, log time ns, data) of every message in log-time order."""
+        if self._salvage is not None:
+            for message in self._salvage.messages:
+                if message.channel_id in self.channels:
+                    yield message.channel_id, message.log_time, message.data
+            return
         for _schema, channel, message in self._reader.iter_messages(log_time_order=True):
             yield channel.id, message.log_time, message.data
 
@@ -113,15 +193,21 @@ def recorded_rows(path: str | Path) -> list[dict[str, Any]]:
     rows = []
     try:
         with open(path, "rb") as handle:
-            reader = make_reader(handle)
-            for _schema, channel, message in reader.iter_messages(log_time_order=True):
-                topic = channel.topic
-                if topic.startswith("/robot/") and topic.endswith("/control"):
-                    rows.append({"robot": topic[len("/robot/") : -len("/control")], **json.loads(message.data)})
+            try:
+                reader = make_reader(handle)
+                pairs = [(c.topic, m.data) for _s, c, m in reader.iter_messages(log_time_order=True)]
+            except (McapError, ValueError, EOFError, struct.error) as error:
+                found = _salvage(handle)
+                if not found.messages:
+                    raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+                log.warning("%s", found.note(path))
+                topics = {channel_id: c.topic for channel_id, c in found.channels.items()}
+                pairs = [(topics.get(m.channel_id, ""), m.data) for m in found.messages]
     except OSError as error:
         raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
-    except (McapError, ValueError, EOFError, struct.error) as error:
-        raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
+    for topic, data in pairs:
+        if topic.startswith("/robot/") and topic.endswith("/control"):
+            rows.append({"robot": topic[len("/robot/") : -len("/control")], **json.loads(data)})
     if not rows:
         raise ReplayError(f"{path}: no /robot/<id>/control messages to plot")
     return rows
@@ -138,11 +224,15 @@ def recorded_config(path: str | Path) -> Config | None:
 
     try:
         with open(path, "rb") as handle:
-            records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
+            try:
+                records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
+            except (McapError, ValueError, EOFError, struct.error) as error:
+                found = _salvage(handle)  # the metadata is written first, before any message
+                if not found.messages and not found.metadata:
+                    raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+                records = found.metadata
     except OSError as error:
         raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
-    except (McapError, ValueError, EOFError, struct.error) as error:
-        raise ReplayError(f"{path}: not a readable MCAP recording ({error})") from error
     text = records.get("configuration", {}).get("yaml")
     if text is None:
         return None

@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 
 from bridge.cli import main
 from bridge.live import LiveView
-from bridge.replay import Replay, ReplayError
+from bridge.replay import Replay, ReplayError, recorded_config, recorded_rows
 from bridge.scenarios import scenario_path
 from tests.foxglove_client import Client, wait_for
 
@@ -95,3 +95,29 @@ def test_the_command_line_replays_a_run_folder(recording, capsys):
     out = capsys.readouterr().out
     assert f"replaying {recording} (1.0 s) on ws://127.0.0.1:" in out
     assert "replayed " in out
+
+
+def test_a_recording_cut_short_is_read_as_far_as_it_is_whole(tmp_path, caplog):
+    """A newcomer's run killed by SIGKILL left run.mcap without its summary and its last chunk
+    unfinished: main refused the whole file ("unknown (opcode 255) record has length
+    18446744073709551615 ..."), though every chunk before the last was whole."""
+    folder = tmp_path / "run"
+    main(["--mock", "--scenario", str(FIG7), "--duration", "10", "--out", str(folder)])
+    whole = (folder / "run.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole[: len(whole) * 6 // 10])  # the second of its two chunks unfinished
+    rows = recorded_rows(cut)
+    assert 0 < len(rows) < len(recorded_rows(folder / "run.mcap"))
+    assert 2.0 < max(row["t"] for row in rows) < 9.0
+    assert "the recording is cut short" in caplog.text
+    config = recorded_config(cut)
+    assert config is not None and config.duration == pytest.approx(10.0)
+    replay = Replay(cut, foxglove.Context())
+    assert "cut short" in replay.cut_short and 2.0 < replay.duration < 9.0
+    count = replay.play(float("inf"))
+    replay.close()
+    assert count > len(rows)  # every whole message, of every channel
+    head = tmp_path / "head.mcap"  # not even its first chunk whole: nothing to read
+    head.write_bytes(whole[:5000])
+    with pytest.raises(ReplayError, match="not a readable MCAP recording"):
+        Replay(head, foxglove.Context())
