@@ -129,6 +129,7 @@ STOP_KINDS = (
     ("from a obstacle body", "next to an obstacle"),
     ("battery low", "battery low"),
     ("motor blocked", "motor blocked"),
+    ("agent out", "agent out"),
 )
 """(words in a ``safety`` reason, the kind of stop it is) for the summary's ``stopped_reasons``."""
 UNSEEN_STOPS = ("not seen", "pose too old")
@@ -372,7 +373,7 @@ def _failures(reason: str, robots: dict[str, dict[str, Any]], collisions: int, f
     failures = [] if reason == "duration reached" else [f"ended early ({reason})"]
     for robot_id, stats in robots.items():
         if stats["holds_node"] is False:
-            failures.append(f"robot {robot_id} not on its node ({_why_off(stats, robot_id in failed)})")
+            failures.append(f"robot {robot_id} not on its node ({_why_off(stats, failed.get(robot_id))})")
         if stats["stuck_time"] > 0:
             failures.append(f"robot {robot_id} stuck {stats['stuck_time']:.0f} s")
     if collisions:
@@ -380,10 +381,11 @@ def _failures(reason: str, robots: dict[str, dict[str, Any]], collisions: int, f
     return failures
 
 
-def _why_off(stats: dict[str, Any], link_down: bool) -> str:
-    """How far off a robot that does not hold its node is, and why when it is known."""
-    if link_down:
-        return "link down"
+def _why_off(stats: dict[str, Any], failed: str | None) -> str:
+    """How far off a robot that does not hold its node is, and why when it is known (``failed``:
+    why it left the run, if it did: its link down, or its agent out)."""
+    if failed is not None:
+        return "agent out" if failed.startswith("agent out") else "link down"
     error = stats["final_error"]
     if stats["last_stop"] in UNSEEN_STOPS:
         last = "" if error is None else f"; last seen {error:.2f} m from it"

@@ -115,7 +115,7 @@ def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoin
         robot = lab(coordinator).world.robot("3")
         if "killed" not in seen and t >= 5.0:
             agents.kill("3")
-            seen["killed"] = t
+            seen["killed"], seen["port"] = t, agents.ports["3"]
         elif "killed" in seen and "still" not in seen and t >= seen["killed"] + 1.0:
             seen["still"] = (robot.pose.x, robot.pose.y)
         elif "still" in seen and "restarted" not in seen and t >= seen["killed"] + 2.5:
@@ -128,6 +128,8 @@ def test_a_killed_agent_stops_its_robot_the_others_go_on_and_restarted_it_rejoin
     summary, _ = run(tmp_path, 16.0, crash_and_restart, agent_timeout=1.0)
     events = [(e["robot"], e["event"]) for e in summary["events"]]
     assert any(rid == "3" and what.startswith("agent out") for rid, what in events), events
+    # its port free, the bridge stopped it itself (a serial link has no watchdog; main only said "agent out")
+    assert ("3", f"its agent killed by SIGKILL: the bridge stopped its robot on {seen['port']}") in events, events
     assert ("3", "agent back; rejoining with priority 4") in events, events
     assert seen["moved_while_dead"] < 0.005  # its motors stopped when its agent's connection went away
     assert summary["collisions"]["total"] == 0

@@ -124,6 +124,8 @@ STOP_REPEATS = 3
 """A stop is published this many times, a period apart (a lossy network may drop one)."""
 EXIT_WAIT = 3.0
 """s the coordinator waits for its agent processes to exit after the stop, before SIGTERM, then SIGKILL."""
+ORPHAN_STOP_WAIT = 3.0
+"""s the run's end waits for the stop of a robot whose agent exited (a Bluetooth port opens in seconds)."""
 ROW_FIELDS = ("x", "y", "theta", "node", "node_x", "node_y", "obstacle", "d", "V", "v", "omega", "left", "right")
 
 
@@ -242,6 +244,8 @@ class Coordinator:
         """The Zenoh endpoint the bridge listens on."""
         self.t = 0.0
         self._lock = threading.Lock()
+        self._orphan_stops: list[threading.Thread] = []
+        """Threads stopping robots whose agents exited (joined before the summary, to report them)."""
         self._start = 0.0
 
     def listen(self) -> None:
@@ -268,6 +272,37 @@ class Coordinator:
     def _event(self, t: float, robot: str, what: str) -> None:
         log.warning("t=%.2f s robot %s: %s", t, robot, what)
         self.events.append({"t": round(t, 3), "robot": robot, "event": what})
+
+    def _stop_orphan(self, t: float, rid: str) -> None:
+        """A robot whose agent is out keeps its last wheel speeds (a serial link has no watchdog).
+        When its agent was started here and has exited, its port is free: the bridge stops the
+        robot through it, on a thread of its own (an open and one command, not in the loop's
+        period), and says so. Otherwise the bridge has no link to it, and says that the robot
+        may still be moving and how to stop it."""
+        status = self._exited().get(rid)
+        if self.agents is None or status is None:
+            port = next((r.port for r in self.config.robots if r.robot_id == rid and r.port), None)
+            how = f"formation-bridge stop {port}" if port else "formation-bridge stop PORT, on its agent's host"
+            why = "its agent is alive but silent" if self.agents is not None else "its agent runs elsewhere"
+            self._event(t, rid, f"may still be moving: {why} and the bridge has no link to it; stop it ({how})")
+            return
+        port = self.agents.ports[rid]
+        ended = f"killed by {signal.Signals(-status).name}" if status < 0 else f"exited with status {status}"
+
+        def stop() -> None:
+            from khepera import Khepera3, KheperaError
+
+            try:
+                with Khepera3(port, deadman=None, profile=None) as robot:
+                    robot.stop()
+            except KheperaError as error:
+                self._event(t, rid, f"its agent {ended}; its robot could not be stopped on {port}: {error}")
+                return
+            self._event(t, rid, f"its agent {ended}: the bridge stopped its robot on {port}")
+
+        thread = threading.Thread(target=stop, name=f"stop robot {rid}", daemon=True)
+        thread.start()
+        self._orphan_stops.append(thread)
 
     def _exited(self) -> dict[str, int]:
         """Robot id → exit status, for the agent processes started here that have ended."""
@@ -328,6 +363,8 @@ class Coordinator:
             reason = f"error: {type(error).__name__}: {error}"
         with shielded():
             self._stop_all(reason)
+            for thread in self._orphan_stops:
+                thread.join(ORPHAN_STOP_WAIT)
         stuck = {rid: self.watch.stuck_time(rid, self.t) for rid in self.robots}
         extra = {"failed_robots": dict(self.failed), "events": self.events, "agents": "zenoh"}
         return self.summary.build(self.t, reason, extra, stuck)
@@ -342,6 +379,7 @@ class Coordinator:
                 age = "never heard" if state is None else f"no state for {(now - state[1]) * 1000:.0f} ms"
                 self.failed[rid] = f"agent out ({age})"
                 self._event(t, rid, f"agent out, leaving the formation: {age}")
+                self._stop_orphan(t, rid)
             elif rid not in self.priorities and heard and t >= robot.start_time:
                 if rid in self.ever:
                     rank = max([*self.priorities.values(), *(r.priority for r in self.robots.values())]) + 1

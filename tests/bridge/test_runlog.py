@@ -115,6 +115,20 @@ def test_a_robot_whose_link_is_down_at_the_end_does_not_hold_its_node():
     assert result["verdict"] == "FAILED: robot 1 not on its node (link down)"
 
 
+def test_a_robot_whose_agent_is_out_is_said_so_not_link_down():
+    """A newcomer's SIGKILLed agent: main's verdict blamed the link, and the stop reason carried a
+    placeholder ("agent out (no state for # ms)")."""
+
+    def rows(t: float) -> list[dict]:
+        if t < 3:
+            return [attract("1", t, 0.005)]
+        return [{"t": t, "robot": "1", "mode": "stopped", "safety": "agent out (no state for 513 ms)"}]
+
+    _, result = run(rows, 5.0, failed_robots={"1": "agent out (no state for 513 ms)"})
+    assert result["robots"]["1"]["stopped_reasons"] == {"agent out": pytest.approx(2.0, abs=0.03)}
+    assert result["verdict"] == "FAILED: robot 1 not on its node (agent out)"
+
+
 def test_a_run_that_ended_early_is_not_ok_and_keeps_the_existing_keys():
     _, result = run(lambda t: [attract("1", t, 0.005)], 3.0, reason="interrupted (SIGINT)")
     assert result["verdict"] == "FAILED: ended early (interrupted (SIGINT))"
