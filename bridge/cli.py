@@ -36,7 +36,7 @@ from typing import Any
 
 import yaml
 
-from khepera import Khepera3, KheperaError
+from khepera import KheperaError, stop_robot
 from khepera.clock import RealClock
 
 from .config import Config, ConfigError, check_duration, load_config
@@ -792,8 +792,7 @@ def _stop_main(argv: list[str]) -> int:
     status = 0
     for port in args.ports:
         try:
-            with Khepera3(port, deadman=None, profile=None) as robot:
-                robot.stop()
+            stop_robot(port)
             print(f"{port}: stopped")
         except KheperaError as error:
             print(f"{port}: could not stop: {error}", file=sys.stderr)

@@ -6,7 +6,7 @@
 """
 
 from .clock import Clock, LinkClock, RealClock, VirtualClock
-from .driver import Battery, Khepera3
+from .driver import Battery, Khepera3, stop_robot
 from .errors import CommandRejected, KheperaError, LinkClosed, LinkTimeout, ProtocolError
 from .protocol import Echo, InfraRed, Ultrasound, Version, WheelPair
 from .units import FIRMWARE_BEFORE_3, FIRMWARE_FROM_3, FirmwareProfile, Geometry, profile_for_version
@@ -33,4 +33,5 @@ __all__ = [
     "VirtualClock",
     "WheelPair",
     "profile_for_version",
+    "stop_robot",
 ]

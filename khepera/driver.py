@@ -785,4 +785,11 @@ class _Opener:
             return self._done
 
 
-__all__ = ["Battery", "Khepera3"]
+def stop_robot(port: str) -> None:
+    """Open ``port``, stop the robot's motors and close: a robot another process left moving
+    (``formation-bridge stop``, an agent that exited). Raises :class:`KheperaError` when it cannot."""
+    with Khepera3(port, deadman=None, profile=None) as robot:
+        robot.stop()
+
+
+__all__ = ["Battery", "Khepera3", "stop_robot"]

@@ -290,11 +290,10 @@ class Coordinator:
         ended = f"killed by {signal.Signals(-status).name}" if status < 0 else f"exited with status {status}"
 
         def stop() -> None:
-            from khepera import Khepera3, KheperaError
+            from khepera import KheperaError, stop_robot
 
             try:
-                with Khepera3(port, deadman=None, profile=None) as robot:
-                    robot.stop()
+                stop_robot(port)
             except KheperaError as error:
                 self._event(t, rid, f"its agent {ended}; its robot could not be stopped on {port}: {error}")
                 return
