@@ -90,6 +90,17 @@ def _salvage(handle: BinaryIO) -> _Salvage:
     return found
 
 
+def _whole(handle: BinaryIO, path: str | Path, error: Exception, *, metadata_enough: bool = False) -> _Salvage:
+    """What is whole in a recording the indexed reader refused with ``error`` (:func:`_salvage`).
+
+    Raises :class:`ReplayError` when that is no message (nor metadata, with ``metadata_enough``).
+    """
+    found = _salvage(handle)
+    if not found.messages and not (metadata_enough and found.metadata):
+        raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+    return found
+
+
 class Replay:
     """The channels of the recording at ``path``, re-created in ``context``; :meth:`play` sends its messages.
 
@@ -119,10 +130,11 @@ class Replay:
             self.duration = (stats.message_end_time - stats.message_start_time) * 1e-9 if stats else 0.0
             """s from the first message to the last."""
         except (McapError, ValueError, EOFError, struct.error) as error:
-            self._salvage = _salvage(self._file)
-            if not self._salvage.messages:
+            try:
+                self._salvage = _whole(self._file, path, error)
+            except ReplayError:
                 self._file.close()
-                raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+                raise
             self.cut_short = self._salvage.note(path)
             schemas, channels = self._salvage.schemas, self._salvage.channels
             messages = self._salvage.messages
@@ -195,22 +207,28 @@ def recorded_rows(path: str | Path) -> list[dict[str, Any]]:
         with open(path, "rb") as handle:
             try:
                 reader = make_reader(handle)
-                pairs = [(c.topic, m.data) for _s, c, m in reader.iter_messages(log_time_order=True)]
+                pairs = [
+                    (c.topic, m.data) for _s, c, m in reader.iter_messages(log_time_order=True) if _control(c.topic)
+                ]
             except (McapError, ValueError, EOFError, struct.error) as error:
-                found = _salvage(handle)
-                if not found.messages:
-                    raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+                found = _whole(handle, path, error)
                 log.warning("%s", found.note(path))
                 topics = {channel_id: c.topic for channel_id, c in found.channels.items()}
-                pairs = [(topics.get(m.channel_id, ""), m.data) for m in found.messages]
+                pairs = [
+                    (topics[m.channel_id], m.data) for m in found.messages if _control(topics.get(m.channel_id, ""))
+                ]
     except OSError as error:
         raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
     for topic, data in pairs:
-        if topic.startswith("/robot/") and topic.endswith("/control"):
-            rows.append({"robot": topic[len("/robot/") : -len("/control")], **json.loads(data)})
+        rows.append({"robot": topic[len("/robot/") : -len("/control")], **json.loads(data)})
     if not rows:
         raise ReplayError(f"{path}: no /robot/<id>/control messages to plot")
     return rows
+
+
+def _control(topic: str) -> bool:
+    """Whether ``topic`` is a robot's control rows (``/robot/<id>/control``)."""
+    return topic.startswith("/robot/") and topic.endswith("/control")
 
 
 def recorded_config(path: str | Path) -> Config | None:
@@ -227,10 +245,7 @@ def recorded_config(path: str | Path) -> Config | None:
             try:
                 records = {m.name: m.metadata for m in make_reader(handle).iter_metadata()}
             except (McapError, ValueError, EOFError, struct.error) as error:
-                found = _salvage(handle)  # the metadata is written first, before any message
-                if not found.messages and not found.metadata:
-                    raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
-                records = found.metadata
+                records = _whole(handle, path, error, metadata_enough=True).metadata  # written before any message
     except OSError as error:
         raise ReplayError(f"{path}: cannot open the recording ({error.strerror or error})") from error
     text = records.get("configuration", {}).get("yaml")
