@@ -20,7 +20,15 @@ import yaml
 from .camera import CameraModel, Intrinsics, _read_yaml, marker_corners
 from .detect import MarkerDetector
 from .errors import CalibrationError, TrackerError
-from .markers import DICTIONARY_NAMES, MarkerSpec, get_dictionary, marker_table
+from .markers import (
+    DICTIONARY_NAMES,
+    MARKER_HEIGHTS,
+    MARKER_SIDES,
+    MarkerSpec,
+    get_dictionary,
+    in_metres,
+    marker_table,
+)
 
 MIN_VIEWS = 10
 """ChArUco views needed for intrinsics (OpenCV's own advice is 10-20, spread over the image)."""
@@ -109,8 +117,9 @@ class References:
                 f"{path}: dictionary: unknown {data['dictionary']!r}; expected one of {DICTIONARY_NAMES}"
             )
         size = data["marker_size"]
-        if isinstance(size, bool) or not isinstance(size, (int, float)) or size <= 0:
+        if isinstance(size, bool) or not isinstance(size, (int, float)):
             raise TrackerError(f"{path}: marker_size: expected the black square's side in metres, got {size!r}")
+        in_metres(float(size), f"{path}: marker_size", MARKER_SIDES)
         markers: dict[int, tuple[float, float]] = {}
         if not isinstance(data["markers"], dict) or not data["markers"]:
             raise TrackerError(f"{path}: markers: expected a mapping of id: [x, y]")
@@ -176,12 +185,17 @@ def calibrate_floor(
     image: np.ndarray, intrinsics: Intrinsics, references: References, *, max_residual: float = MAX_FLOOR_RESIDUAL
 ) -> Calibration:
     """The camera pose from one frame showing the floor reference markers (IPPE, then LM refinement)."""
+    if len(references.markers) < MIN_REFERENCES:
+        raise CalibrationError(
+            f"the reference file lists {len(references.markers)} marker(s) ({sorted(references.markers)}), need "
+            f"{MIN_REFERENCES}: survey at least {MIN_REFERENCES}, spread over the floor, and list them all"
+        )
     detector = MarkerDetector(references.dictionary, allowed_ids=references.markers)
     seen = {d.marker_id: d.corners for d in detector.detect(image)}
     missing = sorted(set(references.markers) - set(seen))
     if len(seen) < MIN_REFERENCES:
         raise CalibrationError(
-            f"only {len(seen)} reference marker(s) seen ({sorted(seen)}), need {MIN_REFERENCES}; missing {missing}. "
+            f"only {len(seen)} reference marker(s) seen ({sorted(seen)}), need {MIN_REFERENCES}; not seen {missing}. "
             "Check that they are in view, lit, flat, and printed from the right dictionary."
         )
     objects = np.vstack(
@@ -206,6 +220,15 @@ def calibrate_floor(
         residuals[m] = float(np.hypot(*(measured - np.array(references.markers[m]))))
     worst = max(residuals, key=lambda m: residuals[m])
     if residuals[worst] > max_residual:
+        best = min(residuals.values())
+        if best > residuals[worst] / 2:
+            # one wrong survey moves the fitted camera, which spreads its error over every reference
+            raise CalibrationError(
+                f"every reference marker is {best * 1000:.1f} to {residuals[worst] * 1000:.1f} mm from its surveyed "
+                f"position (limit {max_residual * 1000:.0f} mm): the fit cannot tell which survey is wrong; "
+                "re-measure them all and check their ids, lay a fifth so that the wrong one stands out, "
+                "or check the intrinsics."
+            )
         raise CalibrationError(
             f"reference marker {worst} is {residuals[worst] * 1000:.1f} mm from its surveyed position "
             f"(limit {max_residual * 1000:.0f} mm): re-measure it, check its id and that it lies flat, "
@@ -236,8 +259,9 @@ def platform_markers(data: Any, source: str) -> tuple[dict[int, MarkerSpec], str
     if not isinstance(camera, dict):
         raise TrackerError(f"{source}: camera: expected a mapping, got {camera!r}")
 
-    def number(key: str, default: float) -> float:
-        return _yaml_number(camera.get(key, default), f"{source}: camera.{key}", "metres")
+    def number(key: str, default: float, bounds: tuple[float, float]) -> float:
+        where = f"{source}: camera.{key}"
+        return in_metres(_yaml_number(camera.get(key, default), where, "metres"), where, bounds)
 
     robots: dict[str, int] = {}
     for i, robot in enumerate(data.get("robots") or []):
@@ -249,14 +273,14 @@ def platform_markers(data: Any, source: str) -> tuple[dict[int, MarkerSpec], str
             where = f"{source}: obstacles[{i}]"
             radius = _yaml_number(obstacle.get("radius", 0), f"{where}.radius", "the radius in metres")
             obstacles[f"obstacle {i}"] = (_yaml_marker_id(obstacle, where), radius)
-    size = number("marker_size", 0.07)
+    size = number("marker_size", 0.07, MARKER_SIDES)
     try:
         specs = marker_table(
             robots,
             obstacles,
             size=size,
-            robot_height=number("robot_marker_height", 0.07),
-            obstacle_height=number("obstacle_marker_height", 0.10),
+            robot_height=number("robot_marker_height", 0.07, MARKER_HEIGHTS),
+            obstacle_height=number("obstacle_marker_height", 0.10, MARKER_HEIGHTS),
         )
     except TrackerError as error:
         raise TrackerError(f"{source}: {error}") from error

@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -39,10 +41,13 @@ from .errors import TrackerError
 from .markers import (
     DEFAULT_DICTIONARY,
     DICTIONARY_NAMES,
+    MARKER_HEIGHTS,
+    MARKER_SIDES,
     PAGE_SIZES,
     MarkerSpec,
     SheetLayout,
     charuco_sheet,
+    in_metres,
     render_sheet,
     save_pages,
     sheet_layout,
@@ -168,9 +173,16 @@ def main(argv: list[str] | None = None) -> int:
     except TrackerError as error:
         print(f"tracker-calibrate {args.command}: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader of stdout went away (``check --json | head``): what it read is all it wanted;
+        # stdout goes to /dev/null so that Python's flush at exit does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
 
 
 def _read_grey(path: str) -> np.ndarray:
+    if not Path(path).is_file():
+        raise TrackerError(f"{path}: no such image file")
     image = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise TrackerError(f"{path}: not a readable image")
@@ -213,9 +225,18 @@ def _refuse_overwrite(paths: list[Path], force: bool) -> None:
         )
 
 
+def _board_sizes(args: argparse.Namespace) -> None:
+    """The ChArUco square and marker sides in metres, the marker smaller than its square."""
+    in_metres(args.square, "--square", MARKER_SIDES)
+    in_metres(args.marker, "--marker", MARKER_SIDES)
+    if args.marker >= args.square:
+        raise TrackerError(f"--marker {args.marker:g} m must be smaller than --square {args.square:g} m")
+
+
 def _markers(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if args.charuco:
+        _board_sizes(args)
         board = Board(args.squares, args.square, args.marker, args.board_dictionary).opencv()
         label = (
             f"ChArUco {args.squares[0]}x{args.squares[1]}, square {args.square * 1000:.0f} mm, marker "
@@ -226,6 +247,7 @@ def _markers(args: argparse.Namespace) -> int:
         groups = [([0], [out / f"{stem}.png"], out / f"{stem}.pdf")]
         pages = [page]
     else:
+        in_metres(args.size, "--size", MARKER_SIDES)
         layout = sheet_layout(
             args.dictionary, args.ids, args.size, args.kind, dpi=args.dpi, page=args.page, per_id=args.per_id
         )
@@ -241,6 +263,7 @@ def _markers(args: argparse.Namespace) -> int:
 
 
 def _intrinsics(args: argparse.Namespace) -> int:
+    _board_sizes(args)
     if args.images:
         folder = Path(args.images)
         if not folder.is_dir():
@@ -287,6 +310,8 @@ def _floor(args: argparse.Namespace) -> int:
     print(f"{args.output}: camera at x {centre[0]:.3f} y {centre[1]:.3f} z {centre[2]:.3f} m")
     for marker_id, residual in sorted(calibration.residuals.items()):
         print(f"  reference {marker_id}: residual {residual * 1000:.2f} mm")
+    for marker_id in sorted(set(calibration.references) - set(calibration.residuals)):
+        print(f"  reference {marker_id}: not seen in {args.image}, not used")
     if args.truth:
         error = centre - args.truth.centre
         print(
@@ -297,6 +322,10 @@ def _floor(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
+    if args.height is not None:
+        in_metres(args.height, "--height", MARKER_HEIGHTS)
+    if args.output and not cv2.haveImageWriter(args.output):
+        raise TrackerError(f"--output {args.output}: expected an image file name ending in .png or .jpg")
     image = _read_grey(args.image)
     calibration = Calibration.load(args.calibration)
     specs: dict[int, MarkerSpec] = calibration.reference_specs()
@@ -350,8 +379,8 @@ def _check(args: argparse.Namespace) -> int:
                 1,
                 cv2.LINE_AA,
             )
-    if args.output:
-        cv2.imwrite(args.output, annotated)
+    if args.output and not cv2.imwrite(args.output, annotated):
+        raise TrackerError(f"--output {args.output}: could not write the annotated image there")
     if not args.json:
         print(
             f"{len(detections)} marker(s) seen, {sum(len(v) for v in poses.values())} located"

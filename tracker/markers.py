@@ -26,6 +26,21 @@ DICTIONARY_NAMES = (
 DEFAULT_DICTIONARY = "DICT_4X4_50"
 KINDS = ("robot", "obstacle", "reference", "marker")
 """What a marker id is; ``marker`` is one the configuration does not name (check --height)."""
+MARKER_SIDES = (0.01, 0.5)
+"""m: the sides of a marker's black square the tools accept, 1 cm to 50 cm (the largest prints on
+A3); outside them a size is a unit slip, most often millimetres written for metres."""
+MARKER_HEIGHTS = (0.0, 1.0)
+"""m: the heights of a marker above the floor the tools accept (a robot's top plate, an obstacle's top)."""
+
+
+def in_metres(value: float, what: str, bounds: tuple[float, float]) -> float:
+    """``value`` (m) when it lies within ``bounds`` (inclusive); otherwise :class:`TrackerError` naming
+    ``what`` (an option or a file's key) and the range, with "metres, not millimetres" above it."""
+    low, high = bounds
+    if not low <= value <= high:
+        slip = "; metres, not millimetres" if value > high else ""
+        raise TrackerError(f"{what}: expected a length from {low:g} to {high:g} m, got {value:g}{slip}")
+    return value
 
 
 def get_dictionary(name: str) -> cv2.aruco.Dictionary:

@@ -27,7 +27,10 @@ DISTORTION_SIZES = (4, 5, 8)
 
 def parse_camera(c: Checker, data: Any, obstacle_markers: dict[int, int]) -> CameraConfig:
     """The camera (lengths m, latency s, rate Hz); absent keys keep the :class:`CameraConfig` defaults."""
-    from tracker.markers import DICTIONARY_NAMES
+    from tracker.markers import DICTIONARY_NAMES, MARKER_HEIGHTS, MARKER_SIDES
+
+    side = Bound(*MARKER_SIDES, "m", "metres, not millimetres")
+    height = Bound(*MARKER_HEIGHTS, "m", "metres, not millimetres")
 
     m = c.section(data, "camera", CAMERA_KEYS)
     values: dict[str, Any] = {"obstacle_markers": dict(obstacle_markers)}
@@ -43,10 +46,10 @@ def parse_camera(c: Checker, data: Any, obstacle_markers: dict[int, int]) -> Cam
     if "dictionary" in m:
         values["dictionary"] = c.choice(m["dictionary"], "camera.dictionary", DICTIONARY_NAMES)
     if "marker_size" in m:
-        values["marker_size"] = c.number(m["marker_size"], "camera.marker_size", positive=True)
+        values["marker_size"] = c.bounded(m["marker_size"], "camera.marker_size", side)
     for key in ("robot_marker_height", "obstacle_marker_height"):
         if key in m:
-            values[key] = c.number(m[key], f"camera.{key}", minimum=0.0)
+            values[key] = c.bounded(m[key], f"camera.{key}", height)
     values.update(_synthetic(c, m.get("synthetic")))
     return CameraConfig(**values)
 

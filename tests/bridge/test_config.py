@@ -406,8 +406,11 @@ def test_a_section_that_is_not_a_mapping_is_refused():
 
 
 def test_camera_values_with_unit_slips_are_refused():
-    text = problems(fig7(camera={"latency": 30, "synthetic": {"width": 100_000}}))
+    camera = {"latency": 30, "synthetic": {"width": 100_000}, "marker_size": 70, "robot_marker_height": -0.07}
+    text = problems(fig7(camera=camera))
     assert "camera.latency: expected a number from 0 to 1 (s), got 30; seconds, not milliseconds" in text, text
+    assert "camera.marker_size: expected a number from 0.01 to 0.5 (m), got 70; metres, not millimetres" in text, text
+    assert "camera.robot_marker_height: expected a number from 0 to 1 (m), got -0.07" in text, text
     assert "camera.synthetic.width: expected an integer >= 64 and <= 8192, got 100000" in text, text
 
 

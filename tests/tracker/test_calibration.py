@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -133,6 +138,8 @@ def test_bad_sheet_requests_are_refused_with_the_reason(tmp_path, capsys):
         (["--ids", "1,2,1"], "marker id 1 is listed twice"),
         (["--ids", "48-52"], "marker id 50 is not in DICT_4X4_50 (ids 0-49)"),
         (["--ids", "1", "--size", "0.2"], "does not fit on an A4 page"),
+        (["--ids", "1", "--size", "70"], "--size: expected a length from 0.01 to 0.5 m, got 70; metres, not"),
+        (["--charuco", "--square", "0.03", "--marker", "0.04"], "--marker 0.04 m must be smaller than --square 0.03 m"),
     ]
     for extra, message in cases:
         assert main(["markers", *extra, "--dpi", "100", "--output", str(tmp_path)]) == 2
@@ -188,9 +195,13 @@ def test_intrinsics_refuse_too_few_views_and_say_what_to_do(tmp_path, capsys):
     assert "Take more views" in capsys.readouterr().err
 
 
-def floor_scene(tmp_path, shift_reference=(0.0, 0.0)):
+def floor_scene(tmp_path, shift_reference=(0.0, 0.0), fifth=False):
+    """A frame of four floor references (five with ``fifth``) and robot 1, with refs.yaml listing
+    reference 42 ``shift_reference`` (m) off its true place."""
     camera = CameraModel(INTRINSICS, *look_down_pose(1.0, 0.75, 2.2, yaw=0.05))
     refs = {40: (0.1, 0.1), 41: (1.9, 0.1), 42: (1.9, 1.4), 43: (0.1, 1.4)}
+    if fifth:
+        refs[44] = (0.6, 1.0)
     specs = {m: MarkerSpec(m, "reference", 0.10, 0.0, position=p) for m, p in refs.items()}
     world = sim.World(VirtualClock())
     world.add_robot("1", 1.2, 0.6, 0.8)
@@ -253,12 +264,73 @@ def test_floor_calibration_then_check_gives_the_robot_pose(tmp_path, capsys):
 
 
 def test_floor_calibration_refuses_a_badly_surveyed_reference(tmp_path, capsys):
-    floor_scene(tmp_path, shift_reference=(0.05, 0.0))
-    args = floor_command(tmp_path)
-    assert main(args) == 2
+    # with five references the wrong survey stands out and is named
+    floor_scene(tmp_path, shift_reference=(0.05, 0.0), fifth=True)
+    assert main(floor_command(tmp_path)) == 2
     err = capsys.readouterr().err
-    assert "mm from its surveyed position" in err and "re-measure it" in err
+    assert "reference marker 42 is" in err and "mm from its surveyed position" in err and "re-measure it" in err
     assert not (tmp_path / "calib.yaml").exists()
+    # with four, the fitted camera spreads the error over all four: naming one would send the user to
+    # re-measure a marker that may be right
+    floor_scene(tmp_path, shift_reference=(0.05, 0.0))
+    assert main(floor_command(tmp_path)) == 2
+    err = capsys.readouterr().err
+    assert "every reference marker is" in err and "cannot tell which survey is wrong" in err, err
+    assert not (tmp_path / "calib.yaml").exists()
+
+
+def test_floor_names_references_too_few_listed_not_seen_and_sizes_in_millimetres(tmp_path, capsys):
+    floor_scene(tmp_path)
+    refs = yaml.safe_load((tmp_path / "refs.yaml").read_text())
+    for change, message in (
+        ({"marker_size": 100}, "wrong.yaml: marker_size: expected a length from 0.01 to 0.5 m, got 100; metres, not"),
+        ({"markers": {40: [0.1, 0.1], 41: [1.9, 0.1]}}, "the reference file lists 2 marker(s) ([40, 41]), need 4"),
+    ):
+        (tmp_path / "wrong.yaml").write_text(yaml.safe_dump({**refs, **change}))
+        assert main([*floor_command(tmp_path)[:-4], "--reference", str(tmp_path / "wrong.yaml"), "--output", "x"]) == 2
+        assert message in capsys.readouterr().err
+    # a listed reference out of view is said, not silently dropped
+    (tmp_path / "refs.yaml").write_text(yaml.safe_dump({**refs, "markers": {**refs["markers"], 7: [1.0, 1.0]}}))
+    assert main(floor_command(tmp_path)) == 0
+    assert f"reference 7: not seen in {tmp_path / 'frame.png'}, not used" in capsys.readouterr().out
+
+
+def check_command(tmp_path, *extra):
+    """``tracker-calibrate check`` on the frame and calibration of :func:`floor_scene`."""
+    image, calibration = str(tmp_path / "frame.png"), str(tmp_path / "calib.yaml")
+    return ["check", "--image", image, "--calibration", calibration, *extra]
+
+
+def test_check_refuses_a_height_in_millimetres_and_an_output_it_cannot_write_before_any_work(tmp_path, capsys):
+    floor_scene(tmp_path)
+    assert main(floor_command(tmp_path)) == 0
+    capsys.readouterr()
+    for extra, message in (
+        (["--height", "70"], "--height: expected a length from 0 to 1 m, got 70; metres, not millimetres"),
+        (["--height", "-1"], "--height: expected a length from 0 to 1 m, got -1\n"),
+        (["--output", str(tmp_path / "a5.txt")], "a5.txt: expected an image file name ending in .png or .jpg"),
+    ):
+        assert main(check_command(tmp_path, *extra)) == 2
+        captured = capsys.readouterr()
+        assert message.replace("\\n", "\n") in captured.err + "\n" and not captured.out, captured
+    assert not (tmp_path / "a5.txt").exists()
+
+
+def test_check_json_into_a_reader_that_goes_away_ends_quietly(tmp_path):
+    floor_scene(tmp_path)
+    assert main(floor_command(tmp_path)) == 0
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # ``| head -0``: the reader is gone before the first line
+    done = subprocess.run(
+        [sys.executable, "-m", "tracker", *check_command(tmp_path, "--height", "0.07", "--json")],
+        stdout=write_end,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
+        timeout=60,
+    )
+    os.close(write_end)
+    assert done.returncode == 128 + signal.SIGPIPE and done.stderr == "", done.stderr
 
 
 def test_bad_inputs_are_named(tmp_path, capsys):
@@ -279,7 +351,7 @@ def test_bad_inputs_are_named(tmp_path, capsys):
         )
         == 2
     )
-    assert "none.png: not a readable image" in capsys.readouterr().err
+    assert "none.png: no such image file" in capsys.readouterr().err
 
 
 def test_bridge_on_a_real_link_takes_its_poses_from_a_recorded_video(tmp_path):
