@@ -327,7 +327,8 @@ def test_a_complete_run_checks_pairing_runs_the_formation_and_stops_every_robot(
     moving = {row["robot"] for row in log if row["left"] not in ("", "0")}
     assert moving == {"1", "2", "3"}  # they did drive: "stopped afterwards" means something
     stale = [row for row in log if "ms old" in row["safety"]]
-    assert not stale, stale[:3]  # the stream is live: poses are fresh all along
+    # the stream is live: poses are fresh all along
+    assert not stale, [(r["t"], r["robot"], r["safety"]) for r in stale[:6]]
     assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
     rehearsal.assert_every_robot_stopped()
 
