@@ -348,7 +348,7 @@ def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform
         config,
         None if args.no_record else recording_path(out),
         now=platform.now,
-        camera=platform.camera_view,
+        camera=platform.camera_view if platform.has_camera else None,
         obstacles=platform.obstacles,
         truth=platform.truth() is not None,
         metadata=metadata,

@@ -10,6 +10,8 @@ recording and the live view); a client that reads too slowly loses its oldest me
 
 from __future__ import annotations
 
+import logging
+import re
 import socket
 import threading
 from types import TracebackType
@@ -25,8 +27,39 @@ BACKLOG = 1024
 """Messages buffered per client before its oldest are dropped (a slow client never slows the loop)."""
 
 
+SDK_LOGGER = "foxglove.websocket"
+"""Where foxglove-sdk's server logs (its Rust log targets, under Python's logging)."""
+_CLIENT_ERROR = re.compile(r"client (\S+:\d+): (.*)")
+"""An SDK line about one client: ``Error sending message to client 127.0.0.1:59578: IO error: …``."""
+
+log = logging.getLogger(__name__)
+
+
 class LiveError(Exception):
     """The live view cannot start: a bad ``--live`` address, or a port in use."""
+
+
+class _ClientErrors(logging.Handler):
+    """Takes the SDK server's log records: the errors about one client (a viewer that died or lost
+    its network without closing: every message the server still had for it fails, ~10 lines) become
+    one ``live view: client … went away`` warning; any other record passes on as it is."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._gone: set[str] = set()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        message = record.getMessage()
+        about = _CLIENT_ERROR.search(message) if record.levelno >= logging.WARNING else None
+        if about is None:
+            log.log(record.levelno, "live view: %s", message)
+            return
+        client, reason = about.groups()
+        with self.lock:  # type: ignore[union-attr]  # Handler.createLock made it
+            if client in self._gone:
+                return
+            self._gone.add(client)
+        log.warning("live view: client %s went away (%s)", client, reason)
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -80,6 +113,10 @@ class LiveView:
     def __init__(self, context: foxglove.Context, host: str = "127.0.0.1", port: int = 8765) -> None:
         self.subscriptions = _Subscriptions()
         """Which topics clients subscribed to (:meth:`wait_for_client`)."""
+        self._sdk_log = logging.getLogger(SDK_LOGGER)
+        self._client_errors = _ClientErrors()
+        self._sdk_log.addHandler(self._client_errors)
+        self._sdk_log.propagate = False
         try:
             self.server = foxglove.start_server(
                 name="formation-bridge",
@@ -90,6 +127,7 @@ class LiveView:
                 server_listener=self.subscriptions,
             )
         except RuntimeError as error:
+            self._restore_sdk_log()
             raise LiveError(f"--live {host}:{port}: cannot serve there ({error})") from error
         self.host = host
         self.closed = False
@@ -113,6 +151,11 @@ class LiveView:
         if not self.closed:
             self.closed = True
             self.server.stop()
+            self._restore_sdk_log()
+
+    def _restore_sdk_log(self) -> None:
+        self._sdk_log.removeHandler(self._client_errors)
+        self._sdk_log.propagate = not self._sdk_log.handlers
 
     def __enter__(self) -> LiveView:
         return self

@@ -212,6 +212,11 @@ class Platform(ABC):
             return None
         return source.markers(self.now())  # type: ignore[union-attr]
 
+    @property
+    def has_camera(self) -> bool:
+        """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
+        return hasattr(getattr(self, "_source", None), "latest")
+
     def camera_view(self) -> Any:
         """The newest camera frame and the markers found in it (a :class:`bridge.poses.CameraView`), for the
         recording; None without a camera or before its first frame."""

@@ -167,11 +167,12 @@ def test_truth_is_optional_but_stamped_where_offered(case):
 def test_camera_view_is_none_without_a_camera(case):
     case.platform.poses()
     assert case.platform.camera_view() is None
+    assert not case.platform.has_camera  # so the recording and the live view offer no image channels
 
 
 def test_a_camera_platform_shows_its_newest_frame_and_the_markers_found_in_it():
     with MockPlatform(parse_config(yaml.safe_load(scenario_path().read_text()), "fig6.yaml"), camera=True) as mock:
-        assert mock.camera_view() is None  # no frame read yet
+        assert mock.has_camera and mock.camera_view() is None  # no frame read yet
         poses = mock.poses()
         view = mock.camera_view()
     assert view is not None and view.frame.stamp == pytest.approx(mock.now())

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import socket
+import struct
 import subprocess
 import sys
 import time
@@ -63,6 +65,29 @@ def test_a_client_gets_every_channel_and_the_runs_messages(tmp_path):
     assert d == pytest.approx([float(r["d"]) for r in rows if r["d"]], rel=1e-5)
 
 
+def test_a_client_that_dies_without_closing_is_one_warning_not_the_sdks_every_failed_send(tmp_path, caplog):
+    config = load_config(FIG7)
+    with MockPlatform(config) as platform:
+        run_log = RunLog(tmp_path / "run.csv")
+        recorder = Recorder(config, None, now=platform.now, truth=True)
+        run_log.listeners.append(recorder)
+        with LiveView(recorder.context, "127.0.0.1", 0) as live:
+            client = Client(live.url)
+            client.subscribe(*client.channels)  # and reads nothing: its messages queue in the server
+            wait_for(lambda: len(live.subscriptions.topics) == len(client.channels))
+            runtime = Runtime(config, platform, run_log)
+            runtime.run(0.5)
+            raw = client.socket.socket  # a crashed viewer: the connection reset, no close handshake
+            raw.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            raw.close()
+            runtime.run(1.0)
+            run_log.close()
+    lines = [(r.name, r.getMessage()) for r in caplog.records]
+    assert not [name for name, _ in lines if name.startswith("foxglove")], lines
+    gone = [text for _, text in lines if "went away" in text]
+    assert len(gone) == 1 and gone[0].startswith("live view: client 127.0.0.1:"), lines
+
+
 def test_the_command_line_serves_a_realtime_mock_run(tmp_path):
     command = [sys.executable, "-m", "bridge", "--mock", "--realtime", "--scenario", str(FIG7)]
     command += ["--duration", "1.5", "--live", "127.0.0.1:0", "--out", str(tmp_path / "run")]
@@ -82,6 +107,7 @@ def test_the_command_line_serves_a_realtime_mock_run(tmp_path):
     stamps = [t for t, _ in client.received["/robot/2/pose"]]
     assert stamps == sorted(stamps) and stamps[-1] == pytest.approx(1.5e9, abs=0.05e9)  # virtual time
     assert "recording:" in out  # the recording is written all the same
+    assert not {"/camera/image", "/camera/annotations"} & set(client.channels)  # no camera, no image channels
 
 
 @pytest.mark.parametrize(
