@@ -279,7 +279,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
     if args.agents == "zenoh":
-        return _finish(config, out, _run_agents(args, config, source, duration, out, argv))
+        recorded = recording_path(out) if not args.no_record else None
+        return _finish(config, out, _run_agents(args, config, source, duration, out, argv), recorded=recorded)
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:
@@ -618,10 +619,13 @@ def _describe_robot(stats: dict[str, Any]) -> str:
     if stats["holds_node"] is None and stats.get("last_mode") == "park":
         holds = "parked (no node for it at the end)"
     settle = stats["settle_time_after_start"]
-    error = stats["final_error"]
+    error, known = stats["final_error"], stats.get("last_known_error")
+    final = "–" if error is None else f"{round(error, 4)} m"
+    if known is not None:
+        final += f" (last known {round(known['error'], 4)} m at t={known['t']:.2f} s)"
     text = (
         f"{holds}, settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
-        f"final error {'–' if error is None else f'{round(error, 4)} m'}, "
+        f"final error {final}, "
         f"min clearance obstacle {_metres(stats['min_obstacle_clearance'])} / robot "
         f"{_metres(stats['min_robot_clearance'])}, "
         f"switches {stats['switches']}"

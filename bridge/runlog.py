@@ -132,6 +132,10 @@ STOP_KINDS = (
     ("agent out", "agent out"),
 )
 """(words in a ``safety`` reason, the kind of stop it is) for the summary's ``stopped_reasons``."""
+WAITING = "waiting"
+"""How the ``safety`` reason of a robot not yet in the formation begins (a distributed agent before the
+bridge's first structure or its admission): it stands still, but no safety rule stopped it, so it
+is not counted as safety-stopped."""
 UNSEEN_STOPS = ("not seen", "pose too old")
 """Kinds of stop of a robot whose place is not known: stopped so at the end, it is not known to hold
 its node (the summary says so, rather than that it is off)."""
@@ -153,15 +157,20 @@ class RobotStats:
     last_above: float | None = None
     """s, the last time the robot was not within :data:`SETTLE_TOLERANCE` of its node (or not seen)."""
     final_error: float = math.nan
+    """m, the distance to its node on its last row with a known place (NaN: never known)."""
+    seen_until: float | None = None
+    """s, the time of that row (None: never)."""
+    seen_at_end: bool = False
+    """Whether its last row had a known place (not unseen, link down or agent out)."""
     node: int | None = None
     """The node of its last controlled row (None: it had none)."""
     stopped_time: float = 0.0
     stopped_reasons: dict[str, float] = field(default_factory=dict)
     """kind of stop (:func:`stop_kind`) → s."""
     last_stop: str = ""
+    """The kind of stop of its last row ('' when it was not stopped by the safety)."""
     last_mode: str = ""
     """The mode of its last row its controller decided (``park``: it waited out of the structure's way)."""
-    """The kind of stop of its last row ('' when it was not stopped by the safety)."""
     min_obstacle_clearance: float = math.inf
     min_robot_clearance: float = math.inf
     switches: int = 0
@@ -229,7 +238,7 @@ class SummaryBuilder:
         stats = self.robots[robot_id]
         if math.isnan(d) or d >= SETTLE_TOLERANCE:
             stats.last_above = t
-        stats.final_error = d
+        stats.final_error, stats.seen_until, stats.seen_at_end = d, t, True
 
     def record_rows(self, rows: list[dict[str, Any]], period: float) -> None:
         """Note one step's rows (as logged): distances, nodes, and ``period`` s of each safety stop."""
@@ -242,12 +251,13 @@ class SummaryBuilder:
                 stats.node = row.get("node")
                 stats.last_mode = row["mode"]
             else:
-                stats.last_above = row["t"]
+                stats.last_above, stats.seen_at_end = row["t"], False
             if "x_true" in row and row.get("x") not in (None, ""):
                 stats.pose_error = math.hypot(row["x"] - row["x_true"], row["y"] - row["y_true"])
                 stats.max_pose_error = max(stats.max_pose_error, stats.pose_error)
             reason = row.get("safety") or ""
-            stats.last_stop = stop_kind(reason) if row["mode"] == "stopped" and reason else ""
+            stopped = row["mode"] == "stopped" and reason and not reason.startswith(WAITING)
+            stats.last_stop = stop_kind(reason) if stopped else ""
             if stats.last_stop:
                 stats.stopped_time += period
                 stats.stopped_reasons[stats.last_stop] = stats.stopped_reasons.get(stats.last_stop, 0.0) + period
@@ -342,8 +352,9 @@ class SummaryBuilder:
     @staticmethod
     def _robot_summary(stats: RobotStats, end_time: float, link_down: bool) -> dict[str, Any]:
         settled = None
-        if not math.isnan(stats.final_error) and stats.final_error < SETTLE_TOLERANCE:
+        if stats.seen_at_end and stats.final_error < SETTLE_TOLERANCE:
             settled = stats.start_time if stats.last_above is None else stats.last_above
+        last_known = math.nan if stats.seen_at_end else stats.final_error
         holds = None
         if stats.node is not None:
             since = stats.start_time if stats.last_above is None else stats.last_above
@@ -353,7 +364,10 @@ class SummaryBuilder:
             "start_time": stats.start_time,
             "settle_time": settled,
             "settle_time_after_start": None if settled is None else round(settled - stats.start_time, 3),
-            "final_error": _finite(stats.final_error),
+            "final_error": _finite(stats.final_error) if stats.seen_at_end else None,
+            "last_known_error": None
+            if math.isnan(last_known)
+            else {"t": round(stats.seen_until or 0.0, 6), "error": round(last_known, 6)},
             "holds_node": holds,
             "stopped_time": round(stats.stopped_time, 3),
             "stopped_reasons": {kind: round(seconds, 3) for kind, seconds in stats.stopped_reasons.items()},
@@ -388,7 +402,8 @@ def _why_off(stats: dict[str, Any], failed: str | None) -> str:
         return "agent out" if failed.startswith("agent out") else "link down"
     error = stats["final_error"]
     if stats["last_stop"] in UNSEEN_STOPS:
-        last = "" if error is None else f"; last seen {error:.2f} m from it"
+        known = stats["last_known_error"]
+        last = "" if known is None else f"; last seen {known['error']:.2f} m from it"
         return f"{stats['last_stop']} at the end, so not known to hold it{last}"
     if error is None:
         where = "distance unknown"

@@ -262,9 +262,12 @@ def test_agents_started_by_hand_as_on_other_hosts_join_the_bridge_on_the_robots_
     assert summary["ok"], summary["verdict"]
 
 
-def test_the_command_line_run_with_agents_leaves_one_run_folder_with_its_recording(tmp_path: Path) -> None:
+def test_the_command_line_run_with_agents_leaves_one_run_folder_with_its_recording(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """``formation-bridge --mock --realtime --agents zenoh``: the log, the summary and run.mcap come out of
-    the bridge as one run, the recording ending with the run's verdict."""
+    the bridge as one run, the recording ending with the run's verdict, the closing lines naming it
+    (they did not), and no robot called safety-stopped for waiting for the bridge's first structure."""
     from mcap.reader import make_reader
 
     from bridge.cli import main
@@ -277,6 +280,8 @@ def test_the_command_line_run_with_agents_leaves_one_run_folder_with_its_recordi
     )
     assert code in (0, 1)  # 3 s: the verdict may say a robot is not on its node yet
     assert {"run.csv", "summary.json", "config.yaml", "run.mcap"} <= {p.name for p in run.iterdir()}
+    out = capsys.readouterr().out
+    assert f"recording: {run / 'run.mcap'}" in out and "waiting for the bridge" not in out, out
     with (run / "run.mcap").open("rb") as handle:
         messages = [(channel.topic, message.data) for _, channel, message in make_reader(handle).iter_messages()]
     assert sum(topic == "/arena" for topic, _ in messages) > 10

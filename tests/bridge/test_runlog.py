@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from bridge.cli import _describe_robot
 from bridge.control.avoidance import Circle
 from bridge.runlog import SummaryBuilder, stop_kind
 
@@ -127,6 +128,26 @@ def test_a_robot_whose_agent_is_out_is_said_so_not_link_down():
     _, result = run(rows, 5.0, failed_robots={"1": "agent out (no state for 513 ms)"})
     assert result["robots"]["1"]["stopped_reasons"] == {"agent out": pytest.approx(2.0, abs=0.03)}
     assert result["verdict"] == "FAILED: robot 1 not on its node (agent out)"
+    # its place is not known since: not "settled 5.0 s after start, final error 0.005 m" (the run's
+    # end and the error from before its agent died, as a newcomer's trial printed)
+    stats = result["robots"]["1"]
+    assert stats["settle_time"] is None and stats["final_error"] is None
+    assert stats["last_known_error"] == {"t": pytest.approx(2.98), "error": 0.005}
+    assert "settled never, final error – (last known 0.005 m at t=2.98 s)" in _describe_robot(stats)
+
+
+def test_an_agent_waiting_for_the_bridge_is_not_safety_stopped():
+    """Every healthy robot of a distributed run printed "safety-stopped 0.0 s (waiting for the
+    bridge's structure 0.0 s)": its first period, before the bridge's first structure reached it."""
+
+    def rows(t: float) -> list[dict]:
+        if t < 0.05:
+            return [{"t": t, "robot": "1", "mode": "stopped", "safety": "waiting for the bridge's structure"}]
+        return [attract("1", t, 0.005)]
+
+    _, result = run(rows, 3.0)
+    assert result["robots"]["1"]["stopped_time"] == 0 and result["robots"]["1"]["stopped_reasons"] == {}
+    assert "safety-stopped" not in _describe_robot(result["robots"]["1"]) and result["verdict"] == "OK"
 
 
 def test_a_run_that_ended_early_is_not_ok_and_keeps_the_existing_keys():
