@@ -616,16 +616,18 @@ POSE_ERROR_SHOWN = 0.01
 
 def _describe_robot(stats: dict[str, Any]) -> str:
     holds = {True: "holds its node", False: "NOT on its node", None: "no node at the end"}[stats["holds_node"]]
-    if stats["holds_node"] is None and stats.get("last_mode") == "park":
+    parked = stats["holds_node"] is None and stats.get("last_mode") == "park"
+    if parked:
         holds = "parked (no node for it at the end)"
     settle = stats["settle_time_after_start"]
     error, known = stats["final_error"], stats.get("last_known_error")
     final = "–" if error is None else f"{round(error, 4)} m"
     if known is not None:
         final += f" (last known {round(known['error'], 4)} m at t={known['t']:.2f} s)"
+    final = f"{final} from its parking place" if parked else f"final error {final}"
     text = (
         f"{holds}, settled {'never' if settle is None else f'{settle:.1f} s after start'}, "
-        f"final error {final}, "
+        f"{final}, "
         f"min clearance obstacle {_metres(stats['min_obstacle_clearance'])} / robot "
         f"{_metres(stats['min_robot_clearance'])}, "
         f"switches {stats['switches']}"

@@ -63,7 +63,11 @@ class Progress:
         if not rows or rows[0]["t"] + 1e-9 < self._next:
             return
         self._next = rows[0]["t"] + 1.0
-        errors = [row["d"] for row in rows if isinstance(row.get("d"), float) and not math.isnan(row["d"])]
+        errors = [  # to nodes only: a parked robot's d is to its parking place
+            row["d"]
+            for row in rows
+            if row.get("node") is not None and isinstance(row.get("d"), float) and not math.isnan(row["d"])
+        ]
         on_node = sum(1 for d in errors if d < SETTLE_TOLERANCE)
         stopped = sum(1 for row in rows if row.get("mode") == "stopped")
         worst = f"{max(errors):.3f} m" if errors else "-"

@@ -217,7 +217,7 @@ def _structure(
     if target is not None and formation is not None:
         points = [(n.x, n.y) for n in formation.active_nodes(t).values()]
     else:
-        points = [(p.node_x, p.node_y) for p in snaps.values() if not math.isnan(p.node_x)]
+        points = [(p.node_x, p.node_y) for p in snaps.values() if p.node and not math.isnan(p.node_x)]
     if not points:
         return None
     centre = target or (sum(x for x, _ in points) / len(points), sum(y for _, y in points) / len(points))

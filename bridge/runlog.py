@@ -402,8 +402,8 @@ def _why_off(stats: dict[str, Any], failed: str | None) -> str:
         return "agent out" if failed.startswith("agent out") else "link down"
     error = stats["final_error"]
     if stats["last_stop"] in UNSEEN_STOPS:
-        known = stats["last_known_error"]
-        last = "" if known is None else f"; last seen {known['error']:.2f} m from it"
+        known = error if stats["last_known_error"] is None else stats["last_known_error"]["error"]
+        last = "" if known is None else f"; last seen {known:.2f} m from it"
         return f"{stats['last_stop']} at the end, so not known to hold it{last}"
     if error is None:
         where = "distance unknown"

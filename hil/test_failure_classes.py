@@ -10,6 +10,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import pytest
+
+from bridge.cli import _describe_robot
 from bridge.config import parse_config
 from bridge.mock import run_mock
 from bridge.runlog import RunLog
@@ -98,7 +101,7 @@ def final_true_errors(rows: list[dict[str, Any]]) -> dict[str, float]:
     return {
         rid: math.hypot(r["x_true"] - r["node_x"], r["y_true"] - r["node_y"])
         for rid, r in last.items()
-        if r.get("d") is not None and not math.isnan(r["d"])
+        if r.get("node") is not None
     }
 
 
@@ -391,6 +394,10 @@ def test_a_robot_whose_node_disappears_parks_behind_the_structure():
     parked = last["4"]
     assert parked["mode"] == "park" and summary["robots"]["4"]["holds_node"] is None
     assert summary["robots"]["4"]["last_mode"] == "park"  # the command line says "parked", not "no node"
+    # the log says where it parks and how far it is from there; the closing line, as far
+    assert math.hypot(parked["x"] - parked["node_x"], parked["y"] - parked["node_y"]) == pytest.approx(parked["d"])
+    assert parked["d"] < 0.02 and summary["robots"]["4"]["final_error"] == pytest.approx(parked["d"], abs=1e-6)
+    assert "m from its parking place" in _describe_robot(summary["robots"]["4"])
     rear = last["3"]  # the rear node's robot: the parked one waits behind it, clear of the structure
     assert parked["x_true"] < rear["node_x"] - 2 * BODY
     assert truth_gaps(rows, [])[1] > 0.01

@@ -59,13 +59,13 @@ class AgentOutput(NamedTuple):
         v: m/s, the linear speed command.
         omega: rad/s, the turn rate command.
         mode: ``"attract"``, ``"avoid-attractive"``, ``"avoid-repulsive"``, ``"avoid-hold"`` (orbiting an
-            obstacle its node is inside), ``"park"`` (no node: toward its parking point) or
-            ``"stopped"`` (no node, parking off).
+            obstacle its node is inside), ``"park"`` (no node: toward its parking point, or standing
+            where it is when no place is left for it) or ``"stopped"`` (no node, parking off).
         node: the node followed (None when stopped or parking).
-        node_x: m, the node's position (NaN when stopped or parking).
+        node_x: m, the node's position, or the parking point's (NaN when stopped, or parked with no place).
         node_y: m.
         obstacle: key of the circle avoided (``""`` while attracting).
-        d: m, distance to the node (NaN when stopped).
+        d: m, distance to the node or the parking point (NaN when there is neither).
         lyapunov: rad², V = ½ θ̃² of eq. (23).
         cycle: the limit cycle followed while avoiding: the avoided circle's key and centre (m), R_c (m).
     """
@@ -293,16 +293,16 @@ class RobotAgent:
         priorities.setdefault(self.robot_id, self.priority)
         rank = unassigned_rank(unassigned, priorities, self.robot_id)
         point = parking_point(nodes, rank, self.params, self.arena, obstacles)
-        if point is None:
-            return self._stop()
+        if point is None:  # no place left for its rank: it waits where it stands, parked all the same
+            return self._stop()._replace(mode="park")
         memory = self._memory
         changed = memory.node is not None or memory.mode == "stopped"
         memory.node = None
         setpoint, command, cycle = self._follow(pose, point, obstacles, others, changed)
         mode = "park" if setpoint.mode == "attract" else setpoint.mode
         self._memory.mode = mode
-        nan = math.nan
-        return AgentOutput(command.v, command.omega, mode, None, nan, nan, setpoint.obstacle, nan, 0.0, cycle)
+        d = math.hypot(point.x - pose[0], point.y - pose[1])
+        return AgentOutput(command.v, command.omega, mode, None, point.x, point.y, setpoint.obstacle, d, 0.0, cycle)
 
     def _stop(self) -> AgentOutput:
         """No node for this robot: forget the node and any manoeuvre, and stand still."""

@@ -326,11 +326,26 @@ def test_a_robot_left_without_a_node_goes_to_its_parking_point_and_waits():
     nodes = {0: TargetState(1.3, 1.0, 0.0, 0.0, 0.0)}
     for _ in range(int(20.0 / PERIOD)):
         claims = claims_for({"1": first, "2": second}, poses, nodes)
-        out = second.step(tuple(poses["2"]), nodes, [], [PerceivedRobot("1", *poses["1"][:2], 1)], claims)
+        before = tuple(poses["2"])
+        out = second.step(before, nodes, [], [PerceivedRobot("1", *poses["1"][:2], 1)], claims)
         move(poses["2"], out.v, out.omega)
     point = parking_point(nodes, 0, PARAMS)
     assert point is not None and out.mode == "park" and out.node is None
     assert math.hypot(poses["2"][0] - point.x, poses["2"][1] - point.y) < 0.02
+    # the log shows where it parks and how far it is from there (main: node_x, node_y, d empty)
+    assert (out.node_x, out.node_y) == (point.x, point.y)
+    assert out.d == pytest.approx(math.hypot(before[0] - point.x, before[1] - point.y))
+
+
+def test_a_robot_with_no_parking_place_left_stands_where_it_is_parked_not_stopped():
+    """A floor with no place behind the structure: main logged it ``stopped`` with no reason, which
+    reads as a fault (a newcomer's trial); it is parked, waiting where it stands."""
+    waiting = RobotAgent("2", 2, PARAMS, wheel_max=WHEEL_MAX, period=PERIOD, arena=(1.0, 1.6, 0.7, 1.3))
+    nodes = {0: TargetState(1.3, 1.0, 0.0, 0.0, 0.0)}
+    claims = [agent("1", 1).claim(1.3, 1.0, nodes), waiting.claim(1.3, 1.2, nodes)]
+    out = waiting.step((1.3, 1.2, 0.0), nodes, [], [PerceivedRobot("1", 1.3, 1.0, 1)], claims)
+    assert (out.mode, out.node, out.v, out.omega) == ("park", None, 0.0, 0.0)
+    assert math.isnan(out.node_x) and math.isnan(out.d)
 
 
 def test_a_robot_boxed_in_escapes_straight_out_and_along_a_gap():
