@@ -52,40 +52,26 @@ class _Salvage:
         )
 
 
-def _why(error: BaseException) -> str:
-    """An exception's text, or what its type means when it has none (mcap's EndOfFile)."""
-    from mcap.exceptions import EndOfFile
-
-    if isinstance(error, EndOfFile):
-        return "the file ends in the middle of a record"
-    return str(error) or type(error).__name__
-
-
 def _salvage(handle: BinaryIO) -> _Salvage:
-    """Read ``handle`` from its start record by record, as far as the records are whole.
-
-    A bridge killed by SIGKILL or a power cut leaves its ``run.mcap`` without the summary and the
-    footer that the indexed reader needs, and its last chunk unfinished; every chunk before is
-    whole (docs/recording.md). The scan stops at the first record it cannot read, whatever the
-    reason (a record's length past the end, a chunk that does not decompress), and says why.
-    """
+    """Read ``handle`` from its start record by record, as far as the records are whole
+    (:class:`tracker.mcap_source.WholeRecords`: a bridge killed by SIGKILL or a power cut leaves its
+    ``run.mcap`` without the summary and the footer that the indexed reader needs, docs/recording.md)."""
     from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+
+    from tracker.mcap_source import WholeRecords
 
     found = _Salvage()
-    handle.seek(0)
-    try:
-        for record in StreamReader(handle).records:
-            if isinstance(record, Message):
-                found.messages.append(record)
-            elif isinstance(record, Channel):
-                found.channels[record.id] = record
-            elif isinstance(record, Schema):
-                found.schemas[record.id] = record
-            elif isinstance(record, Metadata):
-                found.metadata[record.name] = dict(record.metadata)
-    except Exception as error:  # any unreadable record ends the scan: what came before is whole
-        found.stopped = _why(error)
+    records = WholeRecords(handle)
+    for record in records:
+        if isinstance(record, Message):
+            found.messages.append(record)
+        elif isinstance(record, Channel):
+            found.channels[record.id] = record
+        elif isinstance(record, Schema):
+            found.schemas[record.id] = record
+        elif isinstance(record, Metadata):
+            found.metadata[record.name] = dict(record.metadata)
+    found.stopped = records.stopped
     found.messages.sort(key=lambda message: message.log_time)
     return found
 
@@ -95,9 +81,11 @@ def _whole(handle: BinaryIO, path: str | Path, error: Exception, *, metadata_eno
 
     Raises :class:`ReplayError` when that is no message (nor metadata, with ``metadata_enough``).
     """
+    from tracker.mcap_source import mcap_error
+
     found = _salvage(handle)
     if not found.messages and not (metadata_enough and found.metadata):
-        raise ReplayError(f"{path}: not a readable MCAP recording ({_why(error)})") from error
+        raise ReplayError(f"{path}: not a readable MCAP recording ({mcap_error(error)})") from error
     return found
 
 

@@ -207,3 +207,40 @@ def test_is_a_context_manager_that_closes(subject):
         assert source is subject.source
         assert len(take(subject, 1)) == 1
     assert subject.released()
+
+
+def test_a_recording_cut_short_gives_the_frames_written_whole(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """A run killed by SIGKILL leaves run.mcap without its summary and its last chunk unfinished:
+    main refused it whole, so ``--camera-source RUN.mcap`` could not re-track what the camera saw."""
+    import foxglove
+    from foxglove.channels import CompressedImageChannel
+    from foxglove.mcap import MCAPWriteOptions
+    from foxglove.messages import CompressedImage
+
+    from tracker.errors import TrackerError
+
+    clock, camera = scene()
+    context = foxglove.Context()
+    whole = tmp_path / "whole.mcap"
+    count = 12
+    with foxglove.open_mcap(whole, context=context, writer_options=MCAPWriteOptions(chunk_size=40_000)):
+        images = CompressedImageChannel("/camera/image", context=context)
+        for _ in range(count):
+            frame = camera.read()
+            assert frame is not None
+            jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
+            images.log(CompressedImage(data=jpeg, format="jpeg"), log_time=round(frame.stamp * 1e9))
+            clock.advance(1 / FPS)
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 6 // 10])
+    with McapFrames(cut, clock=VirtualClock(), pace=False) as frames:
+        read = []
+        while (got := frames.read()) is not None:
+            read.append(got)
+    assert 0 < len(read) < count and all(f.image.shape == (480, 640) for f in read)
+    assert "the recording is cut short" in caplog.text and f"using the {len(read)} camera images" in caplog.text
+    head = tmp_path / "head.mcap"  # not even its first chunk whole
+    head.write_bytes(data[:200])
+    with pytest.raises(TrackerError, match=r"head\.mcap: not a readable MCAP recording"):
+        McapFrames(head, clock=VirtualClock(), pace=False)

@@ -11,9 +11,11 @@ The messages are protobuf; :func:`protobuf_fields` reads the wire format (no pro
 
 from __future__ import annotations
 
+import logging
 import struct
+from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import cv2
 import numpy as np
@@ -23,7 +25,9 @@ from khepera.clock import Clock
 from .errors import TrackerError
 from .sources import _Recording
 
-__all__ = ["IMAGE_TOPIC", "McapFrames", "compressed_image", "double", "protobuf_fields"]
+__all__ = ["IMAGE_TOPIC", "McapFrames", "WholeRecords", "compressed_image", "double", "mcap_error", "protobuf_fields"]
+
+log = logging.getLogger(__name__)
 
 IMAGE_TOPIC = "/camera/image"
 IMAGE_SCHEMA = "foxglove.CompressedImage"
@@ -95,6 +99,39 @@ def compressed_image(data: bytes) -> tuple[float | None, bytes, str]:
     return stamp, image, fmt.decode("utf-8", "replace")
 
 
+def mcap_error(error: BaseException) -> str:
+    """An mcap reader's exception as text, or what its type means when it has none (``EndOfFile``)."""
+    from mcap.exceptions import EndOfFile
+
+    if isinstance(error, EndOfFile):
+        return "the file ends in the middle of a record"
+    return str(error) or type(error).__name__
+
+
+class WholeRecords:
+    """The records of an MCAP file read from its start, as far as they are whole.
+
+    A writer killed by SIGKILL or a power cut leaves the file without the summary and the footer
+    that the indexed reader needs, and its last chunk unfinished; every chunk before is whole. The
+    scan stops at the first record it cannot read, whatever the reason (a record's length past the
+    end, a chunk that does not decompress); :attr:`stopped` then says why.
+    """
+
+    def __init__(self, handle: BinaryIO) -> None:
+        self.handle = handle
+        self.stopped = ""
+        """Why the scan ended before the file's end ('' while it has not)."""
+
+    def __iter__(self) -> Iterator[Any]:
+        from mcap.stream_reader import StreamReader
+
+        self.handle.seek(0)
+        try:
+            yield from StreamReader(self.handle).records
+        except Exception as error:  # any unreadable record ends the scan: what came before is whole
+            self.stopped = mcap_error(error)
+
+
 class McapFrames(_Recording):
     """The camera images of an MCAP recording, frame by frame at their recorded capture times.
 
@@ -123,22 +160,55 @@ class McapFrames(_Recording):
         except OSError as error:
             raise TrackerError(f"{path}: cannot open the recording ({error.strerror or error})") from error
         try:
-            reader = make_reader(self._file)
-            summary = reader.get_summary()
-            topics = {c.topic for c in summary.channels.values()} if summary is not None else set()
-            if topic not in topics:
-                raise TrackerError(f"{path}: no {topic} channel (recorded without a camera, or camera_rate 0?)")
-            self._messages = reader.iter_messages(topics=[topic], log_time_order=True)
-        except (McapError, ValueError, EOFError, struct.error) as error:
-            self.close()
-            raise TrackerError(f"{path}: not a readable MCAP recording ({error})") from error
+            try:
+                reader = make_reader(self._file)
+                summary = reader.get_summary()
+                if summary is None:
+                    raise McapError("no summary section")
+            except (McapError, ValueError, EOFError, struct.error) as error:
+                self._messages: Iterator[Any] = self._cut_short(error)
+            else:
+                if topic not in {c.topic for c in summary.channels.values()}:
+                    raise self._no_channel()
+                self._messages = (
+                    message for _, _, message in reader.iter_messages(topics=[topic], log_time_order=True)
+                )
         except TrackerError:
             self.close()
             raise
         self._first: float | None = None
 
+    def _no_channel(self) -> TrackerError:
+        return TrackerError(f"{self.path}: no {self.topic} channel (recorded without a camera, or camera_rate 0?)")
+
+    def _cut_short(self, error: Exception) -> Iterator[Any]:
+        """The images of a recording cut short (no summary to index it by), as far as it is whole: one
+        scan for the channel, then the messages streamed in the order they were written."""
+        from mcap.records import Channel, Message
+
+        assert self._file is not None
+        scan = WholeRecords(self._file)
+        ids, images = set(), 0
+        for record in scan:
+            if isinstance(record, Channel) and record.topic == self.topic:
+                ids.add(record.id)
+            elif isinstance(record, Message) and record.channel_id in ids:
+                images += 1
+        if not images:
+            if scan.stopped and not ids:
+                raise TrackerError(f"{self.path}: not a readable MCAP recording ({mcap_error(error)})") from error
+            raise self._no_channel()
+        log.warning(
+            "%s: the recording is cut short (its run was killed before it closed the file: %s); "
+            "using the %d camera images written whole before that",
+            self.path,
+            scan.stopped or mcap_error(error),
+            images,
+        )
+        return (r for r in WholeRecords(self._file) if isinstance(r, Message) and r.channel_id in ids)
+
     def _next(self) -> tuple[np.ndarray, float] | None:
-        for _schema, _channel, message in self._messages:
+        for message in self._messages:
             try:
                 stamp, data, _fmt = compressed_image(message.data)
             except ValueError as error:
