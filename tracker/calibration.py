@@ -82,6 +82,12 @@ def calibrate_intrinsics(
         obj, img = charuco.matchImagePoints(list(corners), ids)
         objects.append(obj)
         points.append(img)
+    if not objects:
+        raise CalibrationError(
+            f"none of the {len(images)} images shows the ChArUco board ({board.squares[0]}x{board.squares[1]} "
+            f"squares, {board.dictionary}): give the printed board's --squares, --square, --marker and "
+            "--board-dictionary, or take views where the whole board is sharp and lit"
+        )
     if len(objects) < min_views:
         raise CalibrationError(
             f"only {len(objects)} of {len(images)} images show the ChArUco board well enough (8+ corners); need "

@@ -64,6 +64,8 @@ def _ids(text: str) -> list[int]:
         first, _, last = part.partition("-")
         if not first.isdigit() or (last and not last.isdigit()):
             raise argparse.ArgumentTypeError(f"expected ids like 1-4,7 got {text!r}")
+        if int(last or first) < int(first):
+            raise argparse.ArgumentTypeError(f"{part} is an empty range: write the smaller id first ({last}-{first})")
         ids.extend(range(int(first), int(last or first) + 1))
     return ids
 

@@ -193,6 +193,18 @@ def test_intrinsics_refuse_too_few_views_and_say_what_to_do(tmp_path, capsys):
         cv2.imwrite(str(folder / f"{i}.png"), view)
     assert main(["intrinsics", "--images", str(folder), "--output", str(tmp_path / "cam.yaml")]) == 2
     assert "Take more views" in capsys.readouterr().err
+    # the board options of another board: not "take more views", but which options to give
+    wrong = ["intrinsics", "--images", str(folder), "--squares", "8x6", "--output", str(tmp_path / "cam.yaml")]
+    assert main(wrong) == 2
+    err = capsys.readouterr().err
+    assert "none of the 3 images shows the ChArUco board (8x6 squares, DICT_5X5_100)" in err and "--squares" in err
+    assert not (tmp_path / "cam.yaml").exists()
+
+
+def test_an_id_range_written_backwards_is_refused_as_such(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["markers", "--ids", "4-1", "--output", str(tmp_path)])
+    assert "4-1 is an empty range: write the smaller id first (1-4)" in capsys.readouterr().err
 
 
 def floor_scene(tmp_path, shift_reference=(0.0, 0.0), fifth=False):
