@@ -41,6 +41,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
@@ -54,7 +55,15 @@ if TYPE_CHECKING:
     from sim.servers import PtyServer
     from sim.stream import MjpegStream
 
-__all__ = ["READY_TIMEOUT", "RehearsalError", "RehearsalProcess", "RehearsalWorld", "main", "placements"]
+__all__ = [
+    "READY_TIMEOUT",
+    "RehearsalError",
+    "RehearsalProcess",
+    "RehearsalWorld",
+    "main",
+    "placements",
+    "watch_stalls",
+]
 
 log = logging.getLogger(__name__)
 
@@ -205,6 +214,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+STALL_TICK = 0.02
+"""s between two looks of the stall watch at the clock."""
+STALL_REPORT = 0.1
+"""s: a look this much later than due is said on stderr (the robots answered late meanwhile)."""
+
+
+def watch_stalls(done: threading.Event, clock: Callable[[], float] = time.monotonic) -> None:
+    """Until ``done``: say on stderr when this process was held up (a busy machine, or a thread
+    holding the interpreter), since its robots and camera were late too; a link that a bridge then
+    calls lagging is the rehearsal's delay, not the bridge's. ``clock``: s, monotonic."""
+    due = clock() + STALL_TICK
+    while not done.wait(max(0.0, due - clock())):
+        late = clock() - due
+        if late > STALL_REPORT:
+            log.warning("held up %.0f ms (the machine is busy?): its robots and camera were late as much", late * 1000)
+        due = clock() + STALL_TICK
+
+
 def _say(line: str) -> None:
     sys.stdout.write(line + "\n")
     sys.stdout.flush()
@@ -248,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
                 _say("ready")
                 if args.stdin:
                     threading.Thread(target=_commands, args=(world, done), name="commands", daemon=True).start()
-                done.wait()
+                watch_stalls(done)
             finally:
                 world.close()
     except (ConfigError, SimError, OSError) as error:

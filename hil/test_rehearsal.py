@@ -259,6 +259,7 @@ def rehearsal(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Rehear
     started = Rehearsal(write(tmp_path / "rehearsal.yaml", data))
     yield started
     err = started.stop()
+    print(err, end="")  # shown with a failure: the rehearsal says when it was held up (its robots answered late)
     assert "Traceback" not in err, err
 
 
@@ -762,3 +763,23 @@ def test_a_moving_obstacle_is_tracked_by_the_camera_stream_and_avoided(tmp_path)
     assert far, bridge.out
     assert summary(run)["collisions"]["robot_obstacle"] == 0
     assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+
+
+def test_the_rehearsal_says_when_its_process_was_held_up(caplog):
+    """All three links of a rehearsal failed at once, 302 ms behind the loop, while the bridge kept its
+    periods: the rehearsal itself (robots and camera in one process) was late, and nothing said so."""
+    from bridge.rehearsal import STALL_TICK, watch_stalls
+
+    done = threading.Event()
+    now = [0.0]
+    looks = iter([0.0, 0.0] + [STALL_TICK * k for k in range(1, 4)] + [0.4] * 3 + [0.5] * 20)
+
+    def clock() -> float:
+        now[0] = next(looks, now[0])
+        if now[0] >= 0.5:
+            done.set()
+        return now[0]
+
+    watch_stalls(done, clock)
+    held = [r.getMessage() for r in caplog.records if "held up" in r.getMessage()]
+    assert len(held) == 1 and held[0].startswith("held up 3"), held
