@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import socket
@@ -9,11 +10,12 @@ import struct
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from bridge.config import load_config
+from bridge.config import Config, load_config
 from bridge.live import LiveError, LiveView, parse_address
 from bridge.mock import MockPlatform
 from bridge.record import Recorder, nanoseconds
@@ -26,29 +28,35 @@ ROOT = Path(__file__).parents[2]
 FIG7 = scenario_path("fig7_obstacles")
 
 
-def test_a_client_gets_every_channel_and_the_runs_messages(tmp_path):
+@contextlib.contextmanager
+def served(tmp_path: Path) -> Iterator[tuple[Config, MockPlatform, RunLog, Recorder, LiveView, Client]]:
+    """Fig. 7 on the mock, its rows recorded and served live on a free port, one client connected."""
     config = load_config(FIG7)
     with MockPlatform(config) as platform:
         run_log = RunLog(tmp_path / "run.csv")
         recorder = Recorder(config, None, now=platform.now, truth=True)
         run_log.listeners.append(recorder)
         with LiveView(recorder.context, "127.0.0.1", 0) as live:
-            client = Client(live.url)
-            assert client.info["name"] == "formation-bridge"
-            kinds = ("pose", "truth", "control")
-            expected = {"/arena", "/tf", "/events"} | {f"/robot/{r}/{kind}" for r in "123" for kind in kinds}
-            assert set(client.channels) == expected  # every channel of the recording, advertised before the run
-            assert client.channels["/arena"]["schemaName"] == "foxglove.SceneUpdate"
-            assert client.channels["/robot/1/pose"]["encoding"] == "protobuf"
-            assert client.channels["/robot/1/control"]["encoding"] == "json"
-            client.subscribe("/arena", "/robot/1/pose", "/robot/1/control")
-            wait_for(lambda: len(live.subscriptions.topics) == 3)
-            client.listen()
-            runtime = Runtime(config, platform, run_log)
-            runtime.event_listeners.append(recorder.event)
-            summary = runtime.run(1.0)
-            run_log.close()
-            wait_for(lambda: len(client.received.get("/robot/1/control", [])) == summary["steps"] + 1)
+            yield config, platform, run_log, recorder, live, Client(live.url)
+
+
+def test_a_client_gets_every_channel_and_the_runs_messages(tmp_path):
+    with served(tmp_path) as (config, platform, run_log, recorder, live, client):
+        assert client.info["name"] == "formation-bridge"
+        kinds = ("pose", "truth", "control")
+        expected = {"/arena", "/tf", "/events"} | {f"/robot/{r}/{kind}" for r in "123" for kind in kinds}
+        assert set(client.channels) == expected  # every channel of the recording, advertised before the run
+        assert client.channels["/arena"]["schemaName"] == "foxglove.SceneUpdate"
+        assert client.channels["/robot/1/pose"]["encoding"] == "protobuf"
+        assert client.channels["/robot/1/control"]["encoding"] == "json"
+        client.subscribe("/arena", "/robot/1/pose", "/robot/1/control")
+        wait_for(lambda: len(live.subscriptions.topics) == 3)
+        client.listen()
+        runtime = Runtime(config, platform, run_log)
+        runtime.event_listeners.append(recorder.event)
+        summary = runtime.run(1.0)
+        run_log.close()
+        wait_for(lambda: len(client.received.get("/robot/1/control", [])) == summary["steps"] + 1)
         client.close()
     with open(tmp_path / "run.csv", encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["robot"] == "1"]
@@ -66,22 +74,16 @@ def test_a_client_gets_every_channel_and_the_runs_messages(tmp_path):
 
 
 def test_a_client_that_dies_without_closing_is_one_warning_not_the_sdks_every_failed_send(tmp_path, caplog):
-    config = load_config(FIG7)
-    with MockPlatform(config) as platform:
-        run_log = RunLog(tmp_path / "run.csv")
-        recorder = Recorder(config, None, now=platform.now, truth=True)
-        run_log.listeners.append(recorder)
-        with LiveView(recorder.context, "127.0.0.1", 0) as live:
-            client = Client(live.url)
-            client.subscribe(*client.channels)  # and reads nothing: its messages queue in the server
-            wait_for(lambda: len(live.subscriptions.topics) == len(client.channels))
-            runtime = Runtime(config, platform, run_log)
-            runtime.run(0.5)
-            raw = client.socket.socket  # a crashed viewer: the connection reset, no close handshake
-            raw.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-            raw.close()
-            runtime.run(1.0)
-            run_log.close()
+    with served(tmp_path) as (config, platform, run_log, _, live, client):
+        client.subscribe(*client.channels)  # and reads nothing: its messages queue in the server
+        wait_for(lambda: len(live.subscriptions.topics) == len(client.channels))
+        runtime = Runtime(config, platform, run_log)
+        runtime.run(0.5)
+        raw = client.socket.socket  # a crashed viewer: the connection reset, no close handshake
+        raw.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        raw.close()
+        runtime.run(1.0)
+        run_log.close()
     lines = [(r.name, r.getMessage()) for r in caplog.records]
     assert not [name for name, _ in lines if name.startswith("foxglove")], lines
     gone = [text for _, text in lines if "went away" in text]
