@@ -35,10 +35,11 @@ MARKER_HEIGHTS = (0.0, 1.0)
 
 def in_metres(value: float, what: str, bounds: tuple[float, float]) -> float:
     """``value`` (m) when it lies within ``bounds`` (inclusive); otherwise :class:`TrackerError` naming
-    ``what`` (an option or a file's key) and the range, with "metres, not millimetres" above it."""
+    ``what`` (an option or a file's key) and the range, with "metres, not millimetres" when it is
+    in range as millimetres."""
     low, high = bounds
     if not low <= value <= high:
-        slip = "; metres, not millimetres" if value > high else ""
+        slip = "; metres, not millimetres" if low <= value / 1000 <= high else ""
         raise TrackerError(f"{what}: expected a length from {low:g} to {high:g} m, got {value:g}{slip}")
     return value
 

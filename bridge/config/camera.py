@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .checker import Bound, Checker
+from .checker import MILLIMETRES, MILLISECONDS, Bound, Checker
 from .schema import CameraConfig
 
 CAMERA_KEYS = (
@@ -19,7 +19,7 @@ CAMERA_KEYS = (
     "synthetic",
 )
 SYNTHETIC_KEYS = ("width", "height", "mount_height", "distortion", "blur", "noise")
-LATENCY = Bound(0.0, 1.0, "s", "seconds, not milliseconds")
+LATENCY = Bound(0.0, 1.0, "s", *MILLISECONDS)
 SYNTHETIC_PIXELS = (64, 8192)
 """px: the smallest and largest synthetic image side (a larger one would exhaust memory)."""
 DISTORTION_SIZES = (4, 5, 8)
@@ -29,8 +29,8 @@ def parse_camera(c: Checker, data: Any, obstacle_markers: dict[int, int]) -> Cam
     """The camera (lengths m, latency s, rate Hz); absent keys keep the :class:`CameraConfig` defaults."""
     from tracker.markers import DICTIONARY_NAMES, MARKER_HEIGHTS, MARKER_SIDES
 
-    side = Bound(*MARKER_SIDES, "m", "metres, not millimetres")
-    height = Bound(*MARKER_HEIGHTS, "m", "metres, not millimetres")
+    side = Bound(*MARKER_SIDES, "m", *MILLIMETRES)
+    height = Bound(*MARKER_HEIGHTS, "m", *MILLIMETRES)
 
     m = c.section(data, "camera", CAMERA_KEYS)
     values: dict[str, Any] = {"obstacle_markers": dict(obstacle_markers)}

@@ -17,12 +17,22 @@ class Bound:
 
     ``minimum`` None means any number > 0. ``hint`` follows the problem of a value larger in size
     than ``maximum``: the likely unit slip ("seconds, not milliseconds", "radians, not degrees").
+    ``slips``: the factors from the slipped units to ``unit`` (1e-3 for ms to s); when given, the
+    hint follows only a value one of them brings into range (0.7 m is no millimetre slip).
     """
 
     minimum: float | None
     maximum: float
     unit: str = ""
     hint: str = ""
+    slips: tuple[float, ...] = ()
+
+    def slipped(self, value: float) -> bool:
+        """Whether ``hint`` explains ``value``: larger in size than the maximum and, with ``slips``,
+        in range once converted from a slipped unit."""
+        if not self.hint or abs(value) <= self.maximum:
+            return False
+        return not self.slips or any(self.holds(value * factor) for factor in self.slips)
 
     def describe(self) -> str:
         """The range as a problem states it, e.g. ``a number from 0.001 to 10 (m)``."""
@@ -35,6 +45,16 @@ class Bound:
         """Whether ``value`` lies in the range."""
         low = value > 0 if self.minimum is None else value >= self.minimum
         return low and value <= self.maximum
+
+
+MILLISECONDS = ("seconds, not milliseconds", (1e-3,))
+"""A :class:`Bound`'s hint and slips (``Bound(0.0, 1.0, "s", *MILLISECONDS)``): milliseconds for seconds."""
+METRES = ("metres, not centimetres or millimetres", (1e-2, 1e-3))
+MILLIMETRES = ("metres, not millimetres", (1e-3,))
+DEGREES = ("radians, not degrees", (math.pi / 180,))
+CENTIMETRES_PER_SECOND = ("metres per second, not cm/s", (1e-2,))
+PERCENT = (1e-2,)
+"""The slip of a share written as a percentage."""
 
 
 def join(path: str, key: str) -> str:
@@ -138,7 +158,7 @@ class Checker:
         before = self.count
         number = self.number(value, path)
         if self.count == before and not bound.holds(number):
-            hint = f"; {bound.hint}" if bound.hint and abs(number) > bound.maximum else ""
+            hint = f"; {bound.hint}" if bound.slipped(number) else ""
             self.problem(path, f"expected {bound.describe()}, got {shown(value)}{hint}")
         return number
 

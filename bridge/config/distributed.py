@@ -9,7 +9,7 @@ import re
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .checker import Bound, Checker, join
+from .checker import MILLISECONDS, PERCENT, Bound, Checker, join
 
 ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/\S+:\d{1,5}$")
 """A Zenoh locator: ``tcp/HOST:PORT`` (or udp, tls, quic, ws)."""
@@ -17,11 +17,11 @@ NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 DISTRIBUTED_BOUNDS: dict[str, Bound] = {
     "claim_max_age": Bound(1.0, 100.0, "control periods", "control periods, not seconds or milliseconds"),
-    "skew_bound": Bound(None, 10.0, "s", "seconds, not milliseconds"),
-    "agent_timeout": Bound(None, 60.0, "s", "seconds, not milliseconds"),
-    "start_timeout": Bound(None, 300.0, "s", "seconds, not milliseconds"),
-    "delay": Bound(0.0, 1.0, "s", "seconds, not milliseconds"),
-    "loss": Bound(0.0, 0.9, "1", "a share of the messages, not a percentage"),
+    "skew_bound": Bound(None, 10.0, "s", *MILLISECONDS),
+    "agent_timeout": Bound(None, 60.0, "s", *MILLISECONDS),
+    "start_timeout": Bound(None, 300.0, "s", *MILLISECONDS),
+    "delay": Bound(0.0, 1.0, "s", *MILLISECONDS),
+    "loss": Bound(0.0, 0.9, "1", "a share of the messages, not a percentage", PERCENT),
 }
 """The accepted range of every numeric key of the section."""
 

@@ -6,7 +6,7 @@ import math
 from typing import Any
 
 from ..control.formation import CORNER_RADIUS, CirclePath, Formation, LinePath, Node, Path, PolylinePath, Trajectory
-from .checker import Bound, Checker
+from .checker import DEGREES, Bound, Checker
 from .schema import Config, default
 
 FORMATION_KEYS = ("nodes", "assignment")
@@ -23,7 +23,7 @@ LINE_START = (0.0, 0.0)
 """m: where a line starts when ``trajectory.start`` is not given (LinePath itself has no default)."""
 LINE_HEADING = 0.0
 """rad: a line's heading when ``trajectory.heading`` is not given."""
-ANGLE = Bound(-math.tau, math.tau, "rad", "radians, not degrees")
+ANGLE = Bound(-math.tau, math.tau, "rad", *DEGREES)
 """A node's angle, a line's heading, a circle's start angle: one turn either way (90 is a slip for π/2)."""
 
 

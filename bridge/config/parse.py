@@ -7,7 +7,7 @@ from typing import Any
 
 from ..safety import Arena
 from .camera import parse_camera
-from .checker import Bound, Checker
+from .checker import MILLISECONDS, Bound, Checker
 from .checks import check_setup
 from .distributed import parse_distributed
 from .errors import ConfigError
@@ -40,7 +40,7 @@ ARENA_KEYS = ("x_min", "x_max", "y_min", "y_max")
 POSE_SOURCES = ("sim", "odometry", "camera")
 
 
-CONTROL_PERIOD = Bound(0.001, 1.0, "s", "seconds, not milliseconds")
+CONTROL_PERIOD = Bound(0.001, 1.0, "s", *MILLISECONDS)
 """The paper's T_e is 0.02 s; a period over a second is a unit slip (20 typed for 20 ms)."""
 
 

@@ -7,7 +7,7 @@ import re
 from dataclasses import fields
 from typing import Any
 
-from .checker import Bound, Checker, join
+from .checker import PERCENT, Bound, Checker, join
 from .schema import SimulationConfig, default
 
 SIMULATION_KEYS = (
@@ -31,7 +31,7 @@ CAMERA_FAULT_KINDS = ("drop", "occlude", "duplicate")
 CAMERA_FAULT_KEYS = ("kind", "start", "stop", "marker", "x", "y")
 MIN_SEPARATION = 0.3
 """m: the default distance between randomly placed robots."""
-WHEEL_ERROR = Bound(0.0, 0.2, "ratio", "a ratio: 0.003 is 0.3 %, not 0.3")
+WHEEL_ERROR = Bound(0.0, 0.2, "ratio", "a ratio: 0.003 is 0.3 %, not 0.3", PERCENT)
 """σ of a wheel's or an axle track's true size about the nominal one."""
 PLACEMENT_TRIES = 10_000
 """Random draws per robot before a random placement is declared impossible."""

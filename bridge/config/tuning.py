@@ -13,58 +13,55 @@ from khepera.units import Geometry
 from ..control.params import ControllerParams
 from ..safety import SafetyLimits
 from ..watch import WatchLimits
-from .checker import Bound, Checker, join
+from .checker import CENTIMETRES_PER_SECOND, METRES, MILLISECONDS, PERCENT, Bound, Checker, join
 from .schema import RecordingConfig
 
-MILLISECONDS = "seconds, not milliseconds"
-METRES = "metres, not centimetres or millimetres"
-
 CONTROLLER_BOUNDS: dict[str, Bound] = {
-    "v_max": Bound(0.001, 1.0, "m/s", "metres per second, not cm/s"),
-    "sigma": Bound(0.001, 10.0, "m", METRES),
+    "v_max": Bound(0.001, 1.0, "m/s", *CENTIMETRES_PER_SECOND),
+    "sigma": Bound(0.001, 10.0, "m", *METRES),
     "k1": Bound(0.01, 100.0, "1/s"),
     "mu": Bound(0.01, 100.0, "1"),
-    "robot_radius": Bound(0.01, 1.0, "m", METRES),
-    "delta": Bound(0.001, 1.0, "m", METRES),
-    "xi_rate": Bound(0.0001, 1.0, "m/s", "metres per second, not cm/s"),
-    "epsilon_d": Bound(0.0001, 0.5, "m", METRES),
-    "hysteresis": Bound(0.0001, 1.0, "m", METRES),
-    "target_margin": Bound(0.0001, 1.0, "m", METRES),
-    "unreachable_margin": Bound(0.0001, 1.0, "m", METRES),
-    "tie_tolerance": Bound(0.0001, 1.0, "m", METRES),
-    "make_way": Bound(0.0001, 10.0, "m", METRES),
-    "parking_distance": Bound(0.01, 10.0, "m", METRES),
-    "exit_margin": Bound(0.0001, 1.0, "m", METRES),
-    "perception_range": Bound(0.01, 100.0, "m", METRES),
-    "reaction_time": Bound(0.001, 30.0, "s", MILLISECONDS),
+    "robot_radius": Bound(0.01, 1.0, "m", *METRES),
+    "delta": Bound(0.001, 1.0, "m", *METRES),
+    "xi_rate": Bound(0.0001, 1.0, "m/s", *CENTIMETRES_PER_SECOND),
+    "epsilon_d": Bound(0.0001, 0.5, "m", *METRES),
+    "hysteresis": Bound(0.0001, 1.0, "m", *METRES),
+    "target_margin": Bound(0.0001, 1.0, "m", *METRES),
+    "unreachable_margin": Bound(0.0001, 1.0, "m", *METRES),
+    "tie_tolerance": Bound(0.0001, 1.0, "m", *METRES),
+    "make_way": Bound(0.0001, 10.0, "m", *METRES),
+    "parking_distance": Bound(0.01, 10.0, "m", *METRES),
+    "exit_margin": Bound(0.0001, 1.0, "m", *METRES),
+    "perception_range": Bound(0.01, 100.0, "m", *METRES),
+    "reaction_time": Bound(0.001, 30.0, "s", *MILLISECONDS),
 }
 """The accepted range of every numeric controller parameter (SI units)."""
 
 GEOMETRY_BOUNDS: dict[str, Bound] = {
-    "wheel_radius": Bound(0.005, 0.5, "m", METRES),
-    "axle_track": Bound(0.01, 1.0, "m", METRES),
-    "body_radius": Bound(0.01, 1.0, "m", METRES),
+    "wheel_radius": Bound(0.005, 0.5, "m", *METRES),
+    "axle_track": Bound(0.01, 1.0, "m", *METRES),
+    "body_radius": Bound(0.01, 1.0, "m", *METRES),
 }
 
 SAFETY_BOUNDS: dict[str, Bound] = {
-    "max_pose_age": Bound(None, 1.0, "s", MILLISECONDS),
-    "min_gap": Bound(None, 0.1, "m", METRES),
+    "max_pose_age": Bound(None, 1.0, "s", *MILLISECONDS),
+    "min_gap": Bound(None, 0.1, "m", *METRES),
     "min_battery": Bound(None, 20.0, "V"),
-    "blocked_ratio": Bound(None, 1.0, "1", "a share of the set-point, not a percentage"),
-    "blocked_time": Bound(None, 60.0, "s", MILLISECONDS),
+    "blocked_ratio": Bound(None, 1.0, "1", "a share of the set-point, not a percentage", PERCENT),
+    "blocked_time": Bound(None, 60.0, "s", *MILLISECONDS),
     "battery_period": Bound(None, 3600.0, "s"),
-    "speed_check_period": Bound(None, 60.0, "s", MILLISECONDS),
-    "max_link_lag": Bound(None, 1.0, "s", MILLISECONDS),
+    "speed_check_period": Bound(None, 60.0, "s", *MILLISECONDS),
+    "max_link_lag": Bound(None, 1.0, "s", *MILLISECONDS),
 }
 """The accepted range of every safety limit but the integer ``blocked_min_setpoint``."""
 BLOCKED_MIN_SETPOINT_MAX = 100_000
 """Raw firmware speed units: the largest ``safety.blocked_min_setpoint``."""
 
 WATCH_BOUNDS: dict[str, Bound] = {
-    "stuck_time": Bound(None, 3600.0, "s", MILLISECONDS),
-    "min_progress": Bound(None, 1.0, "m", METRES),
-    "oscillation_time": Bound(None, 3600.0, "s", MILLISECONDS),
-    "hold_time": Bound(None, 3600.0, "s", MILLISECONDS),
+    "stuck_time": Bound(None, 3600.0, "s", *MILLISECONDS),
+    "min_progress": Bound(None, 1.0, "m", *METRES),
+    "oscillation_time": Bound(None, 3600.0, "s", *MILLISECONDS),
+    "hold_time": Bound(None, 3600.0, "s", *MILLISECONDS),
 }
 """The accepted range of every watch limit but the integer ``oscillation_switches``."""
 OSCILLATION_SWITCHES_MAX = 100_000

@@ -411,6 +411,9 @@ def test_camera_values_with_unit_slips_are_refused():
     assert "camera.latency: expected a number from 0 to 1 (s), got 30; seconds, not milliseconds" in text, text
     assert "camera.marker_size: expected a number from 0.01 to 0.5 (m), got 70; metres, not millimetres" in text, text
     assert "camera.robot_marker_height: expected a number from 0 to 1 (m), got -0.07" in text, text
+    # a value too large that no unit slip explains gets no hint: 0.7 m is not millimetres
+    plain = problems(fig7(camera={"marker_size": 0.7}))
+    assert plain.endswith("camera.marker_size: expected a number from 0.01 to 0.5 (m), got 0.7"), plain
     assert "camera.synthetic.width: expected an integer >= 64 and <= 8192, got 100000" in text, text
 
 
