@@ -204,10 +204,14 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     except OSError as error:
         if error.errno not in (errno.EPIPE, errno.EIO):
             raise
-        # our reader went away (| head, a closed terminal): the robots are stopped all the same
+        # our reader went away (| head, a closed terminal) before the run could say how it went (once
+        # it runs, _say and the progress line take a reader's going): the robots are stopped all
+        # the same, but no run is a success
+        with contextlib.suppress(OSError):
+            print("formation-bridge: the output was closed (its reader went away); stopped", file=sys.stderr)
         sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (silence the final flushes)
         signum = received()
-        return 0 if signum is None else exit_status(signum)
+        return 1 if signum is None else exit_status(signum)
 
 
 def _check_arguments(args: argparse.Namespace) -> str:

@@ -24,7 +24,8 @@ TURN_RATE = 0.8
 TURN_TIME = 0.75
 """s of the test turn (about 35 degrees)."""
 MIN_TURN = 0.25
-"""rad: a marker turned if its heading changed more than this."""
+"""rad: a marker turned if its heading got more than this far from where it was when the turn began
+(the turn is about 0.6 rad; a still marker's heading jitters by a few hundredths)."""
 SETTLE_TIME = 0.3
 """s the turned robot is given to stop before the next one turns."""
 
@@ -58,21 +59,21 @@ def turn_and_watch(
     platform: Platform, robot_id: str, period: float, read: Callable[[], dict[K, Pose]]
 ) -> dict[K, float]:
     """Turn ``robot_id`` on the spot, then stop it and let it settle; how far (rad) each pose that
-    ``read`` returns (by robot id or by marker id) turned meanwhile. The robot is stopped on every exit."""
+    ``read`` returns (by robot id or by marker id) turned meanwhile: the farthest its heading got from
+    the one it had first (a sum of every read's change would add up a still marker's jitter, and
+    refused a right pairing about once in five runs). The robot is stopped on every exit."""
     driver = platform.driver(robot_id)
-    last = read()
-    turned = dict.fromkeys(last, 0.0)
+    first = dict(read())
+    turned = dict.fromkeys(first, 0.0)
     elapsed = 0.0
     try:
         while elapsed < TURN_TIME:
             driver.set_velocity(0.0, TURN_RATE)
             platform.wait_until(platform.now() + period)
             elapsed += period
-            now = read()
-            for key, pose in now.items():
-                if key in last:
-                    turned[key] = turned.get(key, 0.0) + abs(wrap_angle(pose.theta - last[key].theta))
-            last.update(now)
+            for key, pose in read().items():
+                start = first.setdefault(key, pose)
+                turned[key] = max(turned.get(key, 0.0), abs(wrap_angle(pose.theta - start.theta)))
     finally:
         driver.stop()
     for _ in range(int(SETTLE_TIME / period)):
@@ -96,7 +97,11 @@ def _judge(robot_id: str, port: str | None, turned: dict[str, float]) -> str:
             f"port {port} (robot {robot_id}) turned the marker of robot {', '.join(movers)}: "
             "ports or markers are swapped"
         )
-    return f"robot {robot_id}: other markers turned too ({', '.join(m for m in movers if m != robot_id)})"
+    others = ", ".join(f"robot {m} ({turned[m]:.2f} rad)" for m in movers if m != robot_id)
+    return (
+        f"robot {robot_id} (port {port}) turned, and so did the marker of {others}: "
+        "keep the other robots still during the check"
+    )
 
 
 def identify(platform: Platform, period: float) -> tuple[dict[str, int], list[str]]:

@@ -530,3 +530,22 @@ def test_warnings_speak_as_the_command_and_name_their_module_with_v(tmp_path):
         done = subprocess.run([*command, "--out", str(tmp_path / f"run{len(flags)}")], capture_output=True, text=True)
         events = [line for line in done.stderr.splitlines() if " robot 1: link " in line and "t=" in line]
         assert events and all(line.startswith(voice) for line in events), done.stderr
+
+
+def test_an_output_closed_before_the_run_says_so_and_is_no_success(tmp_path):
+    """``formation-bridge … | head -2`` with the reader gone before the run: main exited 0 with
+    nothing printed and an empty run folder, though no run had happened."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first line
+    command = [sys.executable, "-m", "bridge", "--mock", "--scenario", str(FIG7), "--duration", "1"]
+    done = subprocess.run(
+        [*command, "--out", str(tmp_path / "run"), "--no-record"],
+        stdout=write_end,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=60,
+    )
+    os.close(write_end)
+    assert done.returncode == 1, done.stderr
+    assert "formation-bridge: the output was closed (its reader went away); stopped" in done.stderr
+    assert "Traceback" not in done.stderr

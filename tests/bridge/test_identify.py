@@ -8,6 +8,8 @@ import pytest
 import yaml
 
 from bridge.cli import main
+from bridge.control.pose import Pose
+from bridge.pairing import MIN_TURN, TURN_RATE, TURN_TIME, turn_and_watch
 
 SCENE = {
     "control_period": 0.02,
@@ -89,3 +91,44 @@ def test_a_run_refuses_robots_without_markers_and_points_at_identify(tmp_path, c
     assert "robots[0].marker: missing; the camera identifies robots by their marker (--identify finds it)" in (
         capsys.readouterr().err
     )
+
+
+class _TurnTable:
+    """A platform for :func:`bridge.pairing.turn_and_watch`: robot 1 turns at the commanded rate,
+    robot 2 stands still with its marker's heading jittering ±0.012 rad from frame to frame."""
+
+    def __init__(self) -> None:
+        self.t, self.rate, self.heading, self.frames = 0.0, 0.0, 0.0, 0
+
+    def driver(self, robot_id: str) -> _TurnTable:
+        return self
+
+    def set_velocity(self, v: float, omega: float) -> None:
+        self.rate = omega
+
+    def stop(self) -> None:
+        self.rate = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def wait_until(self, t: float) -> float:
+        self.heading += self.rate * (t - self.t)
+        self.t = t
+        return 0.0
+
+    def read(self) -> dict[str, Pose]:
+        self.frames += 1
+        jitter = 0.012 if self.frames % 2 else -0.012
+        return {"1": Pose(0.5, 0.5, self.heading, self.t), "2": Pose(1.0, 1.0, 1.0 + jitter, self.t)}
+
+
+def test_a_still_markers_jitter_is_not_a_turn():
+    """The check summed every frame's heading change: a still marker's jitter added up past the
+    0.25 rad threshold, and a right lab was refused about once in five runs (a newcomer's trial:
+    'robot 3: other markers turned too (1)')."""
+    table = _TurnTable()
+    turned = turn_and_watch(table, "1", 0.02, table.read)  # type: ignore[arg-type]
+    assert turned["1"] == pytest.approx(TURN_RATE * TURN_TIME, rel=0.05) and turned["1"] > MIN_TURN
+    assert turned["2"] == pytest.approx(0.024) and turned["2"] < MIN_TURN
+    assert table.rate == 0.0  # stopped
