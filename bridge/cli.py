@@ -295,7 +295,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             _not_started(out, str(error))
             raise
         if refusal:
-            _not_started(out, refusal.splitlines()[0])
+            _not_started(out, refusal)
             print(f"formation-bridge: {refusal}", file=sys.stderr)
             return 2
         out.write_config(source, {"duration": duration, "ports": ports}, argv)
@@ -458,7 +458,9 @@ def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
             f"not seen within {FIRST_POSES_TIMEOUT:.0f} s: {names}; check that each marker is on its robot and in "
             "view, camera.source and the calibration; no robot was moved"
         )
-    refusal = _check_obstacles(platform)
+    # on a real floor the file's start poses are not where the robots are: check where they are seen
+    # (the mock's robots start where the file puts them, which its checks already passed)
+    refusal = _check_obstacles(platform) or ("" if args.mock else _check_seen_places(platform))
     if refusal:
         return refusal
     if _wants_pairing_check(args, config):
@@ -496,6 +498,41 @@ def _check_obstacles(platform: Platform) -> str:
                 flush=True,
             )
     return ""
+
+
+def _check_seen_places(platform: Platform) -> str:
+    """Where the platform sees the robots now, checked as the configuration's start poses are: each
+    body inside the arena, clear of the obstacles and of the other robots (why not to start, or '').
+    A wrong calibration or the calibration of another camera puts them off the floor or on each
+    other, and the robots would be driven on those poses."""
+    config = platform.config
+    r, a = config.geometry.body_radius, config.arena
+    poses = platform.poses()
+    obstacles, _ = platform.obstacle_places()
+    problems = []
+    for k, (rid, pose) in enumerate(sorted(poses.items())):
+        at = f"robot {rid} is seen at ({pose.x:.3f}, {pose.y:.3f}) m"
+        if not a.contains(pose.x, pose.y, margin=r):
+            problems.append(
+                f"{at}, its body (radius {r:g} m) not inside the arena "
+                f"[{a.x_min:g}, {a.x_max:g}] x [{a.y_min:g}, {a.y_max:g}] m"
+            )
+        for o in obstacles:
+            gap = math.hypot(pose.x - o.x, pose.y - o.y) - o.radius - r
+            if gap < 0:
+                problems.append(f"{at}, on {o.key} (at ({o.x:.3f}, {o.y:.3f}) m) by {-gap * 100:.1f} cm")
+        for other, seen in sorted(poses.items())[:k]:
+            gap = math.hypot(pose.x - seen.x, pose.y - seen.y) - 2 * r
+            if gap < 0:
+                problems.append(f"{at}, on robot {other} (at ({seen.x:.3f}, {seen.y:.3f}) m) by {-gap * 100:.1f} cm")
+    if not problems:
+        return ""
+    return (
+        "where the robots are seen, they cannot start:\n  "
+        + "\n  ".join(problems)
+        + "\nplace them on the floor apart and off the obstacles, or check the arena and the camera's "
+        "calibration (made for this camera and image size?); no robot was moved"
+    )
 
 
 def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: Path | None = None) -> int:

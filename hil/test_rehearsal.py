@@ -783,3 +783,25 @@ def test_the_rehearsal_says_when_its_process_was_held_up(caplog):
     watch_stalls(done, clock)
     held = [r.getMessage() for r in caplog.records if "held up" in r.getMessage()]
     assert len(held) == 1 and held[0].startswith("held up 3"), held
+
+
+def test_robots_seen_off_the_floor_or_on_an_obstacle_are_not_started(rehearsal, tmp_path):
+    """The start-up checks looked only at the file's start poses: with a wrong calibration the camera
+    put robots 1.2 m off the floor and the bridge drove them at full speed on those poses; a robot
+    the camera saw on an obstacle, or outside the arena, was started too (a newcomer's trial)."""
+    data = lab(duration=5.0)
+    del data["robots"][0]["initial_pose"]  # the file does not say where robot 1 is: the camera does
+    data["obstacles"] = [*data["obstacles"], {"x": 0.3, "y": 0.3, "radius": 0.05}]  # where robot 1 stands
+    data["arena"] = {**data["arena"], "x_min": 0.2}  # robot 3 stands at x 0.15
+    data["robots"][2].pop("initial_pose")
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", data)
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(tmp_path / "run"))
+    assert bridge.finish() == 2, bridge.out + bridge.err
+    assert "where the robots are seen, they cannot start:" in bridge.err
+    assert "robot 1 is seen at (0.3" in bridge.err and "on obstacle 1 (at (0.300, 0.300) m) by" in bridge.err
+    assert "robot 3 is seen at (0.1" in bridge.err and "not inside the arena [0.2, 1.6] x [0, 1.2] m" in bridge.err
+    assert "no robot was moved" in bridge.err and "Traceback" not in bridge.err
+    assert "pairing check" not in bridge.out  # refused before any robot turned
+    reason = summary(tmp_path / "run")["end_reason"]  # all of it, not its first line only
+    assert reason.startswith("not started: where the robots are seen") and "robot 3 is seen" in reason, reason
+    rehearsal.assert_every_robot_stopped()
