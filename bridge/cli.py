@@ -454,10 +454,9 @@ def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
         print(describe_robot(platform, robot_id, seen=seen), flush=True)
     if missing:
         names = ", ".join(f"robot {rid} (port {platform.ports[rid]})" for rid in missing)
-        return (
-            f"not seen within {FIRST_POSES_TIMEOUT:.0f} s: {names}; check that each marker is on its robot and in "
-            "view, camera.source and the calibration; no robot was moved"
-        )
+        why = platform.camera_problem()
+        check = why if why else "check that each marker is on its robot and in view, camera.source and the calibration"
+        return f"not seen within {FIRST_POSES_TIMEOUT:.0f} s: {names}; {check}; no robot was moved"
     # on a real floor the file's start poses are not where the robots are: check where they are seen
     # (the mock's robots start where the file puts them, which its checks already passed)
     refusal = _check_obstacles(platform) or ("" if args.mock else _check_seen_places(platform))

@@ -217,6 +217,10 @@ class Platform(ABC):
         """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
         return hasattr(getattr(self, "_source", None), "latest")
 
+    def camera_problem(self) -> str:
+        """Why the camera's frames are not tracked now ('' when they are, or without a camera)."""
+        return str(getattr(getattr(self, "_source", None), "wrong_size", ""))
+
     def camera_view(self) -> Any:
         """The newest camera frame and the markers found in it (a :class:`bridge.poses.CameraView`), for the
         recording; None without a camera or before its first frame."""

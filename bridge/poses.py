@@ -181,14 +181,29 @@ class CameraPoses:
         self._next = -float("inf")
         self.latest: CameraView | None = None
         """The newest frame read and what the tracker found in it (None before the first)."""
+        intrinsics = pipeline.camera.intrinsics
+        self.size = (intrinsics.width, intrinsics.height)
+        """px, the image size the calibration was made at."""
+        self.wrong_size = ""
+        """Why the latest frame was not tracked: its size is not the calibration's ('' when it is)."""
 
     def _take_frame(self, now: float) -> None:
-        """Process a frame if one is due at ``now`` (s): one every period, whatever the loop's rounding."""
+        """Process a frame if one is due at ``now`` (s): one every period, whatever the loop's rounding.
+        A frame of another size than the calibration's is not tracked (its poses would be wrong)."""
         if now + 1e-9 >= self._next:
             frame = self.frames.read()
             if frame is not None:
-                observations = self.pipeline.process(frame.image, frame.stamp)
-                self.latest = CameraView(frame, self.pipeline.last_detections, observations)
+                height, width = frame.image.shape[:2]
+                if (width, height) != self.size:
+                    self.wrong_size = (
+                        f"the camera gives {width}x{height} frames, but its calibration was made at "
+                        f"{self.size[0]}x{self.size[1]}: calibrate this camera mode (tracker-calibrate "
+                        "intrinsics and floor), or set the camera to the calibration's size"
+                    )
+                else:
+                    self.wrong_size = ""
+                    observations = self.pipeline.process(frame.image, frame.stamp)
+                    self.latest = CameraView(frame, self.pipeline.last_detections, observations)
             self._next = now + self.period - 1e-6
 
     def poses(self, now: float) -> dict[str, Pose]:

@@ -805,3 +805,22 @@ def test_robots_seen_off_the_floor_or_on_an_obstacle_are_not_started(rehearsal, 
     reason = summary(tmp_path / "run")["end_reason"]  # all of it, not its first line only
     assert reason.startswith("not started: where the robots are seen") and "robot 3 is seen" in reason, reason
     rehearsal.assert_every_robot_stopped()
+
+
+def test_a_calibration_made_at_another_image_size_is_said_and_no_robot_moves(rehearsal, tmp_path):
+    """A calibration of another camera mode drove the robots on poses 1.2 m off (a newcomer's trial):
+    frames of another size than the calibration's are not tracked, and the start says why."""
+    assert rehearsal.calibration is not None
+    calibration = yaml.safe_load(Path(rehearsal.calibration).read_text())
+    calibration["intrinsics"].update(image_width=1280, image_height=960)
+    other = tmp_path / "calib-1280.yaml"
+    other.write_text(yaml.safe_dump(calibration))
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
+    data = yaml.safe_load(config.read_text())
+    data["camera"]["calibration"] = str(other)
+    write(config, data)
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(tmp_path / "run"))
+    assert bridge.finish() == 2, bridge.out + bridge.err
+    assert "the camera gives 640x480 frames, but its calibration was made at 1280x960" in bridge.err, bridge.err
+    assert "no robot was moved" in bridge.err and "Traceback" not in bridge.err
+    rehearsal.assert_every_robot_stopped()
