@@ -101,6 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
         "with --mock: re-track a recording offline, the controller open-loop on the recorded poses",
     )
     parser.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="with --camera-source on real robots: drive them on the recording's poses, not where they are "
+        "(a test stand, wheels off the floor); without it that is refused",
+    )
+    parser.add_argument(
         "--realtime",
         action="store_true",
         help="mock: pace the virtual clock at real time (to watch it --live); with --agents zenoh the emulated "
@@ -263,6 +269,34 @@ def _scenario(name: str) -> Path:
         raise ConfigError(name, [str(error.args[0])]) from None
 
 
+EMULATED_PORT = "kh3sim://"
+"""How the port of an emulated robot in this process begins (robots on it cannot be driven blind)."""
+
+
+def _open_loop(args: argparse.Namespace, config: Config, ports: dict[str, str]) -> str:
+    """Why the command line may not run (''), for a recording standing in for the camera of real
+    robots: it drives them on its poses, not on where they are, so it needs ``--open-loop`` (a
+    newcomer's lab run on a recording drove the robots blind and ended 'OK, holds its node')."""
+    real = [r.robot_id for r in config.robots if not ports.get(r.robot_id, "").startswith(EMULATED_PORT)]
+    if args.open_loop and not args.camera_source:
+        return "--open-loop is for --camera-source on real robots"
+    if not (args.camera_source and config.pose_source == "camera" and real):
+        return ""
+    if not args.open_loop:
+        return (
+            f"--camera-source {args.camera_source} would stand in for the camera of real robots "
+            f"({', '.join(real)}): they would be driven on its poses, blind to where they are. To re-track a "
+            "recording use --mock --scenario FILE --camera-source; to drive robots open loop on purpose "
+            "(a test stand, wheels off the floor), add --open-loop"
+        )
+    log.warning(
+        "--open-loop: the robots are driven on the poses of %s, not where they are: keep them clear of "
+        "everything (the safety and the verdict see the recording, not the robots)",
+        args.camera_source,
+    )
+    return ""
+
+
 def _run(args: argparse.Namespace, argv: list[str]) -> int:
     if args.mock:
         source = _scenario(args.scenario) if args.scenario else Path(args.config or default_scenario())
@@ -272,6 +306,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         source = Path(args.config)
         config = load_config(source, identify=args.identify)
         ports = {} if args.rehearse else resolve_ports(config, args.port)
+        refusal = _open_loop(args, config, ports)
+        if refusal:
+            print(f"formation-bridge: {refusal}", file=sys.stderr)
+            return 2
     if args.identify:
         return _identify(args, source, config, ports)
     if args.live is not None:
@@ -642,6 +680,8 @@ def _describe(
 def _measured_on(collisions: dict[str, Any]) -> str:
     """What the collisions were counted on, for the closing lines."""
     source = collisions.get("measured_on", "truth")
+    if source == "recording":
+        return "on the recording's poses: the robots were driven open loop, where they are is not known"
     return "on the ground truth" if source == "truth" else f"on the {source} poses: no ground truth on a real floor"
 
 

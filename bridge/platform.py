@@ -213,6 +213,12 @@ class Platform(ABC):
         return source.markers(self.now())  # type: ignore[union-attr]
 
     @property
+    def poses_from(self) -> str:
+        """What the poses are, for what collisions are counted on: the pose source, or ``recording``
+        when a recording stands in for the camera of robots that are not in it."""
+        return self.config.pose_source
+
+    @property
     def has_camera(self) -> bool:
         """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
         return hasattr(getattr(self, "_source", None), "latest")
@@ -378,6 +384,7 @@ class RealPlatform(Platform):
         self.config = config
         self.clock = clock or RealClock()
         self.ports = dict(ports)
+        self._recorded = bool(camera_source) and config.pose_source == "camera"
         self._source: PoseSource | None = None
         calibration = camera_calibration(config, camera_source) if config.pose_source == "camera" else None
         self._workers = {rid: LinkWorker(f"link worker of robot {rid}") for rid in self.robot_ids}
@@ -387,6 +394,10 @@ class RealPlatform(Platform):
         except BaseException:
             self.close()
             raise
+
+    @property
+    def poses_from(self) -> str:
+        return "recording" if self._recorded else self.config.pose_source
 
     def _open(self, robot_id: str) -> Khepera3:
         return open_robot(robot_id, self.ports[robot_id], self.config, self.clock)

@@ -270,7 +270,7 @@ class Runtime:
             {rid: (positions[rid].x, positions[rid].y) for rid in active if rid in positions},
             obstacles if really is None else really,
             self.params.robot_radius,
-            "truth" if truth is not None else self.config.pose_source,
+            "truth" if truth is not None else self.platform.poses_from,
         )
         self.summary.steps += 1
         self.summary.record_rows(rows, self.config.control_period)

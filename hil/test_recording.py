@@ -7,6 +7,7 @@ tracker) leaves a readable run.mcap with the camera's images, serves it live, an
 from __future__ import annotations
 
 import json
+import math
 import signal
 import time
 from collections.abc import Iterator
@@ -90,14 +91,25 @@ def test_a_lab_recording_stands_in_for_the_camera(rehearsal, tmp_path):
     bridge.finish()
     again = tmp_path / "again"
     replayed = ["--camera-source", str(first / "run.mcap"), "--duration", "2", "--out", str(again)]
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(), *replayed)
+    # real robots driven on a recording's poses move blind: refused unless asked for
+    refused = Bridge("--config", str(config), *rehearsal.port_args(), *replayed)
+    assert refused.finish() == 2 and "add --open-loop" in refused.err, refused.err
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), *replayed, "--open-loop")
     bridge.finish()
     assert "Traceback" not in bridge.err and "the pairing check is skipped" in bridge.err, bridge.err
+    assert "--open-loop: the robots are driven on the poses of" in bridge.err
+    assert "collisions: 0 (on the recording's poses: the robots were driven open loop" in bridge.out, bridge.out
     log = rows(again)
     assert not [row for row in log if "ms old" in row["safety"] and 0.5 < float(row["t"]) < 2.0]
-    recorded = {row["robot"]: row for row in reversed(rows(first)) if row["x"]}
+    recorded = [row for row in rows(first) if row["x"] and float(row["t"]) < 2.0]
+    last = {row["robot"]: row for row in rows(first) if row["x"]}  # where the live camera sees them now
     replayed_first = {row["robot"]: row for row in reversed(log) if row["x"]}
-    for rid, row in recorded.items():  # the poses are the recording's, not the live camera's
-        position = (float(replayed_first[rid]["x"]), float(replayed_first[rid]["y"]))
-        assert position == pytest.approx((float(row["x"]), float(row["y"])), abs=0.01)
+    for rid, row in replayed_first.items():  # the poses are the recording's, not the live camera's
+        x, y = float(row["x"]), float(row["y"])
+        track = [(float(r["x"]), float(r["y"])) for r in recorded if r["robot"] == rid]
+        assert min(math.hypot(x - a, y - b) for a, b in track) < 0.01, (rid, x, y)  # on the recorded track,
+        # wherever along its start the replay began (the bridge's start-up takes a load-dependent while)
+        now = (float(last[rid]["x"]), float(last[rid]["y"]))
+        moved = min(math.hypot(now[0] - a, now[1] - b) for a, b in track)
+        assert moved < 0.01 or math.hypot(x - now[0], y - now[1]) > 0.01, (rid, x, y, now)
     rehearsal.assert_every_robot_stopped()

@@ -452,7 +452,8 @@ def test_a_recorded_video_replays_at_its_rate_and_gives_fresh_poses(rehearsal, t
     video = tmp_path / "recording.avi"
     render_recording(video, config, seconds=8.0)
     run = tmp_path / "run"
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--camera-source", str(video), "--out", str(run))
+    replayed = ["--camera-source", str(video), "--open-loop", "--out", str(run)]  # the robots move blind
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), *replayed)
     assert bridge.finish() == 1, bridge.err  # the recording shows the robots standing at their starts
     assert bridge.out.splitlines()[-1].startswith("FAILED: robot 1 not on its node (")
     assert "Traceback" not in bridge.err
