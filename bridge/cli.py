@@ -41,6 +41,7 @@ from khepera.clock import RealClock
 
 from .config import Config, ConfigError, check_duration, load_config
 from .config.loader import load_yaml, read_text
+from .config.parse import DURATION
 from .distributed.errors import DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .live import DEFAULT_ADDRESS, LiveError, LiveView, check_free, parse_address
@@ -233,8 +234,9 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--camera is for --mock; on real robots set pose_source: camera"
     if not 0 < args.speed_scale <= 1:
         return f"--speed-scale must be in (0, 1], got {args.speed_scale}"
-    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
-        return f"--duration must be a finite number of seconds > 0, got {args.duration}"
+    if args.duration is not None and not DURATION.holds(args.duration):
+        slip = f"; {DURATION.hint}" if DURATION.slipped(args.duration) else ""
+        return f"--duration: expected {DURATION.describe()}, got {args.duration:g}{slip}"
     if args.mock and args.config and args.scenario:
         return "--mock takes one file: --scenario FILE (or --config FILE with a simulation section), not both"
     if args.scenario and not args.mock:

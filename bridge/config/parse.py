@@ -7,7 +7,7 @@ from typing import Any
 
 from ..safety import Arena
 from .camera import parse_camera
-from .checker import MILLISECONDS, Bound, Checker
+from .checker import METRES, MILLISECONDS, Bound, Checker
 from .checks import check_setup
 from .distributed import parse_distributed
 from .errors import ConfigError
@@ -42,6 +42,10 @@ POSE_SOURCES = ("sim", "odometry", "camera")
 
 CONTROL_PERIOD = Bound(0.001, 1.0, "s", *MILLISECONDS)
 """The paper's T_e is 0.02 s; a period over a second is a unit slip (20 typed for 20 ms)."""
+DURATION = Bound(None, 14400.0, "s", "seconds, not milliseconds; a longer session is several runs", (1e-3,))
+"""s: a run of up to 4 hours (more than a Khepera III's battery gives); 40000 is 40 s typed in ms."""
+ARENA_SIDE = Bound(None, 50.0, "m", *METRES)
+"""m: the arena's width and depth, up to a 50 m hall; a 3200 wide one is millimetres typed for metres."""
 
 
 def parse_config(data: Any, source: str, *, require_simulation: bool = False, identify: bool = False) -> Config:
@@ -58,7 +62,7 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False, id
     if "control_period" in top:
         values["control_period"] = c.bounded(top["control_period"], "control_period", CONTROL_PERIOD)
     if "duration" in top:
-        values["duration"] = c.number(top["duration"], "duration", positive=True)
+        values["duration"] = c.bounded(top["duration"], "duration", DURATION)
     values["arena"] = _arena(c, top.get("arena", {}))
     values["robots"] = parse_robots(c, top.get("robots", []))
     values["obstacles"], obstacle_markers, values["obstacle_paths"] = parse_obstacles(c, top.get("obstacles"))
@@ -96,4 +100,7 @@ def _arena(c: Checker, data: Any) -> Arena:
     given = all(math.isfinite(value) for value in (arena.x_min, arena.x_max, arena.y_min, arena.y_max))
     if given and not (arena.x_max > arena.x_min and arena.y_max > arena.y_min):
         c.problem("arena", "expected x_max > x_min and y_max > y_min")
+    elif given:
+        for side, size in (("x_max - x_min", arena.x_max - arena.x_min), ("y_max - y_min", arena.y_max - arena.y_min)):
+            c.bounded(size, f"arena ({side})", ARENA_SIDE)
     return arena

@@ -10,7 +10,16 @@ import pytest
 import yaml
 
 from bridge.cli import default_scenario
-from bridge.config import MAX_DEPTH, MAX_FILE_BYTES, MAX_INT_CHARS, MAX_NODES, ConfigError, load_config, parse_config
+from bridge.config import (
+    MAX_DEPTH,
+    MAX_FILE_BYTES,
+    MAX_INT_CHARS,
+    MAX_NODES,
+    ConfigError,
+    check_duration,
+    load_config,
+    parse_config,
+)
 from bridge.config.loader import load_yaml
 from bridge.config.tuning import CONTROLLER_BOUNDS, GEOMETRY_BOUNDS, SAFETY_BOUNDS, WATCH_BOUNDS
 from bridge.control.params import ControllerParams
@@ -538,8 +547,20 @@ def test_a_huge_duration_is_checked_as_fast_as_a_short_one():
     """The structure-in-the-arena check ends where the structure stops changing, not at the duration
     (a fuzzed ``duration: 1e300`` hung the loader)."""
     started = time.perf_counter()
-    text = problems(fig7(duration=1e300))
-    assert "formation.nodes[0]: leaves the arena at t = 43.8 s" in text  # found as at any duration past 44 s
+    text = problems(fig7(duration=1e300))  # a file's duration is bounded (4 h) before the check
+    assert "duration: expected a number > 0 and <= 14400 (s), got 1e+300" in text, text
+    fig7_config = parse_config(fig7(), "fig7.yaml", require_simulation=True)
+    with pytest.raises(ConfigError, match=r"formation.nodes\[0\]: leaves the arena at t = 43.8 s"):
+        check_duration(fig7_config, 1e300)  # found as at any duration past 44 s
     circling = yaml.safe_load((FIG7.parent / "fig6_triangle_to_diamond.yaml").read_text())
-    parse_config({**circling, "duration": 1e9}, "fig6.yaml", require_simulation=True)  # a lap shows it stays in
+    check_duration(parse_config(circling, "fig6.yaml", require_simulation=True), 1e9)  # a lap shows it stays in
     assert time.perf_counter() - started < 1.0
+
+
+def test_a_duration_or_an_arena_in_milliseconds_is_refused_as_such():
+    """A newcomer's ``duration: 40000`` ran 11 hours without a word, and an arena of 3200 x 2000
+    (millimetres) turned the safety's arena check off."""
+    text = problems(fig7(duration=40000, arena={"x_min": 0, "x_max": 3200, "y_min": 0, "y_max": 2000}))
+    assert "duration: expected a number > 0 and <= 14400 (s), got 40000; seconds, not milliseconds" in text, text
+    assert "arena (x_max - x_min): expected a number > 0 and <= 50 (m), got 3200.0; metres, not" in text, text
+    assert "arena (y_max - y_min): expected a number > 0 and <= 50 (m), got 2000.0; metres, not" in text, text
