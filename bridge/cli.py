@@ -30,6 +30,7 @@ import functools
 import logging
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -587,7 +588,15 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: P
                 status, written = 1, False
             _say("\n".join(_describe(summary, out, summary_written=written, recorded=recorded).splitlines()[:-1]))
         if out.plots is not None and received() == before:  # a signal came meanwhile: no plots ('plot' makes them)
-            status = max(status, _plots(out, config))
+            try:
+                status = max(status, _plots(out, config))
+            except RunInterrupted as interruption:  # said here, so that the verdict stays the last line
+                print(
+                    f"formation-bridge: {interruption} while plotting: not every panel is drawn "
+                    f"('formation-bridge plot {out.folder}' draws them)",
+                    file=sys.stderr,
+                    flush=True,
+                )
     finally:
         _say(summary["verdict"])  # the last line, whatever ended the plots
     signum = received()
@@ -785,6 +794,12 @@ def _plot_main(argv: list[str]) -> int:
     except (ConfigError, OSError, ValueError, ReplayError) as error:
         print(f"formation-bridge plot: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            "formation-bridge plot: interrupted (SIGINT); the panels written are whole; no animation",
+            file=sys.stderr,
+        )
+        return exit_status(signal.SIGINT)
     print(f"plots: {', '.join(str(p) for p in written)}")
     return 0
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
@@ -366,10 +367,13 @@ def animate_run(
             ax.annotate(robot, (snap.x, snap.y), ha="center", va="center", fontsize=8)
 
     movie = animation.FuncAnimation(fig, draw, frames=shown, interval=1000 / fps)
+    partial = out.with_name(f".{out.stem}.partial{out.suffix}")  # the writer needs the suffix
     try:
-        movie.save(str(out), writer=writer, fps=fps, dpi=80)
+        movie.save(str(partial), writer=writer, fps=fps, dpi=80)
+        os.replace(partial, out)  # whole or not at all: an interrupted save leaves no short animation
     finally:
         plt.close(fig)
+        partial.unlink(missing_ok=True)
     return out
 
 

@@ -368,6 +368,9 @@ def _signal_in(phase: str, signum: int, rehearsal: Rehearsal, tmp_path: Path) ->
         assert summary(run)["end_reason"] == "duration reached"
         assert "run ended at t=" in bridge.out and "  robot 3: " in bridge.out  # how it went, printed before plotting
         assert bridge.out.strip().splitlines()[-1].startswith(("OK", "FAILED")), bridge.out  # and the verdict last
+        # the interruption is said before the verdict, not after it on the terminal
+        assert "while plotting: not every panel is drawn" in bridge.err, bridge.err
+        assert "every robot reached was stopped" not in bridge.err, bridge.err
 
 
 ROTATION = [(signum, PHASES[i]) for i, signum in enumerate(SIGNALS)]

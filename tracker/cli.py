@@ -175,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
     except TrackerError as error:
         print(f"tracker-calibrate {args.command}: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # intrinsics, floor and check write their file once their work is done: nothing is half-written
+        print(f"tracker-calibrate {args.command}: interrupted (SIGINT); nothing more written", file=sys.stderr)
+        return 128 + signal.SIGINT
     except BrokenPipeError:
         # the reader of stdout went away (``check --json | head``): what it read is all it wanted;
         # stdout goes to /dev/null so that Python's flush at exit does not raise again

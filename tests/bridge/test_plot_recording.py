@@ -78,3 +78,26 @@ def test_a_file_that_is_not_a_recording_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "run.mcap").write_bytes(b"not an mcap")
     assert main(["plot", str(tmp_path / "run.mcap"), "--config", str(FIG7)]) == 2
     assert "not a readable MCAP recording" in capsys.readouterr().err
+
+
+def test_an_animation_interrupted_leaves_no_short_file_and_says_so(run, tmp_path, monkeypatch, capsys):
+    """Ctrl-C 8 s into ``plot --animate`` printed a matplotlib traceback and left a valid GIF of 64 of
+    its 150 frames under its final name (a newcomer's trial)."""
+    monkeypatch.setattr(plot, "ANIMATION_FRAMES", 6)
+    saving = animation.Animation.save
+
+    def interrupted(self, filename, *args, **kwargs):  # Ctrl-C once the writer has written 3 frames
+        def stop(frame: int, total: int) -> None:
+            if frame == 3:
+                raise KeyboardInterrupt
+
+        saving(self, filename, *args, progress_callback=stop, **kwargs)
+
+    monkeypatch.setattr(animation.Animation, "save", interrupted)
+    gif = tmp_path / "run.gif"
+    assert main(["plot", str(run), "--out", str(tmp_path), "--animate", str(gif)]) == 130
+    assert "interrupted (SIGINT)" in capsys.readouterr().err
+    assert not gif.exists() and not list(tmp_path.glob(".*partial*"))
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(plot.PANELS)  # the panels came first, whole
+    monkeypatch.setattr(animation.Animation, "save", saving)
+    assert plot.animate_run(run / "run.csv", gif, None, frames=3) == gif and gif.exists()  # a whole one is renamed

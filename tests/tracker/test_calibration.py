@@ -417,3 +417,21 @@ def test_a_binary_file_given_as_calibration_is_a_clear_error(tmp_path):
     path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff\xfe")
     with pytest.raises(TrackerError, match=r"frame\.png: not a text file"):
         Calibration.load(path)
+
+
+def test_ctrl_c_during_a_calibration_is_said_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    """A newcomer's Ctrl-C during intrinsics printed a KeyboardInterrupt traceback."""
+    import tracker.cli
+
+    folder = tmp_path / "views"
+    folder.mkdir()
+    for i, view in enumerate(board_views(2)):
+        cv2.imwrite(str(folder / f"{i}.png"), view)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tracker.cli, "calibrate_intrinsics", interrupted)
+    assert main(["intrinsics", "--images", str(folder), "--output", str(tmp_path / "cam.yaml")]) == 130
+    assert "tracker-calibrate intrinsics: interrupted (SIGINT); nothing more written" in capsys.readouterr().err
+    assert not (tmp_path / "cam.yaml").exists()
