@@ -23,6 +23,7 @@ def check_setup(c: Checker, config: Config, *, identify: bool = False) -> None:
     check_structure_in_arena(c, config, config.duration)
     _check_ports(c, config)
     _check_markers(c, config, identify)
+    _check_worn_markers(c, config)
     _check_camera_faults(c, config)
     _check_obstacle_paths(c, config)
     for starts in _start_pose_sets(config):
@@ -175,6 +176,25 @@ def _check_markers(c: Checker, config: Config, identify: bool) -> None:
             c.problem(path, f"marker {marker} is already {seen[marker]}'s; every robot and obstacle needs its own")
         else:
             seen[marker] = path.removesuffix(".marker")
+
+
+def _check_worn_markers(c: Checker, config: Config) -> None:
+    """No marker worn by two robots in the emulated world (``simulation.markers`` over ``robots[].marker``):
+    the synthetic camera cannot tell them apart either (the rehearsal died of it with a traceback)."""
+    simulation = config.simulation
+    if simulation is None or not simulation.markers:
+        return
+    wearers: dict[int, list[str]] = {}
+    for robot in config.robots:
+        marker = simulation.markers.get(robot.robot_id, robot.marker)
+        if marker is not None:
+            wearers.setdefault(marker, []).append(robot.robot_id)
+    for marker, robots in sorted(wearers.items()):
+        if len(robots) > 1:
+            c.problem(
+                "simulation.markers",
+                f"marker {marker} is worn by robots {', '.join(robots)} in the emulated world; each wears its own",
+            )
 
 
 def _check_camera_faults(c: Checker, config: Config) -> None:

@@ -564,3 +564,10 @@ def test_a_duration_or_an_arena_in_milliseconds_is_refused_as_such():
     assert "duration: expected a number > 0 and <= 14400 (s), got 40000; seconds, not milliseconds" in text, text
     assert "arena (x_max - x_min): expected a number > 0 and <= 50 (m), got 3200.0; metres, not" in text, text
     assert "arena (y_max - y_min): expected a number > 0 and <= 50 (m), got 2000.0; metres, not" in text, text
+
+
+def test_a_marker_worn_by_two_emulated_robots_is_refused_as_a_file_problem():
+    """``simulation.markers: {2: 1}`` passed the loader, then the rehearsal died with a traceback."""
+    robots = [{**robot, "marker": k + 1} for k, robot in enumerate(fig7()["robots"])]
+    text = problems(fig7(robots=robots, pose_source="camera", simulation={**fig7()["simulation"], "markers": {"2": 1}}))
+    assert "simulation.markers: marker 1 is worn by robots 1, 2 in the emulated world; each wears its own" in text
