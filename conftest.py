@@ -75,6 +75,8 @@ VIRTUAL_CLOCK = {
 }
 """Test modules on a virtual clock only, with the most CPU (hypothesis modules are not here: their
 deadlines are wall clock)."""
+MARKED_WALL_CLOCK_LANE = 2
+"""The lane of a test marked ``wall_clock`` in a virtual-clock module."""
 WALL_CLOCK_ALONE = {"hil/test_dead_link.py"}
 """Wall-clock modules whose tests run with the other lane idle: they assert the other robots'
 periods within one period, and a camera rehearsal beside them on two cores stretched one to 150 ms."""
@@ -113,6 +115,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         module = _module(item)
         lane = WALL_CLOCK_LANES.get(module)
+        if lane is None and item.get_closest_marker("wall_clock") is not None:
+            lane = MARKED_WALL_CLOCK_LANE  # paced on the real clock: at idle priority it starved under load
         if lane is not None:
             item.add_marker(pytest.mark.xdist_group(f"wall-clock-{lane}"))
         elif module in VIRTUAL_CLOCK:
@@ -131,7 +135,8 @@ def pytest_runtest_protocol(item: pytest.Item) -> Iterator[None]:
     """Hold the lanes' lock around a wall-clock test (set-up, call and teardown): shared, or alone
     for a :data:`WALL_CLOCK_ALONE` one. Without ``fcntl`` (not POSIX) the tests run unlocked."""
     module = _module(item)
-    if module not in WALL_CLOCK_LANES or fcntl is None:
+    marked = item.get_closest_marker("wall_clock") is not None
+    if (module not in WALL_CLOCK_LANES and not marked) or fcntl is None:
         yield
         return
     with open(_lanes_lock(item.config), "a") as lock:

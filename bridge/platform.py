@@ -223,6 +223,10 @@ class Platform(ABC):
         """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
         return hasattr(getattr(self, "_source", None), "latest")
 
+    def camera_ended(self) -> bool:
+        """Whether the camera is a recording that has given its last frame."""
+        return bool(getattr(getattr(self, "_source", None), "source_ended", False))
+
     def camera_problem(self) -> str:
         """Why the camera's frames are not tracked now ('' when they are, or without a camera)."""
         return str(getattr(getattr(self, "_source", None), "wrong_size", ""))

@@ -206,6 +206,11 @@ class CameraPoses:
                     self.latest = CameraView(frame, self.pipeline.last_detections, observations)
             self._next = now + self.period - 1e-6
 
+    @property
+    def source_ended(self) -> bool:
+        """Whether the frames come from a recording that has no more (a live camera never ends)."""
+        return bool(getattr(self.frames, "ended", False))
+
     def poses(self, now: float) -> dict[str, Pose]:
         self._take_frame(now)
         tracker = self.pipeline.tracker

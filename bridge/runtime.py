@@ -166,6 +166,8 @@ class Runtime:
         self._avoided: list[Circle] = list(config.obstacles)
         """This step's obstacles as the agents avoid them (moving ones swept)."""
         self._stale_obstacles: set[str] = set()
+        self._camera_ended = False
+        """Whether the event that the camera's recording has no more frames was given."""
         self._near: _Neighbours | None = None
         """This step's robots by place: whom each agent and the safety check need to see."""
         self.t = 0.0
@@ -244,6 +246,9 @@ class Runtime:
         self._collect(None)
         poses = self.platform.poses()
         now = self.platform.now()
+        if not self._camera_ended and self.platform.camera_ended():
+            self._camera_ended = True
+            self._event(t, "", "the camera's recording has no more frames: no robot is seen from now on")
         obstacles = self._obstacles(t)
         nodes = self.formation.active_nodes(t)
         active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]

@@ -265,6 +265,8 @@ class _Recording(ClosesOnExit):
         self.skipped = 0
         """Frames passed over because a newer one was due when ``read()`` was called (paced only)."""
         self.closed = False
+        self.ended = False
+        """True once a read found no frame after the last one given: the recording has no more."""
         self._start: float | None = None
         self._ahead: tuple[np.ndarray, float] | None = None
 
@@ -279,9 +281,10 @@ class _Recording(ClosesOnExit):
             return None
         if self._start is None:
             self._start = self.clock.now()
-        if self._ahead is None:
+        if self._ahead is None and not self.ended:
             self._ahead = self._next()
         if self._ahead is None:
+            self.ended = True
             return None
         if not self.pace:
             (image, offset), self._ahead = self._ahead, None

@@ -243,6 +243,13 @@ def test_camera_source_re_tracks_a_recording_with_the_controller_open_loop(tmp_p
     assert seen > 0.9 * len(again)
     schemas, _, _ = read_mcap(tmp_path / "again" / "run.mcap")
     assert "/robot/1/truth" not in schemas and "/camera/image" in schemas
+    assert not json.loads((tmp_path / "again" / "summary.json").read_text())["events"]  # it lasted the run
+    # a recording shorter than the run: the run says when it ran out (main: every robot 'not seen',
+    # and nothing said why)
+    main([*command[:4], "2", *command[5:], "--out", str(tmp_path / "longer")])
+    events = json.loads((tmp_path / "longer" / "summary.json").read_text())["events"]
+    ended = [e for e in events if "recording has no more frames" in e["event"]]
+    assert len(ended) == 1 and 0.9 < ended[0]["t"] < 1.2, events
 
 
 def test_a_camera_source_that_is_not_a_recording_is_refused(tmp_path, capsys):

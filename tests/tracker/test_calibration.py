@@ -367,6 +367,7 @@ def test_bad_inputs_are_named(tmp_path, capsys):
     assert "none.png: no such image file" in capsys.readouterr().err
 
 
+@pytest.mark.wall_clock  # the video is paced on the real clock
 def test_bridge_on_a_real_link_takes_its_poses_from_a_recorded_video(tmp_path):
     """The real-platform path: a calibration file, a recorded video standing in for the camera."""
     from bridge.cli import main as bridge_main
