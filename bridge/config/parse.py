@@ -79,11 +79,19 @@ def parse_config(data: Any, source: str, *, require_simulation: bool = False, id
         values["camera"] = parse_camera(c, top["camera"], obstacle_markers)
     elif obstacle_markers:
         values["camera"] = CameraConfig(obstacle_markers=obstacle_markers)
+    robot_ids = [r.robot_id for r in values["robots"]]
+    placed = {r.robot_id: r.initial_pose for r in values["robots"] if r.initial_pose is not None}
     if "simulation" in top:
-        robot_ids = [r.robot_id for r in values["robots"]]
-        values["simulation"] = parse_simulation(c, top["simulation"], robot_ids, len(values["obstacles"]))
+        values["simulation"] = parse_simulation(c, top["simulation"], robot_ids, len(values["obstacles"]), placed)
+    elif require_simulation and robot_ids and len(placed) == len(robot_ids):
+        # a lab file whose robots all have an initial_pose runs on the mock as it is (re-tracking its
+        # run's recording, say): the emulated world puts them there
+        values["simulation"] = parse_simulation(c, {}, robot_ids, len(values["obstacles"]), placed)
     elif require_simulation:
-        c.problem("simulation", "missing (a scenario is a configuration plus its simulation section)")
+        c.problem(
+            "simulation",
+            "missing (a scenario is a configuration plus its simulation section; or give every robot an initial_pose)",
+        )
     if c.problems:
         raise ConfigError(source, c.problems)
     config = Config(**values)

@@ -37,9 +37,16 @@ PLACEMENT_TRIES = 10_000
 """Random draws per robot before a random placement is declared impossible."""
 
 
-def parse_simulation(c: Checker, data: Any, robot_ids: list[str], obstacles: int = 0) -> SimulationConfig:
+def parse_simulation(
+    c: Checker,
+    data: Any,
+    robot_ids: list[str],
+    obstacles: int = 0,
+    placed: dict[str, tuple[float, float, float]] | None = None,
+) -> SimulationConfig:
     """The emulated world (``obstacles``: how many the configuration has); absent keys keep the
-    :class:`SimulationConfig` defaults."""
+    :class:`SimulationConfig` defaults. ``placed``: the robots' ``robots[].initial_pose`` (m, m,
+    rad), where the world puts a robot that ``initial_poses`` (given or random) leaves out."""
     s = c.mapping(data, "simulation", SIMULATION_KEYS)
     values: dict[str, Any] = {}
     if "seed" in s:
@@ -49,7 +56,7 @@ def parse_simulation(c: Checker, data: Any, robot_ids: list[str], obstacles: int
         if key in noise:
             values[f"{key}_noise"] = c.number(noise[key], f"simulation.pose_noise.{key}", minimum=0.0)
     seed = values.get("seed", default(SimulationConfig, "seed"))
-    values["initial_poses"], values["random_placed"] = _initial_poses(c, s, robot_ids, seed)
+    values["initial_poses"], values["random_placed"] = _initial_poses(c, s, robot_ids, seed, placed or {})
     if "firmware" in s:
         values["firmware"] = _firmware(c, s["firmware"])
     values["faults"] = _faults(c, s.get("faults"), robot_ids)
@@ -86,11 +93,12 @@ def _obstacle_places(c: Checker, data: Any, count: int) -> dict[int, tuple[float
 
 
 def _initial_poses(
-    c: Checker, s: dict[Any, Any], robot_ids: list[str], seed: int
+    c: Checker, s: dict[Any, Any], robot_ids: list[str], seed: int, placed: dict[str, tuple[float, float, float]]
 ) -> tuple[dict[str, tuple[float, float, float]], tuple[str, ...]]:
-    """Given start poses (m, m, rad), then seeded random ones for the robots without one; and those robots."""
+    """Given start poses (m, m, rad), then the robots' own ``initial_pose``, then seeded random ones
+    for the robots without either; and those robots."""
     given = c.by_robot(s.get("initial_poses"), "simulation.initial_poses", robot_ids)
-    poses = {k: c.point(v, f"simulation.initial_poses.{k}", 3) for k, v in given.items()}
+    poses = {**placed, **{k: c.point(v, f"simulation.initial_poses.{k}", 3) for k, v in given.items()}}
     random_placed: tuple[str, ...] = ()
     if "random_initial_poses" in s:
         path = "simulation.random_initial_poses"
@@ -110,7 +118,7 @@ def _initial_poses(
                 c.problem(path, f"{error}; enlarge the region or lower min_separation")
     missing = [r for r in robot_ids if r not in poses]
     if missing:
-        c.problem("simulation.initial_poses", f"missing for robot(s) {missing}")
+        c.problem("simulation.initial_poses", f"missing for robot(s) {missing} (nor a robots[].initial_pose)")
     return poses, random_placed  # type: ignore[return-value]
 
 

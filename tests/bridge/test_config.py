@@ -571,3 +571,21 @@ def test_a_marker_worn_by_two_emulated_robots_is_refused_as_a_file_problem():
     robots = [{**robot, "marker": k + 1} for k, robot in enumerate(fig7()["robots"])]
     text = problems(fig7(robots=robots, pose_source="camera", simulation={**fig7()["simulation"], "markers": {"2": 1}}))
     assert "simulation.markers: marker 1 is worn by robots 1, 2 in the emulated world; each wears its own" in text
+
+
+def test_a_lab_file_whose_robots_have_initial_poses_runs_on_the_mock_as_it_is():
+    """Re-tracking a lab run (``--mock --config RUN/config.yaml --camera-source RUN/run.mcap``) asked for
+    a simulation section and then for simulation.initial_poses, though every robot had its
+    initial_pose (README: the world puts robots at simulation.initial_poses, else at initial_pose)."""
+    from hil.labs import table
+
+    lab = table(pose_source="odometry")
+    config = parse_config(lab, "lab.yaml", require_simulation=True)
+    assert config.simulation is not None
+    assert config.simulation.initial_poses == {r["id"]: tuple(r["initial_pose"]) for r in lab["robots"]}
+    staged = parse_config({**lab, "simulation": {"initial_poses": {"1": [0.5, 0.3, 0.0]}}}, "lab.yaml")
+    assert staged.simulation is not None and staged.simulation.initial_poses["1"] == (0.5, 0.3, 0.0)
+    assert staged.simulation.initial_poses["2"] == (0.3, 0.9, 0.0)  # the others at their own
+    del lab["robots"][1]["initial_pose"]
+    text = problems(lab)
+    assert "simulation: missing (a scenario is a configuration plus its simulation section; or give every" in text
