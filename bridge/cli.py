@@ -791,6 +791,9 @@ def _plot_main(argv: list[str]) -> int:
     except ImportError:
         print("formation-bridge plot: needs matplotlib: pip install 'khepera-formation[plot]'", file=sys.stderr)
         return 2
+    except UnicodeDecodeError:
+        print(f"formation-bridge plot: {log_path}: not a run log (binary, not UTF-8 text)", file=sys.stderr)
+        return 2
     except (ConfigError, OSError, ValueError, ReplayError) as error:
         print(f"formation-bridge plot: {error}", file=sys.stderr)
         return 2

@@ -111,3 +111,11 @@ def test_a_log_without_any_pose_is_a_clear_error(tmp_path):
     run_log.close()
     with pytest.raises(ValueError, match=r"run\.csv: no row with a pose to plot"):
         plot.plot_run(log, tmp_path)
+
+
+def test_a_binary_file_given_as_a_run_log_is_named_not_decoded(tmp_path, capsys):
+    from bridge.cli import main
+
+    (tmp_path / "run.csv").write_bytes(bytes(range(256)) * 8)
+    assert main(["plot", str(tmp_path)]) == 2
+    assert f"{tmp_path / 'run.csv'}: not a run log (binary, not UTF-8 text)" in capsys.readouterr().err
