@@ -587,8 +587,11 @@ def _finish(config: Config, out: RunFolder, summary: dict[str, Any], recorded: P
                 print(f"formation-bridge: could not write the summary {out.summary}: {error}", file=sys.stderr)
                 status, written = 1, False
             _say("\n".join(_describe(summary, out, summary_written=written, recorded=recorded).splitlines()[:-1]))
-        if out.plots is not None and received() == before:  # a signal came meanwhile: no plots ('plot' makes them)
+        if out.plots is not None:
+            came = received()
             try:
+                if came != before:  # a signal came meanwhile: no plots
+                    raise RunInterrupted(f"interrupted ({signal.Signals(came or 0).name})", came or 0)
                 status = max(status, _plots(out, config))
             except RunInterrupted as interruption:  # said here, so that the verdict stays the last line
                 print(
