@@ -47,7 +47,7 @@ from .distributed.errors import DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .live import DEFAULT_ADDRESS, LiveError, LiveView, check_free, parse_address
 from .pairing import check_pairing
-from .platform import Platform, RealPlatform, resolve_ports
+from .platform import Platform, RealPlatform, recorded_camera, resolve_ports
 from .record import Recorder
 from .rehearsal import RehearsalError
 from .runfolder import OutputError, RunFolder, version
@@ -281,21 +281,23 @@ def _open_loop(args: argparse.Namespace, config: Config, ports: dict[str, str]) 
     robots: it drives them on its poses, not on where they are, so it needs ``--open-loop`` (a
     newcomer's lab run on a recording drove the robots blind and ended 'OK, holds its node')."""
     real = [r.robot_id for r in config.robots if not ports.get(r.robot_id, "").startswith(EMULATED_PORT)]
-    if args.open_loop and not args.camera_source:
-        return "--open-loop is for --camera-source on real robots"
-    if not (args.camera_source and config.pose_source == "camera" and real):
+    recording = recorded_camera(config, args.camera_source)
+    if args.open_loop and recording is None:
+        return "--open-loop is for a recording standing in for the camera (--camera-source FILE) of real robots"
+    if recording is None or not real:
         return ""
+    given = f"--camera-source {recording}" if args.camera_source else f"camera.source {recording} (a file)"
     if not args.open_loop:
         return (
-            f"--camera-source {args.camera_source} would stand in for the camera of real robots "
-            f"({', '.join(real)}): they would be driven on its poses, blind to where they are. To re-track a "
-            "recording use --mock --scenario FILE --camera-source; to drive robots open loop on purpose "
-            "(a test stand, wheels off the floor), add --open-loop"
+            f"{given} would stand in for the camera of real robots ({', '.join(real)}): they would be driven "
+            "on its poses, blind to where they are. To re-track a recording use --mock --scenario FILE "
+            "--camera-source; to drive robots open loop on purpose (a test stand, wheels off the floor), "
+            "add --open-loop"
         )
     log.warning(
         "--open-loop: the robots are driven on the poses of %s, not where they are: keep them clear of "
         "everything (the safety and the verdict see the recording, not the robots)",
-        args.camera_source,
+        recording,
     )
     return ""
 
@@ -655,10 +657,9 @@ def _wants_pairing_check(args: argparse.Namespace, config: Config) -> bool:
         return bool(args.camera and args.pairing_check)
     if config.pose_source != "camera" or args.skip_pairing_check:
         return False
-    if args.camera_source:
-        log.warning(
-            "replaying %s: the pairing check is skipped (a recorded marker cannot turn on command)", args.camera_source
-        )
+    recording = recorded_camera(config, args.camera_source)
+    if recording is not None:
+        log.warning("replaying %s: the pairing check is skipped (a recorded marker cannot turn on command)", recording)
         return False
     return True
 

@@ -388,7 +388,7 @@ class RealPlatform(Platform):
         self.config = config
         self.clock = clock or RealClock()
         self.ports = dict(ports)
-        self._recorded = bool(camera_source) and config.pose_source == "camera"
+        self._recorded = recorded_camera(config, camera_source) is not None
         self._source: PoseSource | None = None
         calibration = camera_calibration(config, camera_source) if config.pose_source == "camera" else None
         self._workers = {rid: LinkWorker(f"link worker of robot {rid}") for rid in self.robot_ids}
@@ -451,6 +451,19 @@ def open_robot(robot_id: str, port: str, config: Config, clock: Clock) -> Kheper
         driver.close(stop=False)
         raise
     return driver
+
+
+def recorded_camera(config: Config, camera_source: str | None) -> str | None:
+    """The recording that stands in for the camera: ``--camera-source``, or ``camera.source`` when it
+    names a file (a video, a run.mcap) rather than a device or a stream; None for a live camera."""
+    if config.pose_source != "camera":
+        return None
+    if camera_source:
+        return camera_source
+    source = config.camera.source if config.camera is not None else None
+    if source is None or source.isdigit():
+        return None
+    return source if Path(source).is_file() else None
 
 
 def camera_calibration(config: Config, camera_source: str | None) -> Any:

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import yaml
 
 from hil.test_rehearsal import Bridge, Rehearsal, data_rows, lab, rows, wait_for, write
 from tests.foxglove_client import Client
@@ -91,9 +92,15 @@ def test_a_lab_recording_stands_in_for_the_camera(rehearsal, tmp_path):
     bridge.finish()
     again = tmp_path / "again"
     replayed = ["--camera-source", str(first / "run.mcap"), "--duration", "2", "--out", str(again)]
-    # real robots driven on a recording's poses move blind: refused unless asked for
+    # real robots driven on a recording's poses move blind: refused unless asked for, whether the
+    # recording is given on the command line or as the file's camera.source
     refused = Bridge("--config", str(config), *rehearsal.port_args(), *replayed)
     assert refused.finish() == 2 and "add --open-loop" in refused.err, refused.err
+    in_file = yaml.safe_load(config.read_text())
+    in_file["camera"]["source"] = str(first / "run.mcap")
+    video_lab = write(tmp_path / "video-lab.yaml", in_file)
+    refused = Bridge("--config", str(video_lab), *rehearsal.port_args(), "--out", str(tmp_path / "no"))
+    assert refused.finish() == 2 and f"camera.source {first / 'run.mcap'} (a file) would stand in" in refused.err
     bridge = Bridge("--config", str(config), *rehearsal.port_args(), *replayed, "--open-loop")
     bridge.finish()
     assert "Traceback" not in bridge.err and "the pairing check is skipped" in bridge.err, bridge.err

@@ -45,6 +45,7 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 import threading
 import weakref
@@ -729,8 +730,10 @@ def _open_port(url: str, baudrate: int, timeout: float, name: str) -> serial.Ser
     A port that opens after the driver gave up is closed by the helper thread.
     """
     try:
+        # exclusive: a second program on the port (another bridge, a terminal) is refused at open,
+        # not let in to interleave its commands with this one's (POSIX flock; released on close or exit)
         port = serial.serial_for_url(
-            url, baudrate=baudrate, timeout=POLL_INTERVAL, write_timeout=timeout, do_not_open=True
+            url, baudrate=baudrate, timeout=POLL_INTERVAL, write_timeout=timeout, do_not_open=True, exclusive=True
         )
     except SERIAL_ERRORS as error:
         raise LinkClosed(f"{name}: cannot open port {url!r}: {error}") from error
@@ -738,6 +741,11 @@ def _open_port(url: str, baudrate: int, timeout: float, name: str) -> serial.Ser
     if not opener.finished(timeout):
         raise LinkTimeout(f"{name}: port {url!r} did not open within {timeout:g} s")
     if opener.error is not None:
+        if getattr(opener.error, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+            raise LinkClosed(
+                f"{name}: port {url!r} is in use by another program (another formation-bridge, a terminal?): "
+                "end it first; two programs on one robot interleave their commands"
+            ) from opener.error
         raise LinkClosed(f"{name}: cannot open port {url!r}: {_reason(opener.error)}") from opener.error
     return port
 

@@ -285,3 +285,22 @@ def test_rejected_command(world, robot):
     world.robot("1").firmware._handlers.pop("Z")  # a firmware without Z answers '$'
     with pytest.raises(CommandRejected, match="rejected command 'Z'"):
         robot.reset_timestamp()
+
+
+def test_a_port_another_program_holds_is_refused_at_open():
+    """A second bridge on the ptys a run was driving opened every port and turned the robots in its
+    pairing check until pyserial's 'multiple access on port?' (a newcomer's trial): the run had 11
+    link failures. A port is held exclusively now, and given back on close."""
+    from tests.helpers import start_khepera_sim, stop_process
+
+    process, lines = start_khepera_sim("--pty")
+    port = lines[0][1]
+    try:
+        with Khepera3(port, deadman=None) as first:
+            with pytest.raises(LinkClosed, match="is in use by another program"):
+                Khepera3(port, deadman=None)
+            assert first.version().version == 3  # the first is untouched
+        with Khepera3(port, deadman=None) as again:  # closed: free again
+            assert again.version().version == 3
+    finally:
+        stop_process(process)
