@@ -107,6 +107,7 @@ class RunFolder:
         if ports:
             for robot in data.get("robots", []):
                 robot["port"] = ports.get(str(robot.get("id")), robot.get("port"))
+        _absolute_files(data, Path(source))
         header = f"# formation-bridge {version()}: the configuration of this run (from {source})\n"
         (self.folder / "config.yaml").write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
         meta = {
@@ -118,6 +119,22 @@ class RunFolder:
             "python": sys.version.split()[0],
         }
         (self.folder / "run.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+
+
+def _absolute_files(data: Any, source: Path) -> None:
+    """The files ``data`` (a configuration read from ``source``) names, made absolute, so that the run
+    folder's copy loads from where it is (a relative calibration was not found beside it): the
+    calibration as the loader resolves it (from the file's folder), a file as camera source as the
+    camera opens it (from the working folder)."""
+    camera = data.get("camera") if isinstance(data, dict) else None
+    if not isinstance(camera, dict):
+        return
+    calibration = camera.get("calibration")
+    if isinstance(calibration, str) and not Path(calibration).is_absolute():
+        camera["calibration"] = str((source.parent / calibration).resolve())
+    video = camera.get("source")
+    if isinstance(video, str) and not Path(video).is_absolute() and Path(video).is_file():
+        camera["source"] = str(Path(video).resolve())
 
 
 def _fresh(folder: Path) -> Path:

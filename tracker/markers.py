@@ -35,11 +35,12 @@ MARKER_HEIGHTS = (0.0, 1.0)
 
 def in_metres(value: float, what: str, bounds: tuple[float, float]) -> float:
     """``value`` (m) when it lies within ``bounds`` (inclusive); otherwise :class:`TrackerError` naming
-    ``what`` (an option or a file's key) and the range, with "metres, not millimetres" when it is
-    in range as millimetres."""
+    ``what`` (an option or a file's key) and the range, with "metres, not millimetres" (or
+    centimetres) when it is in range as such."""
     low, high = bounds
     if not low <= value <= high:
-        slip = "; metres, not millimetres" if low <= value / 1000 <= high else ""
+        slips = ((1000, "; metres, not millimetres"), (100, "; metres, not centimetres"))
+        slip = next((hint for factor, hint in slips if low <= value / factor <= high), "")
         raise TrackerError(f"{what}: expected a length from {low:g} to {high:g} m, got {value:g}{slip}")
     return value
 

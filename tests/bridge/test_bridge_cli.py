@@ -550,3 +550,21 @@ def test_an_output_closed_before_the_run_says_so_and_is_no_success(tmp_path):
     assert done.returncode == 1, done.stderr
     assert "formation-bridge: the output was closed (its reader went away); stopped" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_the_run_folders_configuration_names_its_files_absolutely(tmp_path, monkeypatch):
+    """Re-tracking a lab run from its own config.yaml stopped at 'cannot read' its calibration: the
+    copy kept the lab file's relative ``calibration: rcal.yaml``, which is not beside the copy."""
+    from bridge.runfolder import RunFolder
+
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    (lab / "video.avi").write_bytes(b"")
+    data = yaml.safe_load(FIG7.read_text())
+    data["camera"] = {"calibration": "rcal.yaml", "source": "video.avi"}
+    (lab / "lab.yaml").write_text(yaml.safe_dump(data))
+    monkeypatch.chdir(lab)  # a camera file opens from the working folder, as the camera opens it
+    out = RunFolder.choose(str(tmp_path / "run"), "lab", log=None, summary=None, plot=None)
+    out.write_config(lab / "lab.yaml", {}, [])
+    copied = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())
+    assert copied["camera"] == {"calibration": str(lab / "rcal.yaml"), "source": str(lab / "video.avi")}

@@ -140,6 +140,7 @@ def test_bad_sheet_requests_are_refused_with_the_reason(tmp_path, capsys):
         (["--ids", "1", "--size", "0.2"], "does not fit on an A4 page"),
         (["--ids", "1", "--size", "70"], "--size: expected a length from 0.01 to 0.5 m, got 70; metres, not"),
         (["--ids", "1", "--size", "0.7"], "--size: expected a length from 0.01 to 0.5 m, got 0.7\n"),
+        (["--ids", "1", "--size", "7"], "--size: expected a length from 0.01 to 0.5 m, got 7; metres, not centimetres"),
         (["--charuco", "--square", "0.03", "--marker", "0.04"], "--marker 0.04 m must be smaller than --square 0.03 m"),
     ]
     for extra, message in cases:
