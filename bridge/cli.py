@@ -105,8 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--open-loop",
         action="store_true",
-        help="with --camera-source on real robots: drive them on the recording's poses, not where they are "
-        "(a test stand, wheels off the floor); without it that is refused",
+        help="with a recording standing in for the camera of real robots (--camera-source, or a file as "
+        "camera.source): drive them on its poses, not where they are (a test stand, wheels off the floor); "
+        "without it that is refused",
     )
     parser.add_argument(
         "--realtime",
@@ -231,6 +232,8 @@ def _check_arguments(args: argparse.Namespace) -> str:
             parse_address(args.live)
         except LiveError as error:
             return str(error)
+    if args.open_loop and args.mock:
+        return "--open-loop is for real robots; --mock re-tracks a recording open loop already"
     if args.camera and not args.mock:
         return "--camera is for --mock; on real robots set pose_source: camera"
     if not 0 < args.speed_scale <= 1:

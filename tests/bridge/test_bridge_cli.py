@@ -450,6 +450,7 @@ def test_unit_slips_in_start_poses_and_periods_are_refused(tmp_path, capsys):
     [
         (["--mock", "--duration", "inf"], "--duration: expected a number > 0 and <= 14400 (s), got inf"),
         (["--mock", "--duration", "30000"], "got 30000; seconds, not milliseconds"),
+        (["--mock", "--open-loop"], "--open-loop is for real robots"),
         (["--mock", "--scenario", "fig7_obstacles", "--config", "x.yaml"], "--mock takes one file"),
         (["--config", "x.yaml", "--scenario", "fig7_obstacles"], "--scenario is for --mock"),
     ],
