@@ -505,7 +505,8 @@ def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:
         return f"not seen within {FIRST_POSES_TIMEOUT:.0f} s: {names}; {check}; no robot was moved"
     # on a real floor the file's start poses are not where the robots are: check where they are seen
     # (the mock's robots start where the file puts them, which its checks already passed)
-    refusal = _check_obstacles(platform) or ("" if args.mock else _check_seen_places(platform))
+    refusal = _check_obstacles(platform) or ("" if args.mock else _check_references(platform))
+    refusal = refusal or ("" if args.mock else _check_seen_places(platform))
     if refusal:
         return refusal
     if _wants_pairing_check(args, config):
@@ -542,6 +543,35 @@ def _check_obstacles(platform: Platform) -> str:
                 "expects it: the camera's place is used",
                 flush=True,
             )
+    return ""
+
+
+REFERENCE_MOVED = 0.02
+"""m: a floor reference marker seen this far from where the calibration surveyed it means the camera
+(or the marker) has moved since the calibration; the tracker reads a still one within a millimetre."""
+
+
+def _check_references(platform: Platform) -> str:
+    """The calibration's floor reference markers in view, where it surveyed them (why not to start,
+    or ''): a bumped camera puts every pose a few centimetres off, which no other start-up check sees."""
+    offsets = platform.reference_offsets()
+    if not offsets:
+        return ""
+    moved = {mid: off for mid, off in sorted(offsets.items()) if off > REFERENCE_MOVED}
+    if moved:
+        seen = ", ".join(f"marker {mid} {off * 100:.1f} cm" for mid, off in moved.items())
+        return (
+            f"floor reference markers are seen away from where the calibration surveyed them ({seen}; more "
+            f"than {REFERENCE_MOVED * 100:.0f} cm): the camera has moved since its calibration, or the markers "
+            "have; run 'tracker-calibrate floor' again with the camera as it is, or put the markers back; "
+            "no robot was moved"
+        )
+    worst = max(offsets.values())
+    print(
+        f"calibration check: reference marker(s) {', '.join(map(str, sorted(offsets)))} seen where surveyed "
+        f"(within {worst * 1000:.1f} mm)",
+        flush=True,
+    )
     return ""
 
 

@@ -245,7 +245,9 @@ def _recorded_camera_poses(config: Config, world: sim.World, path: str, clock: V
     return camera_poses(config, model, frames)
 
 
-def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -> SyntheticCamera:
+def synthetic_camera(
+    config: Config, world: sim.World, *, origin: float = 0.0, references: dict[int, Any] | None = None
+) -> SyntheticCamera:
     """A synthetic ceiling camera looking straight down on the whole arena of ``config``, rendering ``world``.
 
     Its model (``.camera``) is what the tracker must use to read it: the mock gives it to the tracker
@@ -269,7 +271,7 @@ def synthetic_camera(config: Config, world: sim.World, *, origin: float = 0.0) -
     simulation = config.simulation or SimulationConfig()
     # the camera renders the marker each robot physically wears (simulation.markers may stage a swap
     # for the pairing check); the tracker expects the configuration's
-    rendered = marker_table(config, simulation.markers)
+    rendered = {**(references or {}), **marker_table(config, simulation.markers)}  # references: on the floor
     faults = tuple(
         CameraFault(
             str(f["kind"]),

@@ -223,6 +223,14 @@ class Platform(ABC):
         """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
         return hasattr(getattr(self, "_source", None), "latest")
 
+    def reference_offsets(self) -> dict[int, float]:
+        """m, how far each floor reference marker the camera sees now is from where the calibration
+        surveyed it, by marker id (empty without a camera, or with none in view)."""
+        source = getattr(self, "_source", None)
+        if not hasattr(source, "reference_offsets"):
+            return {}
+        return dict(source.reference_offsets(self.now()))  # type: ignore[union-attr]
+
     def camera_ended(self) -> bool:
         """Whether the camera is a recording that has given its last frame."""
         return bool(getattr(getattr(self, "_source", None), "source_ended", False))
@@ -507,7 +515,10 @@ def _camera_source(
             frames = LatestFrameGrabber(device, cam.latency, clock=clock)
     except TrackerError as error:
         raise ConfigError(config.source, [f"camera: {error}"]) from error
-    return camera_poses(config, calibration.camera, frames, unassigned=identify)
+    # the floor references the calibration was made on are watched too, where the markers can tell
+    # them (one dictionary): seen elsewhere than surveyed, the camera has moved since
+    references = calibration.reference_specs() if calibration.dictionary == cam.dictionary else {}
+    return camera_poses(config, calibration.camera, frames, unassigned=identify, references=references)
 
 
 def recorded_frames(path: str, clock: Clock, pace: bool) -> Any:

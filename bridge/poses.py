@@ -19,6 +19,8 @@ from .config import Config
 from .platform import Pose
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     import sim
     from tracker.camera import CameraModel
     from tracker.detect import Detection
@@ -211,6 +213,21 @@ class CameraPoses:
         """Whether the frames come from a recording that has no more (a live camera never ends)."""
         return bool(getattr(self.frames, "ended", False))
 
+    def reference_offsets(self, now: float) -> dict[int, float]:
+        """m, how far each floor reference marker seen lately (within the tracker's ``lost_after``)
+        is from where the calibration surveyed it, by marker id: a camera moved since its calibration
+        moves them all (none seen: empty)."""
+        self._take_frame(now)
+        tracker = self.pipeline.tracker
+        offsets = {}
+        for mid, spec in self.pipeline.markers.items():
+            track = tracker.tracks.get(mid)
+            if spec.kind != "reference" or spec.position is None or track is None:
+                continue
+            if track.age(now) <= tracker.lost_after:
+                offsets[mid] = math.hypot(track.x - spec.position[0], track.y - spec.position[1])
+        return offsets
+
     def poses(self, now: float) -> dict[str, Pose]:
         self._take_frame(now)
         tracker = self.pipeline.tracker
@@ -289,12 +306,20 @@ def marker_table(config: Config, worn: dict[str, int] | None = None) -> dict[int
 
 
 def camera_poses(
-    config: Config, camera_model: CameraModel, frames: FrameSource, *, unassigned: bool = False
+    config: Config,
+    camera_model: CameraModel,
+    frames: FrameSource,
+    *,
+    unassigned: bool = False,
+    references: Mapping[int, MarkerSpec] | None = None,
 ) -> CameraPoses:
     """The tracker pipeline for the configuration's markers on ``camera_model``, reading ``frames``.
 
     ``unassigned``: also track every other marker of the dictionary as a robot marker (at the robots'
     marker height), for ``--identify``, which finds out which marker each robot wears.
+    ``references``: the calibration's floor reference markers, tracked too, so that where they are
+    seen can be compared with where they were surveyed (:meth:`CameraPoses.reference_offsets`); an id
+    the configuration gives a robot or an obstacle is left out.
     """
     from tracker.detect import MarkerDetector
     from tracker.pipeline import MarkerTracker, expected_marker_pixels
@@ -303,11 +328,12 @@ def camera_poses(
     cam = config.camera
     assert cam is not None
     specs = marker_table(config)
+    floor = {mid: spec for mid, spec in (references or {}).items() if mid not in specs}
     if unassigned:
-        specs = {**unassigned_markers(config, set(specs)), **specs}
-    detector = MarkerDetector(
-        cam.dictionary, allowed_ids=specs, marker_pixels=expected_marker_pixels(camera_model, specs)
-    )
+        specs = {**unassigned_markers(config, set(specs) | set(floor)), **specs}
+    pixels = expected_marker_pixels(camera_model, specs)  # the markers on robots and obstacles set the scale
+    specs = {**floor, **specs}
+    detector = MarkerDetector(cam.dictionary, allowed_ids=specs, marker_pixels=pixels)
     tracker = Tracker(max_speed=2.0 * config.controller.v_max + 0.1, lost_after=0.5)
     pipeline = MarkerTracker(camera_model, specs, detector, tracker)
     robots = {r.marker: r.robot_id for r in config.robots if r.marker is not None}

@@ -54,6 +54,7 @@ from .signals import RunInterrupted, received, shielded
 if TYPE_CHECKING:
     from sim.servers import PtyServer
     from sim.stream import MjpegStream
+    from tracker.markers import MarkerSpec
 
 __all__ = [
     "READY_TIMEOUT",
@@ -159,9 +160,11 @@ class RehearsalWorld:
 
         cam = self.config.camera
         assert cam is not None
-        camera = synthetic_camera(self.config, self.world, origin=self.origin)
+        references = floor_references(self.config)
+        camera = synthetic_camera(self.config, self.world, origin=self.origin, references=references)
         self.calibration = folder / "calibration.yaml"
-        Calibration(camera.camera, cam.dictionary, cam.marker_size, {}, {}).save(self.calibration)
+        surveyed = {mid: spec.position for mid, spec in references.items() if spec.position is not None}
+        Calibration(camera.camera, cam.dictionary, cam.marker_size, surveyed, {}).save(self.calibration)
         self._stream = MjpegStream(camera, cam.rate, host=host, port=port).start()
         self.camera_url = self._stream.url
 
@@ -197,6 +200,35 @@ class RehearsalWorld:
 
 
 # ---------------------------------------------------------------------- the rehearsal process
+
+
+REFERENCE_INSET = 0.08
+"""m from each corner of the arena to the centre of the floor reference marker the rehearsal lays there."""
+
+
+def floor_references(config: Config) -> dict[int, MarkerSpec]:
+    """The four floor reference markers of the rehearsal's floor, one near each corner of the arena,
+    as a lab calibrates on (and its calibration file lists): the highest ids of the camera's dictionary
+    that no robot or obstacle wears."""
+    from tracker.markers import MarkerSpec, get_dictionary
+
+    cam = config.camera
+    assert cam is not None
+    worn = set(config.simulation.markers.values()) if config.simulation is not None else set()
+    used = worn | {r.marker for r in config.robots if r.marker is not None} | set(cam.obstacle_markers.values())
+    count = get_dictionary(cam.dictionary).bytesList.shape[0]
+    free = [mid for mid in range(count - 1, -1, -1) if mid not in used][:4]
+    a, inset = config.arena, REFERENCE_INSET
+    corners = [
+        (a.x_min + inset, a.y_min + inset),
+        (a.x_max - inset, a.y_min + inset),
+        (a.x_max - inset, a.y_max - inset),
+        (a.x_min + inset, a.y_max - inset),
+    ]
+    return {
+        mid: MarkerSpec(mid, "reference", cam.marker_size, 0.0, name=f"reference {mid}", position=corner)
+        for mid, corner in zip(free, corners, strict=False)
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:

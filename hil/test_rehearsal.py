@@ -321,6 +321,8 @@ def test_a_complete_run_checks_pairing_runs_the_formation_and_stops_every_robot(
     assert bridge.out.splitlines()[-1] == "OK"
     assert "Traceback" not in bridge.err
     assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
+    # the rehearsal's floor has four reference markers, as a lab calibrates on: seen where surveyed
+    assert "calibration check: reference marker(s) 46, 47, 48, 49 seen where surveyed (within" in bridge.out
     for rid, port in rehearsal.ports.items():
         assert f"robot {rid} on {port}: firmware 3.0, battery 7.90 V, marker {rid} seen" in bridge.out
     assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "run.csv", "run.json", "run.mcap", "summary.json"]
@@ -830,4 +832,29 @@ def test_a_calibration_made_at_another_image_size_is_said_and_no_robot_moves(reh
     assert bridge.finish() == 2, bridge.out + bridge.err
     assert "the camera gives 640x480 frames, but its calibration was made at 1280x960" in bridge.err, bridge.err
     assert "no robot was moved" in bridge.err and "Traceback" not in bridge.err
+    rehearsal.assert_every_robot_stopped()
+
+
+def test_a_camera_moved_since_its_calibration_is_refused_by_its_floor_references(rehearsal, tmp_path):
+    """Another camera's calibration, or the right one with the camera bumped 6 x 4 cm, put every pose
+    4-7 cm off and the run drove to OK (a newcomer's re-check): the reference markers the calibration
+    was made on are seen where they were surveyed, or nothing starts."""
+    assert rehearsal.calibration is not None
+    calibration = yaml.safe_load(Path(rehearsal.calibration).read_text())
+    calibration["reference_markers"] = {
+        mid: [x + 0.05, y + 0.03] for mid, (x, y) in calibration["reference_markers"].items()
+    }  # as surveyed before the camera moved by (5, 3) cm
+    bumped = tmp_path / "calib-bumped.yaml"
+    bumped.write_text(yaml.safe_dump(calibration))
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
+    data = yaml.safe_load(config.read_text())
+    data["camera"]["calibration"] = str(bumped)
+    write(config, data)
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(tmp_path / "run"))
+    assert bridge.finish() == 2, bridge.out + bridge.err
+    assert "floor reference markers are seen away from where the calibration surveyed them (marker 46 5." in (
+        bridge.err
+    ), bridge.err  # 5.8 cm, and so for the three others
+    assert "the camera has moved since its calibration" in bridge.err and "no robot was moved" in bridge.err
+    assert "pairing check" not in bridge.out and "Traceback" not in bridge.err
     rehearsal.assert_every_robot_stopped()
