@@ -31,7 +31,10 @@ def test_a_rehearsal_records_the_camera_and_serves_it_live(tmp_path):
     run = tmp_path / "run"
     before = time.monotonic()
     bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run), "--live", "127.0.0.1:0")
-    wait_for(lambda: bridge.said("live view: ws://"), "the live view")
+    try:
+        wait_for(lambda: bridge.said("live view: ws://") or bridge.process.poll() is not None, "the live view")
+    finally:  # a bridge that ended, or is still starting after 30 s, says why
+        assert bridge.said("live view: ws://"), f"exit status {bridge.process.poll()}:\n{bridge.out}{bridge.err}"
     url = next(line for line in bridge.output.out if line.startswith("live view: ")).split()[2]
     client = Client(url)
     assert {"/camera/image", "/camera/annotations", "/arena", "/robot/3/pose"} <= set(client.channels)
