@@ -330,7 +330,13 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)
     if args.agents == "zenoh":
         recorded = recording_path(out) if not args.no_record else None
-        return _finish(config, out, _run_agents(args, config, source, duration, out, argv), recorded=recorded)
+        try:
+            summary = _run_agents(args, config, source, duration, out, argv)
+        except StartRefused as refused:
+            _not_started(out, str(refused))
+            print(f"formation-bridge: {refused}", file=sys.stderr)
+            return 2
+        return _finish(config, out, summary, recorded=recorded)
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:
@@ -473,13 +479,41 @@ def _run_agents(
     if recorder is not None:
         listeners.append(recorder)
         live = _live(args, recorder)
+    if where == "robots" and config.pose_source == "camera":
+        log.warning(
+            "--agents zenoh with agents on their hosts: the bridge has no port, so no start-up check runs "
+            "(markers seen, pairing, where the robots are seen); check each robot's port and marker before "
+            "(formation-bridge --identify --config FILE --port ID=DEVICE … on the robots' host)"
+        )
     try:
         return run_in_folder(
-            config, source, duration, out, where=where, camera_source=args.camera_source, say=say, listeners=listeners
+            config,
+            source,
+            duration,
+            out,
+            where=where,
+            camera_source=args.camera_source,
+            say=say,
+            listeners=listeners,
+            check=functools.partial(_check_before_agents, args),
         )
     finally:
         if live is not None:
             live.close()
+
+
+class StartRefused(Exception):
+    """The start-up checks refused the run (its reason); the ports were closed again, no agent started."""
+
+
+def _check_before_agents(args: argparse.Namespace, config: Config, ports: dict[str, str]) -> None:
+    """The in-process run's start-up checks (markers seen, obstacles, references, where the robots are
+    seen, the pairing check) on the ports the agents will be handed, then the ports closed for them.
+    Raises :class:`StartRefused` with the reason (no agent starts)."""
+    with _open_platform(args, config, ports) as platform:
+        refusal = _start(args, config, platform)
+    if refusal:
+        raise StartRefused(refusal)
 
 
 def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str]]:

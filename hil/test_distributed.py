@@ -286,3 +286,23 @@ def test_the_command_line_run_with_agents_leaves_one_run_folder_with_its_recordi
         messages = [(channel.topic, message.data) for _, channel, message in make_reader(handle).iter_messages()]
     assert sum(topic == "/arena" for topic, _ in messages) > 10
     assert any(topic == "/events" and b"run ended" in data for topic, data in messages)
+
+
+def test_the_lab_rehearsal_with_agents_runs_the_start_up_checks_before_any_agent_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--rehearse --agents zenoh`` skipped every start-up check: with robots 1 and 2 wearing each
+    other's marker each agent drove its robot on the other's pose (a newcomer's trial). Now the
+    bridge runs the in-process checks on the ports before it hands them to the agents."""
+    from bridge.cli import main
+    from hil.labs import camera_table
+
+    lab = camera_table(control_period=0.05, duration=8.0)
+    lab["simulation"] = {"markers": {"1": 2, "2": 1}}  # what each robot physically wears
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(lab, sort_keys=False))
+    assert main(["--config", str(path), "--rehearse", "--agents", "zenoh", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "the pairing check failed, no run started" in err and "ports or markers are swapped" in err, err
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["end_reason"].startswith("not started: the pairing check failed") and "agents" not in summary

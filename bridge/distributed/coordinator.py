@@ -554,8 +554,13 @@ def run_in_folder(
     camera_source: str | None = None,
     say: Callable[[str], None] = log.info,
     listeners: Sequence[RowListener] = (),
+    check: Callable[[Config, dict[str, str]], None] | None = None,
 ) -> dict[str, Any]:
     """``formation-bridge --agents zenoh`` into the run folder ``out``.
+
+    ``check``: with ``where`` ``rehearse``, called with the configuration and the robots' ports
+    before any agent starts (the bridge's own start-up checks on the ports it hands the agents);
+    what it raises ends the run before it starts.
 
     ``where``: ``mock`` (emulated robots on TCP, agents started here), ``rehearse`` (the lab's
     rehearsal: robots on ptys and its camera, agents started here) or ``robots`` (the camera here,
@@ -566,7 +571,7 @@ def run_in_folder(
     run_log = RunLog(out.log)
     run_log.listeners.extend(listeners)
     try:
-        summary = _run_in(config, source, duration, run_log, where, camera_source, say)
+        summary = _run_in(config, source, duration, run_log, where, camera_source, say, check)
         for listener in listeners:  # the recording's last event, before the log closes it
             finish = getattr(listener, "finish", None)
             if finish is not None:
@@ -584,6 +589,7 @@ def _run_in(
     where: str,
     camera_source: str | None,
     say: Callable[[str], None],
+    check: Callable[[Config, dict[str, str]], None] | None = None,
 ) -> dict[str, Any]:
     """The run of :func:`run_in_folder`, where it says; the summary."""
     with contextlib.ExitStack() as stack:
@@ -597,6 +603,8 @@ def _run_in(
             rehearsal = stack.enter_context(RehearsalProcess(source))
             say(rehearsal.describe(config))
             config = rehearsal.configure(config)
+            if check is not None:
+                check(config, rehearsal.ports)
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             agents: AgentProcesses | None = AgentProcesses(source, rehearsal.ports, endpoint)
         else:
