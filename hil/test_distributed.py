@@ -306,3 +306,58 @@ def test_the_lab_rehearsal_with_agents_runs_the_start_up_checks_before_any_agent
     assert "the pairing check failed, no run started" in err and "ports or markers are swapped" in err, err
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["end_reason"].startswith("not started: the pairing check failed") and "agents" not in summary
+
+
+def test_agents_whose_bridge_was_killed_stop_their_robots_say_so_and_give_the_ports_back(tmp_path: Path) -> None:
+    """A SIGKILLed bridge left every agent running for good, holding its robot's port, so that neither
+    documented stop reached the robots (a newcomer's trial): an agent whose bridge has been silent for
+    ``distributed.bridge_timeout`` ends, status 1, its robot stopped."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from bridge.rehearsal import RehearsalProcess
+    from hil.labs import camera_table
+    from khepera import Khepera3
+
+    lab = camera_table(control_period=0.05, duration=30.0)
+    rehearsal_file = tmp_path / "rehearsal.yaml"
+    rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
+    with RehearsalProcess(rehearsal_file) as rehearsal:
+        for robot in lab["robots"]:
+            robot["port"] = rehearsal.ports[robot["id"]]
+        lab["camera"].update(source=rehearsal.camera_url, calibration=rehearsal.calibration)
+        lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60, "bridge_timeout": 2}
+        path = tmp_path / "lab.yaml"
+        path.write_text(yaml.safe_dump(lab, sort_keys=False))
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+        command = [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh"]
+        command += ["--out", str(tmp_path / "r")]
+        bridge = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+        assert bridge.stdout is not None
+        agents: list[subprocess.Popen[str]] = []
+        try:
+            for line in bridge.stdout:
+                words = line.split()
+                if words[:1] == ["formation-agent"]:
+                    agent = [sys.executable, "-m", "bridge.distributed.cli", *words[1:]]
+                    agents.append(subprocess.Popen(agent, cwd=tmp_path, env=env, text=True, stderr=subprocess.PIPE))
+                if len(agents) == 3:
+                    break
+            time.sleep(5.0)  # the agents are in, the run goes
+            bridge.send_signal(signal.SIGKILL)
+            killed = time.monotonic()
+            statuses = [agent.wait(timeout=15) for agent in agents]
+            waited = time.monotonic() - killed
+            errors = [agent.stderr.read() for agent in agents if agent.stderr is not None]
+        finally:
+            for process in [bridge, *agents]:
+                stop_process(process)
+            bridge.stdout.close()
+        assert statuses == [1, 1, 1] and waited < 8.0, (statuses, waited, errors)
+        assert all("the bridge has been silent for 2 s: taken as gone" in err for err in errors), errors
+        for port in rehearsal.ports.values():  # the ports are free again, and every robot is still
+            with Khepera3(port, deadman=None) as probe:
+                speed = probe.read_speed()
+                assert max(abs(speed.left), abs(speed.right)) < 200, (port, speed)

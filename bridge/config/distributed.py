@@ -20,6 +20,7 @@ DISTRIBUTED_BOUNDS: dict[str, Bound] = {
     "skew_bound": Bound(None, 10.0, "s", *MILLISECONDS),
     "agent_timeout": Bound(None, 60.0, "s", *MILLISECONDS),
     "start_timeout": Bound(None, 300.0, "s", *MILLISECONDS),
+    "bridge_timeout": Bound(None, 3600.0, "s", *MILLISECONDS),
     "delay": Bound(0.0, 1.0, "s", *MILLISECONDS),
     "loss": Bound(0.0, 0.9, "1", "a share of the messages, not a percentage", PERCENT),
 }
@@ -45,6 +46,11 @@ class DistributedConfig:
     """Where an agent connects (``formation-agent --connect`` overrides)."""
     start_timeout: float = 20.0
     """s the bridge waits for every agent to report before the run starts."""
+    bridge_timeout: float = 60.0
+    """s: an agent whose bridge, once heard, has been silent this long takes it as gone (killed, its
+    host down): its robot is stopped already (a silent bridge stops it), and it says so and exits,
+    giving the port back (it held it for good, so that no other stop could reach the robot). A
+    partition that heals sooner is rejoined."""
     delay: float = 0.0
     """s added to every message sent (fault injection, for tests and the bench)."""
     loss: float = 0.0

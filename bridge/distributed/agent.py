@@ -53,9 +53,12 @@ from .keys import (
 from .timing import SkewTracker, message_age, split_claims
 from .transport import Bus
 
-__all__ = ["FormationAgent", "OneRobot"]
+__all__ = ["BRIDGE_GONE", "FormationAgent", "OneRobot"]
 
 log = logging.getLogger("formation-agent")
+
+BRIDGE_GONE = "the bridge silent"
+"""How the reason begins when an agent ends because its bridge is gone (its exit status is then 1)."""
 
 
 class OneRobot(Platform):
@@ -182,9 +185,17 @@ class FormationAgent:
             self.event(report)
 
     def stop_requested(self) -> str:
-        """Why to stop ('' to go on)."""
+        """Why to stop ('' to go on): a stop published or asked for, or a bridge gone (heard once, then
+        silent for ``distributed.bridge_timeout``)."""
         stop = self.inbox.stop
-        return f"stop: {stop.reason}" if stop is not None else ""
+        if stop is not None:
+            return f"stop: {stop.reason}"
+        structure = self.inbox.structure
+        limit = self.config.distributed.bridge_timeout
+        if structure is not None and message_age(structure.stamp, time.time()) > limit:
+            self.event(f"the bridge has been silent for {limit:g} s: taken as gone; robot stopped, agent ending")
+            return f"{BRIDGE_GONE} for {limit:g} s"
+        return ""
 
     def request_stop(self, reason: str) -> None:
         """Stop at once (from a signal handler or a test)."""

@@ -17,7 +17,7 @@ import sys
 from khepera import KheperaError
 
 from ..config import Config, ConfigError, load_config
-from .agent import FormationAgent, OneRobot
+from .agent import BRIDGE_GONE, FormationAgent, OneRobot
 from .errors import DistributedError
 from .transport import Bus
 
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             print("ready", flush=True)
             reason = agent.run()
             log.info("robot %s: %s", args.robot, reason)
-    return 0
+    return 1 if reason.startswith(BRIDGE_GONE) else 0
 
 
 if __name__ == "__main__":
