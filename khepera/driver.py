@@ -150,6 +150,8 @@ class Khepera3:
         name: robot name used in messages (defaults to the port name).
         eol: what ends each command: ``"\\n"`` (default, works on every server),
             ``"\\r"`` or ``"\\r\\n"``.
+        exclusive: hold the port alone (a second program opening it is refused, POSIX); False
+            only for a one-shot stop that must reach a robot whatever else holds its port.
     """
 
     _closed = True  # until __init__ finishes, close() and the finaliser have nothing to undo
@@ -168,6 +170,7 @@ class Khepera3:
         geometry: Geometry = DEFAULT_GEOMETRY,
         name: str | None = None,
         eol: str = "\n",
+        exclusive: bool = True,
     ) -> None:
         if not timeout > 0:
             raise ValueError(f"timeout must be > 0 s, got {timeout!r}")
@@ -192,7 +195,7 @@ class Khepera3:
         """Answer letter → answers still owed by the robot (sent, not yet seen), oldest letter first."""
         if isinstance(port, str):
             self.name = name or port
-            self._port = _open_port(port, baudrate, self.timeout, self.name)
+            self._port = _open_port(port, baudrate, self.timeout, self.name, exclusive)
             self._owns_port = True
         else:
             self.name = name or str(getattr(port, "name", None) or getattr(port, "port", None) or port)
@@ -724,7 +727,7 @@ def _bound_port(port: serial.SerialBase, timeout: float, name: str) -> None:
         raise LinkClosed(f"{name}: cannot configure the port: {error}") from error
 
 
-def _open_port(url: str, baudrate: int, timeout: float, name: str) -> serial.SerialBase:
+def _open_port(url: str, baudrate: int, timeout: float, name: str, exclusive: bool = True) -> serial.SerialBase:
     """Open ``url`` within ``timeout`` s, in a helper thread: pyserial waits 5 s for TCP, Bluetooth waits longer.
 
     A port that opens after the driver gave up is closed by the helper thread.
@@ -733,7 +736,7 @@ def _open_port(url: str, baudrate: int, timeout: float, name: str) -> serial.Ser
         # exclusive: a second program on the port (another bridge, a terminal) is refused at open,
         # not let in to interleave its commands with this one's (POSIX flock; released on close or exit)
         port = serial.serial_for_url(
-            url, baudrate=baudrate, timeout=POLL_INTERVAL, write_timeout=timeout, do_not_open=True, exclusive=True
+            url, baudrate=baudrate, timeout=POLL_INTERVAL, write_timeout=timeout, do_not_open=True, exclusive=exclusive
         )
     except SERIAL_ERRORS as error:
         raise LinkClosed(f"{name}: cannot open port {url!r}: {error}") from error
@@ -795,8 +798,10 @@ class _Opener:
 
 def stop_robot(port: str) -> None:
     """Open ``port``, stop the robot's motors and close: a robot another process left moving
-    (``formation-bridge stop``, an agent that exited). Raises :class:`KheperaError` when it cannot."""
-    with Khepera3(port, deadman=None, profile=None) as robot:
+    (``formation-bridge stop``, an agent that exited). An emergency stop: it reaches the robot even
+    while another program still holds the port (a hung or suspended bridge, an orphaned agent).
+    Raises :class:`KheperaError` when it cannot."""
+    with Khepera3(port, deadman=None, profile=None, exclusive=False) as robot:
         robot.stop()
 
 

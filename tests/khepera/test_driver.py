@@ -9,7 +9,16 @@ import pytest
 import serial
 
 import sim
-from khepera import Battery, CommandRejected, Khepera3, LinkClosed, LinkTimeout, ProtocolError, protocol
+from khepera import (
+    Battery,
+    CommandRejected,
+    Khepera3,
+    LinkClosed,
+    LinkTimeout,
+    ProtocolError,
+    protocol,
+    stop_robot,
+)
 from tests.helpers import open_robot
 
 
@@ -300,6 +309,11 @@ def test_a_port_another_program_holds_is_refused_at_open():
             with pytest.raises(LinkClosed, match="is in use by another program"):
                 Khepera3(port, deadman=None)
             assert first.version().version == 3  # the first is untouched
+            # but the emergency stop reaches the robot whatever holds its port (a hung bridge, an agent)
+            first.set_velocity(0.05, 0.0)
+            stop_robot(port)
+            time.sleep(0.3)
+            assert first.read_speed() == (0, 0)
         with Khepera3(port, deadman=None) as again:  # closed: free again
             assert again.version().version == 3
     finally:
