@@ -764,6 +764,8 @@ def _measured_on(collisions: dict[str, Any]) -> str:
     source = collisions.get("measured_on", "truth")
     if source == "recording":
         return "on the recording's poses: the robots were driven open loop, where they are is not known"
+    if source == "odometry":  # dead reckoning drifts: centimetres a minute, more with wheel slip
+        return "on the odometry poses, as are the nodes held: no ground truth on a real floor, and odometry drifts"
     return "on the ground truth" if source == "truth" else f"on the {source} poses: no ground truth on a real floor"
 
 

@@ -318,6 +318,15 @@ def test_a_collision_fails_a_run_that_reached_its_duration(tmp_path, capsys):
             load_config(FIG7), RunFolder.choose(str(tmp_path / "c"), "fig7"), builder.build(0.0, "x", {"events": []})
         )
     assert "collisions: 1 (on the camera poses: no ground truth on a real floor)" in capsys.readouterr().out
+    # odometry drifts: a newcomer's lab run ended OK, 'holds its node, 1 mm', with robots 7-30 cm off
+    builder.record_clearances({"1": (2.0, 2.0)}, [], 0.065, "odometry")
+    with StopSignals():
+        _finish(
+            load_config(FIG7), RunFolder.choose(str(tmp_path / "d"), "fig7"), builder.build(0.0, "x", {"events": []})
+        )
+    assert "(on the odometry poses, as are the nodes held: no ground truth on a real floor, and odometry drifts)" in (
+        capsys.readouterr().out
+    )
 
 
 def test_the_default_run_folder_is_new_for_every_run(tmp_path):
