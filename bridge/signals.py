@@ -1,4 +1,4 @@
-"""Signals that end a run in order: SIGINT, SIGTERM, SIGHUP and SIGQUIT.
+"""Signals that end a run in order: SIGINT, SIGTERM, SIGHUP, SIGQUIT and SIGTSTP.
 
 Installed before the first port is opened and kept until the last byte is
 written. The first signal raises :class:`RunInterrupted` wherever the bridge is
@@ -22,8 +22,11 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
-"""A closed terminal or a dropped SSH session (SIGHUP) must stop the robots as surely as Ctrl-C."""
+HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGTSTP)
+"""A closed terminal or a dropped SSH session (SIGHUP) must stop the robots as surely as Ctrl-C. So
+must Ctrl-Z (SIGTSTP): a suspended bridge sends nothing, and the firmware has no watchdog, so its
+robots would drive on at their last speeds (a newcomer's two robots collided); it ends the run
+instead of pausing. SIGSTOP cannot be caught: nothing software can do."""
 
 
 class RunInterrupted(BaseException):
@@ -61,7 +64,8 @@ def received() -> int | None:
 
 
 def exit_status(signum: int) -> int:
-    """The shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT)."""
+    """The shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP, 131 SIGQUIT,
+    148 SIGTSTP)."""
     return 128 + signum
 
 

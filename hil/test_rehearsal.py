@@ -858,3 +858,9 @@ def test_a_camera_moved_since_its_calibration_is_refused_by_its_floor_references
     assert "the camera has moved since its calibration" in bridge.err and "no robot was moved" in bridge.err
     assert "pairing check" not in bridge.out and "Traceback" not in bridge.err
     rehearsal.assert_every_robot_stopped()
+
+
+def test_ctrl_z_mid_run_stops_every_robot_and_ends_the_run(rehearsal, tmp_path):
+    """Ctrl-Z suspended the bridge with its robots driving at their last speeds (the firmware has no
+    watchdog): two of a newcomer's robots collided. It ends the run as Ctrl-C does, exit 148."""
+    _signal_in("running", signal.SIGTSTP, rehearsal, tmp_path)

@@ -21,10 +21,8 @@ def test_each_handled_signal_interrupts_with_its_exit_status(signum):
     assert caught.value.signum == signum
     assert str(caught.value) == f"interrupted ({signal.Signals(signum).name})"
     assert received() == signum
-    assert (
-        exit_status(signum)
-        == {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129, signal.SIGQUIT: 131}[signum]
-    )
+    statuses = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129, signal.SIGQUIT: 131, signal.SIGTSTP: 148}
+    assert exit_status(signum) == statuses[signum]  # Ctrl-Z too: a suspended bridge leaves its robots driving
 
 
 def test_the_first_signal_is_not_swallowed_by_a_library_catching_exception():
