@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         with bus:
             agent = FormationAgent(config, args.robot, platform, bus)
-            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            # Ctrl-Z too: a suspended agent would leave its robot at its last speeds
+            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGTSTP):
                 signal.signal(signum, lambda number, _: agent.request_stop(signal.Signals(number).name))
             agent.listen()
             print("ready", flush=True)
