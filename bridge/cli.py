@@ -336,6 +336,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             _not_started(out, str(refused))
             print(f"formation-bridge: {refused}", file=sys.stderr)
             return 2
+        except (RunInterrupted, DistributedError, KheperaError, RehearsalError) as error:
+            if not out.summary.exists():  # it ended before its run did: the run folder says why
+                _not_started(out, str(error))
+            raise
         return _finish(config, out, summary, recorded=recorded)
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:

@@ -361,3 +361,34 @@ def test_agents_whose_bridge_was_killed_stop_their_robots_say_so_and_give_the_po
             with Khepera3(port, deadman=None) as probe:
                 speed = probe.read_speed()
                 assert max(abs(speed.left), abs(speed.right)) < 200, (port, speed)
+
+
+def test_a_bridge_interrupted_while_it_waits_for_its_agents_says_so_in_its_run_folder(tmp_path: Path) -> None:
+    """Ctrl-C while the bridge waited for agents started by hand left no summary.json (and the agents
+    already in running): the run folder says it did not start, and the agents in get a stop."""
+    import signal
+    import subprocess
+    import sys
+
+    from hil.labs import odometry_table
+
+    lab = odometry_table(control_period=0.05, duration=10.0)
+    lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60}
+    for k, robot in enumerate(lab["robots"]):
+        robot["port"] = f"/dev/ttyUSB{k}"  # on the robots' hosts: the bridge opens none
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(lab, sort_keys=False))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    command = [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh", "--out", str(tmp_path / "r")]
+    bridge = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    assert bridge.stdout is not None
+    try:
+        printed = [bridge.stdout.readline() for _ in range(4)]  # 'listening', then one command per robot
+        assert printed[-1].startswith("  formation-agent"), printed
+        bridge.send_signal(signal.SIGINT)
+        _, err = bridge.communicate(timeout=20)
+    finally:
+        stop_process(bridge)
+    assert bridge.returncode == 130, err
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["end_reason"] == "not started: interrupted (SIGINT)", summary

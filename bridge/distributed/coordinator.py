@@ -502,7 +502,12 @@ def run_agents(
         if agents is not None:
             agents.start_all()
         try:
-            coordinator.wait_for_agents(distributed.start_timeout)
+            try:
+                coordinator.wait_for_agents(distributed.start_timeout)
+            except BaseException as error:  # an agent missing, a signal: those already in are stopped and end
+                with shielded():
+                    coordinator.publish_stop(f"the run did not start: {error}")
+                raise
             summary = coordinator.run(duration, on_step)
         finally:
             statuses = agents.wait_all(EXIT_WAIT) if agents is not None else {}
