@@ -136,6 +136,9 @@ WAITING = "waiting"
 """How the ``safety`` reason of a robot not yet in the formation begins (a distributed agent before the
 bridge's first structure or its admission): it stands still, but no safety rule stopped it, so it
 is not counted as safety-stopped."""
+MAY_BE_MOVING = "may still be moving"
+"""In a ``safety`` reason: the robot was not stopped (an agent out that the bridge cannot reach); its
+rows say ``stopped`` for "not controlled", and are not counted as safety-stopped."""
 UNSEEN_STOPS = ("not seen", "pose too old")
 """Kinds of stop of a robot whose place is not known: stopped so at the end, it is not known to hold
 its node (the summary says so, rather than that it is off)."""
@@ -257,6 +260,7 @@ class SummaryBuilder:
                 stats.max_pose_error = max(stats.max_pose_error, stats.pose_error)
             reason = row.get("safety") or ""
             stopped = row["mode"] == "stopped" and reason and not reason.startswith(WAITING)
+            stopped = stopped and MAY_BE_MOVING not in reason
             stats.last_stop = stop_kind(reason) if stopped else ""
             if stats.last_stop:
                 stats.stopped_time += period

@@ -41,7 +41,7 @@ from ..config.distributed import DistributedConfig
 from ..control.formation import Formation
 from ..control.pose import Pose
 from ..runfolder import RunFolder
-from ..runlog import RowListener, RunLog, SummaryBuilder
+from ..runlog import MAY_BE_MOVING, RowListener, RunLog, SummaryBuilder
 from ..signals import RunInterrupted, shielded
 from ..watch import Watch
 from .errors import DistributedError
@@ -284,7 +284,8 @@ class Coordinator:
             port = next((r.port for r in self.config.robots if r.robot_id == rid and r.port), None)
             how = f"formation-bridge stop {port}" if port else "formation-bridge stop PORT, on its agent's host"
             why = "its agent is alive but silent" if self.agents is not None else "its agent runs elsewhere"
-            self._event(t, rid, f"may still be moving: {why} and the bridge has no link to it; stop it ({how})")
+            self._event(t, rid, f"{MAY_BE_MOVING}: {why} and the bridge has no link to it; stop it ({how})")
+            self.failed[rid] = f"{self.failed[rid]}: not stopped, {MAY_BE_MOVING}"  # its rows say so too
             return
         port = self.agents.ports[rid]
         ended = f"killed by {signal.Signals(-status).name}" if status < 0 else f"exited with status {status}"

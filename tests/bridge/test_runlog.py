@@ -234,3 +234,18 @@ def test_nearest_gaps_among_a_few_candidates_are_the_all_pairs_gaps(monkeypatch)
     monkeypatch.setattr(bridge.runlog, "NEAREST_CLEARANCES", 10**9)  # the all-pairs path itself
     nearest_all, gaps_all = bridge.runlog.nearest_gaps(xy, body)
     assert nearest_all.tobytes() == nearest.tobytes() and gaps_all(5).tobytes() == all_pairs[5].tobytes()
+
+
+def test_a_robot_whose_agent_is_out_and_out_of_reach_is_not_called_stopped():
+    """A by-hand agent SIGKILLed: its robot drove on into an obstacle while the summary said
+    'safety-stopped 24.1 s (agent out)' (a newcomer's trial)."""
+    reason = "agent out (no state for 513 ms): not stopped, may still be moving"
+
+    def rows(t: float) -> list[dict]:
+        return [attract("1", t, 0.005)] if t < 3 else [{"t": t, "robot": "1", "mode": "stopped", "safety": reason}]
+
+    _, result = run(rows, 5.0, failed_robots={"1": reason})
+    stats = result["robots"]["1"]
+    assert stats["stopped_time"] == 0 and stats["stopped_reasons"] == {} and stats["last_stop"] == ""
+    assert result["verdict"] == "FAILED: robot 1 not on its node (agent out)"
+    assert "safety-stopped" not in _describe_robot(stats)
