@@ -969,6 +969,12 @@ def _stop_main(argv: list[str]) -> int:
         except (ConfigError, DistributedError) as error:
             print(f"formation-bridge stop: {error}", file=sys.stderr)
             return 2
+        if args.config is None:  # agents of a file naming its own formation listen elsewhere
+            print(
+                "formation-bridge stop: to the formation named 'khepera' (the default); for one whose "
+                "configuration sets distributed.name, give --config FILE.yaml",
+                file=sys.stderr,
+            )
         return 0
     if not args.ports:
         parser.error("give the robots' ports, or --zenoh")
