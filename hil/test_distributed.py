@@ -207,6 +207,17 @@ def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_ve
     assert summary["agents"] == "zenoh" and summary["ok"], summary["verdict"]
 
 
+def lab_on(rehearsal: Any, lab: dict[str, Any], path: Path, **distributed: Any) -> Path:
+    """``lab`` as a person writes it for agents started by hand on a running rehearsal: its robots on
+    the rehearsal's ptys, its camera, a bridge on a free local port (and ``distributed`` keys); written."""
+    for robot in lab["robots"]:
+        robot["port"] = rehearsal.ports[robot["id"]]
+    lab["camera"].update(source=rehearsal.camera_url, calibration=rehearsal.calibration)
+    lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60, **distributed}
+    path.write_text(yaml.safe_dump(lab, sort_keys=False))
+    return path
+
+
 @pytest.mark.slow
 def test_agents_started_by_hand_as_on_other_hosts_join_the_bridge_on_the_robots_path(tmp_path: Path) -> None:
     """``formation-bridge --config lab.yaml --agents zenoh`` prints each robot's agent command; agents
@@ -223,12 +234,7 @@ def test_agents_started_by_hand_as_on_other_hosts_join_the_bridge_on_the_robots_
     rehearsal_file = tmp_path / "rehearsal.yaml"
     rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
     with RehearsalProcess(rehearsal_file) as rehearsal:
-        for robot in lab["robots"]:
-            robot["port"] = rehearsal.ports[robot["id"]]
-        lab["camera"].update(source=rehearsal.camera_url, calibration=rehearsal.calibration)
-        lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60}
-        path = tmp_path / "lab.yaml"
-        path.write_text(yaml.safe_dump(lab, sort_keys=False))
+        path = lab_on(rehearsal, lab, tmp_path / "lab.yaml")
         command = [
             sys.executable,
             "-m",
@@ -325,12 +331,7 @@ def test_agents_whose_bridge_was_killed_stop_their_robots_say_so_and_give_the_po
     rehearsal_file = tmp_path / "rehearsal.yaml"
     rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
     with RehearsalProcess(rehearsal_file) as rehearsal:
-        for robot in lab["robots"]:
-            robot["port"] = rehearsal.ports[robot["id"]]
-        lab["camera"].update(source=rehearsal.camera_url, calibration=rehearsal.calibration)
-        lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60, "bridge_timeout": 2}
-        path = tmp_path / "lab.yaml"
-        path.write_text(yaml.safe_dump(lab, sort_keys=False))
+        path = lab_on(rehearsal, lab, tmp_path / "lab.yaml", bridge_timeout=2)
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
         command = [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh"]
         command += ["--out", str(tmp_path / "r")]

@@ -816,19 +816,30 @@ def test_robots_seen_off_the_floor_or_on_an_obstacle_are_not_started(rehearsal, 
     rehearsal.assert_every_robot_stopped()
 
 
+def _run_on_changed_calibration(
+    rehearsal: Rehearsal, tmp_path: Path, change: Callable[[dict[str, Any]], None]
+) -> Bridge:
+    """A 5 s lab run on the rehearsal's calibration file as ``change`` leaves it (in memory: a copy)."""
+    assert rehearsal.calibration is not None
+    calibration = yaml.safe_load(Path(rehearsal.calibration).read_text())
+    change(calibration)
+    changed = tmp_path / "calibration-changed.yaml"
+    changed.write_text(yaml.safe_dump(calibration))
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
+    data = yaml.safe_load(config.read_text())
+    data["camera"]["calibration"] = str(changed)
+    write(config, data)
+    return Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(tmp_path / "run"))
+
+
 def test_a_calibration_made_at_another_image_size_is_said_and_no_robot_moves(rehearsal, tmp_path):
     """A calibration of another camera mode drove the robots on poses 1.2 m off (a newcomer's trial):
     frames of another size than the calibration's are not tracked, and the start says why."""
-    assert rehearsal.calibration is not None
-    calibration = yaml.safe_load(Path(rehearsal.calibration).read_text())
-    calibration["intrinsics"].update(image_width=1280, image_height=960)
-    other = tmp_path / "calib-1280.yaml"
-    other.write_text(yaml.safe_dump(calibration))
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
-    data = yaml.safe_load(config.read_text())
-    data["camera"]["calibration"] = str(other)
-    write(config, data)
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(tmp_path / "run"))
+
+    def another_size(calibration: dict[str, Any]) -> None:
+        calibration["intrinsics"].update(image_width=1280, image_height=960)
+
+    bridge = _run_on_changed_calibration(rehearsal, tmp_path, another_size)
     assert bridge.finish() == 2, bridge.out + bridge.err
     assert "the camera gives 640x480 frames, but its calibration was made at 1280x960" in bridge.err, bridge.err
     assert "no robot was moved" in bridge.err and "Traceback" not in bridge.err
@@ -839,18 +850,12 @@ def test_a_camera_moved_since_its_calibration_is_refused_by_its_floor_references
     """Another camera's calibration, or the right one with the camera bumped 6 x 4 cm, put every pose
     4-7 cm off and the run drove to OK (a newcomer's re-check): the reference markers the calibration
     was made on are seen where they were surveyed, or nothing starts."""
-    assert rehearsal.calibration is not None
-    calibration = yaml.safe_load(Path(rehearsal.calibration).read_text())
-    calibration["reference_markers"] = {
-        mid: [x + 0.05, y + 0.03] for mid, (x, y) in calibration["reference_markers"].items()
-    }  # as surveyed before the camera moved by (5, 3) cm
-    bumped = tmp_path / "calib-bumped.yaml"
-    bumped.write_text(yaml.safe_dump(calibration))
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
-    data = yaml.safe_load(config.read_text())
-    data["camera"]["calibration"] = str(bumped)
-    write(config, data)
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(), "--out", str(tmp_path / "run"))
+
+    def bumped(calibration: dict[str, Any]) -> None:  # as surveyed before the camera moved by (5, 3) cm
+        references = calibration["reference_markers"].items()
+        calibration["reference_markers"] = {mid: [x + 0.05, y + 0.03] for mid, (x, y) in references}
+
+    bridge = _run_on_changed_calibration(rehearsal, tmp_path, bumped)
     assert bridge.finish() == 2, bridge.out + bridge.err
     assert "floor reference markers are seen away from where the calibration surveyed them (marker 46 5." in (
         bridge.err
