@@ -41,6 +41,7 @@ from khepera import KheperaError, stop_robot
 from khepera.clock import RealClock
 
 from .config import Config, ConfigError, check_duration, load_config
+from .config.checks import body_conflicts
 from .config.loader import load_yaml, read_text
 from .config.parse import DURATION
 from .distributed.errors import DistributedError
@@ -620,24 +621,25 @@ def _check_seen_places(platform: Platform) -> str:
     other, and the robots would be driven on those poses."""
     config = platform.config
     r, a = config.geometry.body_radius, config.arena
-    poses = platform.poses()
+    seen = sorted(platform.poses().items())
     obstacles, _ = platform.obstacle_places()
     problems = []
-    for k, (rid, pose) in enumerate(sorted(poses.items())):
+    for k, kind, other, depth in body_conflicts([(p.x, p.y) for _, p in seen], a, obstacles, r):
+        rid, pose = seen[k]
         at = f"robot {rid} is seen at ({pose.x:.3f}, {pose.y:.3f}) m"
-        if not a.contains(pose.x, pose.y, margin=r):
+        if kind == "arena":
             problems.append(
                 f"{at}, its body (radius {r:g} m) not inside the arena "
                 f"[{a.x_min:g}, {a.x_max:g}] x [{a.y_min:g}, {a.y_max:g}] m"
             )
-        for o in obstacles:
-            gap = math.hypot(pose.x - o.x, pose.y - o.y) - o.radius - r
-            if gap < 0:
-                problems.append(f"{at}, on {o.key} (at ({o.x:.3f}, {o.y:.3f}) m) by {-gap * 100:.1f} cm")
-        for other, seen in sorted(poses.items())[:k]:
-            gap = math.hypot(pose.x - seen.x, pose.y - seen.y) - 2 * r
-            if gap < 0:
-                problems.append(f"{at}, on robot {other} (at ({seen.x:.3f}, {seen.y:.3f}) m) by {-gap * 100:.1f} cm")
+        elif kind == "obstacle":
+            o = obstacles[other]
+            problems.append(f"{at}, on {o.key} (at ({o.x:.3f}, {o.y:.3f}) m) by {depth * 100:.1f} cm")
+        else:
+            other_id, other_pose = seen[other]
+            problems.append(
+                f"{at}, on robot {other_id} (at ({other_pose.x:.3f}, {other_pose.y:.3f}) m) by {depth * 100:.1f} cm"
+            )
     if not problems:
         return ""
     return (

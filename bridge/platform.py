@@ -27,7 +27,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from khepera import Khepera3, KheperaError, LinkClosed
 from khepera.clock import Clock, RealClock
@@ -37,6 +37,9 @@ from .control.avoidance import Circle
 from .control.pose import Pose
 from .signals import shielded
 from .workers import LinkWorker, Pending, WorkerPoses, wait_all
+
+if TYPE_CHECKING:
+    from .poses import CameraPoses
 
 __all__ = ["Pending", "Platform", "Pose", "PoseSource", "RealPlatform", "resolve_ports"]
 
@@ -218,31 +221,37 @@ class Platform(ABC):
         when a recording stands in for the camera of robots that are not in it."""
         return self.config.pose_source
 
+    def _camera(self) -> CameraPoses | None:
+        """The pose source when it is a camera (mock, real or recorded) through the tracker, else None."""
+        source = getattr(self, "_source", None)
+        return source if hasattr(source, "latest") else None  # a CameraPoses, whatever built it
+
     @property
     def has_camera(self) -> bool:
         """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
-        return hasattr(getattr(self, "_source", None), "latest")
+        return self._camera() is not None
 
     def reference_offsets(self) -> dict[int, float]:
         """m, how far each floor reference marker the camera sees now is from where the calibration
         surveyed it, by marker id (empty without a camera, or with none in view)."""
-        source = getattr(self, "_source", None)
-        if not hasattr(source, "reference_offsets"):
-            return {}
-        return dict(source.reference_offsets(self.now()))  # type: ignore[union-attr]
+        camera = self._camera()
+        return {} if camera is None else camera.reference_offsets(self.now())
 
     def camera_ended(self) -> bool:
         """Whether the camera is a recording that has given its last frame."""
-        return bool(getattr(getattr(self, "_source", None), "source_ended", False))
+        camera = self._camera()
+        return camera is not None and camera.source_ended
 
     def camera_problem(self) -> str:
         """Why the camera's frames are not tracked now ('' when they are, or without a camera)."""
-        return str(getattr(getattr(self, "_source", None), "wrong_size", ""))
+        camera = self._camera()
+        return "" if camera is None else camera.wrong_size
 
     def camera_view(self) -> Any:
         """The newest camera frame and the markers found in it (a :class:`bridge.poses.CameraView`), for the
         recording; None without a camera or before its first frame."""
-        return getattr(getattr(self, "_source", None), "latest", None)
+        camera = self._camera()
+        return None if camera is None else camera.latest
 
     def now(self) -> float:
         """The run's clock, s."""

@@ -6,8 +6,12 @@ They run on a :class:`Config` whose sections are each valid, so they compare rea
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import NamedTuple
 
+from ..control.avoidance import Circle
 from ..control.formation import CirclePath
+from ..safety import Arena
 from .checker import Checker
 from .schema import Config
 
@@ -213,34 +217,67 @@ def _check_camera_faults(c: Checker, config: Config) -> None:
             )
 
 
+class Conflict(NamedTuple):
+    """Where a robot's body cannot stand: ``kind`` ``arena`` (not inside it), ``obstacle`` (the
+    ``other``-th obstacle's body) or ``robot`` (the ``other``-th robot's, an earlier one); ``depth`` m
+    of the overlap (0 for the arena)."""
+
+    robot: int
+    kind: str
+    other: int
+    depth: float
+
+
+def body_conflicts(
+    bodies: Sequence[tuple[float, float]], arena: Arena, obstacles: Sequence[Circle], radius: float
+) -> list[Conflict]:
+    """Every body (centre m, ``radius`` m) not inside ``arena``, overlapping an obstacle, or an
+    earlier body, in order: robot by robot, the arena, then the obstacles, then the robots before it.
+    Pure: the configuration's start poses and the poses the camera sees are checked alike."""
+    conflicts = []
+    for k, (x, y) in enumerate(bodies):
+        if not arena.contains(x, y, margin=radius):
+            conflicts.append(Conflict(k, "arena", -1, 0.0))
+        for j, o in enumerate(obstacles):
+            gap = math.hypot(x - o.x, y - o.y) - o.radius - radius
+            if gap < 0:
+                conflicts.append(Conflict(k, "obstacle", j, -gap))
+        for i, (ox, oy) in enumerate(bodies[:k]):
+            gap = math.hypot(x - ox, y - oy) - 2 * radius
+            if gap < 0:
+                conflicts.append(Conflict(k, "robot", i, -gap))
+    return conflicts
+
+
 def _check_start_poses(c: Checker, config: Config, starts: list[tuple[str, str, tuple[float, float, float]]]) -> None:
     """Every start (key path, robot id, (x m, y m, θ rad)): its body inside the arena, clear of the
     obstacles and of the other robots' bodies (radius ``robot_geometry.body_radius``)."""
     r, a = config.geometry.body_radius, config.arena
+    conflicts = body_conflicts([(x, y) for _, _, (x, y, _) in starts], a, config.obstacles, r)
     for k, (path, rid, (x, y, theta)) in enumerate(starts):
         at = f"robot {rid} at ({x:g}, {y:g}) m"
         if not -math.pi - 1e-9 <= theta <= math.pi + 1e-9:
             c.problem(path, f"{at}: expected a heading in radians within [-pi, pi], got {theta:g} (degrees?)")
-        if not a.contains(x, y, margin=r):
-            c.problem(
-                path,
-                f"{at}: expected its body (radius {r:g} m) inside the arena "
-                f"[{a.x_min:g}, {a.x_max:g}] x [{a.y_min:g}, {a.y_max:g}] m",
-            )
-        for j, o in enumerate(config.obstacles):
-            gap = math.hypot(x - o.x, y - o.y) - o.radius - r
-            if gap < 0:
+        for _, kind, other, depth in (conflict for conflict in conflicts if conflict.robot == k):
+            if kind == "arena":
                 c.problem(
                     path,
-                    f"{at}: its body (radius {r:g} m) overlaps obstacles[{j}] (at ({o.x:g}, {o.y:g}) m, "
-                    f"radius {o.radius:g} m) by {-gap * 100:.1f} cm",
+                    f"{at}: expected its body (radius {r:g} m) inside the arena "
+                    f"[{a.x_min:g}, {a.x_max:g}] x [{a.y_min:g}, {a.y_max:g}] m",
                 )
-        for other_path, other, (ox, oy, _) in starts[:k]:
-            gap = math.hypot(x - ox, y - oy) - 2 * r
-            if gap < 0:
+            elif kind == "obstacle":
+                o = config.obstacles[other]
                 c.problem(
                     path,
-                    f"{at}: its body (radius {r:g} m) overlaps robot {other}'s ({other_path}) by {-gap * 100:.1f} cm",
+                    f"{at}: its body (radius {r:g} m) overlaps obstacles[{other}] (at ({o.x:g}, {o.y:g}) m, "
+                    f"radius {o.radius:g} m) by {depth * 100:.1f} cm",
+                )
+            else:
+                other_path, other_id, _ = starts[other]
+                c.problem(
+                    path,
+                    f"{at}: its body (radius {r:g} m) overlaps robot {other_id}'s ({other_path}) "
+                    f"by {depth * 100:.1f} cm",
                 )
 
 
