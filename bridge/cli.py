@@ -602,7 +602,7 @@ def _check_references(platform: Platform) -> str:
         return (
             f"floor reference markers are seen away from where the calibration surveyed them ({seen}; more "
             f"than {REFERENCE_MOVED * 100:.0f} cm): the camera has moved since its calibration, or the markers "
-            "have; run 'tracker-calibrate floor' again with the camera as it is, or put the markers back; "
+            "have; run 'tracker-calibrate floor … --force' again with the camera as it is, or put the markers back; "
             "no robot was moved"
         )
     worst = max(offsets.values())

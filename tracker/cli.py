@@ -133,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--min-views", type=int, default=10)
     i.add_argument("--max-rms", type=float, default=1.0, help="px")
     i.add_argument("--output", required=True, help="camera_info YAML to write")
+    i.add_argument("--force", action="store_true", help="replace an existing --output file")
 
     f = sub.add_parser("floor", help="camera pose from floor reference markers at surveyed positions")
     f.add_argument("--image", required=True, help="one frame showing at least four reference markers")
@@ -140,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--reference", required=True, help="YAML: dictionary, marker_size, markers: {id: [x, y]}")
     f.add_argument("--max-residual", type=float, default=10.0, help="largest accepted residual, mm (default 10)")
     f.add_argument("--output", required=True, help="calibration file to write")
+    f.add_argument("--force", action="store_true", help="replace an existing --output file")
 
     c = sub.add_parser("check", help="annotated image and poses of every marker seen")
     c.add_argument("--image", required=True)
@@ -270,6 +272,7 @@ def _markers(args: argparse.Namespace) -> int:
 
 def _intrinsics(args: argparse.Namespace) -> int:
     _board_sizes(args)
+    _refuse_overwrite([Path(args.output)], args.force)
     if args.images:
         folder = Path(args.images)
         if not folder.is_dir():
@@ -301,6 +304,7 @@ def _intrinsics(args: argparse.Namespace) -> int:
 
 
 def _floor(args: argparse.Namespace) -> int:
+    _refuse_overwrite([Path(args.output)], args.force)
     image = _read_grey(args.image)
     intrinsics = Intrinsics.load(args.intrinsics)
     if (image.shape[1], image.shape[0]) != (intrinsics.width, intrinsics.height):

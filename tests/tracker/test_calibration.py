@@ -277,6 +277,25 @@ def test_floor_calibration_then_check_gives_the_robot_pose(tmp_path, capsys):
     assert cv2.imread(str(tmp_path / "annotated.png")) is not None
 
 
+def test_floor_and_intrinsics_never_replace_their_output_without_force(tmp_path, capsys):
+    floor_scene(tmp_path)
+    assert main(floor_command(tmp_path)) == 0
+    capsys.readouterr()
+    kept = (tmp_path / "calib.yaml").read_text()
+    (tmp_path / "calib.yaml").write_text(kept + "# the lab's own note\n")
+    assert main(floor_command(tmp_path)) == 2
+    assert "calib.yaml already exists; nothing written" in capsys.readouterr().err
+    assert (tmp_path / "calib.yaml").read_text().endswith("# the lab's own note\n")
+    assert main([*floor_command(tmp_path), "--force"]) == 0
+    assert (tmp_path / "calib.yaml").read_text() == kept
+    capsys.readouterr()
+    # refused before any image is read: the camera.yaml the floor step needs is not overwritten either
+    views = tmp_path / "views"
+    views.mkdir()
+    assert main(["intrinsics", "--images", str(views), "--output", str(tmp_path / "camera.yaml")]) == 2
+    assert "camera.yaml already exists; nothing written" in capsys.readouterr().err
+
+
 def test_floor_calibration_refuses_a_badly_surveyed_reference(tmp_path, capsys):
     # with five references the wrong survey stands out and is named
     floor_scene(tmp_path, shift_reference=(0.05, 0.0), fifth=True)
