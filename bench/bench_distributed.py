@@ -38,13 +38,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bridge.config import load_config
 from bridge.control.formation import TargetState
 from bridge.distributed.coordinator import Coordinator, run_mock
-from bridge.distributed.keys import ClaimMessage, PoseMessage, StateMessage, StructureMessage, encode
+from bridge.distributed.keys import (
+    ClaimMessage,
+    HelloMessage,
+    PoseMessage,
+    StateMessage,
+    StructureMessage,
+    config_sections,
+    encode,
+)
 from bridge.runlog import RunLog
+from bridge.scenarios import scenario_path
 from hil.labs import triangle
 
 TRIANGLE: dict[str, Any] = triangle()
 CONVERGED = 0.03
 """m: a robot this close to its node at the end has converged."""
+AGENT_HOST, AGENT_PID = "khepera3", 123456
+"""How an agent names itself (``host-<id>:pid``): a host name of a robot's computer, a six-digit pid."""
 IN_PROCESS_STEP = 478e-6
 """s per robot-step of the one-process loop at 100 robots (issue 12's measure)."""
 
@@ -101,7 +112,11 @@ def sizes(nodes: int, robots: int) -> dict[str, int]:
         stamp,
         {k: TargetState(1.2345, 0.9876, 1.5707, 0.042, 0.07) for k in range(nodes)},
         {str(i + 1): i + 1 for i in range(robots)},
+        "0123abcd",
+        {str(i + 1): f"{AGENT_HOST}-{i + 1}:{AGENT_PID}" for i in range(robots)},
     )
+    agent = f"{AGENT_HOST}-12:{AGENT_PID}"
+    sections = config_sections(load_config(scenario_path("fig6_triangle_to_diamond")))
     claim = ClaimMessage("12", 12, tuple((k, 0.123456) for k in range(nodes)), 3, 12.34, stamp)
     state_fields = {"x": 1.23456, "y": 0.98765, "theta": -2.1234, "node": 3, "node_x": 1.2, "node_y": 0.9}
     state_fields.update(obstacle="", d=0.012345, V=0.000123, v=0.0421, omega=0.0712, left=9123, right=9456)
@@ -110,7 +125,8 @@ def sizes(nodes: int, robots: int) -> dict[str, int]:
         "pose": len(encode(PoseMessage("12", 1.23456, 0.98765, -2.1234, stamp))),
         "structure": len(encode(structure)),
         "claim": len(encode(claim)),
-        "state": len(encode(StateMessage("12", 12.34, stamp, "attract", state_fields))),
+        "state": len(encode(StateMessage("12", 12.34, stamp, "attract", state_fields, agent, "0123abcd"))),
+        "hello (once a second)": len(encode(HelloMessage("12", agent, stamp, {name: "0123abcd" for name in sections}))),
     }
 
 

@@ -17,7 +17,11 @@ keeps 2 δ more room, as from a robot whose link failed); a structure that old s
 (the bridge is gone); a robot the structure does not list (not admitted yet, or readmitted with a
 new priority after being out) stands still. A ``stop`` message stops the robot at once and ends
 the process (status 0); so do SIGINT, SIGTERM and SIGHUP. It prints ``ready`` (flushed) once its
-link and session are open. Exit status: 0 stopped, 1 the link never opened, 2 bad input.
+link and session are open. It names itself (``host:pid``) and its configuration's digest in a
+hello (every second) and in every state; it stands down, without moving its robot, when the
+bridge's structure carries another configuration's digest or names another agent for its robot
+(:mod:`.keys`). Exit status: 0 stopped, 1 the link never opened or the bridge went silent, 2 bad
+input (a configuration other than the bridge's, a second agent for one robot).
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
+import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -43,22 +49,31 @@ from ..safety import SafetySupervisor, arena_bounds
 from .keys import (
     ClaimMessage,
     EventMessage,
+    HelloMessage,
     KeySpace,
     Message,
     PoseMessage,
     StateMessage,
     StopMessage,
     StructureMessage,
+    config_digest,
+    config_sections,
 )
 from .timing import SkewTracker, message_age, split_claims
 from .transport import Bus
 
-__all__ = ["BRIDGE_GONE", "FormationAgent", "OneRobot"]
+__all__ = ["BRIDGE_GONE", "STANDS_DOWN", "FormationAgent", "OneRobot"]
 
 log = logging.getLogger("formation-agent")
 
 BRIDGE_GONE = "the bridge silent"
 """How the reason begins when an agent ends because its bridge is gone (its exit status is then 1)."""
+
+STANDS_DOWN = "stands down"
+"""How the reason begins when an agent ends because the bridge will not take it (exit status 2)."""
+
+HELLO_PERIOD = 1.0
+"""s between two hellos (a bridge started after its agents hears them within this)."""
 
 
 class OneRobot(Platform):
@@ -135,6 +150,13 @@ class FormationAgent:
         self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._link_event)
         self.skew = SkewTracker(config.distributed.skew_bound)
         self.inbox = _Inbox()
+        self.instance = f"{socket.gethostname()}:{os.getpid()}"
+        """This agent process, as the bridge names it (``host:pid``)."""
+        self.sections = config_sections(config)
+        self.digest = config_digest(self.sections)
+        self._next_hello = 0.0
+        self._stand_down = ""
+        """Why the bridge will not take this agent ('' while it may)."""
         self.odometry: OdometryPoses | None = None
         """This robot's dead reckoning from its encoders, with ``pose_source: odometry``."""
         if config.pose_source == "odometry":
@@ -187,6 +209,8 @@ class FormationAgent:
     def stop_requested(self) -> str:
         """Why to stop ('' to go on): a stop published or asked for, or a bridge gone (heard once, then
         silent for ``distributed.bridge_timeout``)."""
+        if self._stand_down:
+            return self._stand_down
         stop = self.inbox.stop
         if stop is not None:
             return f"stop: {stop.reason}"
@@ -216,7 +240,8 @@ class FormationAgent:
         if self.agent is not None:
             fields.setdefault("priority", self.agent.priority)
             fields.setdefault("switches", self.agent.switches)
-        self.bus.put(self.keys.state(self.robot_id), StateMessage(self.robot_id, t, time.time(), mode, fields))
+        state = StateMessage(self.robot_id, t, time.time(), mode, fields, self.instance, self.digest)
+        self.bus.put(self.keys.state(self.robot_id), state)
 
     # ------------------------------------------------------------------ the loop
 
@@ -250,9 +275,15 @@ class FormationAgent:
     def step(self, now: float) -> None:
         """One control period at ``now`` (s, wall clock): claim, decide, check, send, publish."""
         self.steps += 1
-        self._odometry_pose(now)
+        if now >= self._next_hello:
+            self.bus.put(self.keys.hello(self.robot_id), HelloMessage(self.robot_id, self.instance, now, self.sections))
+            self._next_hello = now + HELLO_PERIOD
         with self._lock:
             structure = self.inbox.structure
+        if structure is not None and self._refusal(structure):
+            return  # not a command or a pose more: the robot may be another agent's
+        self._odometry_pose(now, structure)
+        with self._lock:
             poses = dict(self.inbox.poses)
             claims = dict(self.inbox.claims)
         for _, attempts in self.links.retry_due(now):
@@ -283,9 +314,10 @@ class FormationAgent:
             )
         self._act(structure.t, now, own, decided, poses, out)
 
-    def _odometry_pose(self, now: float) -> None:
-        """With ``pose_source: odometry``: this robot's pose from its encoders, published for everyone."""
-        if self.odometry is None or self.robot_id in self.links.failed:
+    def _odometry_pose(self, now: float, structure: StructureMessage | None) -> None:
+        """With ``pose_source: odometry``: this robot's pose from its encoders, published for everyone
+        once the bridge has been heard (before, no one drives, and this agent may be a second one)."""
+        if self.odometry is None or structure is None or self.robot_id in self.links.failed:
             return
         pose = self.odometry.read(self.robot_id)
         if pose is None:
@@ -317,6 +349,27 @@ class FormationAgent:
         if self.robot_id not in structure.priorities:
             return "waiting to be admitted by the bridge"
         return ""
+
+    def _refusal(self, structure: StructureMessage) -> str:
+        """Why the bridge of ``structure`` will not take this agent ('' if it will): another
+        configuration's digest, or another agent named for this robot. Said once, and the agent
+        stands down: its loop ends without another command to the robot."""
+        if not self._stand_down:
+            other = structure.agents.get(self.robot_id, self.instance)
+            if structure.config and structure.config != self.digest:
+                why = (
+                    f"the bridge runs another configuration than {self.config.source} (its digest "
+                    f"{structure.config}, this agent's {self.digest}; the bridge's events name the sections that "
+                    "differ): start this agent with the bridge's file"
+                )
+            elif other != self.instance:
+                why = f"robot {self.robot_id} is driven by another agent ({other})"
+            else:
+                return ""
+            self._stand_down = f"{STANDS_DOWN}: {why}"
+            self.event(f"agent {self.instance} {self._stand_down}")
+            self._wake.set()
+        return self._stand_down
 
     def _agent(self, priority: int) -> RobotAgent:
         """The controller, anew when the bridge (re)admits this robot with another priority (a newcomer)."""

@@ -4,7 +4,9 @@ formation-agent --robot 2 --config lab.yaml --port /dev/ttyUSB1 --connect tcp/BR
 
 Prints ``ready`` (flushed) once its link and its Zenoh session are open; runs until a stop is
 published (``formation-bridge stop --zenoh``), SIGINT, SIGTERM or SIGHUP, then stops the robot.
-Exit status: 0 stopped, 1 the link or the session did not open, 2 bad input (configuration, robot, endpoint).
+Exit status: 0 stopped, 1 the link or the session did not open or the bridge went silent, 2 bad
+input (configuration, robot, endpoint; a configuration other than the bridge's; a second agent for
+a robot that has one).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import sys
 from khepera import KheperaError
 
 from ..config import Config, ConfigError, load_config
-from .agent import BRIDGE_GONE, FormationAgent, OneRobot
+from .agent import BRIDGE_GONE, STANDS_DOWN, FormationAgent, OneRobot
 from .errors import DistributedError
 from .transport import Bus
 
@@ -99,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
             print("ready", flush=True)
             reason = agent.run()
             log.info("robot %s: %s", args.robot, reason)
+    if reason.startswith(STANDS_DOWN):
+        return 2
     return 1 if reason.startswith(BRIDGE_GONE) else 0
 
 

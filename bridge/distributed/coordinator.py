@@ -12,7 +12,12 @@ Admission: a robot is admitted once its ``start_time`` has come and its agent ha
 (a state no older than ``distributed.agent_timeout``), with its configured priority the
 first time. An admitted robot whose agent falls silent that long is out (its robot is in the
 summary's ``failed_robots`` while it is); when it is heard again it is readmitted with the lowest
-priority (a newcomer, as the paper's fourth robot). A ``stop`` published by anyone
+priority (a newcomer, as the paper's fourth robot). One agent per robot, reading the bridge's
+configuration: a state whose configuration digest differs is not taken (before the run, the run
+does not start; the event names the sections that differ, from the agent's hello), and a second
+agent for a robot whose agent is heard is not taken either (the structure names the one taken,
+so the other stands down); an agent silent for ``distributed.agent_timeout`` may be replaced by
+another (a restarted agent: a newcomer). A ``stop`` published by anyone
 (``formation-bridge stop --zenoh``) ends the run. At the end the coordinator publishes a stop,
 waits for the agents it started to exit, and ends them if they do not.
 """
@@ -45,7 +50,19 @@ from ..runlog import MAY_BE_MOVING, RowListener, RunLog, SummaryBuilder
 from ..signals import RunInterrupted, shielded
 from ..watch import Watch
 from .errors import DistributedError
-from .keys import EventMessage, KeySpace, Message, PoseMessage, StateMessage, StopMessage, StructureMessage
+from .keys import (
+    EventMessage,
+    HelloMessage,
+    KeySpace,
+    Message,
+    PoseMessage,
+    StateMessage,
+    StopMessage,
+    StructureMessage,
+    config_digest,
+    config_sections,
+    differing,
+)
 from .lab import TcpLab, free_port
 from .timing import SkewTracker
 from .transport import Bus
@@ -232,6 +249,16 @@ class Coordinator:
         self.watch = Watch(config.watch)
         self.states: dict[str, tuple[StateMessage, float]] = {}
         """Robot id → its latest state and when it was received (s, wall clock)."""
+        self.sections = config_sections(config)
+        self.digest = config_digest(self.sections)
+        self.agent_of: dict[str, str] = {}
+        """Robot id → the agent (``host:pid``) whose states are taken for it."""
+        self.hellos: dict[tuple[str, str], dict[str, str]] = {}
+        """(robot id, agent) → the sections' digests its hello gave."""
+        self.refused: dict[str, str] = {}
+        """Robot id → why its agent's states are not taken (another configuration), until one is."""
+        self._told: set[tuple[str, str, str]] = set()
+        """(robot, agent, what) already said in the events (a refusal is said once, not every period)."""
         self.odometry = config.pose_source == "odometry"
         """Poses come from the agents (their robots' encoders), not from the feed."""
         self.agent_poses: dict[str, Pose] = {}
@@ -251,6 +278,7 @@ class Coordinator:
     def listen(self) -> None:
         if self.odometry:
             self.bus.subscribe(self.keys.pose(), self._take)
+        self.bus.subscribe(self.keys.hello(), self._take)
         self.bus.subscribe(self.keys.state(), self._take)
         self.bus.subscribe(self.keys.event, self._take)
         self.bus.subscribe(self.keys.stop, self._take)
@@ -259,7 +287,9 @@ class Coordinator:
         with self._lock:
             if isinstance(message, PoseMessage) and message.robot in self.robots:
                 self.agent_poses[message.robot] = Pose(message.x, message.y, message.theta, message.stamp)
-            elif isinstance(message, StateMessage) and message.robot in self.robots:
+            elif isinstance(message, HelloMessage) and message.robot in self.robots:
+                self.hellos[(message.robot, message.agent)] = message.config
+            elif isinstance(message, StateMessage) and message.robot in self.robots and self._taken(message, received):
                 self.states[message.robot] = (message, received)
                 report = self.skew.note(f"agent {message.robot}", message.stamp, received)
                 if report:
@@ -268,6 +298,45 @@ class Coordinator:
                 self._event(self.t, message.robot, message.event)
             elif isinstance(message, StopMessage) and self.stop is None:
                 self.stop = message
+
+    def _taken(self, message: StateMessage, received: float) -> bool:
+        """Whether ``message`` is the state of its robot's agent: one reading this configuration, and the
+        robot's one agent (another is taken only once that one has been silent ``agent_timeout``)."""
+        rid, agent = message.robot, message.agent
+        if message.config != self.digest:
+            hello = self.hellos.get((rid, agent))
+            what = (
+                f"{', '.join(differing(self.sections, hello))} differ"
+                if hello is not None
+                else f"its digest {message.config or 'none'}, the bridge's {self.digest}"
+            )
+            self.refused[rid] = (
+                f"robot {rid}'s agent ({agent}) reads another configuration than the bridge's "
+                f"{Path(self.config.source).name} ({what}): not taken, its robot not driven; start it with "
+                "the bridge's file"
+            )
+            self._tell(rid, agent, "refused", self.refused[rid])
+            return False
+        current = self.agent_of.get(rid)
+        last = self.states.get(rid)
+        if current is not None and agent != current:
+            if last is not None and received - last[1] <= self.timeout:
+                self._tell(
+                    rid, agent, "twin", f"a second agent for robot {rid} ({agent}), not taken: its agent is {current}"
+                )
+                return False
+            silent = "never heard" if last is None else f"silent {(received - last[1]) * 1000:.0f} ms"
+            self._event(self.t, rid, f"a new agent ({agent}) in place of {current} ({silent})")
+            self.priorities.pop(rid, None)  # readmitted as a newcomer
+        self.agent_of[rid] = agent
+        self.refused.pop(rid, None)
+        return True
+
+    def _tell(self, robot: str, agent: str, what: str, text: str) -> None:
+        """An event, once per robot, agent and kind."""
+        if (robot, agent, what) not in self._told:
+            self._told.add((robot, agent, what))
+            self._event(self.t, robot, text)
 
     def _event(self, t: float, robot: str, what: str) -> None:
         log.warning("t=%.2f s robot %s: %s", t, robot, what)
@@ -317,6 +386,9 @@ class Coordinator:
         while True:
             with self._lock:
                 missing = sorted(set(self.robots) - set(self.states))
+                refused = [self.refused[rid] for rid in missing if rid in self.refused]
+            if refused:
+                raise DistributedError("; ".join(refused))
             if not missing:
                 return
             gone = {rid: status for rid, status in self._exited().items() if rid in missing}
@@ -403,7 +475,10 @@ class Coordinator:
             for rid, pose in poses.items():
                 self.bus.put(self.keys.pose(rid), PoseMessage(rid, pose.x, pose.y, pose.theta, pose.stamp))
         nodes = self.formation.active_nodes(t)
-        self.bus.put(self.keys.structure, StructureMessage(t, now, nodes, dict(self.priorities)))
+        with self._lock:
+            ranks = dict(self.priorities)
+            agents = {rid: self.agent_of[rid] for rid in ranks if rid in self.agent_of}
+        self.bus.put(self.keys.structure, StructureMessage(t, now, nodes, ranks, self.digest, agents))
         rows = []
         for rid, robot in self.robots.items():
             if t < robot.start_time:

@@ -2,6 +2,7 @@
 
 Keys, for a formation called ``<name>`` (``distributed.name``)::
 
+    formation/<name>/hello/<id>   HelloMessage      agent → bridge: which process it is, its configuration
     formation/<name>/pose/<id>    PoseMessage       bridge → agents: pose + capture time
     formation/<name>/structure    StructureMessage  bridge → agents: main target time, active nodes, priorities
     formation/<name>/claim/<id>   ClaimMessage      agent → agents: priority, sorted node distances, node
@@ -18,6 +19,14 @@ on a robot's computer reads them without this package, and a field can be added 
 older agents. At 1000 robots the bandwidth is bench's to tell; a binary codec would be a new
 version number, not a new key space.
 
+One configuration: the bridge and every agent read "the same file", and a file edited on one host
+only (a faster ``v_max``, another robot's priority) would have agents act on other rules than the
+bridge's. :func:`config_sections` digests, section by section, what they must share; every state
+carries the agent's digest (:func:`config_digest`) and the structure the bridge's, and neither side
+acts with a robot whose digest differs. One agent per robot: an agent is a process
+(``agent``: ``host:pid``); the bridge takes one robot's states from one agent at a time, names
+that agent in the structure (``agents``), and any other agent for that robot stands down.
+
 Times: ``stamp`` is the sender's wall clock (s since the epoch, :func:`time.time`), so that
 stamps from different hosts compare up to their clocks' skew (:mod:`.timing`); ``t`` is the run's
 nominal time (s since the run's start, the structure's clock).
@@ -25,12 +34,15 @@ nominal time (s since the run's start, the structure's clock).
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..config import Config
 from ..control.assignment import Claim
 from ..control.formation import TargetState
 from .errors import MessageError
@@ -39,17 +51,22 @@ __all__ = [
     "VERSION",
     "ClaimMessage",
     "EventMessage",
+    "HelloMessage",
     "KeySpace",
     "PoseMessage",
     "StateMessage",
     "StopMessage",
     "StructureMessage",
+    "config_digest",
+    "config_sections",
     "decode",
+    "differing",
     "encode",
 ]
 
-VERSION = 1
-"""The message format's version; a decoder refuses any other."""
+VERSION = 2
+"""The message format's version; a decoder refuses any other (2: agents name themselves and their
+configuration's digest, the hello key)."""
 
 ROOT = "formation"
 
@@ -67,6 +84,9 @@ class KeySpace:
     @property
     def prefix(self) -> str:
         return f"{ROOT}/{self.name}"
+
+    def hello(self, robot_id: str = "*") -> str:
+        return f"{self.prefix}/hello/{robot_id}"
 
     def pose(self, robot_id: str = "*") -> str:
         return f"{self.prefix}/pose/{robot_id}"
@@ -94,8 +114,19 @@ class KeySpace:
         return f"{self.prefix}/**"
 
     def robot_of(self, key: str) -> str:
-        """The robot id a ``pose``/``claim``/``state`` key ends with."""
+        """The robot id a ``hello``/``pose``/``claim``/``state`` key ends with."""
         return key.rsplit("/", 1)[-1]
+
+
+@dataclass(frozen=True)
+class HelloMessage:
+    """An agent for ``robot`` is up: which process it is (``agent``, ``host:pid``) and the digest of its
+    configuration, section by section (:func:`config_sections`); sent at ``stamp`` (s), then every second."""
+
+    robot: str
+    agent: str
+    stamp: float
+    config: dict[str, str]
 
 
 @dataclass(frozen=True)
@@ -118,6 +149,10 @@ class StructureMessage:
     stamp: float
     nodes: dict[int, TargetState]
     priorities: dict[str, int]
+    config: str = ""
+    """The bridge's :func:`config_digest`."""
+    agents: dict[str, str] = field(default_factory=dict)
+    """Robot id → the agent (``host:pid``) whose states the bridge takes for it, for the admitted robots."""
 
 
 @dataclass(frozen=True)
@@ -147,6 +182,10 @@ class StateMessage:
     mode: str
     fields: dict[str, Any] = field(default_factory=dict)
     """x, y, theta, node, node_x, node_y, obstacle, d, V, v, omega, left, right, safety, priority, switches."""
+    agent: str = ""
+    """The agent process that sent it (``host:pid``)."""
+    config: str = ""
+    """Its :func:`config_digest`."""
 
 
 @dataclass(frozen=True)
@@ -166,7 +205,7 @@ class StopMessage:
     reason: str
 
 
-Message = PoseMessage | StructureMessage | ClaimMessage | StateMessage | EventMessage | StopMessage
+Message = HelloMessage | PoseMessage | StructureMessage | ClaimMessage | StateMessage | EventMessage | StopMessage
 
 STATE_FIELDS = {
     "x": float,
@@ -189,6 +228,38 @@ STATE_FIELDS = {
 """The optional fields of a state and their types."""
 
 
+def config_sections(config: Config) -> dict[str, str]:
+    """What the bridge and its agents must share, section (the file's keys) → the first 8 hex digits of
+    the SHA-256 of its parsed value. Left out, as each host's or the bridge's own: the robots' ports
+    and the Zenoh endpoints (``listen``, ``connect``), the camera, the recording, the run's duration
+    and the emulated world (``simulation``). A section that parses alike digests alike (comments,
+    key order and spelling do not count); another version of this software may not."""
+    values = {
+        "arena": config.arena,
+        "robots": tuple(dataclasses.replace(robot, port=None) for robot in config.robots),
+        "formation, trajectory": config.formation,
+        "control_period": config.control_period,
+        "obstacles": config.obstacles,
+        "assignment": config.assignment,
+        "controller": config.controller,
+        "robot_geometry": config.geometry,
+        "pose_source": config.pose_source,
+        "safety": config.safety,
+        "distributed": dataclasses.replace(config.distributed, listen=(), connect=()),
+    }
+    return {name: hashlib.sha256(repr(value).encode()).hexdigest()[:8] for name, value in values.items()}
+
+
+def config_digest(sections: dict[str, str]) -> str:
+    """One digest (8 hex digits) of :func:`config_sections`."""
+    return hashlib.sha256(json.dumps(sections, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def differing(ours: dict[str, str], theirs: dict[str, str]) -> list[str]:
+    """The sections whose digests differ (or that one side lacks), in ``ours``' order."""
+    return [name for name in {**ours, **theirs} if ours.get(name) != theirs.get(name)]
+
+
 def _number(value: float) -> float | None:
     """JSON has no NaN: an unknown number is null."""
     return None if math.isnan(value) else round(value, 6)
@@ -197,12 +268,15 @@ def _number(value: float) -> float | None:
 def encode(message: Message) -> bytes:
     """The message as its JSON payload (compact, UTF-8)."""
     body: dict[str, Any]
-    if isinstance(message, PoseMessage):
+    if isinstance(message, HelloMessage):
+        body = {"robot": message.robot, "agent": message.agent, "stamp": message.stamp, "config": message.config}
+    elif isinstance(message, PoseMessage):
         body = {"robot": message.robot, "x": _number(message.x), "y": _number(message.y)}
         body.update(theta=_number(message.theta), stamp=message.stamp)
     elif isinstance(message, StructureMessage):
         nodes = [[node_id, *(_number(value) for value in state)] for node_id, state in sorted(message.nodes.items())]
         body = {"t": message.t, "stamp": message.stamp, "nodes": nodes, "priorities": message.priorities}
+        body.update(config=message.config, agents=message.agents)
     elif isinstance(message, ClaimMessage):
         distances = [[node_id, _number(d)] for node_id, d in message.distances]
         body = {"robot": message.robot, "priority": message.priority, "distances": distances}
@@ -210,6 +284,7 @@ def encode(message: Message) -> bytes:
     elif isinstance(message, StateMessage):
         extra = {k: _number(v) if isinstance(v, float) else v for k, v in message.fields.items() if v is not None}
         body = {"robot": message.robot, "t": message.t, "stamp": message.stamp, "mode": message.mode, **extra}
+        body.update(agent=message.agent, config=message.config)
     elif isinstance(message, EventMessage):
         body = {"robot": message.robot, "stamp": message.stamp, "event": message.event}
     else:
@@ -249,6 +324,12 @@ class _Reader:
             raise self.fail(name, "a string")
         return value
 
+    def words(self, name: str) -> dict[str, str]:
+        value = self.body.get(name)
+        if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
+            raise self.fail(name, "an object of strings")
+        return value
+
     def rows(self, name: str, width: int) -> list[list[Any]]:
         value = self.body.get(name)
         if not isinstance(value, list) or not all(isinstance(row, list) and len(row) == width for row in value):
@@ -274,6 +355,7 @@ def decode(key: str, payload: bytes) -> Message:
     parts = key.split("/")
     kind = parts[2] if len(parts) > 2 and parts[0] == ROOT else ""
     decoders: dict[str, Callable[[_Reader], Message]] = {
+        "hello": _hello,
         "pose": _pose,
         "structure": _structure,
         "claim": _claim,
@@ -285,9 +367,13 @@ def decode(key: str, payload: bytes) -> Message:
         raise MessageError(f"message on {key}: not a key of the formation key space ({ROOT}/<name>/<kind>)")
     message = decoders[kind](read)
     robot = getattr(message, "robot", None)
-    if kind in ("pose", "claim", "state") and robot != parts[-1]:
+    if kind in ("hello", "pose", "claim", "state") and robot != parts[-1]:
         raise MessageError(f"message on {key}: field 'robot' is {robot!r}, the key names robot {parts[-1]!r}")
     return message
+
+
+def _hello(read: _Reader) -> HelloMessage:
+    return HelloMessage(read.text("robot"), read.text("agent"), read.number("stamp"), read.words("config"))
 
 
 def _pose(read: _Reader) -> PoseMessage:
@@ -314,7 +400,9 @@ def _structure(read: _Reader) -> StructureMessage:
         value = read.integer("priorities", rank)
         assert value is not None
         ranks[robot_id] = value
-    return StructureMessage(read.number("t"), read.number("stamp"), nodes, ranks)
+    return StructureMessage(
+        read.number("t"), read.number("stamp"), nodes, ranks, read.text("config"), read.words("agents")
+    )
 
 
 def _is_distance(row: list[Any]) -> bool:
@@ -351,7 +439,15 @@ def _state(read: _Reader) -> StateMessage:
             fields[name] = read.integer(name, nullable=True)
         else:
             fields[name] = read.text(name)
-    return StateMessage(read.text("robot"), read.number("t"), read.number("stamp"), read.text("mode"), fields)
+    return StateMessage(
+        read.text("robot"),
+        read.number("t"),
+        read.number("stamp"),
+        read.text("mode"),
+        fields,
+        read.text("agent"),
+        read.text("config"),
+    )
 
 
 def _event(read: _Reader) -> EventMessage:

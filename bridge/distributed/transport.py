@@ -12,10 +12,10 @@ Injected faults act on the sending side, message by message: each is dropped wit
 
 Zenoh's congestion control drops a message it cannot queue within a millisecond (its default for a
 put), which a loaded machine's scheduler can cause in a burst. The periodic messages (poses, claims,
-states, the structure) keep that: the next period's copy supersedes a lost one. A stop and an event
-are sent with ``BLOCK`` (a stop also at ``REAL_TIME`` priority): nothing supersedes them (a stop is
-published a few times in a burst, an event once), and losing them would leave a robot moving or a
-report out of the log.
+states, the structure) keep that: the next period's copy supersedes a lost one. A stop, an event
+and a hello (once a second) are sent with ``BLOCK`` (a stop also at ``REAL_TIME`` priority):
+nothing supersedes them (a stop is published a few times in a burst, an event once), and losing
+them would leave a robot moving or a report out of the log.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import Any
 import zenoh
 
 from .errors import DistributedError, MessageError
-from .keys import EventMessage, Message, StopMessage, decode, encode
+from .keys import EventMessage, HelloMessage, Message, StopMessage, decode, encode
 
 __all__ = ["Bus", "BusStats", "delivery"]
 
@@ -43,10 +43,10 @@ log = logging.getLogger(__name__)
 
 def delivery(message: Message) -> dict[str, Any]:
     """Zenoh put options for ``message``: express always; ``BLOCK`` congestion control for a stop
-    (at ``REAL_TIME`` priority) and an event, which are never superseded (module docstring)."""
+    (at ``REAL_TIME`` priority), an event and a hello, which are never superseded (module docstring)."""
     if isinstance(message, StopMessage):
         return {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.REAL_TIME}
-    if isinstance(message, EventMessage):
+    if isinstance(message, (EventMessage, HelloMessage)):
         return {"congestion_control": zenoh.CongestionControl.BLOCK}
     return {}
 

@@ -23,11 +23,14 @@ from bridge.distributed.keys import (
     VERSION,
     ClaimMessage,
     EventMessage,
+    HelloMessage,
     KeySpace,
     PoseMessage,
     StateMessage,
     StopMessage,
     StructureMessage,
+    config_digest,
+    config_sections,
     decode,
     encode,
 )
@@ -63,12 +66,15 @@ def test_a_formation_name_that_would_break_the_key_space_is_refused(name: str) -
     ("key", "message"),
     [
         (KEYS.pose("2"), PoseMessage("2", 1.25, 0.5, -3.1, 1765700000.125)),
-        (KEYS.structure, StructureMessage(12.5, 1765700000.5, NODES, {"1": 1, "2": 4})),
+        (KEYS.structure, StructureMessage(12.5, 1765700000.5, NODES, {"1": 1, "2": 4}, "0123abcd", {"1": "h:7"})),
+        (KEYS.hello("2"), HelloMessage("2", "robot-host:4242", 1765700000.5, {"controller": "89abcdef"})),
         (KEYS.claim("2"), ClaimMessage("2", 2, ((2, 0.1), (0, 0.4)), 2, 12.5, 1765700000.5)),
         (KEYS.claim("3"), ClaimMessage("3", 3, (), None, 0.0, 1765700000.5)),
         (
             KEYS.state("2"),
-            StateMessage("2", 12.5, 1765700000.5, "attract", {"x": 1.0, "node": 2, "d": 0.01, "safety": "", "left": 5}),
+            StateMessage(
+                "2", 12.5, 1765700000.5, "attract", {"x": 1.0, "node": 2, "d": 0.01, "safety": ""}, "h:7", "0123abcd"
+            ),
         ),
         (KEYS.event, EventMessage("2", 1765700000.5, "link failed")),
         (KEYS.stop, StopMessage(1765700000.5, "end of the run")),
@@ -97,23 +103,23 @@ def test_messages_are_small_and_carry_their_version() -> None:
     [
         (KEYS.pose("1"), b"\xff", "formation/lab/pose/1: not JSON"),
         (KEYS.pose("1"), b"[1]", "expected a JSON object, got list"),
-        (KEYS.pose("1"), b'{"ver":2,"robot":"1"}', "version 2, this agent reads version 1"),
-        (KEYS.pose("1"), b'{"ver":1,"robot":"1","x":"far","y":0,"theta":0,"stamp":1}', "field 'x': expected a finite"),
-        (KEYS.pose("1"), b'{"ver":1,"robot":"2","x":0,"y":0,"theta":0,"stamp":1}', "the key names robot '1'"),
-        (KEYS.pose("1"), b'{"ver":1,"robot":"1","x":0,"y":0,"theta":0}', "field 'stamp': expected a finite number"),
+        (KEYS.pose("1"), b'{"ver":1,"robot":"1"}', "version 1, this agent reads version 2"),
+        (KEYS.pose("1"), b'{"ver":2,"robot":"1","x":"far","y":0,"theta":0,"stamp":1}', "field 'x': expected a finite"),
+        (KEYS.pose("1"), b'{"ver":2,"robot":"2","x":0,"y":0,"theta":0,"stamp":1}', "the key names robot '1'"),
+        (KEYS.pose("1"), b'{"ver":2,"robot":"1","x":0,"y":0,"theta":0}', "field 'stamp': expected a finite number"),
         (
             KEYS.claim("1"),
-            b'{"ver":1,"robot":"1","priority":true,"distances":[]}',
+            b'{"ver":2,"robot":"1","priority":true,"distances":[]}',
             "field 'priority': expected an integer",
         ),
-        (KEYS.structure, b'{"ver":1,"t":0,"stamp":1,"nodes":[[0,1]],"priorities":{}}', "field 'nodes': expected"),
+        (KEYS.structure, b'{"ver":2,"t":0,"stamp":1,"nodes":[[0,1]],"priorities":{}}', "field 'nodes': expected"),
         (
             KEYS.claim("1"),
-            b'{"ver":1,"robot":"1","distances":[[0,0.1],[true,0.2]]}',
+            b'{"ver":2,"robot":"1","distances":[[0,0.1],[true,0.2]]}',
             "'distances': expected a list of [node id",
         ),
-        (KEYS.claim("1"), b'{"ver":1,"robot":"1","distances":[[0,"far"]]}', "distance (finite number)]"),
-        ("formation/lab/gossip", b'{"ver":1}', "not a key of the formation key space"),
+        (KEYS.claim("1"), b'{"ver":2,"robot":"1","distances":[[0,"far"]]}', "distance (finite number)]"),
+        ("formation/lab/gossip", b'{"ver":2}', "not a key of the formation key space"),
     ],
 )
 def test_a_bad_message_is_refused_naming_its_key_and_field(key: str, payload: bytes, expected: str) -> None:
@@ -480,7 +486,7 @@ def test_the_bridge_reports_an_agent_whose_clock_is_ahead() -> None:
     coordinator = Coordinator(config, StillFeed(config), FakeBus(), RunLog(None))  # type: ignore[arg-type]
     now = time.time()
     for k in range(SKEW_SAMPLES):
-        coordinator._take(StateMessage("3", 0.0, now + k + 0.4, "stopped"), now + k)
+        coordinator._take(StateMessage("3", 0.0, now + k + 0.4, "stopped", {}, "host:1", coordinator.digest), now + k)
     assert [e["event"] for e in coordinator.events] == [
         "clock of agent 3 is at least 400 ms ahead of this host's (bound 50 ms): its stamps are not to be trusted"
     ]
@@ -506,3 +512,113 @@ def test_on_odometry_an_agent_publishes_its_own_pose_from_its_encoders_and_ignor
 
 
 KEYS_OF_FIG6 = KeySpace(DistributedConfig().name)
+
+
+# ---------------------------------------------------------------------- one configuration, one agent per robot
+
+
+def test_the_configuration_digest_is_the_shared_rules_not_each_hosts_own(tmp_path: Path) -> None:
+    path = scenario_path("fig6_triangle_to_diamond")
+    config = load_config(path, require_simulation=True)
+    sections = config_sections(config)
+    assert sections == config_sections(load_config(path))  # the agent loads it without the mock's checks
+    data = yaml.safe_load(Path(path).read_text())
+    local = {**data, "duration": 20.0, "distributed": {"listen": ["tcp/0.0.0.0:7448"], "connect": ["tcp/h:7448"]}}
+    local["robots"] = [{**robot, "port": f"/dev/ttyUSB{k}"} for k, robot in enumerate(data["robots"])]
+    (tmp_path / "host.yaml").write_text(yaml.safe_dump(local))
+    assert config_sections(load_config(tmp_path / "host.yaml", require_simulation=True)) == sections
+    faster = {**data, "controller": {**data.get("controller", {}), "v_max": 0.2}}
+    (tmp_path / "faster.yaml").write_text(yaml.safe_dump(faster))
+    changed = config_sections(load_config(tmp_path / "faster.yaml", require_simulation=True))
+    assert [name for name in sections if changed[name] != sections[name]] == ["controller"]
+    assert config_digest(changed) != config_digest(sections)
+
+
+def fig6_coordinator() -> Any:
+    from bridge.distributed.coordinator import Coordinator
+    from bridge.runlog import RunLog
+
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    return Coordinator(config, StillFeed(config), FakeBus(), RunLog(None))  # type: ignore[arg-type]
+
+
+def test_the_bridge_takes_no_state_from_an_agent_reading_another_configuration_and_names_what_differs() -> None:
+    from bridge.distributed.errors import DistributedError
+
+    coordinator = fig6_coordinator()
+    now = time.time()
+    theirs = {**coordinator.sections, "controller": "00000000", "safety": "11111111"}
+    coordinator._take(HelloMessage("2", "robot-host:88", now, theirs), now)
+    for k in range(3):  # said once, not every period
+        coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "robot-host:88", config_digest(theirs)), now + k)
+    assert "2" not in coordinator.states
+    assert [e["event"] for e in coordinator.events] == [
+        "robot 2's agent (robot-host:88) reads another configuration than the bridge's "
+        "fig6_triangle_to_diamond.yaml (controller, safety differ): not taken, its robot not driven; "
+        "start it with the bridge's file"
+    ]
+    for rid in ("1", "3", "4"):
+        coordinator._take(StateMessage(rid, 0.0, now, "stopped", {}, f"h:{rid}", coordinator.digest), now)
+    with pytest.raises(DistributedError, match=r"robot 2's agent \(robot-host:88\) reads another configuration"):
+        coordinator.wait_for_agents(5.0)
+    # without its hello, the digests are what can be said
+    coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "other:1", "cafe0000"), now)
+    assert f"(its digest cafe0000, the bridge's {coordinator.digest})" in coordinator.events[-1]["event"]
+    # started again with the right file: taken
+    coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "other:2", coordinator.digest), now + 1)
+    assert coordinator.states["2"][0].agent == "other:2" and "2" not in coordinator.refused
+    coordinator.wait_for_agents(1.0)
+
+
+def test_the_bridge_takes_one_agent_per_robot_and_names_it_in_the_structure() -> None:
+    coordinator = fig6_coordinator()
+    now = time.time()
+
+    def state(agent: str, at: float) -> None:
+        coordinator._take(StateMessage("2", 0.0, at, "stopped", {}, agent, coordinator.digest), at)
+
+    state("a:1", now)
+    state("b:2", now + 0.1)  # a second agent while the first is heard
+    assert coordinator.states["2"][0].agent == "a:1"
+    assert coordinator.events[-1]["event"] == "a second agent for robot 2 (b:2), not taken: its agent is a:1"
+    coordinator._step(0.0, 0.0)
+    published = coordinator.bus.last(StructureMessage)
+    assert published.agents == {"2": "a:1"} and published.config == coordinator.digest
+    state("a:1", now + 0.2)
+    coordinator._step(0.02, 0.02)
+    assert coordinator.priorities["2"] == 2
+    # the first silent past agent_timeout (a restarted agent): the new one is taken, as a newcomer
+    state("b:2", now + 0.2 + coordinator.timeout + 0.1)
+    assert coordinator.states["2"][0].agent == "b:2"
+    assert coordinator.events[-1]["event"].startswith("a new agent (b:2) in place of a:1 (silent ")
+    assert "2" not in coordinator.priorities
+
+
+def test_an_agent_stands_down_without_a_command_when_the_bridge_runs_another_configuration(agent: Any) -> None:
+    from bridge.distributed.agent import STANDS_DOWN
+
+    formation_agent, bus = agent
+    now = 1000.0
+    formation_agent.step(now)
+    assert bus.last(HelloMessage).config == formation_agent.sections
+    assert bus.last(StateMessage).config == formation_agent.digest
+    assert bus.last(StateMessage).agent == formation_agent.instance
+    formation_agent._take(StructureMessage(1.0, now, NODES, {"2": 2}, "0badc0de", {}), now)
+    sent = len(bus.sent)
+    formation_agent.step(now)
+    assert formation_agent.stop_requested().startswith(f"{STANDS_DOWN}: the bridge runs another configuration")
+    assert [type(message) for _, message in bus.sent[sent:]] == [EventMessage]  # no state, no command
+    assert "0badc0de" in bus.last(EventMessage).event and formation_agent.digest in bus.last(EventMessage).event
+
+
+def test_a_second_agent_for_a_robot_stands_down_when_the_bridge_names_the_other(agent: Any) -> None:
+    formation_agent, bus = agent
+    now = 1000.0
+    ours = formation_agent.digest
+    formation_agent._take(StructureMessage(1.0, now, NODES, {"1": 1}, ours, {"1": "h:1"}), now)
+    formation_agent.step(now)  # not admitted yet: it waits, as any agent
+    assert bus.last(StateMessage).fields["safety"] == "waiting to be admitted by the bridge"
+    formation_agent._take(StructureMessage(1.0, now, NODES, {"1": 1, "2": 2}, ours, {"2": "other-host:9"}), now)
+    formation_agent.step(now)
+    assert formation_agent.stop_requested() == "stands down: robot 2 is driven by another agent (other-host:9)"
+    assert not any(isinstance(message, ClaimMessage) for _, message in bus.sent)
