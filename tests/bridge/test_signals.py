@@ -74,3 +74,39 @@ def test_a_process_on_its_way_out_ignores_later_signals():
     finally:
         for signum, handler in before.items():
             signal.signal(signum, handler)
+
+
+def test_every_command_starts_through_the_entry_that_ends_a_ctrl_c_during_its_imports_with_130(monkeypatch):
+    import importlib
+    import tomllib
+    import types
+    from pathlib import Path
+
+    from bridge import entry
+
+    scripts = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert all(target.startswith("bridge.entry:") for target in scripts.values()), scripts
+    launched = {name: getattr(entry, target.split(":")[1]) for name, target in scripts.items()}
+
+    def interrupted(module: str) -> None:
+        raise KeyboardInterrupt  # what a Ctrl-C while numpy or OpenCV imports looks like
+
+    monkeypatch.setattr(importlib, "import_module", interrupted)
+    for name, start in launched.items():
+        with pytest.raises(SystemExit) as ended:
+            start()
+        assert ended.value.code == 130, name
+    # and the import is the command's own
+    monkeypatch.undo()
+    seen = []
+
+    def command(module: str) -> types.SimpleNamespace:
+        seen.append(module)
+        return types.SimpleNamespace(main=lambda **kwargs: 7)
+
+    monkeypatch.setattr(importlib, "import_module", command)
+    for start in launched.values():
+        with pytest.raises(SystemExit) as ended:
+            start()
+        assert ended.value.code == 7  # the command's own exit status
+    assert sorted(seen) == ["bridge.cli", "bridge.distributed.cli", "sim.cli", "tracker.cli"]
