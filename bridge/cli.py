@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         # it runs, _say and the progress line take a reader's going): the robots are stopped all
         # the same, but no run is a success
         with contextlib.suppress(OSError):
-            print("formation-bridge: the output was closed (its reader went away); stopped", file=sys.stderr)
+            print(f"formation-bridge: {OUTPUT_CLOSED}; stopped", file=sys.stderr)
         sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (silence the final flushes)
         signum = received()
         return 1 if signum is None else exit_status(signum)
@@ -275,6 +275,9 @@ def _scenario(name: str) -> Path:
     except KeyError as error:
         raise ConfigError(name, [str(error.args[0])]) from None
 
+
+OUTPUT_CLOSED = "the output was closed: its reader went away"
+"""Why a run ended when its standard output's reader went away (``| head``) before the run could say how it went."""
 
 EMULATED_PORT = "kh3sim://"
 """How the port of an emulated robot in this process begins (robots on it cannot be driven blind)."""
@@ -350,6 +353,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             refusal = _start(args, config, platform)
         except (KheperaError, RehearsalError, RunInterrupted) as error:
             _not_started(out, str(error))
+            raise
+        except OSError as error:
+            if error.errno in (errno.EPIPE, errno.EIO):  # | head: main says so; the run folder too
+                _not_started(out, OUTPUT_CLOSED)
             raise
         if refusal:
             _not_started(out, refusal)

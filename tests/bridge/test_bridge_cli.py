@@ -545,7 +545,8 @@ def test_warnings_speak_as_the_command_and_name_their_module_with_v(tmp_path):
 
 def test_an_output_closed_before_the_run_says_so_and_is_no_success(tmp_path):
     """``formation-bridge … | head -2`` with the reader gone before the run: main exited 0 with
-    nothing printed and an empty run folder, though no run had happened."""
+    nothing printed and an empty run folder, though no run had happened; then exited 1 and still left
+    the run folder empty."""
     read_end, write_end = os.pipe()
     os.close(read_end)  # the reader is gone before the first line
     command = [sys.executable, "-m", "bridge", "--mock", "--scenario", str(FIG7), "--duration", "1"]
@@ -558,8 +559,10 @@ def test_an_output_closed_before_the_run_says_so_and_is_no_success(tmp_path):
     )
     os.close(write_end)
     assert done.returncode == 1, done.stderr
-    assert "formation-bridge: the output was closed (its reader went away); stopped" in done.stderr
+    assert "formation-bridge: the output was closed: its reader went away; stopped" in done.stderr
     assert "Traceback" not in done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())  # the folder says why, as it did not
+    assert summary["end_reason"] == "not started: the output was closed: its reader went away", summary
 
 
 def test_the_run_folders_configuration_names_its_files_absolutely(tmp_path, monkeypatch):
