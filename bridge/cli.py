@@ -42,6 +42,7 @@ from khepera.clock import RealClock
 
 from .config import Config, ConfigError, check_duration, load_config
 from .config.checks import body_conflicts
+from .config.distributed import endpoint
 from .config.loader import load_yaml, read_text
 from .config.parse import DURATION
 from .distributed.errors import DistributedError
@@ -966,7 +967,7 @@ def _stop_main(argv: list[str]) -> int:
     parser.add_argument("ports", nargs="*", help="serial devices or URLs")
     parser.add_argument("--zenoh", action="store_true", help="publish a stop every formation-agent obeys at once")
     parser.add_argument(
-        "--connect", action="append", default=[], metavar="ENDPOINT", help="with --zenoh: tcp/HOST:7447"
+        "--connect", action="append", default=[], type=endpoint, metavar="ENDPOINT", help="with --zenoh: tcp/HOST:7447"
     )
     parser.add_argument("--config", metavar="FILE.yaml", help="with --zenoh: the formation's name and endpoints")
     args = parser.parse_args(argv)

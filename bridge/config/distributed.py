@@ -5,6 +5,7 @@ Every range is documented in docs/configuration.md (a test holds the two togethe
 
 from __future__ import annotations
 
+import argparse
 import re
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -59,6 +60,14 @@ class DistributedConfig:
     """Seed of the injected loss."""
     partitions: dict[str, tuple[float, float]] = field(default_factory=dict)
     """Robot id → (start, stop) s of nominal run time during which its agent hears and says nothing (injected)."""
+
+
+def endpoint(text: str) -> str:
+    """``text`` if it is a Zenoh endpoint like ``tcp/HOST:PORT``: the ``argparse`` type of
+    ``--connect`` and ``--listen``, which says what is expected otherwise."""
+    if not ENDPOINT.match(text):
+        raise argparse.ArgumentTypeError(f"expected an endpoint like tcp/HOST:7447, got {text!r}")
+    return text
 
 
 def _endpoints(c: Checker, value: Any, path: str) -> tuple[str, ...]:

@@ -19,6 +19,7 @@ import sys
 from khepera import KheperaError
 
 from ..config import Config, ConfigError, load_config
+from ..config.distributed import endpoint
 from .agent import BRIDGE_GONE, STANDS_DOWN, FormationAgent, OneRobot
 from .errors import DistributedError
 from .transport import Bus
@@ -39,10 +40,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", required=True, metavar="FILE.yaml", help="the formation's configuration")
     parser.add_argument("--port", metavar="DEVICE", help="the robot's link (default: robots[].port in the file)")
     parser.add_argument(
-        "--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint (tcp/HOST:7447), repeatable"
+        "--connect",
+        action="append",
+        default=[],
+        type=endpoint,
+        metavar="ENDPOINT",
+        help="Zenoh endpoint (tcp/HOST:7447), repeatable",
     )
     parser.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT", help="also listen here (peer mode), repeatable"
+        "--listen",
+        action="append",
+        default=[],
+        type=endpoint,
+        metavar="ENDPOINT",
+        help="also listen here (peer mode), repeatable",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every event to stderr")
     return parser

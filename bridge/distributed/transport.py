@@ -25,6 +25,7 @@ import itertools
 import json
 import logging
 import random
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -49,6 +50,14 @@ def delivery(message: Message) -> dict[str, Any]:
     if isinstance(message, (EventMessage, HelloMessage)):
         return {"congestion_control": zenoh.CongestionControl.BLOCK}
     return {}
+
+
+def zenoh_problem(text: str) -> str:
+    """Zenoh's error ``text`` as a sentence for a user: the message inside a ``Json5Err``, without the
+    Rust source locations of Zenoh's build (`` at /…/endpoint.rs:615.``)."""
+    inner = re.search(r'msg: "(.*?)", location', text)
+    text = inner.group(1) if inner else text
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?", "", text).strip()
 
 
 Handler = Callable[[Message, float], None]
@@ -113,7 +122,13 @@ class Bus:
             self.session = zenoh.open(session_config(mode, listen, connect, connect_timeout))
         except zenoh.ZError as error:
             where = ", ".join([*(f"listen {e}" for e in listen), *(f"connect {e}" for e in connect)])
-            raise DistributedError(f"cannot open a Zenoh {mode} session ({where}): {error}") from error
+            problem = zenoh_problem(str(error))
+            if problem.startswith("Unable to connect"):  # "… to any of [Single(tcp/…)]. Timeout!"
+                problem = (
+                    f"no answer within {connect_timeout:g} s: is a bridge running and listening there (its "
+                    "distributed.listen), and is that port reachable from this host?"
+                )
+            raise DistributedError(f"cannot open a Zenoh {mode} session ({where}): {problem}") from error
         self.stats = BusStats()
         self.delay = delay
         self.loss = loss

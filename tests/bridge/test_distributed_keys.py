@@ -622,3 +622,30 @@ def test_a_second_agent_for_a_robot_stands_down_when_the_bridge_names_the_other(
     formation_agent.step(now)
     assert formation_agent.stop_requested() == "stands down: robot 2 is driven by another agent (other-host:9)"
     assert not any(isinstance(message, ClaimMessage) for _, message in bus.sent)
+
+
+def test_zenoh_errors_are_said_without_its_build_paths_and_endpoints_are_checked_on_the_command_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from bridge.cli import main as bridge_main
+    from bridge.distributed.cli import main as agent_main
+    from bridge.distributed.transport import zenoh_problem
+
+    raw = (
+        'Json5Err(Message { msg: "Endpoints must be of the form <protocol>/<address>: bogus at '
+        '/root/.cargo/git/checkouts/zenoh-9c599d5ef3e0480e/cc83980/commons/zenoh-protocol/src/core/endpoint.rs:615.", '
+        "location: Some(Location { line: 1, column: 2 }) }) at /root/.cargo/git/zenoh/src/api/config.rs:86."
+    )
+    assert zenoh_problem(raw) == "Endpoints must be of the form <protocol>/<address>: bogus"
+    listener = "Can not create a new TCP listener bound to tcp/127.0.0.1:7449: [Address already in use] at /x/y.rs:9."
+    assert (
+        zenoh_problem(listener)
+        == "Can not create a new TCP listener bound to tcp/127.0.0.1:7449: [Address already in use]"
+    )
+    with pytest.raises(SystemExit) as ended:
+        bridge_main(["stop", "--zenoh", "--connect", "bogus"])
+    assert ended.value.code == 2
+    assert "argument --connect: expected an endpoint like tcp/HOST:7447, got 'bogus'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        agent_main(["--robot", "1", "--config", "lab.yaml", "--listen", "tcp/host"])
+    assert "argument --listen: expected an endpoint like tcp/HOST:7447, got 'tcp/host'" in capsys.readouterr().err
