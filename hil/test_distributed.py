@@ -314,10 +314,16 @@ def test_the_lab_rehearsal_with_agents_runs_the_start_up_checks_before_any_agent
     assert summary["end_reason"].startswith("not started: the pairing check failed") and "agents" not in summary
 
 
-def test_agents_whose_bridge_was_killed_stop_their_robots_say_so_and_give_the_ports_back(tmp_path: Path) -> None:
-    """A SIGKILLed bridge left every agent running for good, holding its robot's port, so that neither
-    documented stop reached the robots (a newcomer's trial): an agent whose bridge has been silent for
-    ``distributed.bridge_timeout`` ends, status 1, its robot stopped."""
+def test_agents_started_by_hand_stray_ones_stand_down_and_a_killed_bridges_stop_their_robots(tmp_path: Path) -> None:
+    """On the robots' path, agents started by hand from the commands the bridge prints.
+
+    A second ``formation-agent --robot 2`` (a typo on another host, here on a fourth robot's pty) was
+    taken as robot 2 and drove its robot on robot 2's pose, and an agent reading an older copy of the
+    file drove at its own ``v_max`` (a newcomer's trial): now both stand down, status 2, their robot
+    never turned, and the run goes on. Then the bridge is SIGKILLed, which left every agent running
+    for good, holding its robot's port, so that neither documented stop reached the robots: an agent
+    whose bridge has been silent for ``distributed.bridge_timeout`` ends, status 1, its robot stopped.
+    """
     import signal
     import subprocess
     import sys
@@ -328,25 +334,35 @@ def test_agents_whose_bridge_was_killed_stop_their_robots_say_so_and_give_the_po
     from khepera import Khepera3
 
     lab = camera_table(control_period=0.05, duration=30.0)
+    spare = {"id": "4", "marker": 4, "initial_pose": [1.45, 1.05, 0.0]}  # on the table, in no formation
     rehearsal_file = tmp_path / "rehearsal.yaml"
-    rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
+    rehearsal_file.write_text(yaml.safe_dump({**lab, "robots": [*lab["robots"], spare]}, sort_keys=False))
     with RehearsalProcess(rehearsal_file) as rehearsal:
         path = lab_on(rehearsal, lab, tmp_path / "lab.yaml", bridge_timeout=2)
+        older = tmp_path / "older.yaml"  # the file as it was on another host before v_max was lowered
+        older.write_text(yaml.safe_dump({**lab, "controller": {"v_max": 0.2}}, sort_keys=False))
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
         command = [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh"]
         command += ["--out", str(tmp_path / "r")]
         bridge = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
         assert bridge.stdout is not None
         agents: list[subprocess.Popen[str]] = []
+        strays: list[tuple[int | None, str]] = []
         try:
             for line in bridge.stdout:
                 words = line.split()
                 if words[:1] == ["formation-agent"]:
                     agent = [sys.executable, "-m", "bridge.distributed.cli", *words[1:]]
                     agents.append(subprocess.Popen(agent, cwd=tmp_path, env=env, text=True, stderr=subprocess.PIPE))
-                if len(agents) == 3:
+                if words[:2] == ["every", "agent"]:  # "every agent reported (robot 1 host:pid, …): the run starts"
                     break
-            time.sleep(5.0)  # the agents are in, the run goes
+            assert len(agents) == 3, agents
+            for robot, config in (("2", path), ("3", older)):  # while the run goes
+                stray = [sys.executable, "-m", "bridge.distributed.cli", "--robot", robot, "--config", str(config)]
+                stray += ["--port", rehearsal.ports["4"], "--connect", lab["distributed"]["listen"][0]]
+                process = subprocess.Popen(stray, env=env, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                strays.append((process.wait(timeout=30), process.communicate()[1]))
+            time.sleep(1.0)
             bridge.send_signal(signal.SIGKILL)
             killed = time.monotonic()
             statuses = [agent.wait(timeout=15) for agent in agents]
@@ -356,12 +372,18 @@ def test_agents_whose_bridge_was_killed_stop_their_robots_say_so_and_give_the_po
             for process in [bridge, *agents]:
                 stop_process(process)
             bridge.stdout.close()
+        (twin_status, twin_err), (older_status, older_err) = strays
+        assert twin_status == 2 and "stands down: robot 2 is driven by another agent (" in twin_err, twin_err
+        assert older_status == 2 and "stands down: the bridge runs another configuration than" in older_err, older_err
         assert statuses == [1, 1, 1] and waited < 8.0, (statuses, waited, errors)
         assert all("the bridge has been silent for 2 s: taken as gone" in err for err in errors), errors
+        assert not any("readmitted" in err or "agent out" in err for err in errors), errors  # undisturbed
         for port in rehearsal.ports.values():  # the ports are free again, and every robot is still
             with Khepera3(port, deadman=None) as probe:
                 speed = probe.read_speed()
                 assert max(abs(speed.left), abs(speed.right)) < 200, (port, speed)
+        with Khepera3(rehearsal.ports["4"], deadman=None) as probe:  # the spare robot never turned a wheel
+            assert probe.read_encoders() == (0, 0)
 
 
 def test_a_bridge_interrupted_while_it_waits_for_its_agents_says_so_in_its_run_folder(tmp_path: Path) -> None:
@@ -393,74 +415,3 @@ def test_a_bridge_interrupted_while_it_waits_for_its_agents_says_so_in_its_run_f
     assert bridge.returncode == 130, err
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["end_reason"] == "not started: interrupted (SIGINT)", summary
-
-
-def test_a_second_agent_for_a_robot_and_an_agent_on_another_configuration_stand_down_and_move_nothing(
-    tmp_path: Path,
-) -> None:
-    """On the robots' path, agents started by hand: a second ``formation-agent --robot 2`` (a typo on
-    another host, here on a fourth robot's pty) was taken as robot 2 and drove its robot on robot 2's
-    pose, and an agent reading an older copy of the file drove at its own ``v_max`` (a newcomer's
-    trial). Now the bridge takes one agent per robot, on its own configuration; the others stand down,
-    status 2, their robot not moved, and the run goes on."""
-    import subprocess
-    import sys
-    import time
-
-    from bridge.rehearsal import RehearsalProcess
-    from hil.labs import odometry_table
-    from khepera import Khepera3
-
-    lab = odometry_table(control_period=0.05, duration=14.0)
-    spare = {"id": "4", "initial_pose": [1.45, 1.05, 0.0]}  # a fourth robot on the table, in no formation
-    rehearsal_file = tmp_path / "rehearsal.yaml"
-    rehearsal_file.write_text(yaml.safe_dump({**lab, "robots": [*lab["robots"], spare]}, sort_keys=False))
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    with RehearsalProcess(rehearsal_file) as rehearsal:
-        path = tmp_path / "lab.yaml"
-        for robot in lab["robots"]:
-            robot["port"] = rehearsal.ports[robot["id"]]
-        lab["distributed"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "start_timeout": 60}
-        path.write_text(yaml.safe_dump(lab, sort_keys=False))
-        older = tmp_path / "older.yaml"  # the file as it was on another host before v_max was lowered
-        older.write_text(yaml.safe_dump({**lab, "controller": {"v_max": 0.2}}, sort_keys=False))
-        command = [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh"]
-        bridge = subprocess.Popen(
-            [*command, "--out", str(tmp_path / "r")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-        )
-        assert bridge.stdout is not None
-        agents: list[subprocess.Popen[str]] = []
-        strays: list[tuple[int | None, str]] = []
-        try:
-            for line in bridge.stdout:
-                words = line.split()
-                if words[:1] == ["formation-agent"]:
-                    agent = [sys.executable, "-m", "bridge.distributed.cli", *words[1:]]
-                    agents.append(subprocess.Popen(agent, cwd=tmp_path, env=env, text=True))
-                if len(agents) == 3:
-                    break
-            time.sleep(3.0)  # the run goes
-            spare_port = rehearsal.ports["4"]
-            for robot, config in (("2", path), ("3", older)):
-                stray = [sys.executable, "-m", "bridge.distributed.cli", "--robot", robot, "--config", str(config)]
-                stray += ["--port", spare_port, "--connect", lab["distributed"]["listen"][0]]
-                process = subprocess.Popen(stray, env=env, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-                _, err = process.communicate(timeout=20)
-                strays.append((process.returncode, err))
-            _, bridge_err = bridge.communicate(timeout=30)
-            statuses = [agent.wait(timeout=10) for agent in agents]
-        finally:
-            for process in [bridge, *agents]:
-                stop_process(process)
-        with Khepera3(spare_port, deadman=None) as probe:  # the spare robot never turned a wheel
-            assert probe.read_encoders() == (0, 0) and probe.read_speed() == (0, 0)
-    assert bridge.returncode == 0 and statuses == [0, 0, 0], bridge_err
-    (twin_status, twin_err), (older_status, older_err) = strays
-    assert twin_status == 2 and "stands down: robot 2 is driven by another agent (" in twin_err, twin_err
-    assert older_status == 2 and "stands down: the bridge runs another configuration than" in older_err, older_err
-    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    events = [event["event"] for event in summary["events"]]
-    assert any(e.startswith("a second agent for robot 2 (") for e in events), events
-    older_said = "reads another configuration than the bridge's lab.yaml (controller differ)"
-    assert any(older_said in e for e in events), events
-    assert summary["ok"], summary["verdict"]

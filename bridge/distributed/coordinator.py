@@ -561,10 +561,12 @@ def run_agents(
     endpoint: str,
     agents: AgentProcesses | None = None,
     on_step: Any = None,
+    say: Callable[[str], None] = log.info,
 ) -> dict[str, Any]:
     """Run ``config`` with its agents as processes: the bridge a Zenoh router on ``endpoint``.
 
-    ``agents``: the processes to start here (None: they are started elsewhere, by hand). Returns the
+    ``agents``: the processes to start here (None: they are started elsewhere, by hand). ``say``
+    is told when every agent has reported (which agent each robot has) and the run starts. Returns the
     summary, with the agents' exit statuses and the bridge's message counters. Raises
     :class:`DistributedError` when an agent does not report within ``distributed.start_timeout``.
     """
@@ -584,6 +586,9 @@ def run_agents(
                 with shielded():
                     coordinator.publish_stop(f"the run did not start: {error}")
                 raise
+            with coordinator._lock:
+                heard = ", ".join(f"robot {rid} {agent}" for rid, agent in sorted(coordinator.agent_of.items()))
+            say(f"every agent reported ({heard}): the run starts")
             summary = coordinator.run(duration, on_step)
         finally:
             statuses = agents.wait_all(EXIT_WAIT) if agents is not None else {}
@@ -600,6 +605,7 @@ def run_mock(
     *,
     on_step: Any = None,
     endpoint: str | None = None,
+    say: Callable[[str], None] = log.info,
 ) -> tuple[dict[str, Any], AgentProcesses]:
     """``config``'s scenario with every agent as its own ``formation-agent`` process, in real time.
 
@@ -610,7 +616,8 @@ def run_mock(
     endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
     with TcpLab(config) as lab:
         agents = AgentProcesses(config_path, lab.ports, endpoint)
-        return run_agents(config, lab, run_log, duration, endpoint=endpoint, agents=agents, on_step=on_step), agents
+        summary = run_agents(config, lab, run_log, duration, endpoint=endpoint, agents=agents, on_step=on_step, say=say)
+        return summary, agents
 
 
 def agent_commands(config: Config, source: Path, endpoint: str) -> list[str]:
@@ -677,7 +684,7 @@ def _run_in(
         if where == "mock":
             endpoint = config.distributed.listen[0]
             say(f"bridge listening on {endpoint} (formation-bridge stop --zenoh --connect {endpoint})")
-            return run_mock(config, source, run_log, duration, endpoint=endpoint)[0]
+            return run_mock(config, source, run_log, duration, endpoint=endpoint, say=say)[0]
         if where == "rehearse":
             from ..rehearsal import RehearsalProcess
 
@@ -697,7 +704,7 @@ def _run_in(
             say(f"bridge listening on {endpoint}; start each robot's agent on its host:")
             for command in agent_commands(config, source, endpoint):
                 say(f"  {command}")
-        return run_agents(config, feed, run_log, duration, endpoint=endpoint, agents=agents)
+        return run_agents(config, feed, run_log, duration, endpoint=endpoint, agents=agents, say=say)
 
 
 STOP_SETTLE = 0.3

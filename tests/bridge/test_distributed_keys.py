@@ -511,6 +511,26 @@ def test_on_odometry_an_agent_publishes_its_own_pose_from_its_encoders_and_ignor
     assert bus.last(StateMessage).fields["x"] == pytest.approx(start[0])
 
 
+def test_on_odometry_a_second_agent_publishes_no_pose_before_or_after_it_stands_down() -> None:
+    """A second agent for robot 2 (its encoders another robot's) would put that robot's pose on robot
+    2's key: it says nothing before the bridge is heard, and nothing once it stands down."""
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    robots = tuple(
+        dataclasses.replace(r, initial_pose=config.simulation.initial_poses[r.robot_id]) for r in config.robots
+    )
+    config = dataclasses.replace(config, pose_source="odometry", robots=robots)
+    with MockPlatform(config) as platform:
+        bus = FakeBus()
+        twin = FormationAgent(config, "2", platform, bus)  # type: ignore[arg-type]
+        now = time.time()
+        twin.step(now)  # before any structure
+        twin._take(StructureMessage(1.0, now, NODES, {"2": 2}, twin.digest, {"2": "robot-host:1"}), now)
+        twin.step(now)
+        twin.step(now + 0.02)
+    assert not any(isinstance(message, PoseMessage) for _, message in bus.sent)
+    assert twin.stop_requested() == "stands down: robot 2 is driven by another agent (robot-host:1)"
+
+
 KEYS_OF_FIG6 = KeySpace(DistributedConfig().name)
 
 
