@@ -492,13 +492,18 @@ def test_the_bridge_reports_an_agent_whose_clock_is_ahead() -> None:
     ]
 
 
-def test_on_odometry_an_agent_publishes_its_own_pose_from_its_encoders_and_ignores_the_bridges() -> None:
+def on_odometry() -> Any:
+    """Fig. 6 with ``pose_source: odometry``, every robot starting where the scenario puts it."""
     config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
-    start = config.simulation.initial_poses["2"]
     robots = tuple(
         dataclasses.replace(r, initial_pose=config.simulation.initial_poses[r.robot_id]) for r in config.robots
     )
-    config = dataclasses.replace(config, pose_source="odometry", robots=robots)
+    return dataclasses.replace(config, pose_source="odometry", robots=robots)
+
+
+def test_on_odometry_an_agent_publishes_its_own_pose_from_its_encoders_and_ignores_the_bridges() -> None:
+    config = on_odometry()
+    start = config.simulation.initial_poses["2"]
     with MockPlatform(config) as platform:
         bus = FakeBus()
         formation_agent = FormationAgent(config, "2", platform, bus)  # type: ignore[arg-type]
@@ -514,11 +519,7 @@ def test_on_odometry_an_agent_publishes_its_own_pose_from_its_encoders_and_ignor
 def test_on_odometry_a_second_agent_publishes_no_pose_before_or_after_it_stands_down() -> None:
     """A second agent for robot 2 (its encoders another robot's) would put that robot's pose on robot
     2's key: it says nothing before the bridge is heard, and nothing once it stands down."""
-    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
-    robots = tuple(
-        dataclasses.replace(r, initial_pose=config.simulation.initial_poses[r.robot_id]) for r in config.robots
-    )
-    config = dataclasses.replace(config, pose_source="odometry", robots=robots)
+    config = on_odometry()
     with MockPlatform(config) as platform:
         bus = FakeBus()
         twin = FormationAgent(config, "2", platform, bus)  # type: ignore[arg-type]
