@@ -32,6 +32,7 @@ import math
 import os
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -402,9 +403,16 @@ def recording_path(out: RunFolder) -> Path:
     return out.folder / "run.mcap"
 
 
-def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform: Platform | None) -> Recorder | None:
+def _recorder(
+    args: argparse.Namespace,
+    config: Config,
+    out: RunFolder,
+    platform: Platform | None,
+    camera: Callable[[], Any] | None = None,
+) -> Recorder | None:
     """The run's recording (unless ``--no-record``) and the channels ``--live`` serves; None for neither.
-    Without a ``platform`` (agents in their own processes) it has no camera and the file's obstacles."""
+    Without a ``platform`` (agents in their own processes) it has the file's obstacles and the
+    ``camera`` given (the newest :class:`bridge.poses.CameraView`, or None: no images)."""
     if args.no_record and args.live is None:
         return None
     metadata = {"configuration": {"source": str(out.folder / "config.yaml")}, "run": {}}
@@ -413,7 +421,8 @@ def _recorder(args: argparse.Namespace, config: Config, out: RunFolder, platform
             metadata[name]["yaml" if name == "configuration" else "json"] = (out.folder / file).read_text("utf-8")
     metadata["run"]["version"] = version()
     if platform is None:
-        return Recorder(config, None if args.no_record else recording_path(out), now=RealClock().now, metadata=metadata)
+        path = None if args.no_record else recording_path(out)
+        return Recorder(config, path, now=RealClock().now, camera=camera, metadata=metadata)
     return Recorder(
         config,
         None if args.no_record else recording_path(out),
@@ -487,7 +496,9 @@ def _run_agents(
     listeners: list[Any] = [Progress(duration, sys.stdout)] if sys.stdout.isatty() else []
     say = functools.partial(print, flush=True)
     out.write_config(source, {"duration": duration, "agents": "zenoh"}, argv)
-    recorder = _recorder(args, dataclasses.replace(config, duration=duration), out, None)
+    camera = _FeedCamera()  # the bridge's camera, once run_in_folder opens it
+    seen = camera if config.pose_source == "camera" and where != "mock" else None
+    recorder = _recorder(args, dataclasses.replace(config, duration=duration), out, None, seen)
     live = None
     if recorder is not None:
         listeners.append(recorder)
@@ -509,10 +520,25 @@ def _run_agents(
             say=say,
             listeners=listeners,
             check=functools.partial(_check_before_agents, args),
+            on_feed=camera.attach,
         )
     finally:
         if live is not None:
             live.close()
+
+
+class _FeedCamera:
+    """The newest view of the camera the bridge tracks for its agents (``--agents zenoh``), for the
+    recording: None until :meth:`attach` hands it the pose feed, and for a feed without a camera."""
+
+    def __init__(self) -> None:
+        self._source: Any = None
+
+    def attach(self, feed: Any) -> None:
+        self._source = getattr(feed, "source", None)
+
+    def __call__(self) -> Any:
+        return None if self._source is None else self._source.latest
 
 
 class StartRefused(Exception):

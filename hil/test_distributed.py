@@ -27,7 +27,7 @@ from bridge.distributed.lab import TcpLab, free_port
 from bridge.runlog import RunLog
 from bridge.scenarios import scenario_path
 from hil.labs import triangle
-from tests.helpers import stop_process
+from tests.helpers import read_mcap, stop_process
 
 SCENARIO: dict[str, Any] = triangle(duration=14.0)
 """The triangle the suite runs (hil/labs.py)."""
@@ -192,7 +192,8 @@ def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_ve
 ) -> None:
     """``formation-bridge --config lab.yaml --rehearse --agents zenoh``: robots on ptys, poses from the
     rehearsal's camera through the tracker published by the bridge, or from each robot's encoders
-    published by its agent."""
+    published by its agent. With the camera, its images are in the recording as in-process (they
+    were not)."""
     from bridge.cli import main
     from hil.labs import camera_table, table
 
@@ -205,6 +206,9 @@ def test_the_lab_rehearsal_with_agents_over_zenoh_runs_the_real_path_to_an_ok_ve
     assert main(["--config", str(path), "--rehearse", "--agents", "zenoh", "--out", str(tmp_path / "run")]) == 0
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["agents"] == "zenoh" and summary["ok"], summary["verdict"]
+    _, messages, _ = read_mcap(tmp_path / "run" / "run.mcap")
+    images = len(messages.get("/camera/image", []))
+    assert images > 20 if poses == "camera" else images == 0, images  # 5 Hz for 8 s
 
 
 def lab_on(rehearsal: Any, lab: dict[str, Any], path: Path, **distributed: Any) -> Path:

@@ -643,12 +643,14 @@ def run_in_folder(
     say: Callable[[str], None] = log.info,
     listeners: Sequence[RowListener] = (),
     check: Callable[[Config, dict[str, str]], None] | None = None,
+    on_feed: Callable[[PoseFeed], None] | None = None,
 ) -> dict[str, Any]:
     """``formation-bridge --agents zenoh`` into the run folder ``out``.
 
     ``check``: with ``where`` ``rehearse``, called with the configuration and the robots' ports
     before any agent starts (the bridge's own start-up checks on the ports it hands the agents);
-    what it raises ends the run before it starts.
+    what it raises ends the run before it starts. ``on_feed``: called with the pose feed once it
+    is open, before any agent starts (the recording takes its camera's frames from it).
 
     ``where``: ``mock`` (emulated robots on TCP, agents started here), ``rehearse`` (the lab's
     rehearsal: robots on ptys and its camera, agents started here) or ``robots`` (the camera here,
@@ -659,7 +661,7 @@ def run_in_folder(
     run_log = RunLog(out.log)
     run_log.listeners.extend(listeners)
     try:
-        summary = _run_in(config, source, duration, run_log, where, camera_source, say, check)
+        summary = _run_in(config, source, duration, run_log, where, camera_source, say, check, on_feed)
         for listener in listeners:  # the recording's last event, before the log closes it
             finish = getattr(listener, "finish", None)
             if finish is not None:
@@ -678,6 +680,7 @@ def _run_in(
     camera_source: str | None,
     say: Callable[[str], None],
     check: Callable[[Config, dict[str, str]], None] | None = None,
+    on_feed: Callable[[PoseFeed], None] | None = None,
 ) -> dict[str, Any]:
     """The run of :func:`run_in_folder`, where it says; the summary."""
     with contextlib.ExitStack() as stack:
@@ -700,6 +703,8 @@ def _run_in(
         feed = feed_for(config, camera_source)
         if isinstance(feed, CameraFeed):
             stack.callback(feed.close)
+        if on_feed is not None:
+            on_feed(feed)
         if agents is None:
             say(f"bridge listening on {endpoint}; start each robot's agent on its host:")
             for command in agent_commands(config, source, endpoint):
