@@ -239,7 +239,7 @@ def _recorded_camera_poses(config: Config, world: sim.World, path: str, clock: V
             synthetic = synthetic_camera(config, world)
             model = synthetic.camera
             synthetic.close()
-        frames = recorded_frames(path, clock, pace=True)
+        frames = recorded_frames(config, path, clock, pace=True)
     except TrackerError as error:
         raise ConfigError(config.source, [f"--camera-source {path}: {error}"]) from error
     return camera_poses(config, model, frames)

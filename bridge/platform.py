@@ -516,8 +516,9 @@ def _camera_source(
     cam = config.camera
     assert cam is not None and (camera_source or cam.source is not None)  # camera_calibration checked
     try:
-        if camera_source:
-            frames: FrameSource = recorded_frames(camera_source, clock, pace)
+        recording = recorded_camera(config, camera_source)  # --camera-source, or camera.source naming a file
+        if recording:
+            frames: FrameSource = recorded_frames(config, recording, clock, pace)
         else:
             assert cam.source is not None
             device = int(cam.source) if cam.source.isdigit() else cam.source
@@ -530,14 +531,38 @@ def _camera_source(
     return camera_poses(config, calibration.camera, frames, unassigned=identify, references=references)
 
 
-def recorded_frames(path: str, clock: Clock, pace: bool) -> Any:
-    """A recording standing in for the camera: a run's ``run.mcap`` (its ``/camera/image``) or a video file.
+def _too_sparse(path: str, rate: float | None, max_pose_age: float) -> str:
+    """Why a recording of ``rate`` images/s cannot stand in for the camera ('' if it can): its poses
+    would go older than ``max_pose_age`` (s) between two images, and every robot would stop and go
+    (a newcomer replayed a 5 Hz recording: 20 'obstacle not seen' events and every robot
+    'oscillating' in 4 s, with nothing to say why)."""
+    if rate is None or rate * max_pose_age > 1.0:
+        return ""
+    return (
+        f"the recording {path}: its images are {rate:.3g} per second, {1 / rate:.2f} s apart, which "
+        f"safety.max_pose_age ({max_pose_age:g} s) does not cover: every robot would stop between two of "
+        f"them. Record at a recording.camera_rate above {1 / max_pose_age:g} (15, or the camera's own rate), "
+        f"or raise safety.max_pose_age above {1 / rate:.2f} s for this replay"
+    )
 
-    Raises :class:`tracker.errors.TrackerError` when it cannot be read.
+
+def recorded_frames(config: Config, path: str, clock: Clock, pace: bool) -> Any:
+    """A recording standing in for the camera of ``config``: a run's ``run.mcap`` (its ``/camera/image``)
+    or a video file.
+
+    Raises :class:`tracker.errors.TrackerError` when it cannot be read, and :class:`ConfigError` when
+    its images are too far apart for ``safety.max_pose_age`` (:func:`_too_sparse`).
     """
     from tracker.mcap_source import McapFrames
     from tracker.sources import VideoReplay
 
-    if Path(path).suffix == ".mcap":
-        return McapFrames(path, clock=clock, pace=pace)
-    return VideoReplay(path, clock=clock, pace=pace)
+    frames = (
+        McapFrames(path, clock=clock, pace=pace)
+        if Path(path).suffix == ".mcap"
+        else VideoReplay(path, clock=clock, pace=pace)
+    )
+    sparse = _too_sparse(path, frames.rate, config.safety.max_pose_age)
+    if sparse:
+        frames.close()
+        raise ConfigError(config.source, [sparse])
+    return frames

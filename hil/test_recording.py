@@ -104,6 +104,11 @@ def test_a_lab_recording_stands_in_for_the_camera(rehearsal, tmp_path):
     video_lab = write(tmp_path / "video-lab.yaml", in_file)
     refused = Bridge("--config", str(video_lab), *rehearsal.port_args(), "--out", str(tmp_path / "no"))
     assert refused.finish() == 2 and f"camera.source {first / 'run.mcap'} (a file) would stand in" in refused.err
+    # a recording whose images are further apart than a pose may be old would stop every robot between
+    # two of them (a 5 Hz recording: 'oscillating' and 'not seen' events, nothing saying why)
+    strict = write(tmp_path / "strict-lab.yaml", {**in_file, "safety": {"max_pose_age": 0.05}})
+    refused = Bridge("--config", str(strict), *rehearsal.port_args(), "--open-loop", "--out", str(tmp_path / "no2"))
+    assert refused.finish() == 2 and "which safety.max_pose_age (0.05 s) does not cover" in refused.err, refused.err
     bridge = Bridge("--config", str(config), *rehearsal.port_args(), *replayed, "--open-loop")
     bridge.finish()
     assert "Traceback" not in bridge.err and "the pairing check is skipped" in bridge.err, bridge.err

@@ -132,6 +132,17 @@ class WholeRecords:
             self.stopped = mcap_error(error)
 
 
+def _image_rate(summary: Any, topic: str) -> float | None:
+    """Images per second on ``topic``, from an MCAP summary's statistics: its images over the time
+    the recording spans (None without statistics or with fewer than two images)."""
+    stats = summary.statistics
+    if stats is None:
+        return None
+    count = sum(stats.channel_message_counts.get(c.id, 0) for c in summary.channels.values() if c.topic == topic)
+    span = (stats.message_end_time - stats.message_start_time) / 1e9
+    return (count - 1) / span if count > 1 and span > 0 else None
+
+
 class McapFrames(_Recording):
     """The camera images of an MCAP recording, frame by frame at their recorded capture times.
 
@@ -170,6 +181,7 @@ class McapFrames(_Recording):
             else:
                 if topic not in {c.topic for c in summary.channels.values()}:
                     raise self._no_channel()
+                self.rate = _image_rate(summary, topic)
                 self._messages = (
                     message for _, _, message in reader.iter_messages(topics=[topic], log_time_order=True)
                 )

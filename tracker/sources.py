@@ -267,6 +267,8 @@ class _Recording(ClosesOnExit):
         self.closed = False
         self.ended = False
         """True once a read found no frame after the last one given: the recording has no more."""
+        self.rate: float | None = None
+        """Frames per second the recording holds, where it says (None: not known before reading it)."""
         self._start: float | None = None
         self._ahead: tuple[np.ndarray, float] | None = None
 
@@ -365,6 +367,7 @@ class VideoReplay(_Recording):
             raise TrackerError(f"{path}: cannot open the video")
         rate = self._capture.get(cv2.CAP_PROP_FPS)
         self.fps = rate if rate > 0 else DEFAULT_FPS
+        self.rate = rate if rate > 0 else None
         self._first: float | None = None
         self._last = 0.0
 

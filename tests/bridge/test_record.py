@@ -252,6 +252,26 @@ def test_camera_source_re_tracks_a_recording_with_the_controller_open_loop(tmp_p
     assert len(ended) == 1 and 0.9 < ended[0]["t"] < 1.2, events
 
 
+def test_a_recording_too_sparse_to_keep_poses_fresh_is_refused_as_the_camera_saying_what_would_do(
+    camera_run, tmp_path, capsys
+):
+    """A 5 Hz recording (the default camera_rate) as the camera: every robot stopped and went between
+    frames, with 20 'obstacle not seen' events and every robot 'oscillating' in 4 s, and nothing said
+    why (a newcomer's trial)."""
+    command = ["--mock", "--scenario", str(FIG7), "--duration", "0.5", "--camera-source", str(camera_run / "run.mcap")]
+    assert main([*command, "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "its images are 5 per second, 0.20 s apart, which safety.max_pose_age (0.2 s) does not cover" in err, err
+    assert "Record at a recording.camera_rate above 5 (15, or the camera's own rate)" in err
+    # with the poses allowed to be that old, the replay runs
+    scenario = yaml.safe_load(FIG7.read_text())
+    scenario["safety"] = {**scenario.get("safety", {}), "max_pose_age": 0.3}
+    (tmp_path / "fig7.yaml").write_text(yaml.safe_dump(scenario))
+    command[2] = str(tmp_path / "fig7.yaml")
+    assert main([*command, "--out", str(tmp_path / "again")]) in (0, 1)
+    assert json.loads((tmp_path / "again" / "summary.json").read_text())["end_reason"] == "duration reached"
+
+
 def test_a_camera_source_that_is_not_a_recording_is_refused(tmp_path, capsys):
     (tmp_path / "run.mcap").write_bytes(b"nothing")
     command = ["--mock", "--scenario", str(FIG7), "--camera-source", str(tmp_path / "run.mcap")]
