@@ -42,7 +42,7 @@ from khepera import KheperaError, stop_robot
 from khepera.clock import RealClock
 
 from .config import Config, ConfigError, check_duration, load_config
-from .config.checks import body_conflicts
+from .config.checks import after_the_end, body_conflicts
 from .config.distributed import endpoint
 from .config.loader import load_yaml, read_text
 from .config.parse import DURATION
@@ -331,6 +331,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     duration = args.duration or config.duration
     if duration != config.duration:
         check_duration(config, duration)
+    for late in after_the_end(config, duration):
+        log.warning("%s", late)
     plot = None if args.plot is None else ("" if args.plot is True else args.plot)
     name = f"{source.stem}-rehearsal" if args.rehearse else source.stem
     out = RunFolder.choose(args.out, name, log=args.log, summary=args.summary, plot=plot)

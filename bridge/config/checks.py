@@ -30,6 +30,7 @@ def check_setup(c: Checker, config: Config, *, identify: bool = False) -> None:
     _check_worn_markers(c, config)
     _check_camera_faults(c, config)
     _check_obstacle_paths(c, config)
+    _check_timeline(c, config)
     for starts in _start_pose_sets(config):
         _check_start_poses(c, config, starts)
 
@@ -142,6 +143,41 @@ def check_duration(config: Config, duration: float) -> None:
     check_structure_in_arena(c, config, duration)
     if c.problems:
         raise ConfigError(config.source, [f"with --duration {duration:g}: {problem}" for problem in c.problems])
+
+
+def _check_timeline(c: Checker, config: Config) -> None:
+    """A robot's ``start_time`` or a node's ``active_from`` typed in milliseconds (1000 or more, and
+    before the run's end in seconds: a newcomer's ``start_time: 5000`` was accepted and the robot
+    never joined). Other times past the end are not refused (a run folder's ``config.yaml`` keeps a
+    shorter ``--duration`` as its own): :func:`after_the_end` says them at the start."""
+    for path, t, what in _late(config, config.duration):
+        if t >= 1000.0 and t / 1000.0 < config.duration:
+            c.problem(path, f"{_after(t, config.duration, what)}; seconds, not milliseconds")
+
+
+def after_the_end(config: Config, duration: float) -> list[str]:
+    """The robots that would join, and the nodes that would appear, only at or after ``duration`` (s):
+    what a run of that length never sees, one sentence each."""
+    return [f"{path}: {_after(t, duration, what)}" for path, t, what in _late(config, duration)]
+
+
+def _late(config: Config, end: float) -> list[tuple[str, float, str]]:
+    """(key path, time s, what would not happen) of every join and node window starting at or after ``end``."""
+    late = [
+        (f"robots[{i}].start_time", r.start_time, f"robot {r.robot_id} would never join")
+        for i, r in enumerate(config.robots)
+        if r.start_time >= end
+    ]
+    late += [
+        (f"formation.nodes[{k}].active_from", n.active_from, "the node would never be active")
+        for k, n in enumerate(config.formation.nodes)
+        if n.active_from >= end
+    ]
+    return late
+
+
+def _after(t: float, end: float, what: str) -> str:
+    return f"{t:g} s is not before the run's end (duration {end:g} s): {what}"
 
 
 def _check_ports(c: Checker, config: Config) -> None:

@@ -20,6 +20,7 @@ from bridge.config import (
     load_config,
     parse_config,
 )
+from bridge.config.checks import after_the_end
 from bridge.config.loader import load_yaml
 from bridge.config.tuning import CONTROLLER_BOUNDS, GEOMETRY_BOUNDS, SAFETY_BOUNDS, WATCH_BOUNDS
 from bridge.control.params import ControllerParams
@@ -444,6 +445,24 @@ def test_trajectory_keys_are_checked_for_their_type():
 )
 def test_impossible_combinations_of_sections_are_refused(changes, expected):
     assert expected in problems(fig7(**changes))
+
+
+def test_a_join_or_a_node_typed_in_milliseconds_is_refused_and_the_others_past_the_end_are_said():
+    data = fig7()  # duration 30 s
+    data["robots"][2]["start_time"] = 5000  # 5 s, typed in milliseconds
+    data["formation"]["nodes"][1]["active_from"] = 30
+    assert problems(data).endswith(
+        "robots[2].start_time: 5000 s is not before the run's end (duration 30 s): robot 3 would never join; "
+        "seconds, not milliseconds"
+    )  # and only that: a node from 30 s is no slip (a run folder's config.yaml keeps a shorter --duration)
+    data["robots"][2]["start_time"] = 20
+    config = parse_config(data, "s.yaml", require_simulation=True)
+    assert after_the_end(config, 10.0) == [
+        "robots[2].start_time: 20 s is not before the run's end (duration 10 s): robot 3 would never join",
+        "formation.nodes[1].active_from: 30 s is not before the run's end (duration 10 s): the node would never be "
+        "active",
+    ]
+    assert after_the_end(config, 30.5) == []
 
 
 def test_markers_must_exist_in_the_dictionary_and_be_distinct():

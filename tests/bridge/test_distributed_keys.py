@@ -544,7 +544,7 @@ def test_the_configuration_digest_is_the_shared_rules_not_each_hosts_own(tmp_pat
     sections = config_sections(config)
     assert sections == config_sections(load_config(path))  # the agent loads it without the mock's checks
     data = yaml.safe_load(Path(path).read_text())
-    local = {**data, "duration": 20.0, "distributed": {"listen": ["tcp/0.0.0.0:7448"], "connect": ["tcp/h:7448"]}}
+    local = {**data, "duration": 80.0, "distributed": {"listen": ["tcp/0.0.0.0:7448"], "connect": ["tcp/h:7448"]}}
     local["robots"] = [{**robot, "port": f"/dev/ttyUSB{k}"} for k, robot in enumerate(data["robots"])]
     (tmp_path / "host.yaml").write_text(yaml.safe_dump(local))
     assert config_sections(load_config(tmp_path / "host.yaml", require_simulation=True)) == sections
