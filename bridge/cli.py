@@ -46,7 +46,7 @@ from .config.checks import after_the_end, body_conflicts
 from .config.distributed import endpoint
 from .config.loader import load_yaml, read_text
 from .config.parse import DURATION
-from .distributed.errors import DistributedError
+from .distributed.errors import AgentRefused, DistributedError
 from .feedback import FIRST_POSES_TIMEOUT, Progress, describe_robot, wait_for_poses
 from .live import DEFAULT_ADDRESS, LiveError, LiveView, check_free, parse_address
 from .pairing import check_pairing
@@ -208,6 +208,9 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         print(f"formation-bridge: {interruption}; every robot reached was stopped", file=sys.stderr)
         return exit_status(interruption.signum)
     except (ConfigError, OutputError, LiveError) as error:
+        print(f"formation-bridge: {error}", file=sys.stderr)
+        return 2
+    except AgentRefused as error:  # a start-up check that refused: no robot moved
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 2
     except (KheperaError, RehearsalError, DistributedError) as error:  # before OSError: LinkTimeout is one

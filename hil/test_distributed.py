@@ -419,3 +419,58 @@ def test_a_bridge_interrupted_while_it_waits_for_its_agents_says_so_in_its_run_f
     assert bridge.returncode == 130, err
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["end_reason"] == "not started: interrupted (SIGINT)", summary
+
+
+def test_an_agent_on_another_configuration_stops_the_start_with_status_2_on_both_sides(tmp_path: Path) -> None:
+    """Agents by hand on the rehearsal's ptys, robot 3's reading another copy of the file: the run did
+    not start, but the bridge exited 1 (as for a run that drove and failed) and the agent 0 (as for a
+    normal stop), so a script could not tell a wrong file from a finished run (a newcomer's trial)."""
+    import subprocess
+    import sys
+
+    from bridge.rehearsal import RehearsalProcess
+    from hil.labs import odometry_table
+    from khepera import Khepera3
+
+    lab = odometry_table(control_period=0.05, duration=10.0)
+    rehearsal_file = tmp_path / "rehearsal.yaml"
+    rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    with RehearsalProcess(rehearsal_file) as rehearsal:
+        for robot in lab["robots"]:
+            robot["port"] = rehearsal.ports[robot["id"]]
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        lab["distributed"] = {"listen": [endpoint], "start_timeout": 60}
+        path = tmp_path / "lab.yaml"
+        path.write_text(yaml.safe_dump(lab, sort_keys=False))
+        older = tmp_path / "older.yaml"
+        older.write_text(yaml.safe_dump({**lab, "controller": {"v_max": 0.2}}, sort_keys=False))
+        command = [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh"]
+        bridge = subprocess.Popen(
+            [*command, "--out", str(tmp_path / "r")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        )
+        agents = []
+        try:
+            assert bridge.stdout is not None
+            bridge.stdout.readline()  # listening: the bridge is up
+            for robot, config in (("1", path), ("2", path), ("3", older)):
+                agent = [sys.executable, "-m", "bridge.distributed.cli", "--robot", robot, "--config", str(config)]
+                agent += ["--connect", endpoint]
+                agents.append(
+                    subprocess.Popen(agent, env=env, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                )
+            _, bridge_err = bridge.communicate(timeout=40)
+            ended = [(agent.wait(timeout=20), agent.communicate()[1]) for agent in agents]
+        finally:
+            for process in [bridge, *agents]:
+                stop_process(process)
+        for port in rehearsal.ports.values():  # no robot turned a wheel
+            with Khepera3(port, deadman=None) as probe:
+                assert probe.read_encoders() == (0, 0), port
+    assert bridge.returncode == 2, bridge_err
+    assert "robot 3's agent (" in bridge_err and "(controller differ): not taken" in bridge_err, bridge_err
+    assert bridge_err.count("reads another configuration") == 1, bridge_err  # said once
+    assert [status for status, _ in ended] == [0, 0, 2], ended
+    assert "stands down: the bridge runs another configuration than" in ended[2][1], ended[2][1]
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["end_reason"].startswith("not started: robot 3's agent"), summary

@@ -155,6 +155,8 @@ class FormationAgent:
         self.sections = config_sections(config)
         self.digest = config_digest(self.sections)
         self._next_hello = 0.0
+        self._hello_heard = False
+        """Whether a hello went out since the bridge was first heard."""
         self._stand_down = ""
         """Why the bridge will not take this agent ('' while it may)."""
         self.odometry: OdometryPoses | None = None
@@ -179,6 +181,17 @@ class FormationAgent:
         self.bus.subscribe(self.keys.structure, self._take)
         self.bus.subscribe(self.keys.claim(), self._take)
         self.bus.subscribe(self.keys.stop, self._take)
+        self._hello(time.time())  # first: a bridge that will not take this agent can say why
+
+    def _hello(self, now: float) -> None:
+        """Who this agent is and its configuration's digest, when due: at start, once the bridge is
+        first heard (a put before the session knows the bridge's subscription may go nowhere), then
+        every second."""
+        heard = self.inbox.structure is not None
+        if now >= self._next_hello or (heard and not self._hello_heard):
+            self.bus.put(self.keys.hello(self.robot_id), HelloMessage(self.robot_id, self.instance, now, self.sections))
+            self._next_hello = now + HELLO_PERIOD
+            self._hello_heard = heard
 
     def _take(self, message: Message, received: float) -> None:
         sender = "the bridge"
@@ -207,14 +220,14 @@ class FormationAgent:
             self.event(report)
 
     def stop_requested(self) -> str:
-        """Why to stop ('' to go on): a stop published or asked for, or a bridge gone (heard once, then
-        silent for ``distributed.bridge_timeout``)."""
-        if self._stand_down:
-            return self._stand_down
+        """Why to stop ('' to go on): a bridge that will not take this agent (:meth:`_refusal`), a stop
+        published or asked for, or a bridge gone (heard once, then silent for ``distributed.bridge_timeout``)."""
+        structure = self.inbox.structure
+        if self._stand_down or (structure is not None and self._refusal(structure)):
+            return self._stand_down  # before a stop: the bridge's stop after its refusal is this agent's too
         stop = self.inbox.stop
         if stop is not None:
             return f"stop: {stop.reason}"
-        structure = self.inbox.structure
         limit = self.config.distributed.bridge_timeout
         if structure is not None and message_age(structure.stamp, time.time()) > limit:
             self.event(f"the bridge has been silent for {limit:g} s: taken as gone; robot stopped, agent ending")
@@ -250,6 +263,7 @@ class FormationAgent:
         while True:
             self._wake.wait(self.period)
             self._wake.clear()
+            self._hello(time.time())  # before standing down: the bridge names what differs from it
             reason = self.stop_requested()
             if reason:
                 break
@@ -275,9 +289,7 @@ class FormationAgent:
     def step(self, now: float) -> None:
         """One control period at ``now`` (s, wall clock): claim, decide, check, send, publish."""
         self.steps += 1
-        if now >= self._next_hello:
-            self.bus.put(self.keys.hello(self.robot_id), HelloMessage(self.robot_id, self.instance, now, self.sections))
-            self._next_hello = now + HELLO_PERIOD
+        self._hello(now)
         with self._lock:
             structure = self.inbox.structure
         if structure is not None and self._refusal(structure):

@@ -49,7 +49,7 @@ from ..runfolder import RunFolder
 from ..runlog import MAY_BE_MOVING, RowListener, RunLog, SummaryBuilder
 from ..signals import RunInterrupted, shielded
 from ..watch import Watch
-from .errors import DistributedError
+from .errors import AgentRefused, DistributedError
 from .keys import (
     EventMessage,
     HelloMessage,
@@ -136,6 +136,9 @@ class CameraFeed:
     def close(self) -> None:
         self.source.close()
 
+
+HELLO_WAIT = 0.1
+"""s a refusing bridge waits for the refused agent's hello (sent before its state, but on another key)."""
 
 STOP_REPEATS = 3
 """A stop is published this many times, a period apart (a lossy network may drop one)."""
@@ -255,10 +258,14 @@ class Coordinator:
         """Robot id → the agent (``host:pid``) whose states are taken for it."""
         self.hellos: dict[tuple[str, str], dict[str, str]] = {}
         """(robot id, agent) → the sections' digests its hello gave."""
-        self.refused: dict[str, str] = {}
-        """Robot id → why its agent's states are not taken (another configuration), until one is."""
+        self.refused: dict[str, tuple[str, str]] = {}
+        """Robot id → (agent, its digest) whose states are not taken (another configuration), until one is."""
         self._told: set[tuple[str, str, str]] = set()
         """(robot, agent, what) already said in the events (a refusal is said once, not every period)."""
+        self.twins: dict[str, set[str]] = {}
+        """Robot id → the other agents heard for it while its own was (not taken)."""
+        self.started = False
+        """True once every agent has reported and the run's loop runs."""
         self.odometry = config.pose_source == "odometry"
         """Poses come from the agents (their robots' encoders), not from the feed."""
         self.agent_poses: dict[str, Pose] = {}
@@ -304,23 +311,15 @@ class Coordinator:
         robot's one agent (another is taken only once that one has been silent ``agent_timeout``)."""
         rid, agent = message.robot, message.agent
         if message.config != self.digest:
-            hello = self.hellos.get((rid, agent))
-            what = (
-                f"{', '.join(differing(self.sections, hello))} differ"
-                if hello is not None
-                else f"its digest {message.config or 'none'}, the bridge's {self.digest}"
-            )
-            self.refused[rid] = (
-                f"robot {rid}'s agent ({agent}) reads another configuration than the bridge's "
-                f"{Path(self.config.source).name} ({what}): not taken, its robot not driven; start it with "
-                "the bridge's file"
-            )
-            self._tell(rid, agent, "refused", self.refused[rid])
+            self.refused[rid] = (agent, message.config)
+            if self.started:  # before, the run does not start, and says why (wait_for_agents)
+                self._tell(rid, agent, "refused", self._refusal(rid))
             return False
         current = self.agent_of.get(rid)
         last = self.states.get(rid)
         if current is not None and agent != current:
             if last is not None and received - last[1] <= self.timeout:
+                self.twins.setdefault(rid, set()).add(agent)
                 self._tell(
                     rid, agent, "twin", f"a second agent for robot {rid} ({agent}), not taken: its agent is {current}"
                 )
@@ -331,6 +330,32 @@ class Coordinator:
         self.agent_of[rid] = agent
         self.refused.pop(rid, None)
         return True
+
+    def _refusal(self, rid: str) -> str:
+        """Why robot ``rid``'s agent is not taken: its configuration, and which sections differ when its
+        hello has come (a hello and a state come on different keys, in either order)."""
+        agent, digest = self.refused[rid]
+        hello = self.hellos.get((rid, agent))
+        what = (
+            f"{', '.join(differing(self.sections, hello))} differ"
+            if hello is not None
+            else f"its digest {digest or 'none'}, the bridge's {self.digest}"
+        )
+        return (
+            f"robot {rid}'s agent ({agent}) reads another configuration than the bridge's "
+            f"{Path(self.config.source).name} ({what}): not taken, its robot not driven; start it with "
+            "the bridge's file"
+        )
+
+    def _heard(self, now: float) -> dict[str, str]:
+        """Robot id → its agent, for the robots whose agent was heard within ``agent_timeout`` of ``now``
+        (s, wall clock): what the structure names (another agent for one of them stands down; one
+        for a robot whose agent fell silent is taken, as a restarted agent)."""
+        return {
+            rid: agent
+            for rid, agent in self.agent_of.items()
+            if rid in self.states and now - self.states[rid][1] <= self.timeout
+        }
 
     def _tell(self, robot: str, agent: str, what: str, text: str) -> None:
         """An event, once per robot, agent and kind."""
@@ -381,24 +406,42 @@ class Coordinator:
         return {rid: status for rid, status in polled.items() if status is not None}
 
     def wait_for_agents(self, timeout: float) -> None:
-        """Wait until every robot's agent has published a state; raise :class:`DistributedError` after ``timeout`` s."""
+        """Wait until every robot's agent has published a state, the structure (no robot admitted yet)
+        published meanwhile, so that an agent of another configuration or a second agent for a robot
+        stands down at once. Raises :class:`AgentRefused` for an agent on another configuration,
+        :class:`DistributedError` after ``timeout`` s."""
         deadline = time.monotonic() + timeout
+        nodes = self.formation.active_nodes(0.0)
         while True:
             with self._lock:
                 missing = sorted(set(self.robots) - set(self.states))
-                refused = [self.refused[rid] for rid in missing if rid in self.refused]
+                refused = [rid for rid in missing if rid in self.refused]
+                agents = self._heard(time.time())
+                twins = {rid: sorted(others) for rid, others in self.twins.items()}
+            structure = StructureMessage(0.0, time.time(), nodes, {}, self.digest, agents)
             if refused:
-                raise DistributedError("; ".join(refused))
+                self.bus.put(self.keys.structure, structure)  # its digest: the refused agent stands down
+                time.sleep(HELLO_WAIT)  # its hello, if it comes on the heels of its state, names the sections
+                with self._lock:
+                    raise AgentRefused("; ".join(self._refusal(rid) for rid in refused))
             if not missing:
+                self.started = True
                 return
+            self.bus.put(self.keys.structure, structure)
             gone = {rid: status for rid, status in self._exited().items() if rid in missing}
             if gone:
                 said = ", ".join(f"robot {rid}'s exited with status {status}" for rid, status in gone.items())
                 raise DistributedError(f"agents ended before they reported: {said} (see their messages above)")
             if time.monotonic() > deadline:
+                typo = "".join(
+                    f"; a second agent for robot {rid} was heard ({', '.join(others)}): a --robot typed for "
+                    f"{' or '.join(missing)}?"
+                    for rid, others in twins.items()
+                )
                 raise DistributedError(
                     f"no word within {timeout:.0f} s from the agents of robots {', '.join(missing)} "
                     f"(key {self.keys.state()}): check that each formation-agent runs and connects to the bridge"
+                    f"{typo}"
                 )
             time.sleep(0.05)
 
@@ -477,7 +520,7 @@ class Coordinator:
         nodes = self.formation.active_nodes(t)
         with self._lock:
             ranks = dict(self.priorities)
-            agents = {rid: self.agent_of[rid] for rid in ranks if rid in self.agent_of}
+            agents = self._heard(now)
         self.bus.put(self.keys.structure, StructureMessage(t, now, nodes, ranks, self.digest, agents))
         rows = []
         for rid, robot in self.robots.items():

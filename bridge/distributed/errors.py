@@ -9,3 +9,7 @@ class DistributedError(Exception):
 
 class MessageError(DistributedError):
     """A message that does not decode: wrong version, a missing or mistyped field (both named)."""
+
+
+class AgentRefused(DistributedError):
+    """The run did not start: an agent reads another configuration than the bridge's (no robot moved)."""

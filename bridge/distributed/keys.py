@@ -152,7 +152,8 @@ class StructureMessage:
     config: str = ""
     """The bridge's :func:`config_digest`."""
     agents: dict[str, str] = field(default_factory=dict)
-    """Robot id → the agent (``host:pid``) whose states the bridge takes for it, for the admitted robots."""
+    """Robot id → the agent (``host:pid``) whose states the bridge takes for it, for every robot whose
+    agent it heard within ``distributed.agent_timeout``: any other agent for that robot stands down."""
 
 
 @dataclass(frozen=True)

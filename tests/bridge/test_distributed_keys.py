@@ -564,31 +564,37 @@ def fig6_coordinator() -> Any:
 
 
 def test_the_bridge_takes_no_state_from_an_agent_reading_another_configuration_and_names_what_differs() -> None:
-    from bridge.distributed.errors import DistributedError
+    from bridge.distributed.errors import AgentRefused
 
     coordinator = fig6_coordinator()
     now = time.time()
     theirs = {**coordinator.sections, "controller": "00000000", "safety": "11111111"}
     coordinator._take(HelloMessage("2", "robot-host:88", now, theirs), now)
-    for k in range(3):  # said once, not every period
-        coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "robot-host:88", config_digest(theirs)), now + k)
-    assert "2" not in coordinator.states
-    assert [e["event"] for e in coordinator.events] == [
+    coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "robot-host:88", config_digest(theirs)), now)
+    assert "2" not in coordinator.states and not coordinator.events  # before the run: the run does not start
+    for rid in ("1", "3", "4"):
+        coordinator._take(StateMessage(rid, 0.0, now, "stopped", {}, f"h:{rid}", coordinator.digest), now)
+    with pytest.raises(AgentRefused) as refused:  # status 2: a start-up check that refused
+        coordinator.wait_for_agents(5.0)
+    assert str(refused.value) == (
         "robot 2's agent (robot-host:88) reads another configuration than the bridge's "
         "fig6_triangle_to_diamond.yaml (controller, safety differ): not taken, its robot not driven; "
         "start it with the bridge's file"
+    )
+    last = coordinator.bus.last(StructureMessage)  # what makes the refused agent stand down, status 2
+    assert last.config == coordinator.digest and last.priorities == {} and "2" not in last.agents
+    # during the run: said once, not every period; without its hello, the digests are what can be said
+    coordinator.started = True
+    for k in range(3):
+        coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "other:1", "cafe0000"), now + k)
+    assert [e["event"] for e in coordinator.events] == [
+        "robot 2's agent (other:1) reads another configuration than the bridge's fig6_triangle_to_diamond.yaml "
+        f"(its digest cafe0000, the bridge's {coordinator.digest}): not taken, its robot not driven; start it "
+        "with the bridge's file"
     ]
-    for rid in ("1", "3", "4"):
-        coordinator._take(StateMessage(rid, 0.0, now, "stopped", {}, f"h:{rid}", coordinator.digest), now)
-    with pytest.raises(DistributedError, match=r"robot 2's agent \(robot-host:88\) reads another configuration"):
-        coordinator.wait_for_agents(5.0)
-    # without its hello, the digests are what can be said
-    coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "other:1", "cafe0000"), now)
-    assert f"(its digest cafe0000, the bridge's {coordinator.digest})" in coordinator.events[-1]["event"]
     # started again with the right file: taken
     coordinator._take(StateMessage("2", 0.0, now, "stopped", {}, "other:2", coordinator.digest), now + 1)
     assert coordinator.states["2"][0].agent == "other:2" and "2" not in coordinator.refused
-    coordinator.wait_for_agents(1.0)
 
 
 def test_the_bridge_takes_one_agent_per_robot_and_names_it_in_the_structure() -> None:
@@ -625,10 +631,12 @@ def test_an_agent_stands_down_without_a_command_when_the_bridge_runs_another_con
     assert bus.last(StateMessage).config == formation_agent.digest
     assert bus.last(StateMessage).agent == formation_agent.instance
     formation_agent._take(StructureMessage(1.0, now, NODES, {"2": 2}, "0badc0de", {}), now)
+    formation_agent._take(StopMessage(now, "the run did not start: robot 2's agent …"), now)  # the bridge's next
     sent = len(bus.sent)
     formation_agent.step(now)
     assert formation_agent.stop_requested().startswith(f"{STANDS_DOWN}: the bridge runs another configuration")
-    assert [type(message) for _, message in bus.sent[sent:]] == [EventMessage]  # no state, no command
+    # its hello (the bridge first heard: the bridge names what differs), why it stands down; no state, no command
+    assert [type(message) for _, message in bus.sent[sent:]] == [HelloMessage, EventMessage]
     assert "0badc0de" in bus.last(EventMessage).event and formation_agent.digest in bus.last(EventMessage).event
 
 
@@ -639,7 +647,9 @@ def test_a_second_agent_for_a_robot_stands_down_when_the_bridge_names_the_other(
     formation_agent._take(StructureMessage(1.0, now, NODES, {"1": 1}, ours, {"1": "h:1"}), now)
     formation_agent.step(now)  # not admitted yet: it waits, as any agent
     assert bus.last(StateMessage).fields["safety"] == "waiting to be admitted by the bridge"
-    formation_agent._take(StructureMessage(1.0, now, NODES, {"1": 1, "2": 2}, ours, {"2": "other-host:9"}), now)
+    # before the run (no robot admitted yet), the bridge names the agents it heard: one it did not take
+    # for robot 2 stands down at once, not when the bridge gives up waiting for the robot it forgot
+    formation_agent._take(StructureMessage(0.0, now, NODES, {}, ours, {"1": "h:1", "2": "other-host:9"}), now)
     formation_agent.step(now)
     assert formation_agent.stop_requested() == "stands down: robot 2 is driven by another agent (other-host:9)"
     assert not any(isinstance(message, ClaimMessage) for _, message in bus.sent)
