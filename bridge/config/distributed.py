@@ -12,7 +12,7 @@ from typing import Any
 
 from .checker import MILLISECONDS, PERCENT, Bound, Checker, join
 
-ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/\S+:\d{1,5}$")
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/[^/\s]\S*:\d{1,5}$")
 """A Zenoh locator: ``tcp/HOST:PORT`` (or udp, tls, quic, ws)."""
 NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 

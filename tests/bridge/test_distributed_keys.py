@@ -680,3 +680,6 @@ def test_zenoh_errors_are_said_without_its_build_paths_and_endpoints_are_checked
     with pytest.raises(SystemExit):
         agent_main(["--robot", "1", "--config", "lab.yaml", "--listen", "tcp/host"])
     assert "argument --listen: expected an endpoint like tcp/HOST:7447, got 'tcp/host'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        agent_main(["--robot", "1", "--config", "lab.yaml", "--connect", "tcp//host:7447"])
+    assert "got 'tcp//host:7447'" in capsys.readouterr().err
