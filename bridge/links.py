@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from khepera import KheperaError, LinkTimeout
 
 from .platform import Platform
+from .runlog import MAY_BE_MOVING, STOP_UNDER_WAY
 from .workers import Pending
 
 log = logging.getLogger(__name__)
@@ -54,28 +55,58 @@ class LinkSupervisor:
         self.max_lag = max_lag
         self.event = event
         self.failed: dict[str, str] = {}
-        """Robot id → why its link failed, while it is down."""
+        """Robot id → why its link failed, while it is down (ending ``not stopped, may still be moving``
+        once its last stop is known not to have been sent)."""
         self._retry: dict[str, _Retry] = {}
+        self._stops: dict[str, tuple[str, str | None]] = {}
+        """Robot id → (why its link failed, why its last stop could not be sent or None: sent), from its
+        link's worker, until taken in by :meth:`_take_stops`."""
 
     def fail(self, robot_id: str, t: float, error: Exception) -> None:
         """The robot's link failed at ``t`` (s): a last stop, release the port, retry from ``t`` + backoff."""
         if robot_id in self.failed:
             return
-        self.failed[robot_id] = str(error)
+        self.failed[robot_id] = f"{error}: {STOP_UNDER_WAY}"
         self.event(t, robot_id, f"link failed, leaving the formation: {error}")
-        self.platform.submit(robot_id, functools.partial(self._release, robot_id))
+        self.platform.submit(robot_id, functools.partial(self._release, robot_id, str(error)))
         self._retry[robot_id] = _Retry(t + RECONNECT_BACKOFF[0])
+        self._take_stops(t)  # a synchronous platform has sent it already
 
-    def _release(self, robot_id: str) -> None:
-        """A last stop (best effort) and the port released, on the robot's link."""
+    def _release(self, robot_id: str, failure: str) -> None:
+        """A last stop (best effort) and the port released, on the robot's link; its outcome kept."""
         try:
             self.platform.driver(robot_id).stop()
         except KheperaError as stop_error:
             log.error("robot %s: could not send stop: %s", robot_id, stop_error)
+            self._stops[robot_id] = (failure, str(stop_error))
+        else:
+            self._stops[robot_id] = (failure, None)
         self.platform.drop(robot_id)
 
+    def _take_stops(self, t: float) -> None:
+        """The outcome of the last stops sent since, at ``t`` (s): a robot stopped is safety-stopped in its
+        rows; one whose stop could not be sent may still be moving, and an event says so: the firmware
+        has no watchdog, so a pulled cable leaves it at its last speed (a newcomer's robot drove out
+        of the arena while the log said it was safety-stopped)."""
+        for robot_id in list(self._stops):
+            failure, stop_error = self._stops.pop(robot_id)
+            if robot_id not in self.failed:
+                continue
+            if stop_error is None:
+                self.failed[robot_id] = failure
+                continue
+            self.failed[robot_id] = f"{failure}: not stopped, {MAY_BE_MOVING}"
+            self.event(
+                t,
+                robot_id,
+                f"its last stop could not be sent ({stop_error}): it {MAY_BE_MOVING} at its last speed; stop it "
+                "by hand (its power switch)",
+            )
+
     def retry_due(self, t: float) -> list[tuple[str, int]]:
-        """Start every reconnect attempt due at ``t``, take those that ended; the (robot id, attempts) back."""
+        """Start every reconnect attempt due at ``t``, take those that ended; the (robot id, attempts) back.
+        The failed links' last stops are taken in first (:meth:`_take_stops`)."""
+        self._take_stops(t)
         back = []
         for robot_id, retry in list(self._retry.items()):
             if retry.attempt is None:

@@ -137,8 +137,12 @@ WAITING = "waiting"
 bridge's first structure or its admission): it stands still, but no safety rule stopped it, so it
 is not counted as safety-stopped."""
 MAY_BE_MOVING = "may still be moving"
-"""In a ``safety`` reason: the robot was not stopped (an agent out that the bridge cannot reach); its
-rows say ``stopped`` for "not controlled", and are not counted as safety-stopped."""
+"""In a ``safety`` reason: the robot was not stopped (an agent out that the bridge cannot reach, a
+link whose last stop could not be sent); its rows say ``stopped`` for "not controlled", and are not
+counted as safety-stopped."""
+STOP_UNDER_WAY = "its last stop under way"
+"""In a ``safety`` reason: a failed link's last stop is being sent (on its worker) and not known to
+have arrived: not counted as safety-stopped until it is."""
 UNSEEN_STOPS = ("not seen", "pose too old")
 """Kinds of stop of a robot whose place is not known: stopped so at the end, it is not known to hold
 its node (the summary says so, rather than that it is off)."""
@@ -260,7 +264,7 @@ class SummaryBuilder:
                 stats.max_pose_error = max(stats.max_pose_error, stats.pose_error)
             reason = row.get("safety") or ""
             stopped = row["mode"] == "stopped" and reason and not reason.startswith(WAITING)
-            stopped = stopped and MAY_BE_MOVING not in reason
+            stopped = stopped and MAY_BE_MOVING not in reason and STOP_UNDER_WAY not in reason
             stats.last_stop = stop_kind(reason) if stopped else ""
             if stats.last_stop:
                 stats.stopped_time += period
@@ -403,7 +407,8 @@ def _why_off(stats: dict[str, Any], failed: str | None) -> str:
     """How far off a robot that does not hold its node is, and why when it is known (``failed``:
     why it left the run, if it did: its link down, or its agent out)."""
     if failed is not None:
-        return "agent out" if failed.startswith("agent out") else "link down"
+        why = "agent out" if failed.startswith("agent out") else "link down"
+        return f"{why}, not stopped: {MAY_BE_MOVING}" if MAY_BE_MOVING in failed else why
     error = stats["final_error"]
     if stats["last_stop"] in UNSEEN_STOPS:
         known = error if stats["last_known_error"] is None else stats["last_known_error"]["error"]

@@ -261,6 +261,9 @@ class Runtime:
             self.summary.robot(rid, self.robots[rid].start_time)
             if rid in self.failed:
                 row = {"t": t, "robot": rid, "mode": "stopped", "safety": f"link failed: {self.failed[rid]}"}
+                where = poses.get(rid)
+                if where is not None:  # where the camera sees it: it may be moving yet (a pulled cable)
+                    row.update(x=where.x, y=where.y, theta=where.theta)
                 rows.append(_with_truth(row, truth, rid))
                 continue
             rows.append(self._control(rid, t, now, poses, nodes, claims, truth))
@@ -434,7 +437,7 @@ class Runtime:
             if lag > limit:
                 error = LinkTimeout(f"robot {rid}: no answer for {lag * 1000:.0f} ms (more than max_link_lag)")
                 self.links.fail(rid, self.t, error)
-                _void(queued, str(error))
+                _void(queued, self.failed[rid])
         if not queued:
             del self._flights[rid]
 
@@ -445,7 +448,7 @@ class Runtime:
         if result.raw is None:
             assert result.error is not None
             self.links.fail(rid, self.t, result.error)
-            _mark_failed(row, str(result.error))
+            _mark_failed(row, self.failed[rid])
             return
         if row is not None:
             row.update(left=result.raw.left, right=result.raw.right)

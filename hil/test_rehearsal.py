@@ -494,9 +494,14 @@ def test_a_link_killed_mid_run_stops_only_that_robot_and_the_others_finish(rehea
     assert "Traceback" not in bridge.err
     result = summary(run)
     assert result["end_reason"] == "duration reached"
-    assert "robot 2 not on its node (link down)" in bridge.out.splitlines()[-1]
+    # a pulled adapter: its last stop cannot go, and a robot without a watchdog drives on; the run said
+    # "safety-stopped (link failed)" of a robot the camera saw leave the arena (a newcomer's trial)
+    last_line = bridge.out.splitlines()[-1]
+    assert "robot 2 not on its node (link down, not stopped: may still be moving)" in last_line, last_line
     assert list(result["failed_robots"]) == ["2"]
     assert [e["robot"] for e in result["events"] if "link failed" in e["event"]] == ["2"]
+    assert [e["robot"] for e in result["events"] if "may still be moving at its last speed" in e["event"]] == ["2"]
+    assert result["robots"]["2"]["stopped_time"] == 0, result["robots"]["2"]
     assert "robot 2: link failed" in bridge.out
     log = rows(run)
     failed_at = min(float(r["t"]) for r in log if r["robot"] == "2" and "link failed" in r["safety"])

@@ -247,5 +247,5 @@ def test_a_robot_whose_agent_is_out_and_out_of_reach_is_not_called_stopped():
     _, result = run(rows, 5.0, failed_robots={"1": reason})
     stats = result["robots"]["1"]
     assert stats["stopped_time"] == 0 and stats["stopped_reasons"] == {} and stats["last_stop"] == ""
-    assert result["verdict"] == "FAILED: robot 1 not on its node (agent out)"
+    assert result["verdict"] == "FAILED: robot 1 not on its node (agent out, not stopped: may still be moving)"
     assert "safety-stopped" not in _describe_robot(stats)

@@ -161,12 +161,16 @@ def test_a_failed_link_leaves_alone_and_rejoins_with_the_lowest_priority(tmp_pat
     log.close()
     events = [(e["t"], e["robot"], e["event"].split(":")[0]) for e in summary["events"]]
     assert events[0] == (0.2, "1", "link failed, leaving the formation")
-    assert events[1][:2] == (0.7, "1") and "rejoining with priority 3" in summary["events"][1]["event"]
+    # its last stop met the dead link too: the robot may be driving on, and the run says so at once
+    assert events[1] == (0.2, "1", "its last stop could not be sent (no answer)")
+    assert "it may still be moving at its last speed; stop it by hand" in summary["events"][1]["event"]
+    assert events[2][:2] == (0.7, "1") and "rejoining with priority 3" in summary["events"][2]["event"]
     assert platform.opened == {"1": 2, "2": 1}
     assert runtime.priorities["1"] == 3
     rows = _rows(tmp_path / "run.csv")[:-2]
     gap = [r for r in rows if r["robot"] == "1" and 0.2 <= float(r["t"]) < 0.7 - 1e-9]
     assert gap and all(r["mode"] == "stopped" and r["safety"].startswith("link failed") for r in gap)
+    assert gap[-1]["safety"].endswith("not stopped, may still be moving") and gap[-1]["x"]  # and where it is seen
     assert all(r["mode"] == "attract" for r in rows if r["robot"] == "2")
     assert summary["failed_robots"] == {}
 
