@@ -1022,12 +1022,57 @@ def _stop_main(argv: list[str]) -> int:
     status = 0
     for port in args.ports:
         try:
-            stop_robot(port)
-            print(f"{port}: stopped")
+            held = stop_robot(port)
         except KheperaError as error:
             print(f"{port}: could not stop: {error}", file=sys.stderr)
             status = 1
+            continue
+        if not held:
+            print(f"{port}: stopped")
+            continue
+        # the stop went, but a program still driving the robot would start it again at its next command
+        # (a newcomer's robot was 'stopped' and drove on: the run it belonged to was alive)
+        holders = ", ".join(f"pid {pid} ({command})" for pid, command in port_holders(port)) or "another program"
+        print(
+            f"{port}: stop sent, but {holders} holds the port and may drive the robot again: end it (Ctrl-C in "
+            "its terminal, or kill PID) to stop the robot for good",
+            file=sys.stderr,
+        )
+        status = 1
     return status
+
+
+def port_holders(port: str) -> list[tuple[int, str]]:
+    """(pid, command line) of the processes holding ``port``'s exclusive lock, as the driver takes it
+    (``flock``; Linux's ``/proc/locks``): the program driving that robot. Empty elsewhere, for a URL,
+    or where it cannot tell."""
+    try:
+        st = os.stat(os.path.realpath(port, strict=True))
+        locks = Path("/proc/locks").read_text()
+    except OSError:
+        return []
+    inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    found = []
+    for line in locks.splitlines():
+        fields = line.split()  # "1: FLOCK  ADVISORY  WRITE 3189 00:1b:3 0 EOF"
+        if len(fields) > 5 and fields[1] == "FLOCK" and fields[5] == inode and fields[4].isdigit():
+            pid = int(fields[4])
+            try:
+                words = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
+            except OSError:
+                words = []
+            found.append((pid, _command(words) or "?"))
+    return found
+
+
+def _command(words: list[str]) -> str:
+    """A process's command line as a person typed it: without the interpreter, the program's own name."""
+    words = [w for w in words if w]
+    if words and Path(words[0]).name.startswith("python"):
+        words = words[1:]
+    if words:
+        words[0] = Path(words[0]).name
+    return " ".join(words)[:100]
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@
 
 from .clock import Clock, LinkClock, RealClock, VirtualClock
 from .driver import Battery, Khepera3, stop_robot
-from .errors import CommandRejected, KheperaError, LinkClosed, LinkTimeout, ProtocolError
+from .errors import CommandRejected, KheperaError, LinkClosed, LinkTimeout, PortInUse, ProtocolError
 from .protocol import Echo, InfraRed, Ultrasound, Version, WheelPair
 from .units import FIRMWARE_BEFORE_3, FIRMWARE_FROM_3, FirmwareProfile, Geometry, profile_for_version
 
@@ -26,6 +26,7 @@ __all__ = [
     "LinkClock",
     "LinkClosed",
     "LinkTimeout",
+    "PortInUse",
     "ProtocolError",
     "RealClock",
     "Ultrasound",

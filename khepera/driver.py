@@ -57,7 +57,7 @@ import serial
 from . import protocol as p
 from . import shutdown
 from .clock import Clock, RealClock, Timer
-from .errors import KheperaError, LinkClosed, LinkTimeout, ProtocolError
+from .errors import KheperaError, LinkClosed, LinkTimeout, PortInUse, ProtocolError
 from .units import DEFAULT_GEOMETRY, FirmwareProfile, Geometry, profile_for_version, raw_to_velocity, velocity_to_raw
 
 log = logging.getLogger(__name__)
@@ -745,7 +745,7 @@ def _open_port(url: str, baudrate: int, timeout: float, name: str, exclusive: bo
         raise LinkTimeout(f"{name}: port {url!r} did not open within {timeout:g} s")
     if opener.error is not None:
         if getattr(opener.error, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
-            raise LinkClosed(
+            raise PortInUse(
                 f"{name}: port {url!r} is in use by another program (another formation-bridge, a terminal?): "
                 "end it first; two programs on one robot interleave their commands"
             ) from opener.error
@@ -796,13 +796,22 @@ class _Opener:
             return self._done
 
 
-def stop_robot(port: str) -> None:
+def stop_robot(port: str) -> bool:
     """Open ``port``, stop the robot's motors and close: a robot another process left moving
     (``formation-bridge stop``, an agent that exited). An emergency stop: it reaches the robot even
     while another program still holds the port (a hung or suspended bridge, an orphaned agent).
+
+    Returns whether another program holds the port: the stop was sent all the same, but a program
+    still running there may drive the robot again at its next command.
     Raises :class:`KheperaError` when it cannot."""
-    with Khepera3(port, deadman=None, profile=None, exclusive=False) as robot:
-        robot.stop()
+    try:
+        with Khepera3(port, deadman=None, profile=None) as robot:
+            robot.stop()
+        return False
+    except PortInUse:
+        with Khepera3(port, deadman=None, profile=None, exclusive=False) as robot:
+            robot.stop()
+        return True
 
 
 __all__ = ["Battery", "Khepera3", "stop_robot"]

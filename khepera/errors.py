@@ -33,3 +33,7 @@ class LinkTimeout(KheperaError, TimeoutError):
 
 class LinkClosed(KheperaError):
     """The link is closed, or the device disappeared (unplugged, disconnected)."""
+
+
+class PortInUse(LinkClosed):
+    """Another program holds the port (opened exclusively): a second one would interleave its commands."""

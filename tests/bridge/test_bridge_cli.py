@@ -141,6 +141,27 @@ def test_real_mode_needs_a_config_and_ports(tmp_path, capsys):
     assert main(["--mock", "--speed-scale", "2"]) == 2
 
 
+def test_stop_of_a_port_a_running_program_holds_says_so_and_who(capsys):
+    """``formation-bridge stop PORT`` on a port a live bridge drove said 'stopped', status 0, and the
+    robot drove on at the bridge's next command (a newcomer's trial)."""
+    process, robots = start_khepera_sim("--pty")
+    try:
+        from khepera import Khepera3
+
+        with Khepera3(robots[0][1], deadman=None) as driving:  # this test stands for the running bridge
+            driving.set_velocity(0.05, 0.0)
+            assert main(["stop", robots[0][1]]) == 1
+            err = capsys.readouterr().err
+            assert f"{robots[0][1]}: stop sent, but pid {os.getpid()} (" in err, err
+            assert "holds the port and may drive the robot again: end it" in err
+            time.sleep(0.3)
+            assert driving.read_speed() == (0, 0)  # the stop went all the same
+        assert main(["stop", robots[0][1]]) == 0
+        assert capsys.readouterr().out == f"{robots[0][1]}: stopped\n"
+    finally:
+        stop_process(process)
+
+
 def test_stop_subcommand_stops_robots_left_moving():
     process, robots = start_khepera_sim("--tcp", "127.0.0.1:0")
     try:

@@ -309,12 +309,14 @@ def test_a_port_another_program_holds_is_refused_at_open():
             with pytest.raises(LinkClosed, match="is in use by another program"):
                 Khepera3(port, deadman=None)
             assert first.version().version == 3  # the first is untouched
-            # but the emergency stop reaches the robot whatever holds its port (a hung bridge, an agent)
+            # but the emergency stop reaches the robot whatever holds its port (a hung bridge, an agent),
+            # and says that something holds it, which may drive the robot again
             first.set_velocity(0.05, 0.0)
-            stop_robot(port)
+            assert stop_robot(port) is True
             time.sleep(0.3)
             assert first.read_speed() == (0, 0)
         with Khepera3(port, deadman=None) as again:  # closed: free again
             assert again.version().version == 3
+        assert stop_robot(port) is False  # nothing holds it
     finally:
         stop_process(process)
