@@ -217,6 +217,9 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         print(f"formation-bridge: {error}", file=sys.stderr)
         return 1
     except OSError as error:
+        if error.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):  # the run folder's disk, before or after the run
+            print(f"formation-bridge: {error}; every robot reached was stopped", file=sys.stderr)
+            return 1
         if error.errno not in (errno.EPIPE, errno.EIO):
             raise
         # our reader went away (| head, a closed terminal) before the run could say how it went (once
@@ -390,6 +393,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
             run_log.close()  # and the recording: the MCAP file is whole on every way out
             if live is not None:
                 live.close()
+        if recorder is not None and recorder.write_failed:
+            summary["recording_failed"] = recorder.write_failed
     return _finish(config, out, summary, recorded=recording_path(out) if not args.no_record else None)
 
 
@@ -792,7 +797,10 @@ def _describe(
     lines.append(f"run folder: {out.folder}")
     lines.append(f"log: {out.log}")
     lines.append(f"summary: {out.summary}" if summary_written else f"summary: not written ({out.summary})")
-    if recorded is not None:
+    if recorded is not None and summary.get("recording_failed"):
+        cut = f"cut short: {summary['recording_failed']}"
+        lines.append(f"recording: {recorded} ({cut}; 'formation-bridge replay' and 'plot' read what was written)")
+    elif recorded is not None:
         lines.append(f"recording: {recorded} (open it in Foxglove, or 'formation-bridge replay {recorded}')")
     late, steps = summary["overruns"].get("compute", 0), summary.get("steps", 0)
     if late > 0.1 * max(1, steps):

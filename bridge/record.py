@@ -96,6 +96,35 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+SDK_LOG = "foxglove.log_sink_set"
+"""The logger foxglove-sdk reports a failed write on (once per message it could not log)."""
+
+
+class _WriteFailures(logging.Filter):
+    """The SDK's reports that the recording could not be written (a full disk: one per message
+    thereafter, ~80 lines in 3 s): the first said once in this program's words, the rest dropped."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self.path = path
+        self.failed = ""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if "McapError" not in text:
+            return True
+        if not self.failed:
+            self.failed = text.split("message: ", 1)[-1]
+            log.error("the recording %s could not be written from here on: %s", self.path, _io_reason(self.failed))
+        return False
+
+
+def _io_reason(text: str) -> str:
+    """The operating system's words in an SDK error (``… message: "No space left on device" …``)."""
+    found = text.split('message: "', 1)
+    return found[1].split('"', 1)[0] if len(found) > 1 else text
+
+
 ARENA_FRAME = "arena"
 """The frame every scene entity and pose is in: the arena's floor, x and y in m, z up."""
 WORLD_FRAME = "world"
@@ -492,9 +521,12 @@ class Recorder:
         self._stops: dict[str, str] = {}
         """Robot id → the kind of safety stop it is in (:func:`bridge.runlog.stop_kind`), while stopped."""
         self.closed = False
+        self._failures: _WriteFailures | None = None
         if self.path is not None:
             if self.path.exists():
                 raise OutputError(f"{self.path}: exists already; nothing is overwritten, choose another run folder")
+            self._failures = _WriteFailures(self.path)
+            logging.getLogger(SDK_LOG).addFilter(self._failures)
             self._writer = foxglove.open_mcap(self.path, context=self.context)
             for name, record in (metadata or {}).items():
                 self._writer.write_metadata(name, record)
@@ -509,6 +541,12 @@ class Recorder:
         self.image = CompressedImageChannel("/camera/image", context=ctx) if self._camera else None
         self.annotations = ImageAnnotationsChannel("/camera/annotations", context=ctx) if self._camera else None
         self._encoder = _ImageEncoder(self.image, self.annotations, self._markers) if self._camera else None
+
+    @property
+    def write_failed(self) -> str:
+        """Why the recording could not be written from some point on ('' while it is written)."""
+        failures = self._failures
+        return _io_reason(failures.failed) if failures is not None and failures.failed else ""
 
     def step(self, rows: list[dict[str, Any]]) -> None:
         """One step's rows, as logged: the scene, each robot's pose and control row, a camera image when due."""
@@ -608,7 +646,14 @@ class Recorder:
             if self._encoder is not None:
                 self._encoder.close()  # its last images go in before the file ends
             if self._writer is not None:
-                self._writer.close()
+                try:
+                    self._writer.close()
+                except RuntimeError as error:  # FoxgloveError: the file could not be finished (a full disk)
+                    if not self.write_failed:
+                        log.error("the recording %s could not be finished: %s", self.path, error)
+                finally:
+                    if self._failures is not None:
+                        logging.getLogger(SDK_LOG).removeFilter(self._failures)
             channels: list[Any] = [self.tf, self.arena, self.events, self.image, self.annotations]
             channels += [*self.poses.values(), *self.truth.values(), *self.control.values()]
             for channel in channels:

@@ -586,6 +586,21 @@ def test_an_output_closed_before_the_run_says_so_and_is_no_success(tmp_path):
     assert summary["end_reason"] == "not started: the output was closed: its reader went away", summary
 
 
+def test_a_full_disk_before_the_run_is_said_without_a_traceback(tmp_path, monkeypatch, capsys):
+    """The run folder's disk full when its configuration is written (after the links opened): a traceback."""
+    import errno
+
+    from bridge.runfolder import RunFolder
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(RunFolder, "write_config", full)
+    assert main(["--mock", "--scenario", str(FIG7), "--duration", "1", "--out", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err
+    assert "formation-bridge: [Errno 28] No space left on device; every robot reached was stopped" in err, err
+
+
 def test_the_run_folders_configuration_names_its_files_absolutely(tmp_path, monkeypatch):
     """Re-tracking a lab run from its own config.yaml stopped at 'cannot read' its calibration: the
     copy kept the lab file's relative ``calibration: rcal.yaml``, which is not beside the copy."""

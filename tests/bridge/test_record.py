@@ -103,6 +103,39 @@ def test_a_scene_rate_at_the_control_rate_draws_every_step(tmp_path):
     assert len(messages["/arena"]) == len(messages["/robot/1/control"]) == 27  # 26 steps in 0.5 s, and the last
 
 
+def test_a_recording_that_cannot_be_written_is_said_once_and_closes_without_a_traceback(tmp_path, caplog):
+    """A full disk mid-run: foxglove-sdk reported each message it could not write (83 lines in 3 s),
+    then closing the file raised, and the run ended on a traceback with no verdict (a newcomer's trial)."""
+    import logging
+
+    from bridge.record import SDK_LOG
+
+    config = load_config(FIG7)
+    recorder = Recorder(config, tmp_path / "run.mcap", now=lambda: 0.0)
+    sdk = logging.getLogger(SDK_LOG)
+    full = 'McapError(Io(Os { code: 28, kind: StorageFull, message: "No space left on device" }))'
+    with caplog.at_level(logging.WARNING):
+        sdk.warning("error logging message: %s", full)
+        for _ in range(80):
+            sdk.warning("error logging message: McapError(AttemptedWriteAfterFailure)")
+        sdk.warning("something else the SDK says")
+    said = [r.getMessage() for r in caplog.records]
+    assert said == [
+        f"the recording {tmp_path / 'run.mcap'} could not be written from here on: No space left on device",
+        "something else the SDK says",
+    ]
+    assert recorder.write_failed == "No space left on device"
+
+    class Broken:
+        def close(self) -> None:
+            raise RuntimeError("FoxgloveError: MCAP error: attempted another write after a write method failed")
+
+    writer, recorder._writer = recorder._writer, Broken()
+    recorder.close()  # said already: no second line, no exception
+    writer.close()
+    assert len(caplog.records) == 2 and not logging.getLogger(SDK_LOG).filters
+
+
 def test_timestamps_are_the_virtual_clock_and_contents_the_log(mock_run):
     _, messages, _ = read_mcap(mock_run / "run.mcap")
     rows = [row for row in log_rows(mock_run) if row["robot"] == "2"]
