@@ -53,7 +53,7 @@ from .pairing import check_pairing
 from .platform import Platform, RealPlatform, recorded_camera, resolve_ports
 from .record import Recorder
 from .rehearsal import RehearsalError
-from .runfolder import OutputError, RunFolder, version
+from .runfolder import PANELS, OutputError, RunFolder, version
 from .runlog import RunLog, write_summary
 from .runtime import Runtime, scale_speeds
 from .scenarios import names as scenario_names
@@ -896,7 +896,7 @@ def _plot_main(argv: list[str]) -> int:
     from .replay import ReplayError
 
     try:
-        from .plot import PANELS, animate_run, default_animation, plot_run
+        from .plot import animate_run, default_animation, plot_run
 
         out = Path(args.out or log_path.parent)
         existing = [name for name in PANELS if (out / name).exists()]

@@ -105,10 +105,6 @@ def spans(times: list[float], values: list[str]) -> list[tuple[float, float, str
     return result
 
 
-PANELS = ("formation.png", "trajectories.png", "distance.png", "lyapunov.png")
-"""The files :func:`plot_run` writes."""
-
-
 def plot_run(log_path: str | Path, out_dir: str | Path, config: Config | None = None) -> list[Path]:
     """Write the :data:`PANELS` (formation.png, trajectories.png, distance.png, lyapunov.png) into ``out_dir``.
 

@@ -43,6 +43,10 @@ def version() -> str:
         return "unknown"
 
 
+PANELS = ("formation.png", "trajectories.png", "distance.png", "lyapunov.png")
+"""The figure panels a run's ``--plot`` (and ``formation-bridge plot``) writes (:func:`bridge.plot.plot_run`)."""
+
+
 @dataclass(frozen=True)
 class RunFolder:
     """Where one run writes; every path is known (and checked) before the run starts."""
@@ -71,9 +75,16 @@ class RunFolder:
             folder = Path(out)
             if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
                 raise OutputError(f"--out {out}: exists and is not an empty folder; choose a new one or remove it")
+            _writable_folder(folder, "--out")
+            if not _claim(folder):
+                raise OutputError(f"--out {out}: another run has just taken it; choose a new one")
         else:
             stamp = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S")
             folder = _fresh(RUNS / f"{stamp}-{name}")
+            _writable_folder(folder, "--out")
+            while not _claim(folder):  # a run started in the same second, here, took it first
+                folder = _fresh(folder)
+                _writable_folder(folder, "--out")
         for text, flag in ((log, "--log"), (summary, "--summary")):
             if text and text.endswith(("/", os.sep)):
                 raise OutputError(f"{flag} {text}: is a folder; give a file name")
@@ -97,6 +108,12 @@ class RunFolder:
                 raise OutputError(f"{flag} {path}: there is no folder {path.parent}; make it first, or give another")
             _writable_folder(path.parent, flag)
         if self.plots is not None:
+            existing = [name for name in PANELS if (self.plots / name).exists()]
+            if existing and self.plots.resolve() != self.folder.resolve():
+                raise OutputError(
+                    f"--plot {self.plots}: it has {', '.join(existing)} already (another run's?); nothing is "
+                    "overwritten: choose another folder, or leave --plot without one for the run folder"
+                )
             _writable_folder(self.plots, "--plot")
 
     def write_config(self, source: str | Path, changes: dict[str, Any], argv: list[str]) -> None:
@@ -135,6 +152,18 @@ def _absolute_files(data: Any, source: Path) -> None:
     video = camera.get("source")
     if isinstance(video, str) and not Path(video).is_absolute() and Path(video).is_file():
         camera["source"] = str(Path(video).resolve())
+
+
+def _claim(folder: Path) -> bool:
+    """Take ``folder`` for this run by creating its ``run.json`` (whole later, in :meth:`RunFolder.write_config`)
+    exclusively: two runs started at once on one ``--out`` cannot both pass the check (the second
+    turned every robot in its pairing check, then failed on ``run.csv``). False when it was taken."""
+    try:
+        with open(folder / "run.json", "x", encoding="utf-8") as claim:
+            claim.write(json.dumps({"version": version(), "pid": os.getpid(), "host": host.node()}) + "\n")
+    except FileExistsError:
+        return False
+    return True
 
 
 def _fresh(folder: Path) -> Path:

@@ -722,8 +722,8 @@ def test_a_signal_while_the_summary_is_written_leaves_it_whole(tmp_path, monkeyp
         os.kill(os.getpid(), signal.SIGTERM)  # handled before write_summary goes on
         return text
 
+    out = RunFolder.choose(str(tmp_path / "run"), "lab")  # before: it claims the folder with a run.json
     monkeypatch.setattr(runlog.json, "dumps", dumps_then_signal)
-    out = RunFolder.choose(str(tmp_path / "run"), "lab")
     result = {
         "end_time": 1.0,
         "end_reason": "duration reached",

@@ -586,6 +586,40 @@ def test_an_output_closed_before_the_run_says_so_and_is_no_success(tmp_path):
     assert summary["end_reason"] == "not started: the output was closed: its reader went away", summary
 
 
+def test_a_run_folder_is_taken_by_one_run_and_plots_never_replace_another_runs(tmp_path, monkeypatch):
+    """Two runs on one --out at once: both passed the check, the second turned every robot in its
+    pairing check, then failed on run.csv with a traceback; --plot DIR replaced another run's panels
+    (a newcomer's trial)."""
+    import datetime
+
+    from bridge import runfolder
+    from bridge.runfolder import OutputError, RunFolder
+
+    first = RunFolder.choose(str(tmp_path / "same"), "lab")
+    assert json.loads((first.folder / "run.json").read_text())["pid"] == os.getpid()  # taken at the check
+    with pytest.raises(OutputError, match="exists and is not an empty folder"):
+        RunFolder.choose(str(tmp_path / "same"), "lab")
+    made = runfolder._writable_folder
+
+    def beaten(folder, flag):  # the other run claims it between this one's check and its claim
+        made(folder, flag)
+        (folder / "run.json").write_text("{}")
+
+    monkeypatch.setattr(runfolder, "_writable_folder", beaten)
+    with pytest.raises(OutputError, match="another run has just taken it; choose a new one"):
+        RunFolder.choose(str(tmp_path / "race"), "lab")
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)  # runs/ here
+    now = datetime.datetime(2026, 12, 15, 6, 30, 0)
+    a, b = RunFolder.choose(None, "lab", now=now), RunFolder.choose(None, "lab", now=now)  # the same second
+    assert (a.folder.name, b.folder.name) == ("20261215-063000-lab", "20261215-063000-lab-2")
+    (tmp_path / "panels").mkdir()
+    (tmp_path / "panels" / "distance.png").write_bytes(b"another run's")
+    with pytest.raises(OutputError, match=r"--plot .*panels: it has distance.png already"):
+        RunFolder.choose(str(tmp_path / "run"), "lab", plot=str(tmp_path / "panels"))
+    RunFolder.choose(str(tmp_path / "run2"), "lab", plot="")  # the run folder itself: its own, fresh
+
+
 def test_a_full_disk_before_the_run_is_said_without_a_traceback(tmp_path, monkeypatch, capsys):
     """The run folder's disk full when its configuration is written (after the links opened): a traceback."""
     import errno

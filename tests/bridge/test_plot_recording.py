@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from bridge.runfolder import PANELS
+
 pytest.importorskip("matplotlib")
 
 from matplotlib import animation
@@ -43,7 +45,7 @@ def test_plot_draws_the_panels_from_a_recording_alone(run, tmp_path, capsys):
     alone.mkdir()
     (alone / "run.mcap").write_bytes((run / "run.mcap").read_bytes())  # no run.csv, no config.yaml beside it
     assert main(["plot", str(alone / "run.mcap")]) == 0
-    assert sorted(p.name for p in alone.glob("*.png")) == sorted(plot.PANELS)
+    assert sorted(p.name for p in alone.glob("*.png")) == sorted(PANELS)
     assert "obstacles are not drawn" not in capsys.readouterr().err  # the configuration came from the recording
     assert main(["plot", str(alone)]) == 2  # a folder with only a recording: plotted from it, nothing overwritten
     assert "nothing is overwritten" in capsys.readouterr().err
@@ -98,6 +100,6 @@ def test_an_animation_interrupted_leaves_no_short_file_and_says_so(run, tmp_path
     assert main(["plot", str(run), "--out", str(tmp_path), "--animate", str(gif)]) == 130
     assert "interrupted (SIGINT)" in capsys.readouterr().err
     assert not gif.exists() and not list(tmp_path.glob(".*partial*"))
-    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(plot.PANELS)  # the panels came first, whole
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(PANELS)  # the panels came first, whole
     monkeypatch.setattr(animation.Animation, "save", saving)
     assert plot.animate_run(run / "run.csv", gif, None, frames=3) == gif and gif.exists()  # a whole one is renamed
