@@ -639,6 +639,14 @@ def _check_references(platform: Platform) -> str:
     or ''): a bumped camera puts every pose a few centimetres off, which no other start-up check sees."""
     offsets = platform.reference_offsets()
     if not offsets:
+        watched = platform.reference_ids()
+        if watched:  # another floor's calibration, or the markers taken up: say that nothing was checked
+            log.warning(
+                "calibration check: none of the calibration's floor reference markers (%s) is in view: whether "
+                "the camera moved since its calibration is not checked (a camera bumped a few centimetres puts "
+                "every pose off; 'tracker-calibrate check' on a frame shows it)",
+                ", ".join(map(str, watched)),
+            )
         return ""
     moved = {mid: off for mid, off in sorted(offsets.items()) if off > REFERENCE_MOVED}
     if moved:

@@ -231,6 +231,11 @@ class Platform(ABC):
         """Whether poses come from a camera (mock, real or recorded), so that it has frames to record."""
         return self._camera() is not None
 
+    def reference_ids(self) -> list[int]:
+        """The calibration's floor reference markers the camera watches (empty without a camera)."""
+        camera = self._camera()
+        return [] if camera is None else camera.reference_ids()
+
     def reference_offsets(self) -> dict[int, float]:
         """m, how far each floor reference marker the camera sees now is from where the calibration
         surveyed it, by marker id (empty without a camera, or with none in view)."""

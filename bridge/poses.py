@@ -213,6 +213,10 @@ class CameraPoses:
         """Whether the frames come from a recording that has no more (a live camera never ends)."""
         return bool(getattr(self.frames, "ended", False))
 
+    def reference_ids(self) -> list[int]:
+        """The calibration's floor reference markers this camera watches, by id."""
+        return sorted(mid for mid, spec in self.pipeline.markers.items() if spec.kind == "reference")
+
     def reference_offsets(self, now: float) -> dict[int, float]:
         """m, how far each floor reference marker seen lately (within the tracker's ``lost_after``)
         is from where the calibration surveyed it, by marker id: a camera moved since its calibration

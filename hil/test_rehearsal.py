@@ -822,15 +822,15 @@ def test_robots_seen_off_the_floor_or_on_an_obstacle_are_not_started(rehearsal, 
 
 
 def _run_on_changed_calibration(
-    rehearsal: Rehearsal, tmp_path: Path, change: Callable[[dict[str, Any]], None]
+    rehearsal: Rehearsal, tmp_path: Path, change: Callable[[dict[str, Any]], None], duration: float = 5.0
 ) -> Bridge:
-    """A 5 s lab run on the rehearsal's calibration file as ``change`` leaves it (in memory: a copy)."""
+    """A lab run of ``duration`` s on the rehearsal's calibration file as ``change`` leaves it (a copy)."""
     assert rehearsal.calibration is not None
     calibration = yaml.safe_load(Path(rehearsal.calibration).read_text())
     change(calibration)
     changed = tmp_path / "calibration-changed.yaml"
     changed.write_text(yaml.safe_dump(calibration))
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=duration))
     data = yaml.safe_load(config.read_text())
     data["camera"]["calibration"] = str(changed)
     write(config, data)
@@ -867,6 +867,23 @@ def test_a_camera_moved_since_its_calibration_is_refused_by_its_floor_references
     ), bridge.err  # 5.8 cm, and so for the three others
     assert "the camera has moved since its calibration" in bridge.err and "no robot was moved" in bridge.err
     assert "pairing check" not in bridge.out and "Traceback" not in bridge.err
+    rehearsal.assert_every_robot_stopped()
+
+
+def test_a_calibration_whose_floor_references_are_not_in_view_says_nothing_was_checked(rehearsal, tmp_path):
+    """Another floor's calibration (its references 40-43; this floor has 46-49): the run drove on poses
+    4-7 cm off and no line said the calibration check had not run (a newcomer's trial)."""
+
+    def another_floor(calibration: dict[str, Any]) -> None:
+        references = sorted(calibration["reference_markers"].items())
+        calibration["reference_markers"] = {40 + k: xy for k, (_, xy) in enumerate(references)}
+
+    bridge = _run_on_changed_calibration(rehearsal, tmp_path, another_floor, duration=1.0)
+    bridge.finish()
+    assert (
+        "calibration check: none of the calibration's floor reference markers (40, 41, 42, 43) is in view" in bridge.err
+    ), bridge.err
+    assert "seen where surveyed" not in bridge.out and "Traceback" not in bridge.err
     rehearsal.assert_every_robot_stopped()
 
 
