@@ -355,10 +355,11 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
                 _not_started(out, str(error))
             raise
         return _finish(config, out, summary, recorded=recorded)
+    lab = None  # the rehearsal process, with --rehearse
     with contextlib.ExitStack() as rehearsal:  # a rehearsal ends after the platform has stopped its robots
         try:
             if args.rehearse:
-                config, ports = _rehearse(rehearsal, source, config)
+                config, ports, lab = _rehearse(rehearsal, source, config)
             platform = rehearsal.enter_context(_open_platform(args, config, ports))
             refusal = _start(args, config, platform)
         except (KheperaError, RehearsalError, RunInterrupted) as error:
@@ -384,6 +385,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
                 live = _live(args, recorder)
             if sys.stdout.isatty():
                 run_log.listeners.append(Progress(duration, sys.stdout))
+            if lab is not None:
+                lab.start_run()  # its staged faults count from the run's start, as in --mock
             summary = runtime.run(duration)
             if recorder is not None:
                 recorder.finish(summary)
@@ -450,7 +453,7 @@ def _identify(args: argparse.Namespace, source: Path, config: Config, ports: dic
 
     with contextlib.ExitStack() as stack:  # a rehearsal ends after the platform has stopped its robots
         if args.rehearse:
-            config, ports = _rehearse(stack, source, config)
+            config, ports, _ = _rehearse(stack, source, config)
         platform = stack.enter_context(_open_platform(args, config, ports, identify=True))
         for robot_id in platform.robot_ids:
             print(describe_robot(platform, robot_id, seen=None), flush=True)
@@ -565,13 +568,14 @@ def _check_before_agents(args: argparse.Namespace, config: Config, ports: dict[s
         raise StartRefused(refusal)
 
 
-def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str]]:
-    """Start the emulated lab of ``source`` (stopped with ``stack``); the configuration and ports to run on it."""
+def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str], Any]:
+    """Start the emulated lab of ``source`` (stopped with ``stack``); the configuration and ports to run
+    on it, and the :class:`bridge.rehearsal.RehearsalProcess` (told when the run starts)."""
     from .rehearsal import RehearsalProcess
 
     rehearsal = stack.enter_context(RehearsalProcess(source))
     print(rehearsal.describe(config), flush=True)
-    return rehearsal.configure(config), rehearsal.ports
+    return rehearsal.configure(config), rehearsal.ports, rehearsal
 
 
 def _start(args: argparse.Namespace, config: Config, platform: Platform) -> str:

@@ -47,7 +47,7 @@ def populate(
     simulation = config.simulation or SimulationConfig()
     for index, obstacle in enumerate(config.obstacles):
         path = config.obstacle_paths.get(obstacle.key)
-        motion = None if path is None else _along(path, fault_origin)
+        motion = None if path is None else along(path, fault_origin)
         x, y = simulation.obstacle_places.get(index, (obstacle.x, obstacle.y))
         world.add_obstacle(x, y, obstacle.radius, name=obstacle.key, motion=motion)
     robots = {}
@@ -75,7 +75,7 @@ def populate(
     return robots
 
 
-def _along(path: Trajectory, origin: float) -> Callable[[float], tuple[float, float]]:
+def along(path: Trajectory, origin: float) -> Callable[[float], tuple[float, float]]:
     """World time (s) → where an obstacle moving along ``path`` from world time ``origin`` is (m)."""
 
     def position(t: float) -> tuple[float, float]:

@@ -16,12 +16,14 @@ item and then ``ready``::
 and serves until SIGINT, SIGTERM or SIGHUP (exit status 0), or, with ``--stdin``, until its
 standard input ends. With ``--stdin`` it also takes commands, one a line: ``unplug ID`` closes
 that robot's pty, as a pulled USB-serial adapter would (the robot keeps the wheel speeds it had:
-the firmware has no watchdog); it answers ``unplugged ID``.
+the firmware has no watchdog); it answers ``unplugged ID``. ``run`` says the bridge's run begins:
+the staged faults, camera faults and moving obstacles count from then, as they count from the run's
+start in ``--mock`` (``formation-bridge --rehearse`` sends it; before it, and without it, they
+count from the rehearsal's start, and moving obstacles stand at their start); it answers ``run``.
 
 Robots start at ``simulation.initial_poses`` when the file has a simulation section (which also
-gives the firmware version, batteries, ``faults`` and ``camera_faults``, counted from the
-rehearsal's start, and the markers robots wear), else at ``robots[].initial_pose``, else in a row
-inside the arena (said on stderr).
+gives the firmware version, batteries, ``faults`` and ``camera_faults`` and the markers robots
+wear), else at ``robots[].initial_pose``, else in a row inside the arena (said on stderr).
 
 ``formation-bridge --rehearse --config lab.yaml`` runs the real path (ports, real time, the
 pairing check, the run folder) against such a process, started and stopped by
@@ -31,6 +33,7 @@ pairing check, the run folder) against such a process, started and stopped by
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import os
@@ -44,7 +47,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from khepera.clock import RealClock
 
@@ -131,6 +134,7 @@ class RehearsalWorld:
         self.camera_url: str | None = None
         self.calibration: Path | None = None
         self._stream: MjpegStream | None = None
+        self._camera: Any = None
         self._lock = threading.Lock()
         poses, self.in_row = placements(config)
         try:
@@ -150,6 +154,27 @@ class RehearsalWorld:
         from .mock import populate
 
         populate(self.world, self.config, poses, fault_origin=self.origin)
+        for obstacle in self.world.obstacles:  # a moving obstacle stands at its start until the run begins
+            obstacle.motion = None
+
+    def start_run(self) -> None:
+        """The bridge's run begins now: the faults, camera faults and moving obstacles count from here
+        (a fault staged for t = 8 s struck during the start-up's pairing check, 4.6 s early)."""
+        from .mock import along
+
+        now = self.world.clock.now()
+        shift, self.origin = now - self.origin, now
+        for robot in self.world.robots.values():
+            if robot.faults is not None:
+                robot.faults = robot.faults.counted_from(shift)
+        for obstacle in self.world.obstacles:
+            path = self.config.obstacle_paths.get(obstacle.name)
+            if path is not None:
+                obstacle.motion = along(path, now)
+        if self._camera is not None:
+            self._camera.faults = tuple(
+                dataclasses.replace(f, start=f.start + shift, stop=f.stop + shift) for f in self._camera.faults
+            )
 
     def _serve_camera(self, folder: Path, host: str, port: int) -> None:
         """The synthetic camera over the arena as an MJPEG stream, and its calibration file."""
@@ -161,7 +186,7 @@ class RehearsalWorld:
         cam = self.config.camera
         assert cam is not None
         references = floor_references(self.config)
-        camera = synthetic_camera(self.config, self.world, origin=self.origin, references=references)
+        camera = self._camera = synthetic_camera(self.config, self.world, origin=self.origin, references=references)
         self.calibration = folder / "calibration.yaml"
         surveyed = {mid: spec.position for mid, spec in references.items() if spec.position is not None}
         Calibration(camera.camera, cam.dictionary, cam.marker_size, surveyed, {}).save(self.calibration)
@@ -280,8 +305,11 @@ def _commands(world: RehearsalWorld, done: threading.Event) -> None:
                 sys.stderr.write(f"rehearsal: unplug {words[1]}: no such robot plugged in\n")
                 continue
             _say(f"unplugged {words[1]}")
+        elif words == ["run"]:
+            world.start_run()
+            _say("run")
         elif words:
-            sys.stderr.write(f"rehearsal: unknown command {text.strip()!r}; expected 'unplug ID'\n")
+            sys.stderr.write(f"rehearsal: unknown command {text.strip()!r}; expected 'unplug ID' or 'run'\n")
     done.set()
 
 
@@ -396,6 +424,13 @@ class RehearsalProcess:
         else:
             raise RehearsalError(f"the rehearsal printed {' '.join(words)!r}; expected robot, camera, calibration")
         return False
+
+    def start_run(self) -> None:
+        """Tell the rehearsal the run begins (its staged faults and moving obstacles count from now)."""
+        if self.process.stdin is not None and self.process.poll() is None:
+            with contextlib.suppress(OSError):
+                self.process.stdin.write(b"run\n")
+                self.process.stdin.flush()
 
     def configure(self, config: Config) -> Config:
         """``config`` with the camera's source and calibration set to the rehearsal's (the file is not touched)."""

@@ -529,7 +529,11 @@ def _rehearsal_pid(bridge: Bridge) -> int:
 
 
 def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(tmp_path):
-    config = write(tmp_path / "lab.yaml", lab(duration=2.0))  # no ports, no camera source: the lab is emulated
+    data = lab(duration=2.0)  # no ports, no camera source: the lab is emulated
+    # a staged camera fault counts from the run's start, as in --mock (it struck 4.6 s early, during
+    # the start-up's pairing check: the rehearsal counted from its own start; a newcomer's trial)
+    data["simulation"] = {**data.get("simulation", {}), "camera_faults": [{"kind": "drop", "start": 1.0, "stop": 1.3}]}
+    config = write(tmp_path / "lab.yaml", data)
     run = tmp_path / "run"
     bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run))
     assert bridge.finish() == 1, bridge.err  # 2 s are too short for robot 3 to reach its node: FAILED
@@ -540,9 +544,11 @@ def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(t
     assert "camera http://127.0.0.1:" in line
     assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
     assert summary(run)["end_reason"] == "duration reached"
+    stale = sorted(float(r["t"]) for r in rows(run) if "ms old" in r["safety"])
+    assert stale and stale[0] > 1.1 and stale[-1] < 1.8, stale  # 1.0-1.3 s without frames, + max_pose_age
     assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
     assert _gone(_rehearsal_pid(bridge))
-    assert yaml.safe_load(config.read_text()) == lab(duration=2.0)  # the person's file is untouched
+    assert yaml.safe_load(config.read_text()) == data  # the person's file is untouched
 
 
 @pytest.mark.slow

@@ -605,6 +605,7 @@ def run_agents(
     agents: AgentProcesses | None = None,
     on_step: Any = None,
     say: Callable[[str], None] = log.info,
+    on_start: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Run ``config`` with its agents as processes: the bridge a Zenoh router on ``endpoint``.
 
@@ -632,6 +633,8 @@ def run_agents(
             with coordinator._lock:
                 heard = ", ".join(f"robot {rid} {agent}" for rid, agent in sorted(coordinator.agent_of.items()))
             say(f"every agent reported ({heard}): the run starts")
+            if on_start is not None:
+                on_start()
             summary = coordinator.run(duration, on_step)
         finally:
             statuses = agents.wait_all(EXIT_WAIT) if agents is not None else {}
@@ -752,7 +755,8 @@ def _run_in(
             say(f"bridge listening on {endpoint}; start each robot's agent on its host:")
             for command in agent_commands(config, source, endpoint):
                 say(f"  {command}")
-        return run_agents(config, feed, run_log, duration, endpoint=endpoint, agents=agents, say=say)
+        on_start = rehearsal.start_run if where == "rehearse" else None
+        return run_agents(config, feed, run_log, duration, endpoint=endpoint, agents=agents, say=say, on_start=on_start)
 
 
 STOP_SETTLE = 0.3
