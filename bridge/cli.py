@@ -264,6 +264,10 @@ def _check_arguments(args: argparse.Namespace) -> str:
         return "--port is for real robots; --rehearse opens the emulated robots' ptys itself"
     if args.write and not args.identify:
         return "--write is for --identify (it writes the markers found into a new configuration file)"
+    if args.write and Path(args.write).exists():  # said before any robot turns, not after
+        return f"--write {args.write}: already exists; choose another file (nothing is overwritten)"
+    if args.write and not Path(args.write).parent.is_dir():
+        return f"--write {args.write}: there is no folder {Path(args.write).parent}; make it first, or give another"
     if args.agents == "zenoh" and args.mock and not args.realtime:
         return "--agents zenoh --mock runs the emulated robots in real time: add --realtime"
     if args.agents == "zenoh" and (args.camera or args.speed_scale != 1):
@@ -575,6 +579,18 @@ def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tupl
 
     rehearsal = stack.enter_context(RehearsalProcess(source))
     print(rehearsal.describe(config), flush=True)
+    cam = config.camera
+    given = [
+        f"{key} {value}"
+        for key, value in (("camera.source", cam and cam.source), ("camera.calibration", cam and cam.calibration))
+        if value
+    ]
+    if given and rehearsal.camera_url:  # a newcomer took the rehearsal for a test of their calibration
+        print(
+            f"the rehearsal's own camera stream and calibration stand in for the file's {' and '.join(given)}: "
+            "those are not used here ('tracker-calibrate check' on a frame of your camera checks a calibration)",
+            flush=True,
+        )
     return rehearsal.configure(config), rehearsal.ports, rehearsal
 
 
@@ -981,6 +997,13 @@ def _replay_main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     path = Path(args.recording)
     if path.is_dir():
+        if not (path / "run.mcap").exists() and (path / "run.csv").exists():
+            print(
+                f"formation-bridge replay: {path} has no run.mcap: the run was made with --no-record "
+                f"('formation-bridge plot {path}' draws its log)",
+                file=sys.stderr,
+            )
+            return 2
         path = path / "run.mcap"
     if not args.speed > 0:
         print(f"formation-bridge replay: --speed must be > 0, got {args.speed}", file=sys.stderr)
@@ -1009,7 +1032,11 @@ def _replay_main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         print("formation-bridge replay: interrupted", file=sys.stderr)
         return 130
-    print(f"replayed {count} messages")
+    try:
+        print(f"replayed {count} messages")
+    except BrokenPipeError:  # | head: the reader took what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's flush at exit must not raise again
+        return 128 + signal.SIGPIPE
     return 0
 
 

@@ -533,6 +533,7 @@ def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(t
     # a staged camera fault counts from the run's start, as in --mock (it struck 4.6 s early, during
     # the start-up's pairing check: the rehearsal counted from its own start; a newcomer's trial)
     data["simulation"] = {**data.get("simulation", {}), "camera_faults": [{"kind": "drop", "start": 1.0, "stop": 1.3}]}
+    data["camera"] = {**data["camera"], "calibration": "my-calibration.yaml"}  # the lab's, not used here: said
     config = write(tmp_path / "lab.yaml", data)
     run = tmp_path / "run"
     bridge = Bridge("--rehearse", "--config", str(config), "--out", str(run))
@@ -543,6 +544,9 @@ def test_rehearse_runs_the_real_path_against_its_own_emulated_lab_and_stops_it(t
     assert "no real robot moves" in line and "robot 1 at (0.30, 0.30) m on /dev/pts/" in line
     assert "camera http://127.0.0.1:" in line
     assert "pairing check: every robot turned its own marker (3 robots)" in bridge.out
+    assert "calibration stand in for the file's camera.calibration my-calibration.yaml: those are not used" in (
+        bridge.out
+    )
     assert summary(run)["end_reason"] == "duration reached"
     stale = sorted(float(r["t"]) for r in rows(run) if "ms old" in r["safety"])
     assert stale and stale[0] > 1.1 and stale[-1] < 1.8, stale  # 1.0-1.3 s without frames, + max_pose_age

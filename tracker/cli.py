@@ -306,6 +306,11 @@ def _intrinsics(args: argparse.Namespace) -> int:
 def _floor(args: argparse.Namespace) -> int:
     _refuse_overwrite([Path(args.output)], args.force)
     image = _read_grey(args.image)
+    if not Path(args.intrinsics).exists():
+        raise TrackerError(
+            f"--intrinsics {args.intrinsics}: no such file; make it first with 'tracker-calibrate intrinsics "
+            f"--images VIEWS/ --output {args.intrinsics}'"
+        )
     intrinsics = Intrinsics.load(args.intrinsics)
     if (image.shape[1], image.shape[0]) != (intrinsics.width, intrinsics.height):
         raise TrackerError(

@@ -372,8 +372,19 @@ class Coordinator:
         When its agent was started here and has exited, its port is free: the bridge stops the
         robot through it, on a thread of its own (an open and one command, not in the loop's
         period), and says so. Otherwise the bridge has no link to it, and says that the robot
-        may still be moving and how to stop it."""
+        may still be moving and how to stop it, unless the agent's last state had its wheels stopped."""
         status = self._exited().get(rid)
+        last = self.states.get(rid)
+        if (
+            last is not None
+            and last[0].mode == "stopped"
+            and (last[0].fields.get("left"), last[0].fields.get("right")) == (0, 0)
+        ):
+            # its last word: the robot's wheels at 0, acknowledged (its agent stopped it as it ended, or the
+            # safety had): nothing drives it now (a SIGHUPed agent's robot was called "may still be moving")
+            why = last[0].fields.get("safety") or "stopped"
+            self._event(t, rid, f"its robot was stopped when its agent was last heard ({why})")
+            return
         if self.agents is None or status is None:
             port = next((r.port for r in self.config.robots if r.robot_id == rid and r.port), None)
             how = f"formation-bridge stop {port}" if port else "formation-bridge stop PORT, on its agent's host"
@@ -759,18 +770,26 @@ def _run_in(
         return run_agents(config, feed, run_log, duration, endpoint=endpoint, agents=agents, say=say, on_start=on_start)
 
 
-STOP_SETTLE = 0.3
-"""s a stopping session waits after it opens, for the agents' subscriptions to reach it."""
+STOP_SETTLE = 2.0
+"""s a stopping session waits at most after it opens for a subscription to the stop to reach it
+(the agents' and the bridge's: a few hundred ms on a LAN); none by then: nobody is reached."""
 
 
 def publish_stop(config_path: str | None, connect: list[str]) -> str:
     """``formation-bridge stop --zenoh``: publish a stop to the formation of ``config_path`` (else the
-    default name) through ``connect`` (else the file's ``distributed.connect``); what was done."""
+    default name) through ``connect`` (else the file's ``distributed.connect``); what was done.
+    Raises :class:`DistributedError` when no session there subscribes to the formation's stop."""
     distributed = load_config(config_path).distributed if config_path else DistributedConfig()
     endpoints = tuple(connect) or distributed.connect
     keys = KeySpace(distributed.name)
     with Bus("client", connect=endpoints, connect_timeout=5.0) as bus:
-        time.sleep(STOP_SETTLE)
+        # an emergency stop that reached nobody exited 0 (a newcomer's trial)
+        if not bus.heard_by(keys.stop, within=STOP_SETTLE):
+            raise DistributedError(
+                f"nobody listens on {keys.stop} through {', '.join(endpoints)}: no bridge or agent of the "
+                f"formation '{distributed.name}' is reached, nothing was stopped"
+                + ("" if config_path else " (a formation that sets distributed.name: give --config FILE.yaml)")
+            )
         for _ in range(STOP_REPEATS):
             bus.put(keys.stop, StopMessage(time.time(), "formation-bridge stop --zenoh"))
             time.sleep(0.02)

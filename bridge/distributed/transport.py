@@ -151,6 +151,20 @@ class Bus:
     def cut(self) -> bool:
         return time.time() < self._cut_until
 
+    def heard_by(self, key: str, within: float) -> bool:
+        """Whether any session subscribes to ``key``, as Zenoh's matching status tells this session within
+        ``within`` s (a new session learns the others' subscriptions a few hundred ms after it opens)."""
+        publisher = self.session.declare_publisher(key)
+        deadline = time.monotonic() + within
+        try:
+            while True:
+                status = publisher.matching_status  # a MatchingStatus (the stubs say a bool: take either)
+                if getattr(status, "matching", status) or time.monotonic() > deadline:
+                    return bool(getattr(status, "matching", status))
+                time.sleep(0.05)
+        finally:
+            publisher.undeclare()
+
     def put(self, key: str, message: Message) -> None:
         """Send ``message`` on ``key`` (maybe dropped or held back, when injected)."""
         payload = encode(message)

@@ -683,3 +683,37 @@ def test_zenoh_errors_are_said_without_its_build_paths_and_endpoints_are_checked
     with pytest.raises(SystemExit):
         agent_main(["--robot", "1", "--config", "lab.yaml", "--connect", "tcp//host:7447"])
     assert "got 'tcp//host:7447'" in capsys.readouterr().err
+
+
+def test_an_agent_that_stopped_its_robot_as_it_ended_is_not_called_possibly_moving() -> None:
+    """A by-hand agent ended by SIGHUP stopped its robot (wheels read 0), yet the bridge said 'may still
+    be moving: its agent runs elsewhere' (a newcomer's trial). Its last state says the wheels are 0."""
+    coordinator = fig6_coordinator()
+    coordinator.started = True
+    now = time.time()
+    for rid, fields in (("1", {"left": 0, "right": 0, "safety": "stop: SIGHUP"}), ("2", {"left": 900, "right": 900})):
+        mode = "stopped" if rid == "1" else "attract"
+        coordinator._take(StateMessage(rid, 1.0, now, mode, fields, f"h:{rid}", coordinator.digest), now)
+        coordinator.priorities[rid] = int(rid)
+    coordinator._admit(2.0, now + 1.0)  # both silent past agent_timeout
+    said = {e["robot"]: e["event"] for e in coordinator.events if "agent out" not in e["event"]}
+    assert said["1"] == "its robot was stopped when its agent was last heard (stop: SIGHUP)"
+    assert said["2"].startswith("may still be moving: its agent runs elsewhere")
+    assert "may still be moving" not in coordinator.failed["1"] and "may still be moving" in coordinator.failed["2"]
+
+
+def test_a_zenoh_stop_that_reaches_nobody_says_so() -> None:
+    """``formation-bridge stop --zenoh`` to a router whose formation has another name said 'stop
+    published', exit 0, and every agent drove on (a newcomer's trial)."""
+    from bridge.distributed.coordinator import publish_stop
+    from bridge.distributed.errors import DistributedError
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with Bus("router", listen=(endpoint,)) as router:
+        with pytest.raises(DistributedError, match=r"nobody listens on formation/khepera/stop through tcp/127"):
+            publish_stop(None, [endpoint])
+        heard: list[Any] = []
+        router.subscribe(KeySpace("khepera").stop, lambda message, _: heard.append(message))
+        assert publish_stop(None, [endpoint]).startswith("stop published on formation/khepera/stop")
+        time.sleep(0.2)
+    assert heard and heard[0].reason == "formation-bridge stop --zenoh"

@@ -52,9 +52,10 @@ def test_identify_turns_each_robot_and_writes_the_markers_it_wears(tmp_path, cap
         ["--mock", "--scenario", str(written), "--pairing-check", "--camera", "--out", str(tmp_path / "r")]
     ) in (0, 1)
     assert "pairing check: every robot turned its own marker (3 robots)" in capsys.readouterr().out
-    # never over an existing file
+    # never over an existing file, and said before any robot turns (it turned every robot first)
     assert main(["--mock", "--identify", "--scenario", source, "--write", str(written)]) == 2
-    assert "already exists" in capsys.readouterr().err
+    said = capsys.readouterr()
+    assert "already exists; choose another file (nothing is overwritten)" in said.err and "wears" not in said.out
 
 
 def test_identify_says_where_the_configuration_is_wrong_and_prints_the_table(tmp_path, capsys):

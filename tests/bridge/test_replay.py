@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import foxglove
@@ -88,6 +89,25 @@ def test_what_cannot_be_replayed_is_refused(tmp_path, capsys):
     assert "formation-bridge replay: " in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "run.csv"), "--live", "--speed", "0"]) == 2  # --live alone: the default
     assert "--speed must be > 0" in capsys.readouterr().err
+    # a run folder of a --no-record run: said as such, not "cannot open the recording"
+    assert main(["replay", str(tmp_path), "--live", "127.0.0.1:0", "--now"]) == 2
+    assert "has no run.mcap: the run was made with --no-record" in capsys.readouterr().err
+
+
+def test_a_replay_whose_reader_went_away_ends_quietly(recording):
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "bridge", "replay", str(recording), "--live", "127.0.0.1:0", "--now"]
+    done = subprocess.run([*command, "--speed", "100"], capture_output=True, text=True, timeout=60, stdin=None)
+    assert done.returncode == 0, done.stderr
+    read_end, write_end = os.pipe()
+    replay = subprocess.Popen([*command, "--speed", "100"], stdout=write_end, stderr=subprocess.PIPE, text=True)
+    os.close(write_end)
+    with os.fdopen(read_end) as reader:
+        reader.readline()  # | head -1: one line, then the reader is gone
+    _, err = replay.communicate(timeout=60)
+    assert "Traceback" not in err and replay.returncode in (0, 141), (replay.returncode, err)
 
 
 def test_the_command_line_replays_a_run_folder(recording, capsys):
