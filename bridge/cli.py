@@ -54,7 +54,7 @@ from .platform import Platform, RealPlatform, recorded_camera, resolve_ports
 from .record import Recorder
 from .rehearsal import RehearsalError
 from .runfolder import PANELS, OutputError, RunFolder, version
-from .runlog import RunLog, write_summary
+from .runlog import MAY_BE_MOVING, RunLog, write_summary
 from .runtime import Runtime, scale_speeds
 from .scenarios import names as scenario_names
 from .scenarios import scenario_path
@@ -353,7 +353,7 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
         except StartRefused as refused:
             _not_started(out, str(refused))
             print(f"formation-bridge: {refused}", file=sys.stderr)
-            return 2
+            return refused.status
         except (RunInterrupted, DistributedError, KheperaError, RehearsalError) as error:
             if not out.summary.exists():  # it ended before its run did: the run folder says why
                 _not_started(out, str(error))
@@ -374,9 +374,11 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
                 _not_started(out, OUTPUT_CLOSED)
             raise
         if refusal:
+            unstopped = _unstopped(platform)  # a start-up check turned robots, and links may have died meanwhile
+            refusal = f"{refusal}\n{unstopped}" if unstopped else refusal
             _not_started(out, refusal)
             print(f"formation-bridge: {refusal}", file=sys.stderr)
-            return 2
+            return 1 if unstopped else 2
         out.write_config(source, {"duration": duration, "ports": ports}, argv)
         run_log = RunLog(out.log)
         live: LiveView | None = None
@@ -559,7 +561,12 @@ class _FeedCamera:
 
 
 class StartRefused(Exception):
-    """The start-up checks refused the run (its reason); the ports were closed again, no agent started."""
+    """The start-up checks refused the run (its reason); the ports were closed again, no agent started.
+    ``status``: 2, or 1 when a robot's stop could not be sent afterwards."""
+
+    def __init__(self, reason: str, status: int = 2) -> None:
+        super().__init__(reason)
+        self.status = status
 
 
 def _check_before_agents(args: argparse.Namespace, config: Config, ports: dict[str, str]) -> None:
@@ -568,8 +575,20 @@ def _check_before_agents(args: argparse.Namespace, config: Config, ports: dict[s
     Raises :class:`StartRefused` with the reason (no agent starts)."""
     with _open_platform(args, config, ports) as platform:
         refusal = _start(args, config, platform)
+        unstopped = _unstopped(platform) if refusal else ""
     if refusal:
-        raise StartRefused(refusal)
+        raise StartRefused(f"{refusal}\n{unstopped}" if unstopped else refusal, 1 if unstopped else 2)
+
+
+def _unstopped(platform: Platform) -> str:
+    """Every robot stopped after a start-up check refused the run; the robots whose stop could not be
+    sent, said, or ''. The pairing check turns each robot: when a link dies meanwhile (a pulled hub,
+    the lab's power), that robot may be turning yet (it exited 2, 'no robot moved', and said nothing)."""
+    stopped = platform.stop_all()
+    lost = [f"robot {rid} (port {platform.ports.get(rid)})" for rid, ok in stopped.items() if not ok]
+    if not lost:
+        return ""
+    return f"the stop of {', '.join(lost)} could not be sent: {MAY_BE_MOVING}; stop it by hand (its power switch)"
 
 
 def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str], Any]:
