@@ -638,8 +638,10 @@ def run_agents(
             try:
                 coordinator.wait_for_agents(distributed.start_timeout)
             except BaseException as error:  # an agent missing, a signal: those already in are stopped and end
-                with shielded():
-                    coordinator.publish_stop(f"the run did not start: {error}")
+                refused = sorted(coordinator.refused)
+                why = f"the agents of robots {', '.join(refused)} read another configuration" if refused else error
+                with shielded():  # the bridge says the whole of it; each agent gets the gist
+                    coordinator.publish_stop(f"the run did not start: {why}")
                 raise
             with coordinator._lock:
                 heard = ", ".join(f"robot {rid} {agent}" for rid, agent in sorted(coordinator.agent_of.items()))
