@@ -303,7 +303,11 @@ class FormationAgent:
         self._partition(structure, now)
         waiting = self._waiting(structure, now)
         if waiting:
-            self._send(self._t(), 0.0, 0.0, {"mode": "stopped", "safety": waiting})
+            fields: dict[str, Any] = {"mode": "stopped", "safety": waiting}
+            seen = poses.get(self.robot_id)
+            if seen is not None:  # where it is seen: with its link down it may be moving yet (a pulled cable)
+                fields.update(x=seen.x, y=seen.y, theta=seen.theta)
+            self._send(self._t(), 0.0, 0.0, fields)
             return
         assert structure is not None
         own = poses.get(self.robot_id)
@@ -453,7 +457,7 @@ class FormationAgent:
                 self._battery(driver)
             except KheperaError as error:
                 self.links.fail(self.robot_id, time.time(), error)  # retries are timed on the wall clock
-                fields.update(safety=f"link failed: {error}")
+                fields.update(safety=f"link failed: {self.links.failed[self.robot_id]}")
                 mode = "stopped"
         self._publish_state(t, mode, fields)
 

@@ -492,7 +492,12 @@ class Coordinator:
             for thread in self._orphan_stops:
                 thread.join(ORPHAN_STOP_WAIT)
         stuck = {rid: self.watch.stuck_time(rid, self.t) for rid in self.robots}
-        extra = {"failed_robots": dict(self.failed), "events": self.events, "agents": "zenoh"}
+        failed = dict(self.failed)
+        for rid, (state, _) in self.states.items():  # an agent's own word that its robot may be moving
+            safety = str(state.fields.get("safety") or "")
+            if rid not in failed and MAY_BE_MOVING in safety:
+                failed[rid] = safety
+        extra = {"failed_robots": failed, "events": self.events, "agents": "zenoh"}
         return self.summary.build(self.t, reason, extra, stuck)
 
     def _admit(self, t: float, now: float) -> None:

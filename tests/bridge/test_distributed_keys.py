@@ -469,7 +469,11 @@ def test_a_failed_link_stops_claiming_and_is_reopened_with_backoff(agent: Any) -
     formation_agent._take(structure(now + 0.1, {"1": 1, "2": 2}), now + 0.1)
     formation_agent.step(now + 0.1)  # before the first retry (0.5 s): still down, no claim
     assert sum(isinstance(message, ClaimMessage) for _, message in bus.sent) == claims
-    assert bus.last(StateMessage).fields["safety"].startswith("link failed")
+    down = bus.last(StateMessage).fields
+    # its last stop could not go either (the port is gone): it may be moving, where it is seen
+    assert down["safety"].startswith("link failed") and down["safety"].endswith("not stopped, may still be moving")
+    assert (down["x"], down["y"]) == (0.5, 1.0)
+    assert "may still be moving at its last speed" in bus.last(EventMessage).event
     later = time.time() + 0.6
     formation_agent._take(StructureMessage(1.0, later, NODES, {"1": 1, "2": 2}), later)
     formation_agent._take(PoseMessage("2", 0.5, 1.0, 0.0, later), later)
