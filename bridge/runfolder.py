@@ -75,27 +75,30 @@ class RunFolder:
             folder = Path(out)
             if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
                 raise OutputError(f"--out {out}: exists and is not an empty folder; choose a new one or remove it")
-            _writable_folder(folder, "--out")
-            if not _claim(folder):
-                raise OutputError(f"--out {out}: another run has just taken it; choose a new one")
         else:
             stamp = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S")
             folder = _fresh(RUNS / f"{stamp}-{name}")
-            _writable_folder(folder, "--out")
-            while not _claim(folder):  # a run started in the same second, here, took it first
-                folder = _fresh(folder)
-                _writable_folder(folder, "--out")
         for text, flag in ((log, "--log"), (summary, "--summary")):
             if text and text.endswith(("/", os.sep)):
                 raise OutputError(f"{flag} {text}: is a folder; give a file name")
-        run = cls(
+        run = cls._at(folder, log, summary, plot)
+        run._check()
+        # taken last, once every check passed (a refused start leaves no claim behind)
+        while not _claim(run.folder):
+            if out is not None:
+                raise OutputError(f"--out {out}: another run has just taken it; choose a new one")
+            run = cls._at(_fresh(run.folder), log, summary, plot)  # a run of the same second took it
+            run._check()
+        return run
+
+    @classmethod
+    def _at(cls, folder: Path, log: str | None, summary: str | None, plot: str | None) -> RunFolder:
+        return cls(
             folder,
             Path(log) if log else folder / "run.csv",
             Path(summary) if summary else folder / "summary.json",
             Path(plot) if plot else (folder if plot is not None else None),
         )
-        run._check()
-        return run
 
     def _check(self) -> None:
         _writable_folder(self.folder, "--out")
@@ -158,11 +161,15 @@ def _claim(folder: Path) -> bool:
     """Take ``folder`` for this run by creating its ``run.json`` (whole later, in :meth:`RunFolder.write_config`)
     exclusively: two runs started at once on one ``--out`` cannot both pass the check (the second
     turned every robot in its pairing check, then failed on ``run.csv``). False when it was taken."""
+    path = folder / "run.json"
     try:
-        with open(folder / "run.json", "x", encoding="utf-8") as claim:
+        with open(path, "x", encoding="utf-8") as claim:
             claim.write(json.dumps({"version": version(), "pid": os.getpid(), "host": host.node()}) + "\n")
     except FileExistsError:
         return False
+    except OSError as error:  # a full disk: said as the output check says it, before any port opens
+        path.unlink(missing_ok=True)
+        raise OutputError(f"--out {folder}: cannot write there ({error.strerror or error})") from error
     return True
 
 

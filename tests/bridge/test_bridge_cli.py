@@ -617,7 +617,7 @@ def test_a_run_folder_is_taken_by_one_run_and_plots_never_replace_another_runs(t
     (tmp_path / "panels" / "distance.png").write_bytes(b"another run's")
     with pytest.raises(OutputError, match=r"--plot .*panels: it has distance.png already"):
         RunFolder.choose(str(tmp_path / "run"), "lab", plot=str(tmp_path / "panels"))
-    RunFolder.choose(str(tmp_path / "run2"), "lab", plot="")  # the run folder itself: its own, fresh
+    RunFolder.choose(str(tmp_path / "run"), "lab", plot="")  # the refusal took nothing: the folder is free
 
 
 def test_a_full_disk_before_the_run_is_said_without_a_traceback(tmp_path, monkeypatch, capsys):
