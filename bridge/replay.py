@@ -47,7 +47,8 @@ class _Salvage:
         """The warning a reader of the salvage prints: what was kept, and why the rest is not."""
         span = (self.messages[-1].log_time - self.messages[0].log_time) * 1e-9 if self.messages else 0.0
         return (
-            f"{path}: the recording is cut short (its run was killed before it closed the file: {self.stopped}); "
+            f"{path}: the recording is cut short (its run was killed, or its disk full, before the file was "
+            f"closed: {self.stopped}); "
             f"read the {len(self.messages)} messages written whole before that, {span:.1f} s"
         )
 

@@ -211,7 +211,7 @@ class McapFrames(_Recording):
                 raise TrackerError(f"{self.path}: not a readable MCAP recording ({mcap_error(error)})") from error
             raise self._no_channel()
         log.warning(
-            "%s: the recording is cut short (its run was killed before it closed the file: %s); "
+            "%s: the recording is cut short (its run was killed, or its disk full, before the file was closed: %s); "
             "using the %d camera images written whole before that",
             self.path,
             scan.stopped or mcap_error(error),
