@@ -529,7 +529,7 @@ def _run_agents(
             "(formation-bridge --identify --config FILE --port ID=DEVICE … on the robots' host)"
         )
     try:
-        return run_in_folder(
+        summary = run_in_folder(
             config,
             source,
             duration,
@@ -541,6 +541,9 @@ def _run_agents(
             check=functools.partial(_check_before_agents, args),
             on_feed=camera.attach,
         )
+        if recorder is not None and recorder.write_failed:
+            summary["recording_failed"] = recorder.write_failed
+        return summary
     finally:
         if live is not None:
             live.close()

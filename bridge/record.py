@@ -522,6 +522,8 @@ class Recorder:
         """Robot id → the kind of safety stop it is in (:func:`bridge.runlog.stop_kind`), while stopped."""
         self.closed = False
         self._failures: _WriteFailures | None = None
+        self._unfinished = ""
+        """Why the file could not be finished, when its last writes failed only then."""
         if self.path is not None:
             if self.path.exists():
                 raise OutputError(f"{self.path}: exists already; nothing is overwritten, choose another run folder")
@@ -546,7 +548,9 @@ class Recorder:
     def write_failed(self) -> str:
         """Why the recording could not be written from some point on ('' while it is written)."""
         failures = self._failures
-        return _io_reason(failures.failed) if failures is not None and failures.failed else ""
+        if failures is not None and failures.failed:
+            return _io_reason(failures.failed)
+        return self._unfinished
 
     def step(self, rows: list[dict[str, Any]]) -> None:
         """One step's rows, as logged: the scene, each robot's pose and control row, a camera image when due."""
@@ -651,6 +655,7 @@ class Recorder:
                 except RuntimeError as error:  # FoxgloveError: the file could not be finished (a full disk)
                     if not self.write_failed:
                         log.error("the recording %s could not be finished: %s", self.path, error)
+                        self._unfinished = f"not finished: {error}"
                 finally:
                     if self._failures is not None:
                         logging.getLogger(SDK_LOG).removeFilter(self._failures)

@@ -107,6 +107,8 @@ class RunFolder:
                 raise OutputError(f"{flag} {path}: is a folder; give a file name")
             if path.exists() and path.parent != self.folder:
                 raise OutputError(f"{flag} {path}: exists already; nothing is overwritten, choose another name")
+            if path.parent != self.folder and (path.parent / "run.json").exists():  # it would land on that run's
+                raise OutputError(f"{flag} {path}: {path.parent} is another run's folder; choose a file elsewhere")
             if path.parent != self.folder and not path.parent.is_dir():  # a typo is not a folder to make
                 raise OutputError(f"{flag} {path}: there is no folder {path.parent}; make it first, or give another")
             _writable_folder(path.parent, flag)

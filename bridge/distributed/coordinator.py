@@ -485,7 +485,10 @@ class Coordinator:
         except KeyboardInterrupt:
             reason = "interrupted (SIGINT)"
         except Exception as error:  # every way out stops the agents and writes the summary
-            log.error("the run ended on an error", exc_info=error)
+            expected = isinstance(error, OSError)  # a full disk: said, not a traceback (as in-process)
+            log.error(
+                "the run ended on an error%s", f": {error}" if expected else "", exc_info=None if expected else error
+            )
             reason = f"error: {type(error).__name__}: {error}"
         with shielded():
             self._stop_all(reason)
@@ -608,7 +611,10 @@ class Coordinator:
             if rid in truth:
                 row.update(x_true=truth[rid].x, y_true=truth[rid].y, theta_true=truth[rid].theta)
             rows.append(row)
-        self.run_log.write_step(rows)
+        try:
+            self.run_log.write_step(rows)
+        except OSError as error:  # a full disk ended the run: the summary and verdict still come
+            log.error("the last rows (robots stopped) could not be written: %s", error)
 
 
 def run_agents(

@@ -618,6 +618,9 @@ def test_a_run_folder_is_taken_by_one_run_and_plots_never_replace_another_runs(t
     with pytest.raises(OutputError, match=r"--plot .*panels: it has distance.png already"):
         RunFolder.choose(str(tmp_path / "run"), "lab", plot=str(tmp_path / "panels"))
     RunFolder.choose(str(tmp_path / "run"), "lab", plot="")  # the refusal took nothing: the folder is free
+    # a --summary into a running run's folder replaced its summary.json at the end (a newcomer's re-check)
+    with pytest.raises(OutputError, match=r"--summary .*run/summary.json: .*run is another run's folder"):
+        RunFolder.choose(str(tmp_path / "run3"), "lab", summary=str(tmp_path / "run" / "summary.json"))
 
 
 def test_a_full_disk_before_the_run_is_said_without_a_traceback(tmp_path, monkeypatch, capsys):

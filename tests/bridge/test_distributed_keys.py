@@ -721,3 +721,22 @@ def test_a_zenoh_stop_that_reaches_nobody_says_so() -> None:
         assert publish_stop(None, [endpoint]).startswith("stop published on formation/khepera/stop")
         time.sleep(0.2)
     assert heard and heard[0].reason == "formation-bridge stop --zenoh"
+
+
+def test_a_full_disk_ends_the_bridges_run_in_order_with_its_summary() -> None:
+    """With agents, a full disk mid-run ended in a traceback from the last rows' write, with no summary
+    and no verdict (a newcomer's re-check); in-process it ended in order."""
+    import errno
+
+    from bridge.distributed.coordinator import Coordinator
+    from bridge.runlog import RunLog
+
+    class FullDisk(RunLog):
+        def write_step(self, rows: list[dict[str, Any]]) -> None:
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    config = load_config(scenario_path("fig6_triangle_to_diamond"), require_simulation=True)
+    coordinator = Coordinator(config, StillFeed(config), FakeBus(), FullDisk(None))  # type: ignore[arg-type]
+    summary = coordinator.run(0.1)
+    assert summary["end_reason"] == "error: OSError: [Errno 28] No space left on device"
+    assert summary["verdict"].startswith("FAILED: ended early (error: OSError")
