@@ -46,9 +46,9 @@ WALL_CLOCK_LANES = {
     "tests/sim/test_stream.py": 1,
     "tests/sim/test_link.py": 1,
     "tests/sim/test_world.py": 1,
-    "hil/test_recording.py": 1,
     # lane 2: about 100 s
     "hil/test_distributed.py": 2,
+    "hil/test_recording.py": 2,
     "hil/test_dead_link.py": 2,
     "hil/test_platforms.py": 2,
     "tests/khepera/test_link_guarantees.py": 2,
