@@ -466,7 +466,8 @@ def _identify(args: argparse.Namespace, source: Path, config: Config, ports: dic
         try:
             table = identify.identify_robots(platform)
         except identify.IdentifyError as error:
-            print(f"formation-bridge: {error}", file=sys.stderr)
+            unstopped = _unstopped(platform)  # a link lost mid-turn leaves its robot turning
+            print(f"formation-bridge: {error}" + (f"\n{unstopped}" if unstopped else ""), file=sys.stderr)
             return 1
         ports = dict(platform.ports)
     print(identify.describe(table, ports, {r.robot_id: r.marker for r in config.robots}))

@@ -471,6 +471,8 @@ def test_an_agent_on_another_configuration_stops_the_start_with_status_2_on_both
     assert "robot 3's agent (" in bridge_err and "(controller differ): not taken" in bridge_err, bridge_err
     assert bridge_err.count("reads another configuration") == 1, bridge_err  # said once
     assert [status for status, _ in ended] == [0, 0, 2], ended
+    # the agents that had done nothing wrong say why they ended (they printed nothing after 'ready')
+    assert "stop: the run did not start: the agents of robots 3 read another configuration" in ended[0][1], ended
     assert "stands down: the bridge runs another configuration than" in ended[2][1], ended[2][1]
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["end_reason"].startswith("not started: robot 3's agent"), summary

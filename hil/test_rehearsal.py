@@ -482,20 +482,28 @@ def test_a_recorded_video_replays_at_its_rate_and_gives_fresh_poses(rehearsal, t
 ODOMETRY = {key: value for key, value in lab(pose_source="odometry").items() if key != "camera"}
 
 
-def test_a_link_lost_during_the_pairing_check_leaves_the_robot_said_possibly_turning(rehearsal, tmp_path):
-    """The lab's link of a robot turning in the pairing check died: the run was refused with status 2,
-    'no robot moved', and nothing said that its stop could not be sent (a newcomer's trial)."""
+@pytest.mark.parametrize("turning", ["pairing", "identify"])
+def test_a_link_lost_while_robots_turn_at_the_start_leaves_the_robot_said_possibly_turning(
+    rehearsal, tmp_path, turning
+):
+    """The lab's link of a robot turning in the pairing check (or ``--identify``) died: the run was
+    refused with status 2, 'no robot moved', and nothing said that its stop could not be sent (a
+    newcomer's trial; ``--identify`` exited 1 without a word about it)."""
     config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=5.0))
     (tmp_path / "by-id").mkdir()
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(tmp_path / "by-id"), "--out", str(tmp_path / "run"))
+    extra = ["--identify"] if turning == "identify" else []
+    out = ["--out", str(tmp_path / "run")]
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(tmp_path / "by-id"), *out, *extra)
     wait_for(lambda: bridge.said("robot 3 on "), "the start lines")
     time.sleep(0.4)  # robot 1 is turning
     rehearsal.unplug("1")
     assert bridge.finish() == 1, bridge.err
-    assert "the pairing check failed, no run started" in bridge.err, bridge.err
+    failed = "not every robot could be identified" if extra else "the pairing check failed, no run started"
+    assert failed in bridge.err, bridge.err
     assert "robot 1 (port " in bridge.err and "could not be sent: may still be moving; stop it by hand" in bridge.err
     assert "Traceback" not in bridge.err
-    assert "may still be moving" in summary(tmp_path / "run")["end_reason"]
+    if not extra:
+        assert "may still be moving" in summary(tmp_path / "run")["end_reason"]
 
 
 @pytest.mark.parametrize("rehearsal", [ODOMETRY], indirect=True, ids=["odometry"])

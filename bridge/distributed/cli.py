@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             agent.listen()
             print("ready", flush=True)
             reason = agent.run()
-            log.info("robot %s: %s", args.robot, reason)
+            log.warning("robot %s: %s", args.robot, reason)  # why it ended, always: a run that did not start too
     if reason.startswith(STANDS_DOWN):
         return 2
     left_moving = any(MAY_BE_MOVING in why for why in agent.links.failed.values())  # its stop could not go
