@@ -39,6 +39,9 @@ def check_pairing(platform: Platform, period: float) -> list[str]:
     poses every ``period`` s, and stops it before the next one (also when the check is interrupted).
     """
     problems = []
+    # robots whose link failed while they turned may turn on (no stop reaches them): their markers say
+    # nothing of the robots checked after them (each was blamed for not keeping the others still)
+    lost: set[str] = set()
     for robot_id in platform.robot_ids:
         port = platform.ports.get(robot_id)
         if robot_id not in platform.poses():
@@ -48,8 +51,9 @@ def check_pairing(platform: Platform, period: float) -> list[str]:
             turned = turn_and_watch(platform, robot_id, period, platform.poses)
         except KheperaError as error:
             problems.append(f"robot {robot_id} (port {port}): link failed during the check: {error}")
+            lost.add(robot_id)
             continue
-        problem = _judge(robot_id, port, turned)
+        problem = _judge(robot_id, port, {rid: amount for rid, amount in turned.items() if rid not in lost})
         if problem:
             problems.append(problem)
     return problems

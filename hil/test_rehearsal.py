@@ -502,7 +502,8 @@ def test_a_link_lost_while_robots_turn_at_the_start_leaves_the_robot_said_possib
     assert failed in bridge.err, bridge.err
     assert "robot 1 (port " in bridge.err and "could not be sent: may still be moving; stop it by hand" in bridge.err
     assert "Traceback" not in bridge.err
-    if not extra:
+    if not extra:  # robots 2 and 3 turned alone: not blamed for robot 1 turning on (they were)
+        assert "keep the other robots still" not in bridge.err, bridge.err
         assert "may still be moving" in summary(tmp_path / "run")["end_reason"]
 
 
