@@ -18,8 +18,10 @@ import argparse
 import json
 import math
 import os
+import shutil
 import signal
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -432,7 +434,18 @@ def _rehearse(args: argparse.Namespace) -> int:
     if args.views < 1:
         raise TrackerError(f"--views: expected at least 1 view, got {args.views}")
     _refuse_overwrite([out / "truth.yaml", out / "charuco"], args.force)
-    files = write_rehearsal(out, RehearsalScene(views=args.views, seed=args.seed))
+    # rendered beside it, then moved in whole: a Ctrl-C midway left a charuco/ that the next attempt refused
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        files = write_rehearsal(staging, RehearsalScene(views=args.views, seed=args.seed))
+        out.mkdir(exist_ok=True)
+        for entry in staging.iterdir():
+            if (out / entry.name).is_dir():  # a rehearsal replaced (--force)
+                shutil.rmtree(out / entry.name)
+            os.replace(entry, out / entry.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     print(f"{out}: {args.views} ChArUco views in {out / 'charuco'}, {', '.join(p.name for p in files[args.views :])}")
     print("practise, in order (each prints its errors against truth.yaml):")
     truth = out / "truth.yaml"

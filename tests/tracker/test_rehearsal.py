@@ -62,3 +62,23 @@ def test_a_rehearsal_is_never_overwritten_and_a_wrong_truth_file_is_named(tmp_pa
     assert main([*wrong, "--truth", str(out / "lab.yaml")]) == 2  # refused before the (missing) intrinsics are read
     err = capsys.readouterr().err
     assert "lab.yaml: not a rehearsal truth file" in err and "camera.yaml" not in err
+
+
+def test_a_rehearsal_interrupted_while_it_renders_leaves_nothing_that_the_next_refuses(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during ``rehearse`` left an empty charuco/, and the same command again was refused."""
+    import sim.calibration
+
+    real = sim.calibration.write_rehearsal
+
+    def interrupted(folder, scene):
+        (folder / "charuco").mkdir()
+        (folder / "charuco" / "view_00.png").write_bytes(b"half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sim.calibration, "write_rehearsal", interrupted)
+    out = tmp_path / "practice"
+    assert main(["rehearse", "--output", str(out), "--views", "1"]) == 130
+    assert not (out / "charuco").exists() and [p.name for p in tmp_path.iterdir()] in ([], ["practice"])
+    monkeypatch.setattr(sim.calibration, "write_rehearsal", real)
+    capsys.readouterr()
+    assert main(["rehearse", "--output", str(out), "--views", "1"]) == 0
