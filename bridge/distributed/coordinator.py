@@ -296,6 +296,13 @@ class Coordinator:
                 self.agent_poses[message.robot] = Pose(message.x, message.y, message.theta, message.stamp)
             elif isinstance(message, HelloMessage) and message.robot in self.robots:
                 self.hellos[(message.robot, message.agent)] = message.config
+                digest = config_digest(message.config)
+                if digest != self.digest and message.robot not in self.states:
+                    # refused on its hello too (sent with BLOCK): its states may be lost, and one that stands
+                    # down at once sends a single one (under load the bridge waited out start_timeout)
+                    self.refused[message.robot] = (message.agent, digest)
+                    if self.started:
+                        self._tell(message.robot, message.agent, "refused", self._refusal(message.robot))
             elif isinstance(message, StateMessage) and message.robot in self.robots and self._taken(message, received):
                 self.states[message.robot] = (message, received)
                 report = self.skew.note(f"agent {message.robot}", message.stamp, received)

@@ -740,3 +740,18 @@ def test_a_full_disk_ends_the_bridges_run_in_order_with_its_summary() -> None:
     summary = coordinator.run(0.1)
     assert summary["end_reason"] == "error: OSError: [Errno 28] No space left on device"
     assert summary["verdict"].startswith("FAILED: ended early (error: OSError")
+
+
+def test_an_agent_on_another_configuration_is_refused_on_its_hello_when_its_state_is_lost() -> None:
+    """Under load a standing-down agent's one state was lost and the bridge waited out start_timeout
+    (CI): its hello, sent with BLOCK, refuses it as well."""
+    from bridge.distributed.errors import AgentRefused
+
+    coordinator = fig6_coordinator()
+    now = time.time()
+    theirs = {**coordinator.sections, "controller": "00000000"}
+    coordinator._take(HelloMessage("2", "robot-host:88", now, theirs), now)
+    for rid in ("1", "3", "4"):
+        coordinator._take(StateMessage(rid, 0.0, now, "stopped", {}, f"h:{rid}", coordinator.digest), now)
+    with pytest.raises(AgentRefused, match=r"robot 2's agent \(robot-host:88\) .* \(controller differ\)"):
+        coordinator.wait_for_agents(5.0)
