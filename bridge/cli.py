@@ -374,11 +374,10 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
                 _not_started(out, OUTPUT_CLOSED)
             raise
         if refusal:
-            unstopped = _unstopped(platform)  # a start-up check turned robots, and links may have died meanwhile
-            refusal = f"{refusal}\n{unstopped}" if unstopped else refusal
+            refusal, status = _with_unstopped(platform, refusal)
             _not_started(out, refusal)
             print(f"formation-bridge: {refusal}", file=sys.stderr)
-            return 1 if unstopped else 2
+            return status
         out.write_config(source, {"duration": duration, "ports": ports}, argv)
         run_log = RunLog(out.log)
         live: LiveView | None = None
@@ -466,8 +465,8 @@ def _identify(args: argparse.Namespace, source: Path, config: Config, ports: dic
         try:
             table = identify.identify_robots(platform)
         except identify.IdentifyError as error:
-            unstopped = _unstopped(platform)  # a link lost mid-turn leaves its robot turning
-            print(f"formation-bridge: {error}" + (f"\n{unstopped}" if unstopped else ""), file=sys.stderr)
+            said, _ = _with_unstopped(platform, str(error))  # a link lost mid-turn leaves its robot turning
+            print(f"formation-bridge: {said}", file=sys.stderr)
             return 1
         ports = dict(platform.ports)
     print(identify.describe(table, ports, {r.robot_id: r.marker for r in config.robots}))
@@ -579,20 +578,21 @@ def _check_before_agents(args: argparse.Namespace, config: Config, ports: dict[s
     Raises :class:`StartRefused` with the reason (no agent starts)."""
     with _open_platform(args, config, ports) as platform:
         refusal = _start(args, config, platform)
-        unstopped = _unstopped(platform) if refusal else ""
-    if refusal:
-        raise StartRefused(f"{refusal}\n{unstopped}" if unstopped else refusal, 1 if unstopped else 2)
+        if refusal:
+            raise StartRefused(*_with_unstopped(platform, refusal))
 
 
-def _unstopped(platform: Platform) -> str:
-    """Every robot stopped after a start-up check refused the run; the robots whose stop could not be
-    sent, said, or ''. The pairing check turns each robot: when a link dies meanwhile (a pulled hub,
-    the lab's power), that robot may be turning yet (it exited 2, 'no robot moved', and said nothing)."""
+def _with_unstopped(platform: Platform, refusal: str) -> tuple[str, int]:
+    """A start-up refusal, every robot stopped: its text, with the robots whose stop could not be sent,
+    and the exit status (2; 1 with such a robot). The pairing check turns each robot: when a link dies
+    meanwhile (a pulled hub, the lab's power), that robot may be turning yet (it exited 2, 'no robot
+    moved', and said nothing)."""
     stopped = platform.stop_all()
     lost = [f"robot {rid} (port {platform.ports.get(rid)})" for rid, ok in stopped.items() if not ok]
     if not lost:
-        return ""
-    return f"the stop of {', '.join(lost)} could not be sent: {MAY_BE_MOVING}; stop it by hand (its power switch)"
+        return refusal, 2
+    said = f"the stop of {', '.join(lost)} could not be sent: {MAY_BE_MOVING}; stop it by hand (its power switch)"
+    return f"{refusal}\n{said}", 1
 
 
 def _rehearse(stack: contextlib.ExitStack, source: Path, config: Config) -> tuple[Config, dict[str, str], Any]:

@@ -300,9 +300,7 @@ class Coordinator:
                 if digest != self.digest and message.robot not in self.states:
                     # refused on its hello too (sent with BLOCK): its states may be lost, and one that stands
                     # down at once sends a single one (under load the bridge waited out start_timeout)
-                    self.refused[message.robot] = (message.agent, digest)
-                    if self.started:
-                        self._tell(message.robot, message.agent, "refused", self._refusal(message.robot))
+                    self._refuse(message.robot, message.agent, digest)
             elif isinstance(message, StateMessage) and message.robot in self.robots and self._taken(message, received):
                 self.states[message.robot] = (message, received)
                 report = self.skew.note(f"agent {message.robot}", message.stamp, received)
@@ -318,9 +316,7 @@ class Coordinator:
         robot's one agent (another is taken only once that one has been silent ``agent_timeout``)."""
         rid, agent = message.robot, message.agent
         if message.config != self.digest:
-            self.refused[rid] = (agent, message.config)
-            if self.started:  # before, the run does not start, and says why (wait_for_agents)
-                self._tell(rid, agent, "refused", self._refusal(rid))
+            self._refuse(rid, agent, message.config)
             return False
         current = self.agent_of.get(rid)
         last = self.states.get(rid)
@@ -337,6 +333,13 @@ class Coordinator:
         self.agent_of[rid] = agent
         self.refused.pop(rid, None)
         return True
+
+    def _refuse(self, rid: str, agent: str, digest: str) -> None:
+        """Take no state from robot ``rid``'s ``agent``, whose configuration digests to ``digest``; said
+        once during the run (before it, the run does not start and says why: :meth:`wait_for_agents`)."""
+        self.refused[rid] = (agent, digest)
+        if self.started:
+            self._tell(rid, agent, "refused", self._refusal(rid))
 
     def _refusal(self, rid: str) -> str:
         """Why robot ``rid``'s agent is not taken: its configuration, and which sections differ when its

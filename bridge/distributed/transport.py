@@ -159,8 +159,9 @@ class Bus:
         try:
             while True:
                 status = publisher.matching_status  # a MatchingStatus (the stubs say a bool: take either)
-                if getattr(status, "matching", status) or time.monotonic() > deadline:
-                    return bool(getattr(status, "matching", status))
+                matching = bool(getattr(status, "matching", status))
+                if matching or time.monotonic() > deadline:
+                    return matching
                 time.sleep(0.05)
         finally:
             publisher.undeclare()
