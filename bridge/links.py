@@ -5,7 +5,8 @@ A failed link (timeouts, garbage, disconnect, or commands lagging more than
 its port is released, its node is freed for the others, and its link is reopened
 with exponential backoff. A reopened link must answer ``B`` (the firmware
 profile the agent needs) and a stop promptly before the robot rejoins, with the
-lowest priority, like the paper's fourth robot.
+lowest priority, like the paper's fourth robot. Where a camera sees the robots, it must first show
+that it reaches the same robot (:class:`RejoinCheck`): a reopened port name may be another robot's.
 
 The last stop, the release and every reconnect attempt are jobs on the robot's own link
 (:meth:`bridge.platform.Platform.submit`): on real hardware they run on its worker, so a dead robot's
@@ -17,19 +18,92 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from khepera import KheperaError, LinkTimeout
+from khepera.units import wrap_angle
 
-from .platform import Platform
-from .runlog import MAY_BE_MOVING, STOP_UNDER_WAY
+from .pairing import MIN_TURN, SETTLE_TIME, TURN_RATE, TURN_TIME
+from .platform import Platform, Pose
+from .runlog import MAY_BE_MOVING, STOP_UNDER_WAY, WAITING
 from .workers import Pending
 
 log = logging.getLogger(__name__)
 
 RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
 """Seconds between attempts to reopen a failed link (the last one repeats)."""
+REJOIN_CHECK = f"{WAITING} to rejoin: turning on the spot, to see that its reopened link reaches the same robot"
+"""The ``safety`` reason of a robot's rows while :class:`RejoinCheck` turns it."""
+TURN_DRIFT = 0.03
+"""m the marker may move while :class:`RejoinCheck` turns its robot on the spot; a robot driving on at
+its last speed (its link's last stop lost) moves farther, and it may be turning at the same time."""
+
+
+@dataclass
+class RejoinCheck:
+    """Whether a reopened link reaches the robot it reached before, by the camera's word.
+
+    A port name freed by a pulled adapter is taken by the next device to come (a USB-serial adapter
+    of another robot plugged in, a Bluetooth binding, a pty): the reopened link then answers ``B``
+    and a stop like any robot, and the run would drive that robot as this one (a re-check of the lab
+    path drove another process's emulated robot so). So before the robot rejoins it is turned on the
+    spot, as in the pairing check (:data:`~bridge.pairing.TURN_RATE` for
+    :data:`~bridge.pairing.TURN_TIME`, then :data:`~bridge.pairing.SETTLE_TIME` still), and its marker
+    must turn that way by more than :data:`~bridge.pairing.MIN_TURN` while moving less than
+    :data:`TURN_DRIFT`.
+
+    Attributes:
+        robot_id: the robot whose link came back.
+        port: its port, as configured.
+        since: s, the run's time at which the check began.
+        attempts: the reconnect attempts it took.
+    """
+
+    robot_id: str
+    port: str | None
+    since: float
+    attempts: int
+    first: Pose | None = None
+    """The marker's first pose seen during the check."""
+    turned: float = 0.0
+    """rad, the farthest the marker's heading got from the first one's, the commanded way."""
+    drift: float = 0.0
+    """m, the farthest the marker got from the first one's place."""
+
+    def omega(self, t: float) -> float:
+        """rad/s to command at ``t`` (s, the run's time): the turn, then nothing."""
+        return TURN_RATE if t - self.since < TURN_TIME - 1e-9 else 0.0  # 1e-9 s: on the periods' grid
+
+    def see(self, pose: Pose | None) -> None:
+        """Take in the robot's pose of this period (None: its marker is not seen)."""
+        if pose is None:
+            return
+        if self.first is None:
+            self.first = pose
+            return
+        self.turned = max(self.turned, wrap_angle(pose.theta - self.first.theta))
+        self.drift = max(self.drift, math.hypot(pose.x - self.first.x, pose.y - self.first.y))
+
+    def verdict(self, t: float) -> str | None:
+        """At ``t`` (s): None while the check goes on, '' for the same robot, else what is wrong."""
+        if t - self.since < TURN_TIME + SETTLE_TIME - 1e-9:
+            return None
+        told = f"when port {self.port} was told to turn it on the spot"
+        if self.first is None:
+            return f"its marker was not seen {told}: the camera cannot tell which robot that port reaches"
+        if self.turned <= MIN_TURN:
+            return (
+                f"its marker did not turn ({self.turned:.2f} rad) {told}: the reopened port reaches another robot "
+                "(an adapter plugged in in its place, a Bluetooth binding taken by another robot) or its motors are off"
+            )
+        if self.drift > TURN_DRIFT:
+            return (
+                f"its marker moved {self.drift * 100:.0f} cm {told}: it is driving on at its last speed, and the "
+                "reopened port reaches another robot"
+            )
+        return ""
 
 
 @dataclass
@@ -58,6 +132,9 @@ class LinkSupervisor:
         """Robot id → why its link failed, while it is down (ending ``not stopped, may still be moving``
         once its last stop is known not to have been sent)."""
         self._retry: dict[str, _Retry] = {}
+        self.unstopped: set[str] = set()
+        """Robots whose last stop could not be sent since their link last failed (they may be moving),
+        until a rejoin shows that a stop reached them."""
         self._stops: dict[str, tuple[str, str | None]] = {}
         """Robot id → (why its link failed, why its last stop could not be sent or None: sent), from its
         link's worker, until taken in by :meth:`_take_stops`."""
@@ -96,12 +173,26 @@ class LinkSupervisor:
                 self.failed[robot_id] = failure
                 continue
             self.failed[robot_id] = f"{failure}: not stopped, {MAY_BE_MOVING}"
+            self.unstopped.add(robot_id)
             self.event(
                 t,
                 robot_id,
                 f"its last stop could not be sent ({stop_error}): it {MAY_BE_MOVING} at its last speed; stop it "
                 "by hand (its power switch)",
             )
+
+    def refuse(self, robot_id: str, t: float, why: str) -> None:
+        """The reopened link of ``robot_id`` reaches another robot (:class:`RejoinCheck`), at ``t`` (s):
+        a stop, the port released, and no more attempts (they would reach that robot again). The stop
+        went to that robot: one of ``robot_id`` that could not be sent before is not sent yet."""
+        what = f"not rejoining: {why}; that robot stopped and let go, not tried again: check the port, then restart"
+        if robot_id in self.unstopped:
+            why = f"{why}: not stopped, {MAY_BE_MOVING}"
+            what += f"; robot {robot_id} itself {MAY_BE_MOVING} at its last speed: stop it by hand (its power switch)"
+        self.failed[robot_id] = f"{why}: {STOP_UNDER_WAY}"
+        self.event(t, robot_id, what)
+        self.platform.submit(robot_id, functools.partial(self._release, robot_id, why))
+        self._take_stops(t)
 
     def retry_due(self, t: float) -> list[tuple[str, int]]:
         """Start every reconnect attempt due at ``t``, take those that ended; the (robot id, attempts) back.

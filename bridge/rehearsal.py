@@ -16,7 +16,8 @@ item and then ``ready``::
 and serves until SIGINT, SIGTERM or SIGHUP (exit status 0), or, with ``--stdin``, until its
 standard input ends. With ``--stdin`` it also takes commands, one a line: ``unplug ID`` closes
 that robot's pty, as a pulled USB-serial adapter would (the robot keeps the wheel speeds it had:
-the firmware has no watchdog); it answers ``unplugged ID``. ``run`` says the bridge's run begins:
+the firmware has no watchdog); it answers ``unplugged ID``. ``plug ID`` gives an unplugged robot a new
+pty, as a re-plugged adapter; it answers ``plugged ID DEVICE``. ``run`` says the bridge's run begins:
 the staged faults, camera faults and moving obstacles count from then, as they count from the run's
 start in ``--mock`` (``formation-bridge --rehearse`` sends it; before it, and without it, they
 count from the rehearsal's start, and moving obstacles stand at their start); it answers ``run``.
@@ -212,6 +213,24 @@ class RehearsalWorld:
             server = self.servers.pop(robot_id)
         server.stop()
 
+    def plug(self, robot_id: str) -> str:
+        """Give unplugged ``robot_id`` a new pty, as a re-plugged adapter (the robot as it is now); its device.
+
+        Raises:
+            KeyError: no such robot, or it is plugged in.
+        """
+        from sim.servers import PtyServer
+
+        ids = [robot.robot_id for robot in self.config.robots]
+        with self._lock:
+            if robot_id in self.servers or robot_id not in ids:
+                raise KeyError(robot_id)
+            emulated = self.world.robot(robot_id)
+            server = PtyServer(self.world, emulated, baudrate=BAUDRATE, processing=0.0, seed=ids.index(robot_id))
+            server.start()
+            self.servers[robot_id] = server
+        return server.address
+
     def close(self) -> None:
         """Stop the camera stream and every pty server; safe to call twice."""
         with self._lock:
@@ -261,7 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m bridge.rehearsal",
         description="Emulate a lab configuration's robots (ptys) and ceiling camera (MJPEG) on the real clock.",
         epilog="Prints 'robot <id> <device>', 'camera <url>', 'calibration <path>', then 'ready'; serves until "
-        "SIGINT/SIGTERM. With --stdin: commands 'unplug ID', and the end of standard input ends it.",
+        "SIGINT/SIGTERM. With --stdin: commands 'unplug ID', 'plug ID', 'run', and the end of standard input ends it.",
     )
     parser.add_argument("--config", required=True, metavar="FILE.yaml", help="the lab configuration")
     parser.add_argument("--host", default="127.0.0.1", help="address of the camera stream (default 127.0.0.1)")
@@ -305,11 +324,18 @@ def _commands(world: RehearsalWorld, done: threading.Event) -> None:
                 sys.stderr.write(f"rehearsal: unplug {words[1]}: no such robot plugged in\n")
                 continue
             _say(f"unplugged {words[1]}")
+        elif len(words) == 2 and words[0] == "plug":
+            try:
+                device = world.plug(words[1])
+            except KeyError:
+                sys.stderr.write(f"rehearsal: plug {words[1]}: no such robot unplugged\n")
+                continue
+            _say(f"plugged {words[1]} {device}")
         elif words == ["run"]:
             world.start_run()
             _say("run")
         elif words:
-            sys.stderr.write(f"rehearsal: unknown command {text.strip()!r}; expected 'unplug ID' or 'run'\n")
+            sys.stderr.write(f"rehearsal: unknown command {text.strip()!r}; expected 'unplug ID', 'plug ID' or 'run'\n")
     done.set()
 
 

@@ -54,7 +54,7 @@ from .control.moving import swept
 from .control.params import ControllerParams
 from .control.pose import Pose
 from .control.spatial import Grid
-from .links import LinkSupervisor
+from .links import REJOIN_CHECK, LinkSupervisor, RejoinCheck
 from .platform import Platform
 from .runlog import RunLog, SummaryBuilder
 from .safety import SafetySupervisor, arena_bounds
@@ -170,6 +170,8 @@ class Runtime:
         """Whether the event that the camera's recording has no more frames was given."""
         self._near: _Neighbours | None = None
         """This step's robots by place: whom each agent and the safety check need to see."""
+        self._checks: dict[str, RejoinCheck] = {}
+        """Robot id → the check that its reopened link reaches it, while it is turned (camera runs)."""
         self.t = 0.0
         self.t_actual = 0.0
         """s since the run's start on the run's clock, at the current step's start."""
@@ -178,6 +180,13 @@ class Runtime:
     def failed(self) -> dict[str, str]:
         """Robot id → why its link failed, for the robots whose link is down."""
         return self.links.failed
+
+    def _standing(self) -> dict[str, str]:
+        """Robot id → why, for the robots out of the formation: links down, and those being checked
+        after their link came back (:class:`~bridge.links.RejoinCheck`). The others yield to them."""
+        if not self._checks:
+            return self.links.failed
+        return {**self.links.failed, **dict.fromkeys(self._checks, REJOIN_CHECK)}
 
     def _agent(self, robot_id: str, priority: int) -> RobotAgent:
         return RobotAgent(
@@ -234,11 +243,31 @@ class Runtime:
             listener(t, robot, what)
 
     def _rejoin(self, t: float) -> None:
+        """Robots whose link came back rejoin; where the camera sees them, once it saw that each link
+        reaches the same robot (:class:`~bridge.links.RejoinCheck`), else the link is let go."""
         for rid, attempts in self.links.retry_due(t):
-            priority = max(self.priorities.values()) + 1  # rejoins like a newcomer
-            self.priorities[rid] = priority
-            self.agents[rid] = self._agent(rid, priority)
-            self._event(t, rid, f"link back after {attempts} attempt(s); rejoining with priority {priority}")
+            if self.platform.poses_from == "camera":
+                self._checks[rid] = RejoinCheck(rid, self.platform.ports.get(rid), t, attempts)
+                self._event(t, rid, f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
+            else:
+                self._admit(t, rid, f"link back after {attempts} attempt(s)")
+        for rid, check in list(self._checks.items()):
+            verdict = "" if rid in self.failed else check.verdict(t)  # failed again meanwhile: retried as before
+            if verdict is None:
+                continue
+            del self._checks[rid]
+            if verdict:
+                self.links.refuse(rid, t, verdict)
+            elif rid not in self.failed:
+                self._admit(t, rid, f"its marker turned ({check.turned:.2f} rad): the same robot")
+
+    def _admit(self, t: float, rid: str, why: str) -> None:
+        """Robot ``rid`` rejoins at ``t`` (s), like a newcomer: the lowest priority, a fresh agent."""
+        priority = max(self.priorities.values()) + 1
+        self.links.unstopped.discard(rid)  # its reconnect sent it a stop
+        self.priorities[rid] = priority
+        self.agents[rid] = self._agent(rid, priority)
+        self._event(t, rid, f"{why}; rejoining with priority {priority}")
 
     def _step(self, t: float, deadline: float) -> None:
         """One control step at nominal time ``t`` (s); waits for the links until ``deadline`` (s, run's clock)."""
@@ -252,7 +281,8 @@ class Runtime:
         obstacles = self._obstacles(t)
         nodes = self.formation.active_nodes(t)
         active = [rid for rid, robot in self.robots.items() if t >= robot.start_time]
-        seen = [rid for rid in active if rid not in self.failed and rid in poses]
+        standing = self._standing()
+        seen = [rid for rid in active if rid not in standing and rid in poses]
         claims = [self.agents[rid].claim(poses[rid].x, poses[rid].y, nodes) for rid in seen]
         self._near = _Neighbours(poses, self.robots, self.priorities, self._reach())
         truth = self.platform.truth()
@@ -265,6 +295,9 @@ class Runtime:
                 if where is not None:  # where the camera sees it: it may be moving yet (a pulled cable)
                     row.update(x=where.x, y=where.y, theta=where.theta)
                 rows.append(_with_truth(row, truth, rid))
+                continue
+            if rid in self._checks:
+                rows.append(self._check_turn(rid, t, now, poses, truth))
                 continue
             rows.append(self._control(rid, t, now, poses, nodes, claims, truth))
         self._collect(deadline)
@@ -321,7 +354,7 @@ class Runtime:
         pose = poses.get(rid)
         if pose is None:
             return None
-        failed = self.failed
+        failed = self._standing()
         if self._near is not None and not failed:
             others = self._near.perceived(rid)  # each as every agent perceives it (its link is up)
         else:
@@ -358,23 +391,9 @@ class Runtime:
         truth: dict[str, Pose] | None,
     ) -> dict[str, Any]:
         out = self._decide(rid, poses, nodes, claims)
-        # a robot whose link failed is not a body to freeze next to: it may be moving, so freezing
-        # in its way cannot help; the controller flees it instead (everyone yields to it)
-        failed = self.failed
-        pose = poses.get(rid)
-        touch = 2 * self.safety.body_radius + self.config.safety.min_gap + 0.01  # m: nothing farther can touch
-        x, y = (pose.x, pose.y) if pose is not None and math.isfinite(pose.x + pose.y) else (math.nan, math.nan)
-        if self._near is not None and not failed:
-            others_xy = self._near.places_around(rid, x, y, touch)
-        else:
-            others_xy = [
-                (p.x, p.y)
-                for o, p in self._others(rid, poses)
-                if o not in failed and (x != x or (x - touch <= p.x <= x + touch and y - touch <= p.y <= y + touch))
-            ]
         period = self.config.control_period
         v, omega = (out.v, out.omega) if out is not None else (0.0, 0.0)
-        decision = self.safety.decide(rid, poses.get(rid), now, v, omega, others_xy, period)
+        decision = self.safety.decide(rid, poses.get(rid), now, v, omega, self._touching(rid, poses), period)
         fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason}
         v = omega = 0.0
         if out is not None:
@@ -384,6 +403,58 @@ class Runtime:
             if not decision.stopped:  # as commanded, or (safety) turning in place: logged as stopped
                 v, omega = decision.v, decision.omega
         row = {"t": t, "robot": rid, "v": v, "omega": omega, **fields}
+        return self._command(rid, t, v, omega, poses, truth, row)
+
+    def _touching(self, rid: str, poses: dict[str, Pose]) -> list[tuple[float, float]]:
+        """The places (m) of the other robots near enough to robot ``rid`` for its safety check. A
+        robot out of the formation (:meth:`_standing`) is not a body to freeze next to: it may be
+        moving, so freezing in its way cannot help; the controller flees it instead (everyone yields to it)."""
+        failed = self._standing()
+        pose = poses.get(rid)
+        touch = 2 * self.safety.body_radius + self.config.safety.min_gap + 0.01  # m: nothing farther can touch
+        x, y = (pose.x, pose.y) if pose is not None and math.isfinite(pose.x + pose.y) else (math.nan, math.nan)
+        if self._near is not None and not failed:
+            return self._near.places_around(rid, x, y, touch)
+        return [
+            (p.x, p.y)
+            for o, p in self._others(rid, poses)
+            if o not in failed and (x != x or (x - touch <= p.x <= x + touch and y - touch <= p.y <= y + touch))
+        ]
+
+    def _check_turn(
+        self, rid: str, t: float, now: float, poses: dict[str, Pose], truth: dict[str, Pose] | None
+    ) -> dict[str, Any]:
+        """The row of a robot whose reopened link is being checked (:class:`~bridge.links.RejoinCheck`):
+        turned on the spot, then held still, within what the safety allows; not controlled."""
+        check = self._checks[rid]
+        pose = poses.get(rid)
+        check.see(pose)
+        decision = self.safety.decide(
+            rid, pose, now, 0.0, check.omega(t), self._touching(rid, poses), self.config.control_period
+        )
+        omega = 0.0 if decision.stopped else decision.omega
+        row = {
+            "t": t,
+            "robot": rid,
+            "v": 0.0,
+            "omega": omega,
+            "mode": "stopped",
+            "safety": decision.reason or REJOIN_CHECK,
+        }
+        return self._command(rid, t, 0.0, omega, poses, truth, row)
+
+    def _command(
+        self,
+        rid: str,
+        t: float,
+        v: float,
+        omega: float,
+        poses: dict[str, Pose],
+        truth: dict[str, Pose] | None,
+        row: dict[str, Any],
+    ) -> dict[str, Any]:
+        """Send robot ``rid`` (``v`` m/s, ``omega`` rad/s) unless its link is too far behind; its ``row``
+        with its pose (seen and true)."""
         if rid in poses:
             row.update(x=poses[rid].x, y=poses[rid].y, theta=poses[rid].theta)
         row = _with_truth(row, truth, rid)
@@ -391,7 +462,7 @@ class Runtime:
         if len(queued) >= EXCHANGES_PER_LINK:  # the link is that far behind: nothing more until it answers
             waited = self.platform.now() - queued[0].since
             busy = f"link busy ({waited * 1000:.0f} ms): not sent"
-            row.update(v=math.nan, omega=math.nan, safety=decision.reason or busy)
+            row.update(v=math.nan, omega=math.nan, safety=row["safety"] or busy)
             return row
         self._send(rid, t, v, omega, row)
         return row

@@ -272,6 +272,69 @@ def test_agents_started_by_hand_as_on_other_hosts_join_the_bridge_on_the_robots_
     assert summary["ok"], summary["verdict"]
 
 
+def test_an_agent_whose_link_comes_back_to_another_robot_lets_it_go_and_does_not_drive_it(tmp_path: Path) -> None:
+    """As in-process (hil/test_rehearsal.py): an agent reopened whatever took its robot's freed port name
+    and drove it; now it turns it on the spot first, and lets it go when the camera sees no marker turn."""
+    import subprocess
+    import sys
+
+    from bridge.rehearsal import RehearsalProcess
+    from hil.labs import camera_table
+    from khepera import Khepera3
+
+    lab = camera_table(control_period=0.05, duration=4.0)  # the check ends 2.7 s into the run
+    rehearsal_file = tmp_path / "rehearsal.yaml"
+    rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    foreign = subprocess.Popen([sys.executable, "-m", "sim", "--pty"], stdout=subprocess.PIPE, text=True, env=env)
+    assert foreign.stdout is not None
+    other_robot = foreign.stdout.readline().split()[-1]
+    with RehearsalProcess(rehearsal_file) as rehearsal:
+        path = lab_on(rehearsal, lab, tmp_path / "lab.yaml")
+        link = tmp_path / "robot-2"  # as a lab names its adapter (/dev/serial/by-id/...)
+        link.symlink_to(rehearsal.ports["2"])
+        data = yaml.safe_load(path.read_text())
+        data["robots"][1]["port"] = str(link)
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        bridge = subprocess.Popen(
+            [sys.executable, "-m", "bridge", "--config", str(path), "--agents", "zenoh", "--out", str(tmp_path / "r")],
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=tmp_path,
+            env=env,
+        )
+        assert bridge.stdout is not None
+        agents: dict[str, subprocess.Popen[str]] = {}
+        try:
+            for line in bridge.stdout:
+                words = line.split()
+                if words[:1] == ["formation-agent"]:
+                    robot = words[words.index("--robot") + 1]
+                    command = [sys.executable, "-m", "bridge.distributed.cli", *words[1:]]
+                    agents[robot] = subprocess.Popen(command, cwd=tmp_path, env=env, text=True, stderr=subprocess.PIPE)
+                if "the run starts" in line:
+                    break
+            time.sleep(1.0)
+            assert rehearsal.process.stdin is not None
+            rehearsal.process.stdin.write(b"unplug 2\n")  # its adapter pulled out ...
+            rehearsal.process.stdin.flush()
+            link.unlink()
+            link.symlink_to(other_robot)  # ... and its name taken by another robot's
+            bridge.wait(timeout=60)
+            err = agents["2"].communicate(timeout=20)[1]
+            with Khepera3(other_robot, deadman=None) as probe:  # the other robot: turned once, then stopped
+                speed = probe.read_speed()
+        finally:
+            for process in [bridge, *agents.values(), foreign]:
+                stop_process(process)
+            bridge.stdout.close()
+    assert "link back after" in err and "turning on the spot" in err, err
+    assert "not rejoining: its marker did not turn" in err, err
+    assert "rejoining" not in err.split("not rejoining")[-1], err
+    assert agents["2"].returncode == 1  # its own robot may still be moving: its adapter was pulled mid-command
+    assert max(abs(speed.left), abs(speed.right)) < 200, speed
+
+
 def test_the_command_line_run_with_agents_leaves_one_run_folder_with_its_recording(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -178,6 +178,19 @@ class Rehearsal:
         assert self.process.stdout.readline() == f"unplugged {robot_id}\n"
         self.unplugged.add(robot_id)
 
+    def plug(self, robot_id: str, by_id: Path) -> None:
+        """Plug unplugged ``robot_id`` in again: a new pty for it, and its by-id link in ``by_id`` back,
+        pointing there (:meth:`port_args`), as a re-plugged adapter's name comes back."""
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(f"plug {robot_id}\n")
+        self.process.stdin.flush()
+        answer = self.process.stdout.readline().split()
+        assert answer[:2] == ["plugged", robot_id], answer
+        self.ports[robot_id] = answer[2]
+        self._links[robot_id] = by_id / f"robot-{robot_id}"
+        os.symlink(answer[2], self._links[robot_id])
+        self.unplugged.discard(robot_id)
+
     def wheels(self, robot_id: str, timeout: float = 0.5) -> tuple[int, int]:
         """The robot's measured wheel speeds, once both are under STOPPED or ``timeout`` s have passed."""
         with Khepera3(self.ports[robot_id], deadman=None) as probe:
@@ -535,6 +548,75 @@ def test_a_link_killed_mid_run_stops_only_that_robot_and_the_others_finish(rehea
     assert {r["robot"] for r in after if r["mode"] != "stopped"} == {"1", "3"}  # the others went on
     assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"], unreachable=("2",))
     rehearsal.assert_every_robot_stopped()  # robots 1 and 3 (robot 2's port is gone)
+
+
+@pytest.fixture
+def foreign_robot() -> Iterator[str]:
+    """Another emulated robot on a pty of its own (``khepera-sim --pty``), in no one's camera view:
+    another lab's robot, or an adapter plugged in in the place of one of this run's."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sim", "--pty"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV
+    )
+    assert process.stdout is not None
+    device = process.stdout.readline().split()[-1]
+    assert device.startswith("/dev/"), device
+    try:
+        yield device
+    finally:
+        process.terminate()
+        process.communicate(timeout=10)
+
+
+def test_a_link_that_comes_back_to_another_robot_is_let_go_not_driven(rehearsal, foreign_robot, tmp_path):
+    """Main (a re-check of the lab path): after an unplug the bridge reopened whatever took the freed
+    port name and drove it as the robot it had lost: there, another process's emulated robot."""
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=3.5))  # the check ends at 2.6 s
+    run, by_id = tmp_path / "run", tmp_path / "by-id"
+    by_id.mkdir()
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(by_id), "--out", str(run))
+    wait_for(lambda: data_rows(run) >= 3 * 50, "1 s of log rows")
+    rehearsal.unplug("2")
+    os.symlink(foreign_robot, by_id / "robot-2")  # its name now reaches another robot
+    assert bridge.finish() == 1, bridge.err
+    assert "Traceback" not in bridge.err
+    events = [e["event"] for e in summary(run)["events"] if e["robot"] == "2"]
+    assert any(e.startswith("link back after") and "turning on the spot" in e for e in events), events
+    refused = [e for e in events if e.startswith("not rejoining: its marker")]
+    assert refused and "not tried again" in refused[0], events
+    assert not any("rejoining with priority" in e for e in events), events
+    back = min(float(r["t"]) for r in rows(run) if r["robot"] == "2" and "to rejoin: turning" in r["safety"])
+    after = [r for r in rows(run) if r["robot"] == "2" and float(r["t"]) >= back]
+    assert {r["mode"] for r in after} == {"stopped"}  # turned on the spot, never driven
+    assert all(float(r["v"] or 0) == 0 for r in after if r["v"] != "nan")
+    # the robot the run lost was never stopped (its adapter pulled mid-command): the stop went to the other
+    last_line = bridge.out.splitlines()[-1]
+    assert "robot 2 not on its node (link down, not stopped: may still be moving)" in last_line, last_line
+    assert "robot 2 itself may still be moving at its last speed" in refused[0], refused
+    with Khepera3(foreign_robot, deadman=None) as probe:  # the other robot: turned, then stopped
+        speed = probe.read_speed()
+        assert max(abs(speed.left), abs(speed.right)) < STOPPED, speed
+
+
+def test_a_link_that_comes_back_to_the_same_robot_rejoins_once_its_marker_turned(rehearsal, tmp_path):
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=3.5))  # the check ends at 2.6 s
+    run, by_id = tmp_path / "run", tmp_path / "by-id"
+    by_id.mkdir()
+    bridge = Bridge("--config", str(config), *rehearsal.port_args(by_id), "--out", str(run))
+    wait_for(lambda: data_rows(run) >= 3 * 50, "1 s of log rows")
+    rehearsal.unplug("2")
+    time.sleep(0.3)
+    rehearsal.plug("2", by_id)
+    bridge.finish()
+    assert "Traceback" not in bridge.err
+    events = [e["event"] for e in summary(run)["events"] if e["robot"] == "2"]
+    admitted = [e for e in events if "rejoining with priority 4" in e]
+    assert admitted and admitted[0].startswith("its marker turned ("), events
+    assert not any(e.startswith("not rejoining") for e in events), events
+    joined = next(e["t"] for e in summary(run)["events"] if e["event"] in admitted)
+    controlled = [r for r in rows(run) if r["robot"] == "2" and float(r["t"]) > joined and r["mode"] != "stopped"]
+    assert controlled, "robot 2 was not driven again after it rejoined"
+    assert_log_ends_with_every_robot_stopped(run, ["1", "2", "3"])
+    rehearsal.assert_every_robot_stopped()
 
 
 # ---------------------------------------------------------------------- formation-bridge --rehearse

@@ -42,7 +42,7 @@ from khepera.clock import RealClock
 from ..config import Config, ConfigError
 from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
 from ..control.pose import Pose
-from ..links import LinkSupervisor
+from ..links import REJOIN_CHECK, LinkSupervisor, RejoinCheck
 from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
 from ..safety import SafetySupervisor, arena_bounds
@@ -148,6 +148,8 @@ class FormationAgent:
         """m/s, from the firmware profile read when the link opened (a link down later does not change it)."""
         self.safety = SafetySupervisor(config.safety, config.arena, self.params.robot_radius, list(config.obstacles))
         self.links = LinkSupervisor(platform, config.safety.max_link_lag, self._link_event)
+        self._check: RejoinCheck | None = None
+        """The check that its reopened link reaches this robot, while it is turned (camera runs)."""
         self.skew = SkewTracker(config.distributed.skew_bound)
         self.inbox = _Inbox()
         self.instance = f"{socket.gethostname()}:{os.getpid()}"
@@ -299,7 +301,13 @@ class FormationAgent:
             poses = dict(self.inbox.poses)
             claims = dict(self.inbox.claims)
         for _, attempts in self.links.retry_due(now):
-            self.event(f"link back after {attempts} attempt(s)")
+            if self.config.pose_source == "camera":  # as in-process: first see that it reaches the same robot
+                self._check = RejoinCheck(self.robot_id, self.platform.ports.get(self.robot_id), now, attempts)
+                self.event(f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
+            else:
+                self.event(f"link back after {attempts} attempt(s)")
+        if self._check is not None and self._checking(now, poses):
+            return
         self._partition(structure, now)
         waiting = self._waiting(structure, now)
         if waiting:
@@ -329,6 +337,32 @@ class FormationAgent:
                 (own.x, own.y, own.theta), structure.nodes, obstacles, others, [claim, *(c.claim() for c in fresh)]
             )
         self._act(structure.t, now, own, decided, poses, out)
+
+    def _checking(self, now: float, poses: dict[str, PoseMessage]) -> bool:
+        """Whether this period went to the check that the reopened link reaches this robot
+        (:class:`~bridge.links.RejoinCheck`): it is turned on the spot, then held still; once the check
+        ends, the robot goes on, or the link is let go (:meth:`LinkSupervisor.refuse`)."""
+        check = self._check
+        assert check is not None
+        verdict = "" if self.robot_id in self.links.failed else check.verdict(now)  # failed again: retried
+        if verdict is not None:
+            self._check = None
+            if verdict:
+                self.links.refuse(self.robot_id, now, verdict)
+            elif self.robot_id not in self.links.failed:
+                self.links.unstopped.discard(self.robot_id)
+                self.event(f"its marker turned ({check.turned:.2f} rad): the same robot; rejoining")
+            return False
+        own = poses.get(self.robot_id)
+        pose = None if own is None else Pose(own.x, own.y, own.theta, own.stamp)
+        check.see(pose)
+        others_xy = [(p.x, p.y) for rid, p in poses.items() if rid != self.robot_id]
+        decision = self.safety.decide(self.robot_id, pose, now, 0.0, check.omega(now), others_xy, self.period)
+        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason or REJOIN_CHECK}
+        if pose is not None:
+            fields.update(x=pose.x, y=pose.y, theta=pose.theta)
+        self._send(self._t(), 0.0, 0.0 if decision.stopped else decision.omega, fields)
+        return True
 
     def _odometry_pose(self, now: float, structure: StructureMessage | None) -> None:
         """With ``pose_source: odometry``: this robot's pose from its encoders, published for everyone

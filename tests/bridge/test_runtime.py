@@ -139,6 +139,49 @@ def test_a_run_reaches_its_duration_and_ends_with_a_stop_row_per_robot(tmp_path)
     assert all(platform.driver(rid).stops == 1 for rid in ("1", "2"))
 
 
+class CameraPlatform(FakePlatform):
+    """Poses as a camera gives them; with ``other_robot``, robot 1's reopened port reaches another robot
+    (its driver's commands move nothing the camera sees)."""
+
+    def __init__(self, config: Config, *, other_robot: bool, fail: dict[str, Callable[[float], bool]]) -> None:
+        self.other_robot = other_robot
+        super().__init__(config, fail=fail)
+
+    @property
+    def poses_from(self) -> str:
+        return "camera"
+
+    def wait_until(self, t: float) -> float:
+        if self.other_robot and self.opened.get("1", 0) > 1:
+            self._drivers["1"].velocity = (0.0, 0.0)  # what robot 1's port drives is not robot 1
+        return super().wait_until(t)
+
+
+@pytest.mark.parametrize("other_robot", [False, True], ids=["same robot", "another robot"])
+def test_where_a_camera_sees_the_robots_a_link_that_comes_back_turns_its_robot_first(tmp_path, other_robot):
+    platform = CameraPlatform(_config(), other_robot=other_robot, fail={"1": lambda t: 0.2 <= t < 0.5})
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(_config(), platform, log).run(2.5)
+    log.close()
+    events = [(e["t"], e["robot"], e["event"]) for e in summary["events"]]
+    assert events[2][:2] == (0.7, "1") and "turning on the spot, to see that its reopened link" in events[2][2]
+    rows = [r for r in _rows(tmp_path / "run.csv")[:-2] if r["robot"] == "1"]
+    check = [r for r in rows if 0.7 <= float(r["t"]) < 1.76 - 1e-9]  # 0.75 s turning, 0.3 s still
+    assert check and all(r["mode"] == "stopped" and "to rejoin: turning" in r["safety"] for r in check)
+    assert all(float(r["v"]) == 0 for r in check) and float(check[0]["omega"]) == pytest.approx(0.8)
+    after = [r for r in rows if float(r["t"]) >= 1.76]
+    if other_robot:
+        assert events[3][:2] == (1.76, "1") and events[3][2].startswith("not rejoining: its marker did not turn")
+        assert "robot 1 itself may still be moving at its last speed" in events[3][2]
+        assert all(r["mode"] == "stopped" and float(r["v"] or 0) == 0 for r in after)
+        assert list(summary["failed_robots"]) == ["1"] and "may still be moving" in summary["failed_robots"]["1"]
+        assert platform.opened["1"] == 2  # not tried again: the port would reach that robot again
+    else:
+        assert events[3][:2] == (1.76, "1") and events[3][2].startswith("its marker turned (0.6")
+        assert events[3][2].endswith("the same robot; rejoining with priority 3")
+        assert any(r["mode"] == "attract" for r in after) and summary["failed_robots"] == {}
+
+
 def test_a_stale_pose_stops_that_robot_alone_until_poses_are_fresh(tmp_path):
     platform = FakePlatform(_config())
     platform.pose_age = lambda rid, t: 0.5 if rid == "1" and 0.2 <= t < 0.4 else 0.0
