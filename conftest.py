@@ -35,18 +35,18 @@ except ImportError:  # not POSIX
     fcntl = None  # type: ignore[assignment]
 
 WALL_CLOCK_LANES = {
-    # lane 1: about 100 s of wall clock on a 2-core machine
+    # lane 1: about 155 s of wall clock on a 2-core machine
     "hil/test_rehearsal.py": 1,
     "hil/test_link.py": 1,
     "hil/test_frame_sources.py": 1,
-    "tests/bridge/test_bridge_cli.py": 1,
     "tests/bridge/test_replay.py": 1,
     "tests/bridge/test_workers.py": 1,
-    "tests/sim/test_sim_cli.py": 1,
     "tests/sim/test_stream.py": 1,
     "tests/sim/test_link.py": 1,
     "tests/sim/test_world.py": 1,
-    # lane 2: about 100 s
+    # lane 2: about 155 s
+    "tests/bridge/test_bridge_cli.py": 2,
+    "tests/sim/test_sim_cli.py": 2,
     "hil/test_distributed.py": 2,
     "hil/test_recording.py": 2,
     "hil/test_dead_link.py": 2,

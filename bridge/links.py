@@ -113,6 +113,8 @@ class _Retry:
     due: float
     attempts: int = 0
     attempt: Pending[None] | None = None
+    last_error: str = ""
+    """Why the last attempt failed ('' before the first)."""
 
 
 class LinkSupervisor:
@@ -213,7 +215,10 @@ class LinkSupervisor:
             except KheperaError as error:
                 backoff = RECONNECT_BACKOFF[min(retry.attempts, len(RECONNECT_BACKOFF) - 1)]
                 retry.due = t + backoff
-                log.info(
+                # said when the reason changes (a port held by another program, gone, not answering), else -v
+                changed, retry.last_error = str(error) != retry.last_error, str(error)
+                log.log(
+                    logging.WARNING if changed else logging.INFO,
                     "robot %s: reconnect attempt %d failed (%s); next in %.1f s",
                     robot_id,
                     retry.attempts,

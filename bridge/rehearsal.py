@@ -328,7 +328,9 @@ def _commands(world: RehearsalWorld, done: threading.Event) -> None:
             try:
                 device = world.plug(words[1])
             except KeyError:
-                sys.stderr.write(f"rehearsal: plug {words[1]}: no such robot unplugged\n")
+                known = ", ".join(robot.robot_id for robot in world.config.robots)
+                state = "is plugged in" if words[1] in world.servers else f"is not a robot here (robots: {known})"
+                sys.stderr.write(f"rehearsal: plug {words[1]}: robot {words[1]} {state}\n")
                 continue
             _say(f"plugged {words[1]} {device}")
         elif words == ["run"]:

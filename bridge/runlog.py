@@ -143,6 +143,9 @@ counted as safety-stopped."""
 STOP_UNDER_WAY = "its last stop under way"
 """In a ``safety`` reason: a failed link's last stop is being sent (on its worker) and not known to
 have arrived: not counted as safety-stopped until it is."""
+REJOIN_UNFINISHED = "link back, the check that it reaches the same robot unfinished"
+"""Why a robot is out of the formation at the end of a run that ended while its reopened link was
+being checked (:class:`bridge.links.RejoinCheck`): what that link reaches may be another robot."""
 UNSEEN_STOPS = ("not seen", "pose too old")
 """Kinds of stop of a robot whose place is not known: stopped so at the end, it is not known to hold
 its node (the summary says so, rather than that it is off)."""
@@ -408,6 +411,7 @@ def _why_off(stats: dict[str, Any], failed: str | None) -> str:
     why it left the run, if it did: its link down, or its agent out)."""
     if failed is not None:
         why = "agent out" if failed.startswith("agent out") else "link down"
+        why = "rejoin check unfinished" if REJOIN_UNFINISHED in failed else why
         return f"{why}, not stopped: {MAY_BE_MOVING}" if MAY_BE_MOVING in failed else why
     error = stats["final_error"]
     if stats["last_stop"] in UNSEEN_STOPS:

@@ -56,7 +56,7 @@ from .control.pose import Pose
 from .control.spatial import Grid
 from .links import REJOIN_CHECK, LinkSupervisor, RejoinCheck
 from .platform import Platform
-from .runlog import RunLog, SummaryBuilder
+from .runlog import MAY_BE_MOVING, REJOIN_UNFINISHED, RunLog, SummaryBuilder
 from .safety import SafetySupervisor, arena_bounds
 from .signals import RunInterrupted, shielded
 from .watch import Watch
@@ -188,6 +188,16 @@ class Runtime:
             return self.links.failed
         return {**self.links.failed, **dict.fromkeys(self._checks, REJOIN_CHECK)}
 
+    def _left_out(self) -> dict[str, str]:
+        """Robot id → why, for the robots out of the formation at the end: links down, and links back
+        whose check had not ended (:class:`~bridge.links.RejoinCheck`): the stop at the end went to
+        whatever that link reaches, so a lost robot whose stop never went out may still be moving."""
+        out = dict(self.links.failed)
+        for rid in self._checks:
+            unstopped = rid in self.links.unstopped
+            out[rid] = f"{REJOIN_UNFINISHED}: not stopped, {MAY_BE_MOVING}" if unstopped else REJOIN_UNFINISHED
+        return out
+
     def _agent(self, robot_id: str, priority: int) -> RobotAgent:
         return RobotAgent(
             robot_id,
@@ -231,7 +241,7 @@ class Runtime:
             self._stop_all()
             stuck = {rid: self.watch.stuck_time(rid, self.t) for rid in self.robots}
             self.summary_result = self.summary.build(
-                self.t, reason, {"failed_robots": self.failed, "events": self.events}, stuck
+                self.t, reason, {"failed_robots": self._left_out(), "events": self.events}, stuck
             )
         return self.summary_result
 
@@ -249,8 +259,11 @@ class Runtime:
             if self.platform.poses_from == "camera":
                 self._checks[rid] = RejoinCheck(rid, self.platform.ports.get(rid), t, attempts)
                 self._event(t, rid, f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
-            else:
-                self._admit(t, rid, f"link back after {attempts} attempt(s)")
+            else:  # without a camera nothing here sees which robot the port reaches
+                unchecked = (
+                    "; not checked to be the same robot (no camera)" if self.platform.poses_from == "odometry" else ""
+                )
+                self._admit(t, rid, f"link back after {attempts} attempt(s){unchecked}")
         for rid, check in list(self._checks.items()):
             verdict = "" if rid in self.failed else check.verdict(t)  # failed again meanwhile: retried as before
             if verdict is None:
@@ -549,6 +562,7 @@ class Runtime:
     def _stop_all(self) -> None:
         stopped = self.platform.stop_all()
         truth = self.platform.truth()
+        left_out = self._left_out()
         rows = []
         for rid, robot in self.robots.items():
             if self.t < robot.start_time:
@@ -557,6 +571,8 @@ class Runtime:
             row.update(v=0.0, omega=0.0, d=math.nan)
             if stopped.get(rid):
                 row.update(left=0, right=0)
+            if rid in left_out:  # not in the formation: its last row says why (a pulled cable: it may be moving)
+                row["safety"] = f"link failed: {left_out[rid]}" if rid in self.failed else left_out[rid]
             rows.append(_with_truth(row, truth, rid))
         try:
             self.run_log.write_step(rows)

@@ -45,6 +45,7 @@ from ..control.pose import Pose
 from ..links import REJOIN_CHECK, LinkSupervisor, RejoinCheck
 from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
+from ..runlog import MAY_BE_MOVING, REJOIN_UNFINISHED
 from ..safety import SafetySupervisor, arena_bounds
 from .keys import (
     ClaimMessage,
@@ -277,9 +278,20 @@ class FormationAgent:
         structure = self.inbox.structure
         return structure.t if structure is not None else 0.0
 
+    @property
+    def may_be_moving(self) -> bool:
+        """Whether its robot may be moving after the end: its last stop could not be sent, or its link
+        came back and the run ended before the check saw that it reaches the same robot
+        (:class:`~bridge.links.RejoinCheck`; the last stop then went to whatever the link reaches)."""
+        if any(MAY_BE_MOVING in why for why in self.links.failed.values()):
+            return True
+        return self._check is not None and self.robot_id in self.links.unstopped
+
     def _halt(self, t: float, reason: str) -> None:
         """Stop the robot now (the link's own stop), say why in the state."""
-        fields: dict[str, Any] = {"v": 0.0, "omega": 0.0, "safety": reason}
+        unchecked = self._check is not None and self.robot_id in self.links.unstopped
+        why = f"{reason}: {REJOIN_UNFINISHED}: not stopped, {MAY_BE_MOVING}" if unchecked else reason
+        fields: dict[str, Any] = {"v": 0.0, "omega": 0.0, "safety": why}
         if self.robot_id not in self.links.failed:
             try:
                 self.platform.driver(self.robot_id).stop()

@@ -20,7 +20,6 @@ from khepera import KheperaError
 
 from ..config import Config, ConfigError, load_config
 from ..config.distributed import endpoint
-from ..runlog import MAY_BE_MOVING
 from .agent import BRIDGE_GONE, STANDS_DOWN, FormationAgent, OneRobot
 from .errors import DistributedError
 from .transport import Bus
@@ -115,8 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             log.warning("robot %s: %s", args.robot, reason)  # why it ended, always: a run that did not start too
     if reason.startswith(STANDS_DOWN):
         return 2
-    left_moving = any(MAY_BE_MOVING in why for why in agent.links.failed.values())  # its stop could not go
-    return 1 if reason.startswith(BRIDGE_GONE) or left_moving else 0
+    return 1 if reason.startswith(BRIDGE_GONE) or agent.may_be_moving else 0
 
 
 if __name__ == "__main__":

@@ -182,6 +182,22 @@ def test_where_a_camera_sees_the_robots_a_link_that_comes_back_turns_its_robot_f
         assert any(r["mode"] == "attract" for r in after) and summary["failed_robots"] == {}
 
 
+def test_a_run_that_ends_while_a_link_that_came_back_is_checked_says_its_robot_may_still_be_moving(tmp_path):
+    """A newcomer's trial: a run ended (Ctrl-C, SIGHUP, its duration) while a robot was being turned;
+    its stop at the end went to whatever the reopened port reached, and the summary no longer said that
+    the lost robot, whose last stop never went out, might still be driving: it was, 4 times in 4."""
+    platform = CameraPlatform(_config(), other_robot=True, fail={"1": lambda t: 0.2 <= t < 0.5})
+    log = RunLog(tmp_path / "run.csv")
+    summary = Runtime(_config(), platform, log).run(1.2)  # the check runs from 0.7 s to 1.76 s
+    log.close()
+    assert "turning on the spot" in summary["events"][-1]["event"]
+    why = summary["failed_robots"]["1"]
+    assert why == "link back, the check that it reaches the same robot unfinished: not stopped, may still be moving"
+    assert "robot 1 not on its node (rejoin check unfinished, not stopped: may still be moving)" in summary["verdict"]
+    last = _rows(tmp_path / "run.csv")[-2]
+    assert last["robot"] == "1" and last["mode"] == "stopped" and last["safety"] == why
+
+
 def test_a_stale_pose_stops_that_robot_alone_until_poses_are_fresh(tmp_path):
     platform = FakePlatform(_config())
     platform.pose_age = lambda rid, t: 0.5 if rid == "1" and 0.2 <= t < 0.4 else 0.0
