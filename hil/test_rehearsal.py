@@ -567,15 +567,22 @@ def foreign_robot() -> Iterator[str]:
         process.communicate(timeout=10)
 
 
-def test_a_link_that_comes_back_to_another_robot_is_let_go_not_driven(rehearsal, foreign_robot, tmp_path):
-    """Main (a re-check of the lab path): after an unplug the bridge reopened whatever took the freed
-    port name and drove it as the robot it had lost: there, another process's emulated robot."""
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=3.5))  # the check ends at 2.6 s
+def unplugged_mid_run(rehearsal: Rehearsal, tmp_path: Path) -> tuple[Bridge, Path, Path]:
+    """A 3.5 s run on the robots' by-id links, robot 2 unplugged 1 s in: the bridge, its run folder
+    and the by-id folder (a reopened link's check ends about 2.6 s into the run)."""
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=3.5))
     run, by_id = tmp_path / "run", tmp_path / "by-id"
     by_id.mkdir()
     bridge = Bridge("--config", str(config), *rehearsal.port_args(by_id), "--out", str(run))
     wait_for(lambda: data_rows(run) >= 3 * 50, "1 s of log rows")
     rehearsal.unplug("2")
+    return bridge, run, by_id
+
+
+def test_a_link_that_comes_back_to_another_robot_is_let_go_not_driven(rehearsal, foreign_robot, tmp_path):
+    """Main (a re-check of the lab path): after an unplug the bridge reopened whatever took the freed
+    port name and drove it as the robot it had lost: there, another process's emulated robot."""
+    bridge, run, by_id = unplugged_mid_run(rehearsal, tmp_path)
     os.symlink(foreign_robot, by_id / "robot-2")  # its name now reaches another robot
     assert bridge.finish() == 1, bridge.err
     assert "Traceback" not in bridge.err
@@ -598,12 +605,7 @@ def test_a_link_that_comes_back_to_another_robot_is_let_go_not_driven(rehearsal,
 
 
 def test_a_link_that_comes_back_to_the_same_robot_rejoins_once_its_marker_turned(rehearsal, tmp_path):
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=3.5))  # the check ends at 2.6 s
-    run, by_id = tmp_path / "run", tmp_path / "by-id"
-    by_id.mkdir()
-    bridge = Bridge("--config", str(config), *rehearsal.port_args(by_id), "--out", str(run))
-    wait_for(lambda: data_rows(run) >= 3 * 50, "1 s of log rows")
-    rehearsal.unplug("2")
+    bridge, run, by_id = unplugged_mid_run(rehearsal, tmp_path)
     time.sleep(0.3)
     rehearsal.plug("2", by_id)
     bridge.finish()
