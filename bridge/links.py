@@ -22,7 +22,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from khepera import KheperaError, LinkTimeout
+from khepera import Khepera3, KheperaError, LinkTimeout
 from khepera.units import wrap_angle
 
 from .pairing import MIN_TURN, SETTLE_TIME, TURN_RATE, TURN_TIME
@@ -39,6 +39,11 @@ REJOIN_CHECK = f"{WAITING} to rejoin: turning on the spot, to see that its reope
 TURN_DRIFT = 0.03
 """m the marker may move while :class:`RejoinCheck` turns its robot on the spot; a robot driving on at
 its last speed (its link's last stop lost) moves farther, and it may be turning at the same time."""
+
+
+class OtherRobot(KheperaError):
+    """A reopened link answers, but its encoders say it reaches another robot (wheel odometry:
+    :meth:`bridge.platform.Platform.same_robot`); that robot was sent a stop and let go."""
 
 
 @dataclass
@@ -130,6 +135,9 @@ class LinkSupervisor:
         self.platform = platform
         self.max_lag = max_lag
         self.event = event
+        self.same_robot: Callable[[str, Khepera3, bool], str] = platform.same_robot
+        """What can tell whether a reopened link reaches the robot (robot id, its driver, whether its
+        last stop was sent → '' or why not): the platform's pose source, or an agent's own odometry."""
         self.failed: dict[str, str] = {}
         """Robot id → why its link failed, while it is down (ending ``not stopped, may still be moving``
         once its last stop is known not to have been sent)."""
@@ -183,7 +191,7 @@ class LinkSupervisor:
                 "by hand (its power switch)",
             )
 
-    def refuse(self, robot_id: str, t: float, why: str) -> None:
+    def refuse(self, robot_id: str, t: float, why: str, *, released: bool = False) -> None:
         """The reopened link of ``robot_id`` reaches another robot (:class:`RejoinCheck`), at ``t`` (s):
         a stop, the port released, and no more attempts (they would reach that robot again). The stop
         went to that robot: one of ``robot_id`` that could not be sent before is not sent yet."""
@@ -191,8 +199,12 @@ class LinkSupervisor:
         if robot_id in self.unstopped:
             why = f"{why}: not stopped, {MAY_BE_MOVING}"
             what += f"; robot {robot_id} itself {MAY_BE_MOVING} at its last speed: stop it by hand (its power switch)"
-        self.failed[robot_id] = f"{why}: {STOP_UNDER_WAY}"
         self.event(t, robot_id, what)
+        self._retry.pop(robot_id, None)
+        if released:  # stopped and let go on its link already (:class:`OtherRobot`)
+            self.failed[robot_id] = why
+            return
+        self.failed[robot_id] = f"{why}: {STOP_UNDER_WAY}"
         self.platform.submit(robot_id, functools.partial(self._release, robot_id, why))
         self._take_stops(t)
 
@@ -212,6 +224,9 @@ class LinkSupervisor:
             retry.attempts += 1
             try:
                 attempt.result()
+            except OtherRobot as error:
+                self.refuse(robot_id, t, str(error), released=True)
+                continue
             except KheperaError as error:
                 backoff = RECONNECT_BACKOFF[min(retry.attempts, len(RECONNECT_BACKOFF) - 1)]
                 retry.due = t + backoff
@@ -231,7 +246,8 @@ class LinkSupervisor:
         return back
 
     def _reopen(self, robot_id: str) -> None:
-        """One reconnect attempt, on the robot's link: open, ``B``, a stop, all within ``max_lag``."""
+        """One reconnect attempt, on the robot's link: open, ``B``, a stop, all within ``max_lag``; then
+        what the pose source can tell of the robot it reaches (:attr:`same_robot`)."""
         driver = self.platform.reopen(robot_id)
         try:  # prompt answers to B (the firmware profile the agent needs) and a stop: the link is back
             started = driver.clock.now()
@@ -240,6 +256,9 @@ class LinkSupervisor:
             lag = driver.clock.now() - started
             if lag > self.max_lag:
                 raise LinkTimeout(f"robot {robot_id}: link answers but lags {lag * 1000:.0f} ms")
+            problem = self.same_robot(robot_id, driver, robot_id not in self.unstopped)
+            if problem:
+                raise OtherRobot(problem)
         except KheperaError:
             self.platform.drop(robot_id)
             raise

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from collections.abc import Mapping
 
     import sim
+    from khepera import Khepera3
     from tracker.camera import CameraModel
     from tracker.detect import Detection
     from tracker.markers import MarkerSpec
@@ -78,6 +79,11 @@ class TruthPoses:
         """Nothing to release (the world belongs to the platform)."""
 
 
+ENCODER_SLACK = 0.02
+"""m of wheel travel a stopped robot may show between two encoder readings around a link's failure
+(its motors ramping down, a nudge); :meth:`OdometryPoses.same_robot`."""
+
+
 class OdometryPoses:
     """Dead reckoning from each robot's encoders, starting at its configured ``initial_pose``.
 
@@ -101,9 +107,13 @@ class OdometryPoses:
                 raise ConfigError(config.source, [f"robots: robot {robot.robot_id} needs initial_pose for odometry"])
             self._pose[robot.robot_id] = Pose(*robot.initial_pose, stamp=platform.now())
         self._last: dict[str, tuple[int, int]] = {}
+        self._read_at: dict[str, float] = {}
+        """Robot id → its driver's clock (s) at its last encoder reading."""
         for robot_id in self._pose:
-            platform.driver(robot_id).reset_encoders()
+            driver = platform.driver(robot_id)
+            driver.reset_encoders()
             self._last[robot_id] = (0, 0)
+            self._read_at[robot_id] = driver.clock.now()
 
     def poses(self, now: float) -> dict[str, Pose]:
         out = {}
@@ -126,11 +136,31 @@ class OdometryPoses:
             log.debug("robot %s: no odometry this period: %s", robot_id, error)
             return None
         last = self._last[robot_id]
-        self._last[robot_id] = (encoders.left, encoders.right)
+        self._last[robot_id], self._read_at[robot_id] = (encoders.left, encoders.right), stamp
         left = driver.profile.pulses_to_m(encoders.left - last[0])
         right = driver.profile.pulses_to_m(encoders.right - last[1])
         self._pose[robot_id] = _dead_reckon(self._pose[robot_id], left, right, self.geometry.axle_track, stamp)
         return self._pose[robot_id]
+
+    def same_robot(self, robot_id: str, driver: Khepera3, stopped: bool) -> str:
+        """Whether a reopened link's ``driver`` may reach ``robot_id``, by its encoders ('' if it may,
+        else why not): each wheel may have travelled since the last reading :data:`ENCODER_SLACK`, plus,
+        when its last stop was not known to be sent (``stopped`` False), the fastest a wheel turns for
+        all that time. A robot started afresh, or another one, reads counts of its own. A plausibility
+        check, not a proof: two robots that drove alike for a short run read alike."""
+        encoders = driver.read_encoders()
+        last = self._last[robot_id]
+        travel = [driver.profile.pulses_to_m(now - then) for now, then in zip(encoders, last, strict=True)]
+        allowed = ENCODER_SLACK
+        if not stopped:
+            allowed += driver.profile.max_wheel_speed * (driver.clock.now() - self._read_at[robot_id])
+        if max(map(abs, travel)) <= allowed:
+            return ""
+        return (
+            f"its encoders read {travel[0]:+.2f} m and {travel[1]:+.2f} m of wheel travel since its last reading, "
+            f"more than it could have driven ({allowed:.2f} m): the reopened port reaches another robot "
+            "(an adapter plugged in in its place, a robot restarted meanwhile)"
+        )
 
     def close(self) -> None:
         """Nothing to release (the drivers belong to the platform)."""

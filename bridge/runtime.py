@@ -259,11 +259,10 @@ class Runtime:
             if self.platform.poses_from == "camera":
                 self._checks[rid] = RejoinCheck(rid, self.platform.ports.get(rid), t, attempts)
                 self._event(t, rid, f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
-            else:  # without a camera nothing here sees which robot the port reaches
-                unchecked = (
-                    "; not checked to be the same robot (no camera)" if self.platform.poses_from == "odometry" else ""
-                )
-                self._admit(t, rid, f"link back after {attempts} attempt(s){unchecked}")
+            else:  # on odometry its encoders were checked (LinkSupervisor.same_robot): no proof, no camera
+                odometry = self.platform.poses_from == "odometry"
+                plausible = "; its encoders read what it can have driven" if odometry else ""
+                self._admit(t, rid, f"link back after {attempts} attempt(s){plausible}")
         for rid, check in list(self._checks.items()):
             verdict = "" if rid in self.failed else check.verdict(t)  # failed again meanwhile: retried as before
             if verdict is None:

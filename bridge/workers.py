@@ -22,7 +22,7 @@ import threading
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Generic, Protocol, TypeVar
 
-from khepera import KheperaError, LinkClosed
+from khepera import Khepera3, KheperaError, LinkClosed
 from khepera.clock import Clock
 
 from .control.pose import Pose
@@ -236,6 +236,12 @@ class WorkerPoses:
             else:
                 self._latest[robot_id] = pose
         return dict(self._latest)
+
+    def same_robot(self, robot_id: str, driver: Khepera3, stopped: bool) -> str:
+        """The source's word on a reopened link (:meth:`bridge.platform.Platform.same_robot`), read on
+        the robot's worker like its poses."""
+        check = getattr(self.source, "same_robot", None)
+        return "" if check is None else str(check(robot_id, driver, stopped))
 
     def close(self) -> None:
         self.source.close()

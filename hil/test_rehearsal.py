@@ -567,10 +567,12 @@ def foreign_robot() -> Iterator[str]:
         process.communicate(timeout=10)
 
 
-def unplugged_mid_run(rehearsal: Rehearsal, tmp_path: Path) -> tuple[Bridge, Path, Path]:
-    """A 3.5 s run on the robots' by-id links, robot 2 unplugged 1 s in: the bridge, its run folder
-    and the by-id folder (a reopened link's check ends about 2.6 s into the run)."""
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", lab(duration=3.5))
+def unplugged_mid_run(
+    rehearsal: Rehearsal, tmp_path: Path, data: dict[str, Any] | None = None
+) -> tuple[Bridge, Path, Path]:
+    """A 3.5 s run of ``data`` (the camera's lab) on the robots' by-id links, robot 2 unplugged 1 s in:
+    the bridge, its run folder and the by-id folder (a reopened link's check ends about 2.6 s in)."""
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", {**(data or LAB), "duration": 3.5})
     run, by_id = tmp_path / "run", tmp_path / "by-id"
     by_id.mkdir()
     bridge = Bridge("--config", str(config), *rehearsal.port_args(by_id), "--out", str(run))
@@ -604,15 +606,41 @@ def test_a_link_that_comes_back_to_another_robot_is_let_go_not_driven(rehearsal,
         assert max(abs(speed.left), abs(speed.right)) < STOPPED, speed
 
 
-def test_a_link_that_comes_back_to_the_same_robot_rejoins_once_its_marker_turned(rehearsal, tmp_path):
-    bridge, run, by_id = unplugged_mid_run(rehearsal, tmp_path)
+@pytest.mark.parametrize("rehearsal", [ODOMETRY], indirect=True, ids=["odometry"])
+def test_without_a_camera_a_link_that_comes_back_to_a_robot_whose_encoders_disagree_is_let_go(
+    rehearsal, foreign_robot, tmp_path
+):
+    with Khepera3(foreign_robot, deadman=None) as other:
+        other.set_encoders(150000, -150000)  # a robot that drove elsewhere
+    bridge, run, by_id = unplugged_mid_run(rehearsal, tmp_path, ODOMETRY)
+    os.symlink(foreign_robot, by_id / "robot-2")
+    assert bridge.finish() == 1, bridge.err
+    assert "Traceback" not in bridge.err
+    events = [e["event"] for e in summary(run)["events"] if e["robot"] == "2"]
+    refused = [e for e in events if e.startswith("not rejoining: its encoders read")]
+    assert refused and "more than it could have driven" in refused[0], events
+    assert not any("rejoining with priority" in e for e in events), events
+    assert "may still be moving" in summary(run)["failed_robots"]["2"]
+    with Khepera3(foreign_robot, deadman=None) as probe:  # the other robot: sent a stop, never driven
+        speed = probe.read_speed()
+        assert max(abs(speed.left), abs(speed.right)) < STOPPED, speed
+
+
+@pytest.mark.parametrize("rehearsal", [LAB, ODOMETRY], indirect=True, ids=["camera", "odometry"])
+def test_a_link_that_comes_back_to_the_same_robot_rejoins_once_checked(rehearsal, tmp_path, request):
+    """With the camera its marker must turn; on odometry its encoders must read what it can have driven."""
+    camera = request.node.callspec.id == "camera"
+    bridge, run, by_id = unplugged_mid_run(rehearsal, tmp_path, None if camera else ODOMETRY)
     time.sleep(0.3)
     rehearsal.plug("2", by_id)
     bridge.finish()
     assert "Traceback" not in bridge.err
     events = [e["event"] for e in summary(run)["events"] if e["robot"] == "2"]
     admitted = [e for e in events if "rejoining with priority 4" in e]
-    assert admitted and admitted[0].startswith("its marker turned ("), events
+    expected = (
+        "its marker turned (" if camera else "link back after 1 attempt(s); its encoders read what it can have driven"
+    )
+    assert admitted and admitted[0].startswith(expected), events
     assert not any(e.startswith("not rejoining") for e in events), events
     joined = next(e["t"] for e in summary(run)["events"] if e["event"] in admitted)
     controlled = [r for r in rows(run) if r["robot"] == "2" and float(r["t"]) > joined and r["mode"] != "stopped"]

@@ -170,6 +170,7 @@ class FormationAgent:
             if own.initial_pose is None and placed is not None:  # an emulated robot starts where the scenario puts it
                 own = dataclasses.replace(own, initial_pose=placed)
             self.odometry = OdometryPoses(platform, dataclasses.replace(config, robots=(own,)))
+            self.links.same_robot = self.odometry.same_robot  # a reopened link's encoders checked, as in-process
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._next_battery = 0.0

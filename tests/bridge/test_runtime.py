@@ -464,3 +464,49 @@ def test_an_answer_a_step_late_costs_no_step_the_next_set_point_waits_behind_it(
     assert one[0.24]["left"] == "" and one[0.26]["left"]
     assert not [r for r in one.values() if "busy" in r["safety"] or r["mode"] == "stopped"]
     assert summary["events"] == []
+
+
+class EncoderDriver(FakeDriver):
+    """A fake driver with encoder counters (pulses)."""
+
+    counts = (0, 0)
+
+    def reset_encoders(self) -> None:
+        self.counts = (0, 0)
+
+    def read_encoders(self) -> WheelPair:
+        return WheelPair(*self.counts)
+
+
+class EncoderPlatform(FakePlatform):
+    def _open(self, robot_id: str) -> EncoderDriver:  # type: ignore[override]
+        return EncoderDriver(self.clock)
+
+
+@pytest.mark.parametrize(
+    ("travel", "stopped", "same"),
+    [(0.015, True, True), (0.03, True, False), (0.2, False, True), (0.3, False, False)],
+    ids=["stopped, nudged", "stopped, moved", "driving on", "farther than it can drive"],
+)
+def test_odometry_takes_a_reopened_link_for_its_robot_only_if_its_encoders_read_what_it_can_have_driven(
+    travel, stopped, same
+):
+    """2 cm of slack once a robot was stopped; its top wheel speed for the whole gap when its stop was lost."""
+    from bridge.poses import OdometryPoses
+
+    scene = yaml.safe_load(SCENE)
+    for k, robot in enumerate(scene["robots"]):
+        robot["initial_pose"] = [0.5 + 0.5 * k, 1.0, 0.0]
+    config = parse_config({**scene, "pose_source": "odometry"}, "scene.yaml")
+    platform = EncoderPlatform(config)
+    odometry = OdometryPoses(platform, config)
+    platform.clock.advance_to(platform.clock.now() + 1.0)  # a second since the last reading
+    profile = platform.driver("1").profile
+    assert profile.max_wheel_speed == pytest.approx(0.197, abs=0.001)  # m/s: 0.217 m allowed, driving on
+    reopened = EncoderDriver(platform.clock)
+    pulses = round(travel / profile.pulses_to_m(1))
+    reopened.counts = (pulses, pulses)
+    verdict = odometry.same_robot("1", reopened, stopped)  # type: ignore[arg-type]
+    assert (verdict == "") == same, verdict
+    if not same:
+        assert verdict.startswith(f"its encoders read +{travel:.2f} m and +{travel:.2f} m of wheel travel")
