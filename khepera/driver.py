@@ -205,6 +205,8 @@ class Khepera3:
         self.setpoint = p.WheelPair(0, 0)
         """The last speed set-point the robot acknowledged (raw units)."""
         self.deadman_stops = 0
+        self._deadman_failed = 0
+        """The dead-man's stops that failed in a row (said once: a dead link fails one every tick)."""
         """How many times the dead-man stopped the motors."""
         self._last_motion = self._clock.now()
         self._moving = False
@@ -470,11 +472,21 @@ class Khepera3:
             return  # a command is in flight; the next tick looks again
         try:
             if self._moving and not self._closed:
-                log.warning("%s: dead-man: no motion command for %.3g s, stopping the motors", self.name, self.deadman)
+                if not self._deadman_failed:
+                    log.warning(
+                        "%s: dead-man: no motion command for %.3g s, stopping the motors", self.name, self.deadman
+                    )
                 self.deadman_stops += 1
                 self.stop()
+                if self._deadman_failed:
+                    log.warning(
+                        "%s: dead-man stopped the motors after %d failed tries", self.name, self._deadman_failed
+                    )
+                self._deadman_failed = 0
         except KheperaError as error:
-            log.error("%s: dead-man could not stop the motors: %s", self.name, error)
+            self._deadman_failed += 1
+            if self._deadman_failed == 1:
+                log.error("%s: dead-man could not stop the motors: %s (trying again, said once)", self.name, error)
         finally:
             self._lock.release()
 

@@ -147,6 +147,18 @@ def test_disconnect_is_link_closed(world, robot):
         robot.read_speed()
 
 
+def test_dead_man_on_a_dead_link_says_so_once_and_keeps_trying(world, robot, caplog):
+    """A trial: a link lost while the pairing check turned a robot printed 17 pairs of dead-man lines
+    in 0.8 s, one every tick, ahead of the refusal that mattered."""
+    robot.set_velocity(0.0, 0.8)
+    world.robot("1").faults = sim.FaultPlan(mute=True)
+    with caplog.at_level("WARNING", logger="khepera.driver"):
+        advance(world, 2.0)
+    tries = [r.getMessage() for r in caplog.records if "dead-man" in r.getMessage()]
+    assert robot.deadman_stops > 3  # it kept trying
+    assert len(tries) == 2 and "stopping the motors" in tries[0] and "(trying again, said once)" in tries[1], tries
+
+
 def test_dead_man_stops_a_robot_whose_host_went_silent(world, robot):
     robot.set_velocity(0.1, 0.0)
     advance(world, 0.25)
