@@ -131,6 +131,8 @@ class RehearsalWorld:
         self.config = config
         self.world = sim.World(RealClock())
         self.origin = self.world.clock.now()
+        self.run_began: float | None = None
+        """The world's clock (s) when the bridge's run began (:meth:`start_run`; None: not yet)."""
         self.servers: dict[str, PtyServer] = {}
         self.camera_url: str | None = None
         self.calibration: Path | None = None
@@ -158,12 +160,17 @@ class RehearsalWorld:
         for obstacle in self.world.obstacles:  # a moving obstacle stands at its start until the run begins
             obstacle.motion = None
 
-    def start_run(self) -> None:
+    def start_run(self) -> float | None:
         """The bridge's run begins now: the faults, camera faults and moving obstacles count from here
-        (a fault staged for t = 8 s struck during the start-up's pairing check, 4.6 s early)."""
+        (a fault staged for t = 8 s struck during the start-up's pairing check, 4.6 s early). Once: a
+        second call changes nothing (moving obstacles would jump back to their start) and gives how
+        long ago (s) the run began; None the first time."""
         from .mock import along
 
         now = self.world.clock.now()
+        if self.run_began is not None:
+            return now - self.run_began
+        self.run_began = now
         shift, self.origin = now - self.origin, now
         for robot in self.world.robots.values():
             if robot.faults is not None:
@@ -176,6 +183,7 @@ class RehearsalWorld:
             self._camera.faults = tuple(
                 dataclasses.replace(f, start=f.start + shift, stop=f.stop + shift) for f in self._camera.faults
             )
+        return None
 
     def _serve_camera(self, folder: Path, host: str, port: int) -> None:
         """The synthetic camera over the arena as an MJPEG stream, and its calibration file."""
@@ -334,7 +342,10 @@ def _commands(world: RehearsalWorld, done: threading.Event) -> None:
                 continue
             _say(f"plugged {words[1]} {device}")
         elif words == ["run"]:
-            world.start_run()
+            since = world.start_run()
+            if since is not None:
+                sys.stderr.write(f"rehearsal: run: the run began {since:.1f} s ago; not counted again\n")
+                continue
             _say("run")
         elif words:
             sys.stderr.write(f"rehearsal: unknown command {text.strip()!r}; expected 'unplug ID', 'plug ID' or 'run'\n")

@@ -128,6 +128,8 @@ class Rehearsal:
         self.camera: str | None = None
         self.calibration: str | None = None
         self.unplugged: set[str] = set()
+        self.err: str | None = None
+        """Its stderr, once it ended (:meth:`stop`)."""
         self._links: dict[str, Path] = {}
         """Robot id → its by-id link (:meth:`port_args`)."""
         watchdog = threading.Timer(30, self.process.kill)
@@ -206,7 +208,9 @@ class Rehearsal:
         assert all(max(map(abs, w)) < STOPPED for w in wheels.values()), f"robots left moving: {wheels}"
 
     def stop(self) -> str:
-        """End the rehearsal (its stdin closes); its stderr."""
+        """End the rehearsal (its stdin closes); its stderr. Again: the same stderr."""
+        if self.err is not None:
+            return self.err
         assert self.process.stdin is not None
         self.process.stdin.close()
         try:
@@ -214,10 +218,10 @@ class Rehearsal:
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
-        err = self.process.stderr.read()  # type: ignore[union-attr]
+        self.err = self.process.stderr.read()  # type: ignore[union-attr]
         for stream in (self.process.stdout, self.process.stderr):
             stream.close()  # type: ignore[union-attr]
-        return err
+        return self.err
 
 
 class Bridge:
@@ -565,6 +569,21 @@ def foreign_robot() -> Iterator[str]:
     finally:
         process.terminate()
         process.communicate(timeout=10)
+
+
+def test_the_rehearsals_commands_say_what_was_wrong_and_a_second_run_counts_nothing_again(rehearsal):
+    """A second ``run`` re-timed the staged faults and sent moving obstacles back to their start."""
+    stdin, stdout = rehearsal.process.stdin, rehearsal.process.stdout
+    assert stdin is not None and stdout is not None
+    for command in ("run", "run", "plug 1", "plug 9", "unplug 1"):
+        stdin.write(f"{command}\n")
+    stdin.flush()
+    assert [stdout.readline(), stdout.readline()] == ["run\n", "unplugged 1\n"]
+    rehearsal.unplugged.add("1")
+    err = rehearsal.stop()
+    assert "rehearsal: run: the run began" in err and "ago; not counted again" in err, err
+    assert "plug 1: robot 1 is plugged in" in err, err
+    assert "plug 9: robot 9 is not a robot here (robots: 1, 2, 3)" in err, err
 
 
 def unplugged_mid_run(
