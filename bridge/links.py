@@ -36,6 +36,8 @@ RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
 """Seconds between attempts to reopen a failed link (the last one repeats)."""
 REJOIN_CHECK = f"{WAITING} to rejoin: turning on the spot, to see that its reopened link reaches the same robot"
 """The ``safety`` reason of a robot's rows while :class:`RejoinCheck` turns it."""
+UNCONFIRMED = f"until then the robot lost {MAY_BE_MOVING}: its last stop never went out"
+"""Added to :data:`REJOIN_CHECK` while a robot whose last stop could not be sent is checked."""
 TURN_DRIFT = 0.03
 """m the marker may move while :class:`RejoinCheck` turns its robot on the spot; a robot driving on at
 its last speed (its link's last stop lost) moves farther, and it may be turning at the same time."""

@@ -84,6 +84,10 @@ ENCODER_SLACK = 0.02
 (its motors ramping down, a nudge); :meth:`OdometryPoses.same_robot`."""
 
 
+TURNING = 0.01
+"""m/s: a wheel at least this fast at a link's failure kept turning that way (:meth:`OdometryPoses.same_robot`)."""
+
+
 class OdometryPoses:
     """Dead reckoning from each robot's encoders, starting at its configured ``initial_pose``.
 
@@ -109,6 +113,8 @@ class OdometryPoses:
         self._last: dict[str, tuple[int, int]] = {}
         self._read_at: dict[str, float] = {}
         """Robot id → its driver's clock (s) at its last encoder reading."""
+        self._speeds: dict[str, tuple[float, float]] = {}
+        """Robot id → its wheels' speeds (m/s) between its last two readings."""
         for robot_id in self._pose:
             driver = platform.driver(robot_id)
             driver.reset_encoders()
@@ -135,32 +141,42 @@ class OdometryPoses:
         except KheperaError as error:
             log.debug("robot %s: no odometry this period: %s", robot_id, error)
             return None
-        last = self._last[robot_id]
+        last, then = self._last[robot_id], self._read_at[robot_id]
         self._last[robot_id], self._read_at[robot_id] = (encoders.left, encoders.right), stamp
         left = driver.profile.pulses_to_m(encoders.left - last[0])
         right = driver.profile.pulses_to_m(encoders.right - last[1])
+        if stamp > then:
+            self._speeds[robot_id] = (left / (stamp - then), right / (stamp - then))
         self._pose[robot_id] = _dead_reckon(self._pose[robot_id], left, right, self.geometry.axle_track, stamp)
         return self._pose[robot_id]
 
     def same_robot(self, robot_id: str, driver: Khepera3, stopped: bool) -> str:
         """Whether a reopened link's ``driver`` may reach ``robot_id``, by its encoders ('' if it may,
-        else why not): each wheel may have travelled since the last reading :data:`ENCODER_SLACK`, plus,
-        when its last stop was not known to be sent (``stopped`` False), the fastest a wheel turns for
-        all that time. A robot started afresh, or another one, reads counts of its own. A plausibility
-        check, not a proof: two robots that drove alike for a short run read alike."""
+        else why not). Each wheel may have travelled since the last reading :data:`ENCODER_SLACK`; when
+        its last stop was not known to be sent (``stopped`` False), also as far as the fastest a wheel
+        turns for all that time, but only the way it was turning (a firmware without a watchdog keeps
+        its set-point; a wheel slower than :data:`TURNING` may have been told either way). A robot
+        started afresh reads about minus what it drove, another one counts of its own. A plausibility
+        check, not a proof: a robot that drove alike, or a fresh one before much driving, passes."""
         encoders = driver.read_encoders()
         last = self._last[robot_id]
         travel = [driver.profile.pulses_to_m(now - then) for now, then in zip(encoders, last, strict=True)]
-        allowed = ENCODER_SLACK
-        if not stopped:
-            allowed += driver.profile.max_wheel_speed * (driver.clock.now() - self._read_at[robot_id])
-        if max(map(abs, travel)) <= allowed:
-            return ""
-        return (
-            f"its encoders read {travel[0]:+.2f} m and {travel[1]:+.2f} m of wheel travel since its last reading, "
-            f"more than it could have driven ({allowed:.2f} m): the reopened port reaches another robot "
-            "(an adapter plugged in in its place, a robot restarted meanwhile)"
-        )
+        reach = 0.0 if stopped else driver.profile.max_wheel_speed * (driver.clock.now() - self._read_at[robot_id])
+        speeds = self._speeds.get(robot_id, (0.0, 0.0))
+        for wheel, (moved, speed) in enumerate(zip(travel, speeds, strict=True)):
+            low, high = -reach, reach
+            if speed >= TURNING:
+                low = 0.0
+            elif speed <= -TURNING:
+                high = 0.0
+            if not low - ENCODER_SLACK <= moved <= high + ENCODER_SLACK:
+                return (
+                    f"its encoders read {travel[0]:+.2f} m and {travel[1]:+.2f} m of wheel travel since its last "
+                    f"reading, where its {('left', 'right')[wheel]} wheel could have gone {low - ENCODER_SLACK:+.2f} "
+                    f"to {high + ENCODER_SLACK:+.2f} m: the reopened port reaches another robot (an adapter plugged "
+                    "in in its place, a robot restarted meanwhile)"
+                )
+        return ""
 
     def close(self) -> None:
         """Nothing to release (the drivers belong to the platform)."""

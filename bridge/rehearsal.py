@@ -329,7 +329,10 @@ def _commands(world: RehearsalWorld, done: threading.Event) -> None:
             try:
                 world.unplug(words[1])
             except KeyError:
-                sys.stderr.write(f"rehearsal: unplug {words[1]}: no such robot plugged in\n")
+                known = ", ".join(robot.robot_id for robot in world.config.robots)
+                ours = words[1] in known.split(", ")
+                state = "is unplugged already" if ours else f"is not a robot here (robots: {known})"
+                sys.stderr.write(f"rehearsal: unplug {words[1]}: robot {words[1]} {state}\n")
                 continue
             _say(f"unplugged {words[1]}")
         elif len(words) == 2 and words[0] == "plug":

@@ -54,7 +54,7 @@ from .control.moving import swept
 from .control.params import ControllerParams
 from .control.pose import Pose
 from .control.spatial import Grid
-from .links import REJOIN_CHECK, LinkSupervisor, RejoinCheck
+from .links import REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
 from .platform import Platform
 from .runlog import MAY_BE_MOVING, REJOIN_UNFINISHED, RunLog, SummaryBuilder
 from .safety import SafetySupervisor, arena_bounds
@@ -262,6 +262,8 @@ class Runtime:
             else:  # on odometry its encoders were checked (LinkSupervisor.same_robot): no proof, no camera
                 odometry = self.platform.poses_from == "odometry"
                 plausible = "; its encoders read what it can have driven" if odometry else ""
+                if odometry and rid in self.links.unstopped:  # its stop was lost: the encoders prove nothing
+                    plausible += f" (no camera to confirm it: were it another robot, robot {rid} {MAY_BE_MOVING})"
                 self._admit(t, rid, f"link back after {attempts} attempt(s){plausible}")
         for rid, check in list(self._checks.items()):
             verdict = "" if rid in self.failed else check.verdict(t)  # failed again meanwhile: retried as before
@@ -451,7 +453,8 @@ class Runtime:
             "v": 0.0,
             "omega": omega,
             "mode": "stopped",
-            "safety": decision.reason or REJOIN_CHECK,
+            "safety": decision.reason
+            or (f"{REJOIN_CHECK}; {UNCONFIRMED}" if rid in self.links.unstopped else REJOIN_CHECK),
         }
         return self._command(rid, t, 0.0, omega, poses, truth, row)
 

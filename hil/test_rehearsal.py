@@ -580,7 +580,10 @@ def test_the_rehearsals_commands_say_what_was_wrong_and_a_second_run_counts_noth
     stdin.flush()
     assert [stdout.readline(), stdout.readline()] == ["run\n", "unplugged 1\n"]
     rehearsal.unplugged.add("1")
+    stdin.write("unplug 1\nunplug 9\n")
+    stdin.flush()
     err = rehearsal.stop()
+    assert "unplug 1: robot 1 is unplugged already" in err and "unplug 9: robot 9 is not a robot here" in err, err
     assert "rehearsal: run: the run began" in err and "ago; not counted again" in err, err
     assert "plug 1: robot 1 is plugged in" in err, err
     assert "plug 9: robot 9 is not a robot here (robots: 1, 2, 3)" in err, err
@@ -637,7 +640,7 @@ def test_without_a_camera_a_link_that_comes_back_to_a_robot_whose_encoders_disag
     assert "Traceback" not in bridge.err
     events = [e["event"] for e in summary(run)["events"] if e["robot"] == "2"]
     refused = [e for e in events if e.startswith("not rejoining: its encoders read")]
-    assert refused and "more than it could have driven" in refused[0], events
+    assert refused and "wheel could have gone" in refused[0], events
     assert not any("rejoining with priority" in e for e in events), events
     assert "may still be moving" in summary(run)["failed_robots"]["2"]
     with Khepera3(foreign_robot, deadman=None) as probe:  # the other robot: sent a stop, never driven

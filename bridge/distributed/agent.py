@@ -42,7 +42,7 @@ from khepera.clock import RealClock
 from ..config import Config, ConfigError
 from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
 from ..control.pose import Pose
-from ..links import REJOIN_CHECK, LinkSupervisor, RejoinCheck
+from ..links import REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
 from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
 from ..runlog import MAY_BE_MOVING, REJOIN_UNFINISHED
@@ -371,7 +371,8 @@ class FormationAgent:
         check.see(pose)
         others_xy = [(p.x, p.y) for rid, p in poses.items() if rid != self.robot_id]
         decision = self.safety.decide(self.robot_id, pose, now, 0.0, check.omega(now), others_xy, self.period)
-        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason or REJOIN_CHECK}
+        waiting = f"{REJOIN_CHECK}; {UNCONFIRMED}" if self.robot_id in self.links.unstopped else REJOIN_CHECK
+        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason or waiting}
         if pose is not None:
             fields.update(x=pose.x, y=pose.y, theta=pose.theta)
         self._send(self._t(), 0.0, 0.0 if decision.stopped else decision.omega, fields)

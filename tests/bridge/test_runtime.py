@@ -510,3 +510,30 @@ def test_odometry_takes_a_reopened_link_for_its_robot_only_if_its_encoders_read_
     assert (verdict == "") == same, verdict
     if not same:
         assert verdict.startswith(f"its encoders read +{travel:.2f} m and +{travel:.2f} m of wheel travel")
+
+
+def test_odometry_refuses_a_robot_started_afresh_in_the_place_of_one_that_was_driving_on():
+    """A re-check: a robot started afresh (its counters at 0) passed for one whose stop was lost and which
+    had driven less than its top speed times the outage; its wheels read backwards, and it was driving on."""
+    from bridge.poses import OdometryPoses
+
+    scene = yaml.safe_load(SCENE)
+    for k, robot in enumerate(scene["robots"]):
+        robot["initial_pose"] = [0.5 + 0.5 * k, 1.0, 0.0]
+    config = parse_config({**scene, "pose_source": "odometry"}, "scene.yaml")
+    platform = EncoderPlatform(config)
+    odometry = OdometryPoses(platform, config)
+    driver = platform.driver("1")
+    assert isinstance(driver, EncoderDriver)
+    forward = round(0.1 / driver.profile.pulses_to_m(1))  # 10 cm in 1 s: 0.1 m/s forward
+    platform.clock.advance_to(platform.clock.now() + 1.0)
+    driver.counts = (forward, forward)
+    odometry.read("1")
+    platform.clock.advance_to(platform.clock.now() + 2.0)  # 2 s without a link: up to 0.39 m more
+    fresh = EncoderDriver(platform.clock)
+    verdict = odometry.same_robot("1", fresh, False)  # type: ignore[arg-type]
+    assert verdict.startswith("its encoders read -0.10 m and -0.10 m of wheel travel"), verdict
+    assert "its left wheel could have gone -0.02 to +0.41 m" in verdict, verdict
+    drove_on = EncoderDriver(platform.clock)
+    drove_on.counts = (3 * forward, 3 * forward)  # the same robot, on at its speed
+    assert odometry.same_robot("1", drove_on, False) == ""  # type: ignore[arg-type]
