@@ -41,6 +41,13 @@ UNCONFIRMED = f"until then the robot lost {MAY_BE_MOVING}: its last stop never w
 TURN_DRIFT = 0.03
 """m the marker may move while :class:`RejoinCheck` turns its robot on the spot; a robot driving on at
 its last speed (its link's last stop lost) moves farther, and it may be turning at the same time."""
+RETURN_TOLERANCE = 0.15
+"""rad: how far from its first heading the marker may end, turned there and back (the motors' ramps
+are alike both ways; a robot spinning on at its last speed ends farther, or turned too little)."""
+CHECK_PATIENCE = 5.0
+"""s a :class:`RejoinCheck` may take, trying again after each period the safety held its turn."""
+INCONCLUSIVE = "the check that it reaches the same robot could not be made"
+"""How :meth:`RejoinCheck.verdict` begins when the camera could not watch the turn."""
 
 
 class OtherRobot(KheperaError):
@@ -56,15 +63,20 @@ class RejoinCheck:
     of another robot plugged in, a Bluetooth binding, a pty): the reopened link then answers ``B``
     and a stop like any robot, and the run would drive that robot as this one (a re-check of the lab
     path drove another process's emulated robot so). So before the robot rejoins it is turned on the
-    spot, as in the pairing check (:data:`~bridge.pairing.TURN_RATE` for
-    :data:`~bridge.pairing.TURN_TIME`, then :data:`~bridge.pairing.SETTLE_TIME` still), and its marker
-    must turn that way by more than :data:`~bridge.pairing.MIN_TURN` while moving less than
-    :data:`TURN_DRIFT`.
+    spot there and back: :data:`~bridge.pairing.TURN_RATE` for :data:`~bridge.pairing.TURN_TIME`, as
+    long the other way, then :data:`~bridge.pairing.SETTLE_TIME` still. Its marker must turn the
+    first way by more than :data:`~bridge.pairing.MIN_TURN`, end within :data:`RETURN_TOLERANCE` of
+    where it began, and move less than :data:`TURN_DRIFT`: a lost robot spinning on at its last
+    speed (its stop never sent) turns one way only, and passed a one-way turn (a review).
+
+    A period in which the turn was not commanded as asked (the safety held it: the marker unseen or
+    its pose too old) starts the check again; after :data:`CHECK_PATIENCE` s of that it is
+    inconclusive (:meth:`verdict`), and the link is failed and tried again.
 
     Attributes:
         robot_id: the robot whose link came back.
         port: its port, as configured.
-        since: s, the run's time at which the check began.
+        since: s, the run's time at which the current try of the check began.
         attempts: the reconnect attempts it took.
     """
 
@@ -72,45 +84,67 @@ class RejoinCheck:
     port: str | None
     since: float
     attempts: int
+    began: float = math.nan
+    """s, the run's time at which the first try began."""
     first: Pose | None = None
-    """The marker's first pose seen during the check."""
-    turned: float = 0.0
-    """rad, the farthest the marker's heading got from the first one's, the commanded way."""
+    """The marker's first pose seen in this try."""
+    heading: float = 0.0
+    """rad, its heading now from the first one's, unwrapped (counter-clockwise positive)."""
+    peak: float = 0.0
+    """rad, the most :attr:`heading` reached."""
     drift: float = 0.0
     """m, the farthest the marker got from the first one's place."""
+    _last: float = 0.0
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.began):
+            self.began = self.since
 
     def omega(self, t: float) -> float:
-        """rad/s to command at ``t`` (s, the run's time): the turn, then nothing."""
-        return TURN_RATE if t - self.since < TURN_TIME - 1e-9 else 0.0  # 1e-9 s: on the periods' grid
+        """rad/s to command at ``t`` (s, the run's time): there, back, then nothing."""
+        elapsed = t - self.since + 1e-9  # on the periods' grid
+        if elapsed < TURN_TIME:
+            return TURN_RATE
+        return -TURN_RATE if elapsed < 2 * TURN_TIME else 0.0
 
-    def see(self, pose: Pose | None) -> None:
-        """Take in the robot's pose of this period (None: its marker is not seen)."""
-        if pose is None:
+    def see(self, t: float, pose: Pose | None, as_asked: bool) -> None:
+        """Take in the robot's pose at ``t`` (s; None: its marker is not seen) and whether this period's
+        command went out as asked (False: the safety held it); a period that was not starts a new try."""
+        if pose is None or not as_asked:
+            self.since, self.first, self.heading, self.peak, self.drift = t, None, 0.0, 0.0, 0.0
             return
         if self.first is None:
-            self.first = pose
+            self.first, self._last, self.heading, self.peak, self.drift = pose, pose.theta, 0.0, 0.0, 0.0
             return
-        self.turned = max(self.turned, wrap_angle(pose.theta - self.first.theta))
+        self.heading += wrap_angle(pose.theta - self._last)
+        self._last = pose.theta
+        self.peak = max(self.peak, self.heading)
         self.drift = max(self.drift, math.hypot(pose.x - self.first.x, pose.y - self.first.y))
 
     def verdict(self, t: float) -> str | None:
-        """At ``t`` (s): None while the check goes on, '' for the same robot, else what is wrong."""
-        if t - self.since < TURN_TIME + SETTLE_TIME - 1e-9:
-            return None
-        told = f"when port {self.port} was told to turn it on the spot"
-        if self.first is None:
-            return f"its marker was not seen {told}: the camera cannot tell which robot that port reaches"
-        if self.turned <= MIN_TURN:
+        """At ``t`` (s): None while the check goes on, '' for the same robot, :data:`INCONCLUSIVE`
+        (with why) when the camera could not watch it, else what is wrong."""
+        if self.first is None or t - self.since < 2 * TURN_TIME + SETTLE_TIME - 1e-9:
+            return None if t - self.began < CHECK_PATIENCE else f"{INCONCLUSIVE}: {self._unwatched()}"
+        told = f"when port {self.port} was told to turn it on the spot and back"
+        if self.peak <= MIN_TURN:
             return (
-                f"its marker did not turn ({self.turned:.2f} rad) {told}: the reopened port reaches another robot "
+                f"its marker did not turn ({self.peak:.2f} rad) {told}: the reopened port reaches another robot "
                 "(an adapter plugged in in its place, a Bluetooth binding taken by another robot) or its motors are off"
             )
-        if self.drift > TURN_DRIFT:
+        if abs(self.heading) > RETURN_TOLERANCE or self.drift > TURN_DRIFT:
             return (
-                f"its marker moved {self.drift * 100:.0f} cm {told}: it is driving on at its last speed, and the "
-                "reopened port reaches another robot"
+                f"its marker turned {self.peak:.2f} rad, but ended {self.heading:+.2f} rad and "
+                f"{self.drift * 100:.0f} cm from where it began {told}: it is driving or spinning on at its last "
+                "speed, and the reopened port reaches another robot"
             )
         return ""
+
+    def _unwatched(self) -> str:
+        return (
+            f"its marker was not seen steadily for {CHECK_PATIENCE:.0f} s while port {self.port} was to turn it "
+            "on the spot (hidden, or its pose too old)"
+        )
 
 
 @dataclass
@@ -137,9 +171,10 @@ class LinkSupervisor:
         self.platform = platform
         self.max_lag = max_lag
         self.event = event
-        self.same_robot: Callable[[str, Khepera3, bool], str] = platform.same_robot
-        """What can tell whether a reopened link reaches the robot (robot id, its driver, whether its
-        last stop was sent → '' or why not): the platform's pose source, or an agent's own odometry."""
+        self.same_robot: Callable[[str, Khepera3, float], str] = platform.same_robot
+        """What can tell whether a reopened link reaches the robot (robot id, its driver, until when (s,
+        its clock) it may have driven: its last stop acknowledged, or now → '' or why not): the
+        platform's pose source, or an agent's own odometry."""
         self.failed: dict[str, str] = {}
         """Robot id → why its link failed, while it is down (ending ``not stopped, may still be moving``
         once its last stop is known not to have been sent)."""
@@ -148,6 +183,9 @@ class LinkSupervisor:
         """Robots whose last stop could not be sent since their link last failed (they may be moving),
         until a rejoin shows that a stop reached them."""
         self._stops: dict[str, tuple[str, str | None]] = {}
+        self._stopped_at: dict[str, float | None] = {}
+        """Robot id → its driver's clock (s) when its last stop was acknowledged (None: it could not be
+        sent), written and read on its link's worker (:meth:`_release`, then :meth:`_reopen`)."""
         """Robot id → (why its link failed, why its last stop could not be sent or None: sent), from its
         link's worker, until taken in by :meth:`_take_stops`."""
 
@@ -164,12 +202,15 @@ class LinkSupervisor:
     def _release(self, robot_id: str, failure: str) -> None:
         """A last stop (best effort) and the port released, on the robot's link; its outcome kept."""
         try:
-            self.platform.driver(robot_id).stop()
+            driver = self.platform.driver(robot_id)
+            driver.stop()
         except KheperaError as stop_error:
             log.error("robot %s: could not send stop: %s", robot_id, stop_error)
             self._stops[robot_id] = (failure, str(stop_error))
+            self._stopped_at[robot_id] = None
         else:
             self._stops[robot_id] = (failure, None)
+            self._stopped_at[robot_id] = driver.clock.now()
         self.platform.drop(robot_id)
 
     def _take_stops(self, t: float) -> None:
@@ -258,7 +299,8 @@ class LinkSupervisor:
             lag = driver.clock.now() - started
             if lag > self.max_lag:
                 raise LinkTimeout(f"robot {robot_id}: link answers but lags {lag * 1000:.0f} ms")
-            problem = self.same_robot(robot_id, driver, robot_id not in self.unstopped)
+            stopped = self._stopped_at.get(robot_id, started)  # refused ones are released again: no entry
+            problem = self.same_robot(robot_id, driver, started if stopped is None else stopped)
             if problem:
                 raise OtherRobot(problem)
         except KheperaError:

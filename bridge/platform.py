@@ -215,13 +215,13 @@ class Platform(ABC):
             return None
         return source.markers(self.now())  # type: ignore[union-attr]
 
-    def same_robot(self, robot_id: str, driver: Khepera3, stopped: bool) -> str:
+    def same_robot(self, robot_id: str, driver: Khepera3, until: float) -> str:
         """Whether a reopened link's ``driver`` may reach ``robot_id`` by what the pose source knows
-        ('' if it may, else why not; ``stopped``: its last stop was sent): wheel odometry compares its
-        encoders (:meth:`bridge.poses.OdometryPoses.same_robot`); other sources say nothing here (the
-        camera's check turns the robot: :class:`bridge.links.RejoinCheck`)."""
+        ('' if it may, else why not; ``until``: s on its clock, until when it may have driven): wheel
+        odometry compares its encoders (:meth:`bridge.poses.OdometryPoses.same_robot`); other sources
+        say nothing here (the camera's check turns the robot: :class:`bridge.links.RejoinCheck`)."""
         check = getattr(getattr(self, "_source", None), "same_robot", None)
-        return "" if check is None else str(check(robot_id, driver, stopped))
+        return "" if check is None else str(check(robot_id, driver, until))
 
     @property
     def poses_from(self) -> str:

@@ -150,18 +150,20 @@ class OdometryPoses:
         self._pose[robot_id] = _dead_reckon(self._pose[robot_id], left, right, self.geometry.axle_track, stamp)
         return self._pose[robot_id]
 
-    def same_robot(self, robot_id: str, driver: Khepera3, stopped: bool) -> str:
+    def same_robot(self, robot_id: str, driver: Khepera3, until: float) -> str:
         """Whether a reopened link's ``driver`` may reach ``robot_id``, by its encoders ('' if it may,
-        else why not). Each wheel may have travelled since the last reading :data:`ENCODER_SLACK`; when
-        its last stop was not known to be sent (``stopped`` False), also as far as the fastest a wheel
-        turns for all that time, but only the way it was turning (a firmware without a watchdog keeps
-        its set-point; a wheel slower than :data:`TURNING` may have been told either way). A robot
+        else why not). Each wheel may have travelled since the last reading :data:`ENCODER_SLACK`, and
+        as far as the fastest a wheel turns from that reading ``until`` (s, the driver's clock: when its
+        last stop was acknowledged, or now when it could not be sent), but only the way it was turning
+        (a firmware without a watchdog keeps its set-point; a wheel slower than :data:`TURNING` may have
+        been told either way; a last command that reversed a wheel is not known here: that robot is
+        refused, the safe way). A robot
         started afresh reads about minus what it drove, another one counts of its own. A plausibility
         check, not a proof: a robot that drove alike, or a fresh one before much driving, passes."""
         encoders = driver.read_encoders()
         last = self._last[robot_id]
         travel = [driver.profile.pulses_to_m(now - then) for now, then in zip(encoders, last, strict=True)]
-        reach = 0.0 if stopped else driver.profile.max_wheel_speed * (driver.clock.now() - self._read_at[robot_id])
+        reach = driver.profile.max_wheel_speed * max(0.0, until - self._read_at[robot_id])
         speeds = self._speeds.get(robot_id, (0.0, 0.0))
         for wheel, (moved, speed) in enumerate(zip(travel, speeds, strict=True)):
             low, high = -reach, reach

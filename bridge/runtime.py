@@ -54,7 +54,7 @@ from .control.moving import swept
 from .control.params import ControllerParams
 from .control.pose import Pose
 from .control.spatial import Grid
-from .links import REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
+from .links import INCONCLUSIVE, REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
 from .platform import Platform
 from .runlog import MAY_BE_MOVING, REJOIN_UNFINISHED, RunLog, SummaryBuilder
 from .safety import SafetySupervisor, arena_bounds
@@ -270,10 +270,12 @@ class Runtime:
             if verdict is None:
                 continue
             del self._checks[rid]
-            if verdict:
+            if verdict.startswith(INCONCLUSIVE):  # not seen: not known to be another robot; tried again
+                self.links.fail(rid, t, KheperaError(verdict))
+            elif verdict:
                 self.links.refuse(rid, t, verdict)
             elif rid not in self.failed:
-                self._admit(t, rid, f"its marker turned ({check.turned:.2f} rad): the same robot")
+                self._admit(t, rid, f"its marker turned {check.peak:.2f} rad and back: the same robot")
 
     def _admit(self, t: float, rid: str, why: str) -> None:
         """Robot ``rid`` rejoins at ``t`` (s), like a newcomer: the lowest priority, a fresh agent."""
@@ -442,10 +444,10 @@ class Runtime:
         turned on the spot, then held still, within what the safety allows; not controlled."""
         check = self._checks[rid]
         pose = poses.get(rid)
-        check.see(pose)
         decision = self.safety.decide(
             rid, pose, now, 0.0, check.omega(t), self._touching(rid, poses), self.config.control_period
         )
+        check.see(t, pose, not decision.stopped)
         omega = 0.0 if decision.stopped else decision.omega
         row = {
             "t": t,

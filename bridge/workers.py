@@ -237,11 +237,11 @@ class WorkerPoses:
                 self._latest[robot_id] = pose
         return dict(self._latest)
 
-    def same_robot(self, robot_id: str, driver: Khepera3, stopped: bool) -> str:
+    def same_robot(self, robot_id: str, driver: Khepera3, until: float) -> str:
         """The source's word on a reopened link (:meth:`bridge.platform.Platform.same_robot`), read on
         the robot's worker like its poses."""
         check = getattr(self.source, "same_robot", None)
-        return "" if check is None else str(check(robot_id, driver, stopped))
+        return "" if check is None else str(check(robot_id, driver, until))
 
     def close(self) -> None:
         self.source.close()

@@ -282,7 +282,7 @@ def test_an_agent_whose_link_comes_back_to_another_robot_lets_it_go_and_does_not
     from hil.labs import camera_table
     from khepera import Khepera3
 
-    lab = camera_table(control_period=0.05, duration=4.0)  # the check ends 2.7 s into the run
+    lab = camera_table(control_period=0.05, duration=5.0)  # the check ends 3.4 s into the run
     rehearsal_file = tmp_path / "rehearsal.yaml"
     rehearsal_file.write_text(yaml.safe_dump(lab, sort_keys=False))
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
@@ -329,7 +329,7 @@ def test_an_agent_whose_link_comes_back_to_another_robot_lets_it_go_and_does_not
                 stop_process(process)
             bridge.stdout.close()
     assert "link back after" in err and "turning on the spot" in err, err
-    assert "not rejoining: its marker did not turn" in err, err
+    assert "not rejoining: its marker" in err, err  # did not turn, or turned with robot 2 driving on
     assert "rejoining" not in err.split("not rejoining")[-1], err
     assert agents["2"].returncode == 1  # its own robot may still be moving: its adapter was pulled mid-command
     assert max(abs(speed.left), abs(speed.right)) < 200, speed

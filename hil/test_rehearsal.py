@@ -592,9 +592,9 @@ def test_the_rehearsals_commands_say_what_was_wrong_and_a_second_run_counts_noth
 def unplugged_mid_run(
     rehearsal: Rehearsal, tmp_path: Path, data: dict[str, Any] | None = None
 ) -> tuple[Bridge, Path, Path]:
-    """A 3.5 s run of ``data`` (the camera's lab) on the robots' by-id links, robot 2 unplugged 1 s in:
-    the bridge, its run folder and the by-id folder (a reopened link's check ends about 2.6 s in)."""
-    config = rehearsal.lab_file(tmp_path / "lab.yaml", {**(data or LAB), "duration": 3.5})
+    """A 4.5 s run of ``data`` (the camera's lab) on the robots' by-id links, robot 2 unplugged 1 s in:
+    the bridge, its run folder and the by-id folder (a reopened link's check ends about 3.3 s in)."""
+    config = rehearsal.lab_file(tmp_path / "lab.yaml", {**(data or LAB), "duration": 4.5})
     run, by_id = tmp_path / "run", tmp_path / "by-id"
     by_id.mkdir()
     bridge = Bridge("--config", str(config), *rehearsal.port_args(by_id), "--out", str(run))
@@ -660,7 +660,7 @@ def test_a_link_that_comes_back_to_the_same_robot_rejoins_once_checked(rehearsal
     events = [e["event"] for e in summary(run)["events"] if e["robot"] == "2"]
     admitted = [e for e in events if "rejoining with priority 4" in e]
     expected = (
-        "its marker turned (" if camera else "link back after 1 attempt(s); its encoders read what it can have driven"
+        "its marker turned 0." if camera else "link back after 1 attempt(s); its encoders read what it can have driven"
     )
     assert admitted and admitted[0].startswith(expected), events
     assert not any(e.startswith("not rejoining") for e in events), events

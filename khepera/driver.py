@@ -205,9 +205,9 @@ class Khepera3:
         self.setpoint = p.WheelPair(0, 0)
         """The last speed set-point the robot acknowledged (raw units)."""
         self.deadman_stops = 0
+        """How many times the dead-man stopped the motors."""
         self._deadman_failed = 0
         """The dead-man's stops that failed in a row (said once: a dead link fails one every tick)."""
-        """How many times the dead-man stopped the motors."""
         self._last_motion = self._clock.now()
         self._moving = False
         self._braitenberg = False
@@ -517,6 +517,7 @@ class Khepera3:
         self._ack(command, idempotent=idempotent, stopping=not moving)
         self._moving = moving
         self._last_motion = self._clock.now()
+        self._deadman_failed = 0  # the link answers: a later dead-man episode is said afresh
 
     def _leave_braitenberg(self) -> None:
         self._ack(p.encode_braitenberg(2), idempotent=True, stopping=True)

@@ -42,7 +42,7 @@ from khepera.clock import RealClock
 from ..config import Config, ConfigError
 from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
 from ..control.pose import Pose
-from ..links import REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
+from ..links import INCONCLUSIVE, REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
 from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
 from ..runlog import MAY_BE_MOVING, REJOIN_UNFINISHED
@@ -318,6 +318,7 @@ class FormationAgent:
                 self._check = RejoinCheck(self.robot_id, self.platform.ports.get(self.robot_id), now, attempts)
                 self.event(f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
             else:
+                self.links.unstopped.discard(self.robot_id)  # its reconnect sent it a stop (as in-process)
                 self.event(f"link back after {attempts} attempt(s)")
         if self._check is not None and self._checking(now, poses):
             return
@@ -360,17 +361,19 @@ class FormationAgent:
         verdict = "" if self.robot_id in self.links.failed else check.verdict(now)  # failed again: retried
         if verdict is not None:
             self._check = None
-            if verdict:
+            if verdict.startswith(INCONCLUSIVE):  # not seen: not known to be another robot; tried again
+                self.links.fail(self.robot_id, now, KheperaError(verdict))
+            elif verdict:
                 self.links.refuse(self.robot_id, now, verdict)
             elif self.robot_id not in self.links.failed:
                 self.links.unstopped.discard(self.robot_id)
-                self.event(f"its marker turned ({check.turned:.2f} rad): the same robot; rejoining")
+                self.event(f"its marker turned {check.peak:.2f} rad and back: the same robot; rejoining")
             return False
         own = poses.get(self.robot_id)
         pose = None if own is None else Pose(own.x, own.y, own.theta, own.stamp)
-        check.see(pose)
         others_xy = [(p.x, p.y) for rid, p in poses.items() if rid != self.robot_id]
         decision = self.safety.decide(self.robot_id, pose, now, 0.0, check.omega(now), others_xy, self.period)
+        check.see(now, pose, not decision.stopped)
         waiting = f"{REJOIN_CHECK}; {UNCONFIRMED}" if self.robot_id in self.links.unstopped else REJOIN_CHECK
         fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason or waiting}
         if pose is not None:

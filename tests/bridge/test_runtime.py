@@ -11,6 +11,7 @@ import yaml
 
 from bridge.config import Config, parse_config
 from bridge.control.pose import Pose
+from bridge.links import INCONCLUSIVE, RejoinCheck
 from bridge.platform import Platform
 from bridge.runlog import RunLog
 from bridge.runtime import RunInterrupted, Runtime, scale_speeds
@@ -161,25 +162,72 @@ class CameraPlatform(FakePlatform):
 def test_where_a_camera_sees_the_robots_a_link_that_comes_back_turns_its_robot_first(tmp_path, other_robot):
     platform = CameraPlatform(_config(), other_robot=other_robot, fail={"1": lambda t: 0.2 <= t < 0.5})
     log = RunLog(tmp_path / "run.csv")
-    summary = Runtime(_config(), platform, log).run(2.5)
+    summary = Runtime(_config(), platform, log).run(3.5)
     log.close()
     events = [(e["t"], e["robot"], e["event"]) for e in summary["events"]]
     assert events[2][:2] == (0.7, "1") and "turning on the spot, to see that its reopened link" in events[2][2]
     rows = [r for r in _rows(tmp_path / "run.csv")[:-2] if r["robot"] == "1"]
-    check = [r for r in rows if 0.7 <= float(r["t"]) < 1.76 - 1e-9]  # 0.75 s turning, 0.3 s still
+    check = [r for r in rows if 0.7 <= float(r["t"]) < 2.5 - 1e-9]  # 0.75 s one way, 0.75 s back, 0.3 s still
     assert check and all(r["mode"] == "stopped" and "to rejoin: turning" in r["safety"] for r in check)
-    assert all(float(r["v"]) == 0 for r in check) and float(check[0]["omega"]) == pytest.approx(0.8)
-    after = [r for r in rows if float(r["t"]) >= 1.76]
+    assert all(float(r["v"]) == 0 for r in check)
+    assert [float(r["omega"]) for r in check[::5]] == pytest.approx([0.8] * 8 + [-0.8] * 7 + [0.0] * 3)
+    after = [r for r in rows if float(r["t"]) >= 2.5]
     if other_robot:
-        assert events[3][:2] == (1.76, "1") and events[3][2].startswith("not rejoining: its marker did not turn")
+        assert events[3][:2] == (2.5, "1") and events[3][2].startswith("not rejoining: its marker did not turn")
         assert "robot 1 itself may still be moving at its last speed" in events[3][2]
         assert all(r["mode"] == "stopped" and float(r["v"] or 0) == 0 for r in after)
         assert list(summary["failed_robots"]) == ["1"] and "may still be moving" in summary["failed_robots"]["1"]
         assert platform.opened["1"] == 2  # not tried again: the port would reach that robot again
     else:
-        assert events[3][:2] == (1.76, "1") and events[3][2].startswith("its marker turned (0.6")
-        assert events[3][2].endswith("the same robot; rejoining with priority 3")
+        assert events[3][:2] == (2.5, "1") and events[3][2].startswith("its marker turned 0.6")
+        assert events[3][2].endswith("rad and back: the same robot; rejoining with priority 3")
         assert any(r["mode"] == "attract" for r in after) and summary["failed_robots"] == {}
+
+
+def _spun(check: RejoinCheck, rate: float, seconds: float = 2.0) -> str | None:
+    """Feed ``check`` the marker of a robot that spins on at ``rate`` rad/s whatever it is told, every
+    20 ms from the check's start; its verdict at the end."""
+    theta, t = 0.0, check.since
+    while t < check.since + seconds:
+        check.see(t, Pose(0.5, 1.0, math.remainder(theta, math.tau), t), True)
+        theta += rate * 0.02
+        t = round(t + 0.02, 9)
+    return check.verdict(t)
+
+
+@pytest.mark.parametrize("rate", [0.3, 0.5, 0.8, -4.0, 6.0])
+def test_a_lost_robot_spinning_on_at_its_last_speed_does_not_pass_for_the_robot_its_port_reaches(rate):
+    """A review: a robot left spinning (its stop never sent) passed a one-way turn whatever the port
+    reached, at 0.5 rad/s, and at -4 rad/s through the heading's wrap; told to turn there and back, it cannot."""
+    verdict = _spun(RejoinCheck("2", "/dev/ttyUSB1", 1.0, 1), rate)
+    assert verdict, verdict
+    assert verdict.startswith(("its marker did not turn", "its marker turned")), verdict
+
+
+@pytest.mark.parametrize("v", [0.0, 0.05])
+def test_a_robot_that_turns_there_and_back_when_told_passes_and_one_that_also_drives_does_not(v):
+    check = RejoinCheck("2", "/dev/ttyUSB1", 1.0, 1)
+    x = theta = 0.0
+    t = 1.0
+    while t < 2.9:
+        check.see(t, Pose(x, 1.0, theta, t), True)
+        theta += check.omega(t) * 0.02
+        x += v * 0.02
+        t = round(t + 0.02, 9)
+    verdict = check.verdict(t)
+    assert check.peak == pytest.approx(0.6, abs=0.03)
+    assert verdict == "" if v == 0 else "rad and 9 cm from where it began" in verdict, verdict
+
+
+def test_a_rejoin_check_the_camera_cannot_watch_starts_again_then_gives_up_inconclusive():
+    check = RejoinCheck("2", "/dev/ttyUSB1", 1.0, 1)
+    for k in range(40):  # 0.8 s of a good turn, then the marker hidden for good
+        check.see(1.0 + k * 0.02, Pose(0.5, 1.0, check.omega(1.0 + k * 0.02) * k * 0.02, 1.0 + k * 0.02), True)
+    check.see(1.8, None, True)
+    assert check.since == 1.8 and check.first is None  # a new try
+    assert check.verdict(5.9) is None
+    verdict = check.verdict(6.0)
+    assert verdict is not None and verdict.startswith(INCONCLUSIVE), verdict
 
 
 def test_a_run_that_ends_while_a_link_that_came_back_is_checked_says_its_robot_may_still_be_moving(tmp_path):
@@ -188,7 +236,7 @@ def test_a_run_that_ends_while_a_link_that_came_back_is_checked_says_its_robot_m
     the lost robot, whose last stop never went out, might still be driving: it was, 4 times in 4."""
     platform = CameraPlatform(_config(), other_robot=True, fail={"1": lambda t: 0.2 <= t < 0.5})
     log = RunLog(tmp_path / "run.csv")
-    summary = Runtime(_config(), platform, log).run(1.2)  # the check runs from 0.7 s to 1.76 s
+    summary = Runtime(_config(), platform, log).run(1.2)  # the check runs from 0.7 s to 2.5 s
     log.close()
     assert "turning on the spot" in summary["events"][-1]["event"]
     why = summary["failed_robots"]["1"]
@@ -506,7 +554,9 @@ def test_odometry_takes_a_reopened_link_for_its_robot_only_if_its_encoders_read_
     reopened = EncoderDriver(platform.clock)
     pulses = round(travel / profile.pulses_to_m(1))
     reopened.counts = (pulses, pulses)
-    verdict = odometry.same_robot("1", reopened, stopped)  # type: ignore[arg-type]
+    now = platform.clock.now()
+    until = now - 1.0 if stopped else now  # its stop acknowledged right after that reading, or never
+    verdict = odometry.same_robot("1", reopened, until)  # type: ignore[arg-type]
     assert (verdict == "") == same, verdict
     if not same:
         assert verdict.startswith(f"its encoders read +{travel:.2f} m and +{travel:.2f} m of wheel travel")
@@ -531,9 +581,13 @@ def test_odometry_refuses_a_robot_started_afresh_in_the_place_of_one_that_was_dr
     odometry.read("1")
     platform.clock.advance_to(platform.clock.now() + 2.0)  # 2 s without a link: up to 0.39 m more
     fresh = EncoderDriver(platform.clock)
-    verdict = odometry.same_robot("1", fresh, False)  # type: ignore[arg-type]
+    verdict = odometry.same_robot("1", fresh, platform.clock.now())  # type: ignore[arg-type]
     assert verdict.startswith("its encoders read -0.10 m and -0.10 m of wheel travel"), verdict
     assert "its left wheel could have gone -0.02 to +0.41 m" in verdict, verdict
     drove_on = EncoderDriver(platform.clock)
     drove_on.counts = (3 * forward, 3 * forward)  # the same robot, on at its speed
-    assert odometry.same_robot("1", drove_on, False) == ""  # type: ignore[arg-type]
+    assert odometry.same_robot("1", drove_on, platform.clock.now()) == ""  # type: ignore[arg-type]
+    late_stop = EncoderDriver(platform.clock)
+    late_stop.counts = (2 * forward, 2 * forward)  # 10 cm more: its stop went out 0.6 s after the reading
+    assert odometry.same_robot("1", late_stop, platform.clock.now() - 1.4) == ""  # type: ignore[arg-type]
+    assert odometry.same_robot("1", late_stop, platform.clock.now() - 2.0)  # type: ignore[arg-type]
