@@ -13,6 +13,7 @@ from bridge.config import Config, parse_config
 from bridge.control.pose import Pose
 from bridge.links import INCONCLUSIVE, RejoinCheck
 from bridge.platform import Platform
+from bridge.poses import OdometryPoses
 from bridge.runlog import RunLog
 from bridge.runtime import RunInterrupted, Runtime, scale_speeds
 from bridge.workers import Pending
@@ -531,6 +532,16 @@ class EncoderPlatform(FakePlatform):
         return EncoderDriver(self.clock)
 
 
+def _odometry() -> tuple[EncoderPlatform, OdometryPoses]:
+    """Wheel odometry on the fake platform with encoder counters, the robots placed apart."""
+    scene = yaml.safe_load(SCENE)
+    for k, robot in enumerate(scene["robots"]):
+        robot["initial_pose"] = [0.5 + 0.5 * k, 1.0, 0.0]
+    config = parse_config({**scene, "pose_source": "odometry"}, "scene.yaml")
+    platform = EncoderPlatform(config)
+    return platform, OdometryPoses(platform, config)
+
+
 @pytest.mark.parametrize(
     ("travel", "stopped", "same"),
     [(0.015, True, True), (0.03, True, False), (0.2, False, True), (0.3, False, False)],
@@ -540,14 +551,7 @@ def test_odometry_takes_a_reopened_link_for_its_robot_only_if_its_encoders_read_
     travel, stopped, same
 ):
     """2 cm of slack once a robot was stopped; its top wheel speed for the whole gap when its stop was lost."""
-    from bridge.poses import OdometryPoses
-
-    scene = yaml.safe_load(SCENE)
-    for k, robot in enumerate(scene["robots"]):
-        robot["initial_pose"] = [0.5 + 0.5 * k, 1.0, 0.0]
-    config = parse_config({**scene, "pose_source": "odometry"}, "scene.yaml")
-    platform = EncoderPlatform(config)
-    odometry = OdometryPoses(platform, config)
+    platform, odometry = _odometry()
     platform.clock.advance_to(platform.clock.now() + 1.0)  # a second since the last reading
     profile = platform.driver("1").profile
     assert profile.max_wheel_speed == pytest.approx(0.197, abs=0.001)  # m/s: 0.217 m allowed, driving on
@@ -565,14 +569,7 @@ def test_odometry_takes_a_reopened_link_for_its_robot_only_if_its_encoders_read_
 def test_odometry_refuses_a_robot_started_afresh_in_the_place_of_one_that_was_driving_on():
     """A re-check: a robot started afresh (its counters at 0) passed for one whose stop was lost and which
     had driven less than its top speed times the outage; its wheels read backwards, and it was driving on."""
-    from bridge.poses import OdometryPoses
-
-    scene = yaml.safe_load(SCENE)
-    for k, robot in enumerate(scene["robots"]):
-        robot["initial_pose"] = [0.5 + 0.5 * k, 1.0, 0.0]
-    config = parse_config({**scene, "pose_source": "odometry"}, "scene.yaml")
-    platform = EncoderPlatform(config)
-    odometry = OdometryPoses(platform, config)
+    platform, odometry = _odometry()
     driver = platform.driver("1")
     assert isinstance(driver, EncoderDriver)
     forward = round(0.1 / driver.profile.pulses_to_m(1))  # 10 cm in 1 s: 0.1 m/s forward
