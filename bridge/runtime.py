@@ -256,7 +256,7 @@ class Runtime:
         """Robots whose link came back rejoin; where the camera sees them, once it saw that each link
         reaches the same robot (:class:`~bridge.links.RejoinCheck`), else the link is let go."""
         for rid, attempts in self.links.retry_due(t):
-            if self.platform.poses_from == "camera":
+            if self.platform.has_camera and self.platform.poses_from != "recording":  # a camera that sees it now
                 self._checks[rid] = RejoinCheck(rid, self.platform.ports.get(rid), t, attempts)
                 self._event(t, rid, f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
             else:  # on odometry its encoders were checked (LinkSupervisor.same_robot): no proof, no camera

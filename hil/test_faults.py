@@ -138,3 +138,27 @@ def test_low_battery_stops_the_robot_within_three_periods_with_a_message(runs):
     assert not resumed(rows, VICTIM, 0.1)
     assert_others_go_on(rows, summary)
     assert "robot 1 not on its node (" in summary["verdict"] and "stopped: battery low" in summary["verdict"]
+
+
+def test_with_the_camera_a_link_that_comes_back_is_turned_there_and_back_and_a_hidden_marker_turns_it_again():
+    """A reconnect under the camera: the robot is turned there and back before it rejoins; its marker
+    hidden in the middle of the turn (a review: that refused the right robot for good, saying it was
+    another) starts the turn again, and it rejoins once the camera saw it all."""
+    from hil.faults import Fault
+
+    link = {"disconnect": True, "start": FAULT_START, "stop": FAULT_START + 2}
+    _, plain = run_with_fault(Fault("disconnect under the camera", link=link, camera_mode=True))
+    events = [e for e in plain["events"] if e["robot"] == VICTIM]
+    back = next(e["t"] for e in events if "turning on the spot" in e["event"])
+    joined = next(e for e in events if "rejoining with priority" in e["event"])
+    assert joined["event"].startswith("its marker turned 0.") and joined["t"] == pytest.approx(back + 1.8, abs=0.03)
+    hidden = [{"kind": "occlude", "marker": 1, "start": back + 0.4, "stop": back + 0.7}]
+    fault = Fault("disconnect, marker hidden mid-check", link=link, camera=hidden, camera_mode=True)
+    rows, summary = run_with_fault(fault)
+    events = [e for e in summary["events"] if e["robot"] == VICTIM]
+    assert not any(e["event"].startswith("not rejoining") for e in events), events
+    again = next(e for e in events if "rejoining with priority" in e["event"])
+    assert again["t"] > back + 0.7 + 1.8 - 0.05, events  # a whole turn after the marker came back
+    assert summary["failed_robots"] == {} and summary["collisions"]["total"] == 0
+    turned = [r for r in rows if r["robot"] == VICTIM and back <= r["t"] < again["t"]]
+    assert all(r["mode"] == "stopped" and r["v"] == 0 for r in turned)

@@ -153,6 +153,10 @@ class CameraPlatform(FakePlatform):
     def poses_from(self) -> str:
         return "camera"
 
+    @property
+    def has_camera(self) -> bool:
+        return True
+
     def wait_until(self, t: float) -> float:
         if self.other_robot and self.opened.get("1", 0) > 1:
             self._drivers["1"].velocity = (0.0, 0.0)  # what robot 1's port drives is not robot 1
