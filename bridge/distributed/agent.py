@@ -174,6 +174,7 @@ class FormationAgent:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._next_battery = 0.0
+        self._next_speed = 0.0
         self._partitioned = False
         self.steps = 0
 
@@ -506,11 +507,24 @@ class FormationAgent:
                 raw = driver.set_velocity(v, omega)
                 fields.update(left=raw.left, right=raw.right)
                 self._battery(driver)
+                self._motors(driver)
             except KheperaError as error:
                 self.links.fail(self.robot_id, time.time(), error)  # retries are timed on the wall clock
                 fields.update(safety=f"link failed: {self.links.failed[self.robot_id]}")
                 mode = "stopped"
         self._publish_state(t, mode, fields)
+
+    def _motors(self, driver: Khepera3) -> None:
+        """Read the wheels' speeds every ``safety.speed_check_period`` s; a motor blocked (measured under
+        ``blocked_ratio`` of its set-point) for ``blocked_time`` stops the robot for good (an event), as
+        the in-process bridge does."""
+        now = time.monotonic()
+        if now < self._next_speed:
+            return
+        self._next_speed = now + self.config.safety.speed_check_period
+        before = self.safety.latched(self.robot_id)
+        if self.safety.record_speed(self.robot_id, now, driver.setpoint, driver.read_speed()) and not before:
+            self.event(self.safety.latched(self.robot_id))
 
     def _battery(self, driver: Khepera3) -> None:
         """Read the battery when due; a confirmed low battery stops the robot for good (an event)."""

@@ -755,3 +755,26 @@ def test_an_agent_on_another_configuration_is_refused_on_its_hello_when_its_stat
         coordinator._take(StateMessage(rid, 0.0, now, "stopped", {}, f"h:{rid}", coordinator.digest), now)
     with pytest.raises(AgentRefused, match=r"robot 2's agent \(robot-host:88\) .* \(controller differ\)"):
         coordinator.wait_for_agents(5.0)
+
+
+def test_an_agent_whose_robot_has_a_blocked_motor_stops_it_for_good_as_the_bridge_does(agent: Any) -> None:
+    """The agent had no blocked-motor check: it drove on a stalled wheel (README said so)."""
+    import sim
+    from bridge.control.agent import AgentOutput
+
+    formation_agent, bus = agent
+    platform = formation_agent.platform
+    platform.world.robot("2").faults = sim.FaultPlan(blocked="left")
+    decided = AgentOutput(0.1, 0.0, "attract", 2, 1.0, 1.0, "", 0.5, 0.0, None)
+    began = time.monotonic()
+    while time.monotonic() - began < 1.6:  # blocked_time is 1 s of readings, every speed_check_period
+        now = time.time()
+        own = PoseMessage("2", 0.5, 1.0, 0.0, now)
+        formation_agent._act(1.0, now, own, decided, {"2": own}, [])
+        platform.wait_until(platform.now() + 0.05)
+        time.sleep(0.05)
+    events = [m.event for _, m in bus.sent if isinstance(m, EventMessage)]
+    assert events == ["left motor blocked: measured speed under 30% of the set-point for 1.0 s"], events
+    state = bus.last(StateMessage)
+    assert state.mode == "stopped" and state.fields["safety"].startswith("left motor blocked"), state.fields
+    assert (state.fields["v"], state.fields["omega"]) == (0.0, 0.0)
