@@ -27,14 +27,16 @@ from khepera.units import wrap_angle
 
 from .pairing import MIN_TURN, SETTLE_TIME, TURN_RATE, TURN_TIME
 from .platform import Platform, Pose
-from .runlog import MAY_BE_MOVING, STOP_UNDER_WAY, WAITING
+from .runlog import MAY_BE_MOVING, REJOIN_UNFINISHED, STOP_UNDER_WAY, WAITING
 from .workers import Pending
 
 log = logging.getLogger(__name__)
 
 RECONNECT_BACKOFF = (0.5, 1.0, 2.0, 4.0, 5.0)
 """Seconds between attempts to reopen a failed link (the last one repeats)."""
-REJOIN_CHECK = f"{WAITING} to rejoin: turning on the spot, to see that its reopened link reaches the same robot"
+TURNING = "turning on the spot, to see that its reopened link reaches the same robot"
+"""What :class:`RejoinCheck` does, said when a link comes back."""
+REJOIN_CHECK = f"{WAITING} to rejoin: {TURNING}"
 """The ``safety`` reason of a robot's rows while :class:`RejoinCheck` turns it."""
 UNCONFIRMED = f"until then the robot lost {MAY_BE_MOVING}: its last stop never went out"
 """Added to :data:`REJOIN_CHECK` while a robot whose last stop could not be sent is checked."""
@@ -111,15 +113,22 @@ class RejoinCheck:
         """Take in the robot's pose at ``t`` (s; None: its marker is not seen) and whether this period's
         command went out as asked (False: the safety held it); a period that was not starts a new try."""
         if pose is None or not as_asked:
-            self.since, self.first, self.heading, self.peak, self.drift = t, None, 0.0, 0.0, 0.0
+            self.since = t
+            self._start(None)
             return
         if self.first is None:
-            self.first, self._last, self.heading, self.peak, self.drift = pose, pose.theta, 0.0, 0.0, 0.0
+            self._start(pose)
             return
         self.heading += wrap_angle(pose.theta - self._last)
         self._last = pose.theta
         self.peak = max(self.peak, self.heading)
         self.drift = max(self.drift, math.hypot(pose.x - self.first.x, pose.y - self.first.y))
+
+    def _start(self, first: Pose | None) -> None:
+        """A try from the marker's pose ``first`` (None: not seen yet)."""
+        self.first, self.heading, self.peak, self.drift = first, 0.0, 0.0, 0.0
+        if first is not None:
+            self._last = first.theta
 
     def verdict(self, t: float) -> str | None:
         """At ``t`` (s): None while the check goes on, '' for the same robot, :data:`INCONCLUSIVE`
@@ -233,6 +242,35 @@ class LinkSupervisor:
                 f"its last stop could not be sent ({stop_error}): it {MAY_BE_MOVING} at its last speed; stop it "
                 "by hand (its power switch)",
             )
+
+    def waiting(self, robot_id: str) -> str:
+        """The ``safety`` reason of the rows of ``robot_id`` while :class:`RejoinCheck` turns it."""
+        return f"{REJOIN_CHECK}; {UNCONFIRMED}" if robot_id in self.unstopped else REJOIN_CHECK
+
+    def unfinished(self, robot_id: str) -> str:
+        """Why ``robot_id`` is out of the formation when the run ends during its :class:`RejoinCheck`:
+        the stop at the end went to whatever its link reaches (its own may never have gone out)."""
+        return f"{REJOIN_UNFINISHED}: not stopped, {MAY_BE_MOVING}" if robot_id in self.unstopped else REJOIN_UNFINISHED
+
+    def conclude(self, check: RejoinCheck, t: float) -> bool | None:
+        """A check's outcome at ``t`` (s), acted on: None while it goes on; True for the same robot (a
+        stop of its reconnect reached it); False when the link failed again meanwhile (retried as any),
+        the camera could not watch the turn (failed now, tried again), or it reaches another robot
+        (:meth:`refuse`)."""
+        robot_id = check.robot_id
+        if robot_id in self.failed:
+            return False
+        verdict = check.verdict(t)
+        if verdict is None:
+            return None
+        if verdict.startswith(INCONCLUSIVE):  # not seen: not known to be another robot
+            self.fail(robot_id, t, KheperaError(verdict))
+        elif verdict:
+            self.refuse(robot_id, t, verdict)
+        else:
+            self.unstopped.discard(robot_id)
+            return True
+        return False
 
     def refuse(self, robot_id: str, t: float, why: str, *, released: bool = False) -> None:
         """The reopened link of ``robot_id`` reaches another robot (:class:`RejoinCheck`), at ``t`` (s):

@@ -54,9 +54,9 @@ from .control.moving import swept
 from .control.params import ControllerParams
 from .control.pose import Pose
 from .control.spatial import Grid
-from .links import INCONCLUSIVE, REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
+from .links import REJOIN_CHECK, TURNING, LinkSupervisor, RejoinCheck
 from .platform import Platform
-from .runlog import MAY_BE_MOVING, REJOIN_UNFINISHED, RunLog, SummaryBuilder
+from .runlog import MAY_BE_MOVING, RunLog, SummaryBuilder
 from .safety import SafetySupervisor, arena_bounds
 from .signals import RunInterrupted, shielded
 from .watch import Watch
@@ -192,11 +192,7 @@ class Runtime:
         """Robot id → why, for the robots out of the formation at the end: links down, and links back
         whose check had not ended (:class:`~bridge.links.RejoinCheck`): the stop at the end went to
         whatever that link reaches, so a lost robot whose stop never went out may still be moving."""
-        out = dict(self.links.failed)
-        for rid in self._checks:
-            unstopped = rid in self.links.unstopped
-            out[rid] = f"{REJOIN_UNFINISHED}: not stopped, {MAY_BE_MOVING}" if unstopped else REJOIN_UNFINISHED
-        return out
+        return {**self.links.failed, **{rid: self.links.unfinished(rid) for rid in self._checks}}
 
     def _agent(self, robot_id: str, priority: int) -> RobotAgent:
         return RobotAgent(
@@ -258,7 +254,7 @@ class Runtime:
         for rid, attempts in self.links.retry_due(t):
             if self.platform.has_camera and self.platform.poses_from != "recording":  # a camera that sees it now
                 self._checks[rid] = RejoinCheck(rid, self.platform.ports.get(rid), t, attempts)
-                self._event(t, rid, f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
+                self._event(t, rid, f"link back after {attempts} attempt(s); {TURNING}")
             else:  # on odometry its encoders were checked (LinkSupervisor.same_robot): no proof, no camera
                 odometry = self.platform.poses_from == "odometry"
                 plausible = "; its encoders read what it can have driven" if odometry else ""
@@ -266,15 +262,10 @@ class Runtime:
                     plausible += f" (no camera to confirm it: were it another robot, robot {rid} {MAY_BE_MOVING})"
                 self._admit(t, rid, f"link back after {attempts} attempt(s){plausible}")
         for rid, check in list(self._checks.items()):
-            verdict = "" if rid in self.failed else check.verdict(t)  # failed again meanwhile: retried as before
-            if verdict is None:
-                continue
-            del self._checks[rid]
-            if verdict.startswith(INCONCLUSIVE):  # not seen: not known to be another robot; tried again
-                self.links.fail(rid, t, KheperaError(verdict))
-            elif verdict:
-                self.links.refuse(rid, t, verdict)
-            elif rid not in self.failed:
+            same = self.links.conclude(check, t)
+            if same is not None:
+                del self._checks[rid]
+            if same:
                 self._admit(t, rid, f"its marker turned {check.peak:.2f} rad and back: the same robot")
 
     def _admit(self, t: float, rid: str, why: str) -> None:
@@ -455,8 +446,7 @@ class Runtime:
             "v": 0.0,
             "omega": omega,
             "mode": "stopped",
-            "safety": decision.reason
-            or (f"{REJOIN_CHECK}; {UNCONFIRMED}" if rid in self.links.unstopped else REJOIN_CHECK),
+            "safety": decision.reason or self.links.waiting(rid),
         }
         return self._command(rid, t, 0.0, omega, poses, truth, row)
 

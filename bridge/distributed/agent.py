@@ -42,10 +42,10 @@ from khepera.clock import RealClock
 from ..config import Config, ConfigError
 from ..control.agent import AgentOutput, PerceivedRobot, RobotAgent
 from ..control.pose import Pose
-from ..links import INCONCLUSIVE, REJOIN_CHECK, UNCONFIRMED, LinkSupervisor, RejoinCheck
+from ..links import TURNING, LinkSupervisor, RejoinCheck
 from ..platform import Platform, open_robot
 from ..poses import OdometryPoses
-from ..runlog import MAY_BE_MOVING, REJOIN_UNFINISHED
+from ..runlog import MAY_BE_MOVING
 from ..safety import SafetySupervisor, arena_bounds
 from .keys import (
     ClaimMessage,
@@ -292,7 +292,7 @@ class FormationAgent:
     def _halt(self, t: float, reason: str) -> None:
         """Stop the robot now (the link's own stop), say why in the state."""
         unchecked = self._check is not None and self.robot_id in self.links.unstopped
-        why = f"{reason}: {REJOIN_UNFINISHED}: not stopped, {MAY_BE_MOVING}" if unchecked else reason
+        why = f"{reason}: {self.links.unfinished(self.robot_id)}" if unchecked else reason
         fields: dict[str, Any] = {"v": 0.0, "omega": 0.0, "safety": why}
         if self.robot_id not in self.links.failed:
             try:
@@ -317,7 +317,7 @@ class FormationAgent:
         for _, attempts in self.links.retry_due(now):
             if self.config.pose_source == "camera":  # as in-process: first see that it reaches the same robot
                 self._check = RejoinCheck(self.robot_id, self.platform.ports.get(self.robot_id), now, attempts)
-                self.event(f"link back after {attempts} attempt(s); {REJOIN_CHECK.split(': ', 1)[1]}")
+                self.event(f"link back after {attempts} attempt(s); {TURNING}")
             else:
                 self.links.unstopped.discard(self.robot_id)  # its reconnect sent it a stop (as in-process)
                 self.event(f"link back after {attempts} attempt(s)")
@@ -359,15 +359,10 @@ class FormationAgent:
         ends, the robot goes on, or the link is let go (:meth:`LinkSupervisor.refuse`)."""
         check = self._check
         assert check is not None
-        verdict = "" if self.robot_id in self.links.failed else check.verdict(now)  # failed again: retried
-        if verdict is not None:
+        same = self.links.conclude(check, now)
+        if same is not None:
             self._check = None
-            if verdict.startswith(INCONCLUSIVE):  # not seen: not known to be another robot; tried again
-                self.links.fail(self.robot_id, now, KheperaError(verdict))
-            elif verdict:
-                self.links.refuse(self.robot_id, now, verdict)
-            elif self.robot_id not in self.links.failed:
-                self.links.unstopped.discard(self.robot_id)
+            if same:
                 self.event(f"its marker turned {check.peak:.2f} rad and back: the same robot; rejoining")
             return False
         own = poses.get(self.robot_id)
@@ -375,8 +370,7 @@ class FormationAgent:
         others_xy = [(p.x, p.y) for rid, p in poses.items() if rid != self.robot_id]
         decision = self.safety.decide(self.robot_id, pose, now, 0.0, check.omega(now), others_xy, self.period)
         check.see(now, pose, not decision.stopped)
-        waiting = f"{REJOIN_CHECK}; {UNCONFIRMED}" if self.robot_id in self.links.unstopped else REJOIN_CHECK
-        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason or waiting}
+        fields: dict[str, Any] = {"mode": "stopped", "safety": decision.reason or self.links.waiting(self.robot_id)}
         if pose is not None:
             fields.update(x=pose.x, y=pose.y, theta=pose.theta)
         self._send(self._t(), 0.0, 0.0 if decision.stopped else decision.omega, fields)
